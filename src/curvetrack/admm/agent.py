@@ -1,0 +1,230 @@
+"""The ADMM agent of Algorithm 4.1 as pure steps from received messages to sent messages.
+
+Each robot i optimises its own theta and its neighbours' (slot 0 is i, slots 1..n the
+neighbours Theta_i), and is the fusion centre of its own theta. One ADMM iteration is
+
+1. :func:`propose` (line 10-11): solve the local problem (4.9) with the y, z it holds; send
+   ``theta_ij, y_ij`` to each j in Theta_i + {i};
+2. :func:`fuse` (line 12): from the proposals about itself ``theta_ji, y_ji`` compute
+   ``z_i = mean_j (theta_ji + y_ji / rho)`` and send it to its neighbours;
+3. :func:`update_duals` (line 14): on receiving ``z_j``, ``y_ij += rho (theta_ij - z_j)``.
+
+All arrays carry a leading agents axis ``B`` and a slots axis ``M`` (padded, with a mask), so the
+same functions run all agents of a simulation at once (B = N, messages routed by
+:class:`Neighbourhood` as array gathers) or one robot in its own process (B = 1, messages from
+the network). Nothing here mutates its inputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Callable, Literal
+
+import numpy as np
+
+from curvetrack.mpc.backends import SolverBackend
+from curvetrack.mpc.problem import ParametricProblem
+
+__all__ = [
+    "Neighbourhood",
+    "AgentBatch",
+    "SolveReport",
+    "neighbourhood",
+    "start_cycle",
+    "propose",
+    "fuse",
+    "update_duals",
+    "applied_theta",
+    "consensus_mean",
+]
+
+ApplyRule = Literal["theta_ii", "z"]
+ResetRule = Literal["zero", "previous"]
+
+
+@dataclass(frozen=True)
+class Neighbourhood:
+    """Who talks to whom in one MPC cycle (symmetric neighbour sets, (4.3)).
+
+    ``slots[i, 0] = i``, ``slots[i, s]`` for s = 1..counts[i] are i's neighbours in increasing
+    index order, -1 pads. ``reverse[i, s]`` is the slot that i occupies in the list of
+    ``slots[i, s]``, so that a message i writes in slot s is read by ``slots[i, s]`` in slot
+    ``reverse[i, s]``.
+    """
+
+    slots: np.ndarray  # (N, M) int
+    reverse: np.ndarray  # (N, M) int
+    counts: np.ndarray  # (N,) int, number of neighbours
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.slots >= 0
+
+    def route(self, outgoing: np.ndarray) -> np.ndarray:
+        """Deliver per-slot messages: out[i, s] written by i about slots[i, s] arrives at
+        ``slots[i, s]`` in slot ``reverse[i, s]``. outgoing (N, M, ...) -> incoming (N, M, ...)."""
+        incoming = np.zeros_like(outgoing)
+        rows, cols = np.nonzero(self.mask)
+        incoming[self.slots[rows, cols], self.reverse[rows, cols]] = outgoing[rows, cols]
+        return incoming
+
+    def gather(self, per_agent: np.ndarray) -> np.ndarray:
+        """Broadcast one value per agent to the slots that name it: (N, ...) -> (N, M, ...)."""
+        out = per_agent[np.where(self.mask, self.slots, 0)]
+        out[~self.mask] = 0
+        return out
+
+
+def neighbour_pairs(positions: np.ndarray, comm_range: float) -> tuple[np.ndarray, np.ndarray]:
+    """Unordered pairs (i < j) with |xi_i - xi_j| <= R, from a k-d tree (linear in N at fixed density)."""
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(positions).query_pairs(comm_range, output_type="ndarray")
+    if len(pairs) == 0:
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+    pairs = np.sort(pairs, axis=1)
+    return pairs[:, 0], pairs[:, 1]
+
+
+def neighbourhood(positions: np.ndarray, comm_range: float) -> Neighbourhood:
+    """Neighbour sets Theta_i = {j != i : D_ij <= R} at ``positions`` (N, 2)."""
+    n = positions.shape[0]
+    rows, cols = neighbour_pairs(positions, comm_range)
+    src = np.concatenate([rows, cols])
+    dst = np.concatenate([cols, rows])
+    order = np.lexsort((dst, src))
+    src, dst = src[order], dst[order]
+    counts = np.bincount(src, minlength=n)
+    width = 1 + (counts.max() if n else 0)
+    slots = -np.ones((n, width), dtype=int)
+    slots[:, 0] = np.arange(n)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    position_in_list = np.arange(len(src)) - starts[src] + 1
+    slots[src, position_in_list] = dst
+    # The slot of i in j's list: find the directed edge (j, i) in the same sorted edge list.
+    keys = src * n + dst
+    partner = np.searchsorted(keys, dst * n + src)
+    reverse = -np.ones_like(slots)
+    reverse[:, 0] = 0
+    reverse[src, position_in_list] = position_in_list[partner]
+    return Neighbourhood(slots=slots, reverse=reverse, counts=counts)
+
+
+@dataclass(frozen=True)
+class AgentBatch:
+    """What B agents hold during one MPC cycle (slot 0 = the agent itself)."""
+
+    slots: np.ndarray  # (B, M) int, -1 padding
+    x0: np.ndarray  # (B, M, d) initial states of self and neighbours, x_ij(t0) = x_jj(t0)
+    theta: np.ndarray  # (B, M, 2) current iterate theta_ij (warm start for the next solve)
+    y: np.ndarray  # (B, M, 2) multipliers y_ij
+    z: np.ndarray  # (B, M, 2) consensus values z_j as last received
+    rho: float
+
+    @property
+    def mask(self) -> np.ndarray:
+        return self.slots >= 0
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self.mask.sum(axis=1) - 1
+
+
+@dataclass(frozen=True)
+class SolveReport:
+    """Per-agent outcome of one local solve (:func:`propose`)."""
+
+    success: np.ndarray  # (B,) bool
+    solve_time_s: np.ndarray  # (B,)
+    status: tuple[str, ...]
+    batched: bool
+
+
+def start_cycle(
+    slots: np.ndarray,
+    received_states: np.ndarray,
+    received_theta: np.ndarray,
+    rho: float,
+    reset: ResetRule = "zero",
+) -> AgentBatch:
+    """Lines 5-8: y = 0, z = 0 (``reset="previous"``: z = the theta each neighbour applied
+    last), iterate warm-started at the theta each robot applied last.
+
+    ``received_states`` (B, M, d) and ``received_theta`` (B, M, 2) are the (x_jj(t0), theta_jj)
+    messages of line 8, slot-aligned (padding rows are ignored).
+    """
+    mask = (slots >= 0)[..., None]
+    theta = np.where(mask, received_theta, 0.0)
+    zeros = np.zeros_like(theta)
+    z = theta.copy() if reset == "previous" else zeros
+    return AgentBatch(slots=slots, x0=np.where(mask, received_states, 0.0), theta=theta, y=zeros, z=z, rho=rho)
+
+
+ProblemFor = Callable[[int], ParametricProblem]
+
+
+def propose(
+    agents: AgentBatch, problem_for: ProblemFor, backend: SolverBackend
+) -> tuple[AgentBatch, np.ndarray, np.ndarray, SolveReport]:
+    """Line 10: solve each agent's local problem; returns (new state, theta_ij, y_ij, report).
+
+    Agents with the same neighbour count share one NLP structure (``problem_for(n)``) and are
+    solved in one backend call. A failed or non-finite solve keeps the agent's previous
+    iterate (the warm start), so nothing bad is ever proposed or applied; it is reported.
+    """
+    batch = agents.theta.shape[0]
+    theta = agents.theta.copy()
+    success = np.zeros(batch, dtype=bool)
+    times = np.zeros(batch)
+    status = [""] * batch
+    batched = False
+    counts = agents.counts
+    for n in np.unique(counts):
+        members = np.nonzero(counts == n)[0]
+        m = n + 1
+        problem = problem_for(int(n))
+        params = np.concatenate(
+            [
+                agents.x0[members, :m].reshape(len(members), -1),
+                agents.y[members, :m].reshape(len(members), -1),
+                agents.z[members, :m].reshape(len(members), -1),
+            ],
+            axis=1,
+        )
+        result = backend.solve(problem, params, agents.theta[members, :m].reshape(len(members), -1))
+        good = result.success & np.all(np.isfinite(result.theta), axis=1)
+        solved = result.theta.reshape(len(members), m, 2)
+        theta[members[good], :m] = solved[good]
+        success[members] = good
+        times[members] = result.solve_time_s
+        for k, member in enumerate(members):
+            status[member] = result.status[k]
+        batched = batched or result.batched
+    new = replace(agents, theta=theta)
+    return new, theta, agents.y, SolveReport(success, times, tuple(status), batched)
+
+
+def consensus_mean(values: np.ndarray, multipliers: np.ndarray, mask: np.ndarray, rho: float) -> np.ndarray:
+    """z = mean over valid entries of (value + multiplier / rho): (B, M, k) -> (B, k). (2.33)"""
+    weights = mask[..., None].astype(float)
+    total = np.sum(weights * (values + multipliers / rho), axis=1)
+    return total / np.sum(weights, axis=1)
+
+
+def fuse(agents: AgentBatch, received_theta: np.ndarray, received_y: np.ndarray) -> np.ndarray:
+    """Line 12: z_i from the proposals (theta_ji, y_ji) received about oneself -> (B, 2)."""
+    return consensus_mean(received_theta, received_y, agents.mask, agents.rho)
+
+
+def update_duals(agents: AgentBatch, received_z: np.ndarray) -> AgentBatch:
+    """Line 14: y_ij += rho (theta_ij - z_j), keeping z_j for the next solve."""
+    mask = agents.mask[..., None]
+    z = np.where(mask, received_z, 0.0)
+    y = np.where(mask, agents.y + agents.rho * (agents.theta - z), 0.0)
+    return replace(agents, y=y, z=z)
+
+
+def applied_theta(agents: AgentBatch, own_z: np.ndarray, rule: ApplyRule, theta_max: float) -> np.ndarray:
+    """Line 17, "apply the first control signal": theta_ii (default) or z_i, within bounds."""
+    chosen = agents.theta[:, 0] if rule == "theta_ii" else own_z
+    return np.clip(chosen, -theta_max, theta_max)

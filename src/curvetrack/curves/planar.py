@@ -1,0 +1,90 @@
+"""Planar curves: the zero level set of an implicit function alpha(x, y).
+
+A curve carries its symbolic alpha (CasADi SX), so that laws, Jacobians and optimal-control
+problems built on it get exact derivatives by automatic differentiation, never finite
+differences. Numeric evaluation is vectorised over a leading points axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.curves.expr import Expression, parse
+
+__all__ = ["Curve2D", "PlanarCurve", "curve_from_expression"]
+
+
+@runtime_checkable
+class Curve2D(Protocol):
+    """What the planar guidance laws need from a curve."""
+
+    name: str
+
+    def alpha_sx(self, xy: ca.SX) -> ca.SX:
+        """Symbolic alpha at a symbolic point ``xy`` (2,)."""
+
+    def alpha(self, points: np.ndarray) -> np.ndarray:
+        """alpha at ``points`` (..., 2) -> (...)."""
+
+    def gradient(self, points: np.ndarray) -> np.ndarray:
+        """Exact gradient of alpha at ``points`` (..., 2) -> (..., 2)."""
+
+
+def _mapped(function: ca.Function, points: np.ndarray) -> np.ndarray:
+    """Evaluate a CasADi function of one column ``(2,)`` on ``points`` (..., 2), row by row."""
+    points = np.asarray(points, dtype=float)
+    flat = points.reshape(-1, points.shape[-1])
+    out = function.map(flat.shape[0])(flat.T)
+    return np.asarray(out).T
+
+
+@dataclass(frozen=True)
+class PlanarCurve:
+    """The curve alpha(x, y) = 0, alpha > 0 outside and < 0 inside.
+
+    Build it with :func:`curve_from_expression` (user text through the safe parser) or from
+    :mod:`curvetrack.curves.library`.
+    """
+
+    name: str
+    expression: Expression
+    _functions: dict = field(default_factory=dict, repr=False, compare=False)
+
+    def alpha_sx(self, xy: ca.SX) -> ca.SX:
+        return self.expression.to_casadi({"x": xy[0], "y": xy[1]})
+
+    def _function(self, which: str) -> ca.Function:
+        if which not in self._functions:
+            xy = ca.SX.sym("xy", 2)
+            alpha = self.alpha_sx(xy)
+            outputs = {
+                "alpha": alpha,
+                "gradient": ca.gradient(alpha, xy),
+                "hessian": ca.hessian(alpha, xy)[0].reshape((4, 1)),
+            }
+            self._functions[which] = ca.Function(which, [xy], [outputs[which]])
+        return self._functions[which]
+
+    def alpha(self, points: np.ndarray) -> np.ndarray:
+        return _mapped(self._function("alpha"), points)[..., 0].reshape(np.shape(points)[:-1])
+
+    def gradient(self, points: np.ndarray) -> np.ndarray:
+        return _mapped(self._function("gradient"), points).reshape(np.shape(points))
+
+    def hessian(self, points: np.ndarray) -> np.ndarray:
+        """Exact Hessian of alpha, (..., 2) -> (..., 2, 2)."""
+        return _mapped(self._function("hessian"), points).reshape(np.shape(points)[:-1] + (2, 2))
+
+    def W(self, points: np.ndarray) -> np.ndarray:
+        """The convergence function (5.7): sum over robots of alpha^2; points (..., N, 2)."""
+        return np.sum(self.alpha(points) ** 2, axis=-1)
+
+
+def curve_from_expression(text: str, name: str | None = None) -> PlanarCurve:
+    """A planar curve from user text such as ``"x**2 + y**2 - 4"`` (variables x, y)."""
+    expression = parse(text, variables=("x", "y"))
+    return PlanarCurve(name=name or text, expression=expression)

@@ -1,0 +1,122 @@
+"""Planar robot models closed by the guidance law: single (4.10) and double (5.12) integrators.
+
+Both map a state and the law's parameters theta to the state derivative, symbolically (for the
+MPC's prediction) and numerically over a leading robots axis (for the simulated plant):
+
+- single integrator: state xi (2,),            xi' = kappa(xi, theta);
+- double integrator: state [xi, v] (4,),       xi'' = J(kappa) v - k_v (v - kappa)   (5.12),
+  with J the exact Jacobian of kappa with respect to position.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol, runtime_checkable
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.fields.planar import ParameterizedFieldLaw
+
+__all__ = ["ClosedLoopPlant", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator"]
+
+Integrator = Literal["euler", "rk4"]
+
+
+@runtime_checkable
+class ClosedLoopPlant(Protocol):
+    """A robot model closed by a parameterized law: x' = f(x, theta)."""
+
+    state_dim: int
+
+    def f_sx(self, state: ca.SX, theta: ca.SX) -> ca.SX:
+        """Symbolic state derivative (state_dim,)."""
+
+    def step(self, states: np.ndarray, theta: np.ndarray, dt: float, substeps: int, method: Integrator) -> np.ndarray:
+        """Advance states (N, state_dim) over dt with theta (N, 2) held constant."""
+
+
+def euler_step_sx(f, state: ca.SX, theta: ca.SX, dt: float) -> ca.SX:
+    return state + dt * f(state, theta)
+
+
+def rk4_step_sx(f, state: ca.SX, theta: ca.SX, dt: float) -> ca.SX:
+    k1 = f(state, theta)
+    k2 = f(state + dt / 2 * k1, theta)
+    k3 = f(state + dt / 2 * k2, theta)
+    k4 = f(state + dt * k3, theta)
+    return state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@dataclass(frozen=True)
+class _PlanarBase:
+    law: ParameterizedFieldLaw
+    _steppers: dict = field(default_factory=dict, repr=False, compare=False)
+
+    state_dim = 2
+
+    def f_sx(self, state: ca.SX, theta: ca.SX) -> ca.SX:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def position_sx(self, state: ca.SX) -> ca.SX:
+        return state[0:2]
+
+    def _stepper(self, n: int, dt: float, substeps: int, method: Integrator) -> ca.Function:
+        key = (n, dt, substeps, method)
+        if key not in self._steppers:
+            state, theta = ca.SX.sym("x", self.state_dim), ca.SX.sym("theta", 2)
+            rule = rk4_step_sx if method == "rk4" else euler_step_sx
+            h = dt / substeps
+            x = state
+            for _ in range(substeps):
+                x = rule(self.f_sx, x, theta, h)
+            single = ca.Function("step", [state, theta], [x])
+            self._steppers[key] = single.map(n)
+        return self._steppers[key]
+
+    def step(self, states, theta, dt, substeps=1, method: Integrator = "rk4"):
+        states = np.asarray(states, dtype=float)
+        theta = np.asarray(theta, dtype=float)
+        out = self._stepper(states.shape[0], float(dt), int(substeps), method)(states.T, theta.T)
+        return np.asarray(out).T.reshape(states.shape)
+
+    def initial_state(self, positions: np.ndarray) -> np.ndarray:
+        """States (N, state_dim) at rest at ``positions`` (N, 2)."""
+        positions = np.asarray(positions, dtype=float)
+        out = np.zeros((positions.shape[0], self.state_dim))
+        out[:, :2] = positions
+        return out
+
+
+@dataclass(frozen=True)
+class SingleIntegrator(_PlanarBase):
+    """(4.10): xi' = kappa(xi, theta)."""
+
+    name = "single"
+    state_dim = 2
+
+    def f_sx(self, state, theta):
+        return self.law.kappa_sx(state[0:2], theta)
+
+
+@dataclass(frozen=True)
+class DoubleIntegrator(_PlanarBase):
+    """(5.12): xi'' = J(kappa) xi' - k_v (xi' - kappa)."""
+
+    kv: float = 2.0
+    name = "double"
+    state_dim = 4
+
+    def f_sx(self, state, theta):
+        xy, v = state[0:2], state[2:4]
+        kappa = self.law.kappa_sx(xy, theta)
+        jac = self.law.jacobian_sx(xy, theta)
+        return ca.vertcat(v, ca.mtimes(jac, v) - self.kv * (v - kappa))
+
+
+def make_dynamics(kind: str, law: ParameterizedFieldLaw, kv: float = 2.0) -> _PlanarBase:
+    if kind == "single":
+        return SingleIntegrator(law)
+    if kind == "double":
+        return DoubleIntegrator(law, kv=kv)
+    raise ValueError(f"unknown dynamics {kind!r}")

@@ -1,0 +1,51 @@
+"""Stage costs of the parameterized MPC (4.23), (4.29), (5.8)-(5.10).
+
+Every function works on CasADi SX and on NumPy arrays alike (``ca.fmax`` / ``ca.exp`` accept
+both), so the optimal-control problems and the metrics share one definition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import casadi as ca
+
+__all__ = ["AvoidanceSettings", "repulsion", "exponential_repulsion", "set_repulsion"]
+
+Avoidance = Literal["exponential", "set"]
+ExponentialForm = Literal["4.23", "5.9"]
+
+
+def exponential_repulsion(d2, zeta: float, eps_e: float, form: ExponentialForm = "4.23"):
+    """Scheme 1. (4.23): exp(-zeta (|d|^2 - eps_e)); (5.9) prints + eps_e instead.
+
+    With eps_e = (2r)^2 the (4.23) form is 1 at contact distance 2r (SPEC.md); the (5.9) form
+    scales the whole term by exp(-2 zeta eps_e).
+    """
+    sign = -1.0 if form == "4.23" else 1.0
+    return ca.exp(-zeta * (d2 + sign * eps_e))
+
+
+def set_repulsion(d2, radius_sum: float, eps_s: float):
+    """Scheme 2 (4.29)/(5.10): [(r_i + r_j + eps_s)^2 - |d|^2]_+^2 (C1, not C2)."""
+    return ca.fmax((radius_sum + eps_s) ** 2 - d2, 0) ** 2
+
+
+@dataclass(frozen=True)
+class AvoidanceSettings:
+    """Which collision-avoidance term and its constants (defaults: Sec. 5.2)."""
+
+    scheme: Avoidance = "exponential"
+    zeta: float = 10.0
+    eps_e: float = 0.36
+    eps_s: float = 0.2
+    radius: float = 0.3
+    exponential_form: ExponentialForm = "4.23"
+
+
+def repulsion(d2, settings: AvoidanceSettings):
+    """w(xi_i, xi_j) for squared distance d2, per the chosen scheme."""
+    if settings.scheme == "exponential":
+        return exponential_repulsion(d2, settings.zeta, settings.eps_e, settings.exponential_form)
+    return set_repulsion(d2, 2 * settings.radius, settings.eps_s)

@@ -1,0 +1,149 @@
+"""The parameterized optimal-control problems of Ch. 4, as parametric NLPs over theta.
+
+A problem here is ``min_theta f(theta, p)  s.t.  lb <= theta <= ub``: the law (5.6) is embedded,
+so the decision variables are only the parameters theta (constant over the horizon), and each
+robot's predicted trajectory is an explicit-Euler rollout of its own closed-loop model
+(single shooting; the dissertation's min over (x, theta) has the same optimum since the
+trajectories are determined by theta and the initial states).
+
+- :func:`build_local_problem`: robot i's augmented cost (4.9) with (4.23) or (4.29), for a given
+  number of neighbours n. Slot 0 is robot i itself, slots 1..n its neighbours. Parameters
+  ``p = [x0 (n+1, d), y (n+1, 2), z (n+1, 2)]`` row-major.
+- :func:`build_central_problem`: the global problem (5.8) for N robots; ``p = [x0 (N, d),
+  mask (N(N-1)/2,)]``, where mask[pair] = 1 if the pair are neighbours this cycle, so the
+  same NLP serves every cycle.
+
+The horizon integral is a sum of ``dt * stage cost`` over the K = horizon/dt Euler steps,
+evaluated at steps 0..K-1 (``quadrature = "left"``, the usual CasADi transcription) or 1..K
+(``"right"``, every evaluated state depends on theta).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.mpc.costs import AvoidanceSettings, repulsion
+
+__all__ = ["OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index"]
+
+Quadrature = Literal["left", "right"]
+
+
+@dataclass(frozen=True)
+class OcpSettings:
+    """Everything that shapes the OCP (defaults: Sec. 5.2)."""
+
+    dt: float = 0.1
+    steps: int = 10
+    eta1: float = 1.0
+    eta2: float = 2.0
+    eta3: float = 50.0
+    theta_d: tuple[float, float] = (0.5, 0.5)
+    theta_max: float = 1.0
+    rho: float = 4.0
+    avoidance: AvoidanceSettings = field(default_factory=AvoidanceSettings)
+    quadrature: Quadrature = "left"
+
+
+@dataclass(frozen=True)
+class ParametricProblem:
+    """One NLP structure: min_theta cost(theta, p), lb <= theta <= ub; solved for many p."""
+
+    key: tuple
+    theta: ca.SX
+    param: ca.SX
+    cost: ca.SX
+    lb: np.ndarray
+    ub: np.ndarray
+
+    @property
+    def n_theta(self) -> int:
+        return self.theta.numel()
+
+    @property
+    def n_param(self) -> int:
+        return self.param.numel()
+
+    def cost_function(self) -> ca.Function:
+        return ca.Function("cost", [self.theta, self.param], [self.cost])
+
+
+def rollout_positions(dynamics, x0: ca.SX, theta: ca.SX, dt: float, steps: int) -> list[ca.SX]:
+    """Euler rollout: the predicted positions (2,) at steps 0..K."""
+    states = [x0]
+    for _ in range(steps):
+        states.append(states[-1] + dt * dynamics.f_sx(states[-1], theta))
+    return [s[0:2] for s in states]
+
+
+def _stage_indices(settings: OcpSettings) -> range:
+    return range(0, settings.steps) if settings.quadrature == "left" else range(1, settings.steps + 1)
+
+
+def _deviation(theta: ca.SX, settings: OcpSettings) -> ca.SX:
+    """Horizon integral of eta1 (th1 - thd1)^2 + eta2 (th2 - thd2)^2 (theta is constant)."""
+    horizon = settings.dt * settings.steps
+    return horizon * (
+        settings.eta1 * (theta[0] - settings.theta_d[0]) ** 2 + settings.eta2 * (theta[1] - settings.theta_d[1]) ** 2
+    )
+
+
+def _pair_repulsion(path_i: list[ca.SX], path_j: list[ca.SX], settings: OcpSettings) -> ca.SX:
+    total = 0
+    for k in _stage_indices(settings):
+        d = path_i[k] - path_j[k]
+        total += settings.dt * repulsion(ca.sumsqr(d), settings.avoidance)
+    return settings.eta3 * total
+
+
+def _bounds(n_robots: int, theta_max: float) -> tuple[np.ndarray, np.ndarray]:
+    return -theta_max * np.ones(2 * n_robots), theta_max * np.ones(2 * n_robots)
+
+
+def build_local_problem(dynamics, settings: OcpSettings, n_neighbours: int) -> ParametricProblem:
+    """Robot i's augmented local problem (4.9) with n neighbours (slot 0 = i)."""
+    m, d = n_neighbours + 1, dynamics.state_dim
+    theta = ca.SX.sym("theta", 2 * m)
+    x0 = ca.SX.sym("x0", d * m)
+    y = ca.SX.sym("y", 2 * m)
+    z = ca.SX.sym("z", 2 * m)
+    thetas = [theta[2 * s : 2 * s + 2] for s in range(m)]
+    paths = [rollout_positions(dynamics, x0[d * s : d * s + d], thetas[s], settings.dt, settings.steps) for s in range(m)]
+    cost = _deviation(thetas[0], settings)
+    for s in range(1, m):
+        cost += _pair_repulsion(paths[0], paths[s], settings)
+    residual = theta - z
+    cost += ca.dot(y, residual) + settings.rho / 2 * ca.sumsqr(residual)
+    lb, ub = _bounds(m, settings.theta_max)
+    key = ("local", dynamics.name, n_neighbours, settings)
+    return ParametricProblem(key, theta, ca.vertcat(x0, y, z), cost, lb, ub)
+
+
+def pair_index(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of each unordered pair i < j, in the order of the central mask."""
+    return np.triu_indices(n_robots, k=1)
+
+
+def build_central_problem(dynamics, settings: OcpSettings, n_robots: int) -> ParametricProblem:
+    """The global problem (5.8): sum over robots of the theta deviation plus, for each
+    neighbour pair, the repulsion counted once from each side (j in Theta_i and i in Theta_j).
+    """
+    d = dynamics.state_dim
+    theta = ca.SX.sym("theta", 2 * n_robots)
+    x0 = ca.SX.sym("x0", d * n_robots)
+    rows, cols = pair_index(n_robots)
+    mask = ca.SX.sym("mask", len(rows))
+    thetas = [theta[2 * i : 2 * i + 2] for i in range(n_robots)]
+    paths = [rollout_positions(dynamics, x0[d * i : d * i + d], thetas[i], settings.dt, settings.steps) for i in range(n_robots)]
+    cost = 0
+    for i in range(n_robots):
+        cost += _deviation(thetas[i], settings)
+    for p, (i, j) in enumerate(zip(rows, cols)):
+        cost += 2 * mask[p] * _pair_repulsion(paths[i], paths[j], settings)
+    lb, ub = _bounds(n_robots, settings.theta_max)
+    key = ("central", dynamics.name, n_robots, settings)
+    return ParametricProblem(key, theta, ca.vertcat(x0, mask), cost, lb, ub)

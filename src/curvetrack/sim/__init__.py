@@ -1,0 +1,1 @@
+"""Simulation loops (block 7)."""
