@@ -1,0 +1,1 @@
+"""Experiments: running scenarios, metrics, results, sweeps (block 8)."""

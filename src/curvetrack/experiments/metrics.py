@@ -1,0 +1,50 @@
+"""Metrics of a DMPC run, as written to ``metrics.json``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from curvetrack.sim.dmpc import DmpcTrace
+
+__all__ = ["dmpc_metrics", "percentiles_ms"]
+
+
+def percentiles_ms(times_s: np.ndarray) -> dict[str, float | None]:
+    if len(times_s) == 0:
+        return {"median": None, "p95": None, "max": None, "mean": None}
+    ms = np.asarray(times_s) * 1e3
+    return {
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "max": float(np.max(ms)),
+        "mean": float(np.mean(ms)),
+    }
+
+
+def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> dict:
+    """The contract of ``metrics.json`` (keys users' scripts rely on are listed in the README)."""
+    failures = int(np.count_nonzero(~trace.solve_success))
+    # The first cycle's solve is cold (no warm start); the dissertation reports averages without it.
+    warm = trace.solve_cycle > 0
+    return {
+        "collisions": len(trace.collision_pairs),
+        "collision_pairs": [list(pair) for pair in trace.collision_pairs],
+        "first_contact_s": trace.first_contact_s,
+        "min_pair_distance": trace.min_pair_distance,
+        "W_initial": float(trace.W[0]),
+        "W_final": float(trace.W[-1]),
+        "duration": float(duration),
+        "cycles": int(len(trace.t) - 1),
+        "robots": int(trace.position.shape[1]),
+        "mode": mode,
+        "solver": solver,
+        "wall_time_s": float(trace.wall_time_s),
+        "real_time_factor": float(duration / trace.wall_time_s) if trace.wall_time_s > 0 else None,
+        "solves": int(len(trace.solve_time_s)),
+        "solver_failures": failures,
+        "fallbacks": int(trace.fallbacks),
+        "solve_time_ms": percentiles_ms(trace.solve_time_s),
+        "solve_time_ms_after_first_cycle": percentiles_ms(trace.solve_time_s[warm]),
+        "solve_time_is_batch_average": bool(trace.solve_batched),
+        "solver_statuses": {status: trace.solve_status.count(status) for status in sorted(set(trace.solve_status))},
+    }

@@ -1,0 +1,112 @@
+"""A run's result: trajectories, metrics, solver statistics; saves, loads and plots itself."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["RunResult", "write_json_atomic", "write_npz_atomic"]
+
+TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance")
+SOLVE_KEYS = ("cycle", "robot", "iteration", "time_s", "success")
+
+
+def write_json_atomic(path: Path, data: Any) -> None:
+    """Write JSON so that a reader never sees half a file (temp file + rename)."""
+    path = Path(path)
+    with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp", encoding="utf-8") as handle:
+        json.dump(data, handle, indent=2, sort_keys=False, allow_nan=True)
+        handle.write("\n")
+    os.replace(handle.name, path)
+
+
+def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
+    path = Path(path)
+    with tempfile.NamedTemporaryFile("wb", dir=path.parent, delete=False, suffix=".tmp") as handle:
+        np.savez_compressed(handle, **arrays)
+    os.replace(handle.name, path)
+
+
+@dataclass
+class RunResult:
+    """One simulation run.
+
+    ``arrays`` holds ``t`` (T,), ``position`` (T, N, 2), ``velocity`` (T, N, 2), ``theta``
+    (T-1, N, 2), ``W`` (T,), ``min_pair_distance`` (T,); ``solves`` the per-local-solve records
+    ``cycle, robot, iteration, time_s, success`` (S,); ``scenario`` the validated settings.
+    """
+
+    scenario: dict
+    metrics: dict
+    arrays: dict[str, np.ndarray]
+    solves: dict[str, np.ndarray] = field(default_factory=dict)
+
+    # -- convenience -----------------------------------------------------------------------
+    @property
+    def t(self) -> np.ndarray:
+        return self.arrays["t"]
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.arrays["position"]
+
+    @property
+    def W(self) -> np.ndarray:
+        return self.arrays["W"]
+
+    def summary(self) -> str:
+        m = self.metrics
+        solve = m.get("solve_time_ms", {})
+        median = solve.get("median")
+        return (
+            f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): "
+            f"collisions {m['collisions']}, min pair distance {m['min_pair_distance']:.3f} m, "
+            f"W(t_f) {m['W_final']:.4g}, {m['solves']} solves "
+            f"(median {median:.2f} ms, failures {m['solver_failures']}), "
+            f"loop wall time {m['wall_time_s']:.1f} s"
+            if median is not None
+            else f"{m['robots']} robots: collisions {m['collisions']}, W(t_f) {m['W_final']:.4g}"
+        )
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self, directory: str | Path, plots: bool = True) -> list[Path]:
+        """Write metrics.json, trajectory.npz, solves.npz, scenario.json and (``plots``) the figures.
+
+        Data first, figures last: a plotting problem never costs the numbers.
+        """
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        write_npz_atomic(directory / "trajectory.npz", **{k: self.arrays[k] for k in TRAJECTORY_KEYS if k in self.arrays})
+        if self.solves:
+            write_npz_atomic(directory / "solves.npz", **self.solves)
+        write_json_atomic(directory / "scenario.json", self.scenario)
+        write_json_atomic(directory / "metrics.json", self.metrics)
+        written = [directory / name for name in ("metrics.json", "trajectory.npz", "solves.npz", "scenario.json")]
+        if plots:
+            written += self.plot(directory)
+        return written
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "RunResult":
+        directory = Path(directory)
+        metrics = json.loads((directory / "metrics.json").read_text(encoding="utf-8"))
+        scenario = json.loads((directory / "scenario.json").read_text(encoding="utf-8"))
+        with np.load(directory / "trajectory.npz") as data:
+            arrays = {k: data[k] for k in data.files}
+        solves = {}
+        if (directory / "solves.npz").exists():
+            with np.load(directory / "solves.npz") as data:
+                solves = {k: data[k] for k in data.files}
+        return cls(scenario=scenario, metrics=metrics, arrays=arrays, solves=solves)
+
+    def plot(self, directory: str | Path) -> list[Path]:
+        """Draw the run's figures into ``directory``; returns their paths."""
+        from curvetrack.plots import plot_run
+
+        return plot_run(self, Path(directory))
