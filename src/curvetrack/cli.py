@@ -108,10 +108,12 @@ def demo(
     out: Path = typer.Option(DEMO_OUT, "--out", "-o", help="Output directory."),
 ) -> None:
     """The 12-robot distributed DMPC on the small quartic curve (Sec. 5.2), 40 s."""
+    from curvetrack.curves.library import NAMED_CURVES
     from curvetrack.scenario.settings import DmpcScenario
 
+    # The same settings as scenarios/dmpc-distributed-small.toml (a test keeps them equal).
     settings = DmpcScenario.model_validate(
-        {"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0, "curve": {"name": "quartic-small"}}
+        {"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0, "curve": {"expr": NAMED_CURVES["quartic-small"]}}
     )
     typer.echo("curvetrack demo: 12 robots, distributed MPC (ADMM, 5 iterations), small quartic curve, 40 s")
     result = _run_scenario(settings, out, True, "demo")

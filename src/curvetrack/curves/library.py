@@ -9,12 +9,13 @@ __all__ = ["quartic", "star", "circle", "ellipse", "NAMED_CURVES", "named_curve"
 
 def quartic(a: float, b: float, c: float) -> str:
     """(5.5): a x^4 + b x^2 y^2 + c y^4 - 1."""
-    return f"{a!r}*x**4 + ({b!r})*x**2*y**2 + {c!r}*y**4 - 1"
+    sign = "-" if b < 0 else "+"
+    return f"{a!r}*x**4 {sign} {abs(b)!r}*x**2*y**2 + {c!r}*y**4 - 1"
 
 
 def star(a0: float, a1: float, a2: float, a3: float, c: float) -> str:
     """(5.13): a0 y^6 + a1 x^2 y^4 + a2 x^4 y^2 + a3 x^6 - c^6."""
-    return f"{a0!r}*y**6 + {a1!r}*x**2*y**4 + {a2!r}*x**4*y**2 + {a3!r}*x**6 - {c!r}**6"
+    return f"{a0!r}*y**6 + {a1:g}*x**2*y**4 + {a2:g}*x**4*y**2 + {a3!r}*x**6 - {c!r}**6"
 
 
 def circle(radius: float) -> str:

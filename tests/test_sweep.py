@@ -1,0 +1,95 @@
+"""Sweeps: table, figures, collisions per configuration; an interrupted sweep resumes and loses nothing."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from curvetrack.experiments.sweep import load_sweep, run_sweep
+from curvetrack.scenario import ScenarioError
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = ROOT / "scenarios" / "dmpc-distributed-big.toml"
+
+
+def write_sweep(folder: Path, trials: int, duration: float) -> Path:
+    path = folder / "tiny.toml"
+    path.write_text(
+        f'name = "tiny"\nbase = "{BASE.as_posix()}"\nseed = 5\n'
+        f'set = {{ "duration" = {duration}, "robots.count" = 4 }}\n'
+        '[grid]\n"mpc.avoidance" = ["exponential", "set"]\n'
+        f'[[series]]\nlabel = "single"\ntrials = {trials}\nset = {{ "robots.dynamics" = "single" }}\n'
+    )
+    return path
+
+
+def test_the_dissertation_sweeps_validate():
+    for name, per_series in (("fig5-12", {"single": 30, "double": 15}), ("fig5-14", {"single": 30, "double": 15})):
+        spec = load_sweep(ROOT / "sweeps" / f"{name}.toml")
+        for series, trials in per_series.items():
+            mine = [t for t in spec.trials if t.labels["series"] == series]
+            assert len(mine) == trials * 2 * 3  # avoidance x horizon
+        horizons = {t.labels["mpc.horizon"] for t in spec.trials}
+        assert horizons == {0.3, 0.5, 1.0}
+
+
+def test_bad_sweep_is_refused(tmp_path):
+    path = write_sweep(tmp_path, 1, 0.2)
+    path.write_text(path.read_text().replace('"mpc.avoidance" = ["exponential", "set"]', '"mpc.horizon" = [0.25]'))
+    with pytest.raises(ScenarioError, match="mpc.horizon: 0.25 s is not a whole number"):
+        load_sweep(path)
+
+
+def test_small_sweep_writes_table_and_figures(tmp_path):
+    spec = load_sweep(write_sweep(tmp_path, 2, 0.3))
+    out = tmp_path / "out"
+    summary = run_sweep(spec, out, workers=2, echo=lambda s: None)
+    with open(out / "results.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4
+    assert {r["avoidance"] for r in rows} == {"exponential", "set"}
+    with open(out / "collisions.csv") as handle:
+        table = list(csv.DictReader(handle))
+    assert [int(r["trials_done"]) for r in table] == [2, 2]
+    for figure in ("box_W_final_single.png", "box_solve_time_single.png"):
+        assert (out / figure).stat().st_size > 1000
+    assert "series=single_avoidance=set" in summary
+    # paired trials: trial k has the same seed (initial positions) in every configuration
+    seeds = {(r["trial"], r["seed"]) for r in rows}
+    assert seeds == {("0", "5"), ("1", "6")}
+
+
+def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
+    path = write_sweep(tmp_path, 3, 1.5)
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "curvetrack.cli", "sweep", str(path), "--out", str(out), "--workers", "1"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    deadline = time.monotonic() + 180
+    try:
+        while time.monotonic() < deadline and len(list(out.glob("trials/*/*.json"))) < 1:
+            time.sleep(0.2)
+        finished = sorted(out.glob("trials/*/*.json"))
+        assert finished, "no trial finished in time"
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    finished = sorted(out.glob("trials/*/*.json"))
+    assert 1 <= len(finished) < 6, "the interruption came too late to test resuming"
+    stamps = {p: p.stat().st_mtime_ns for p in finished}
+    again = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"{len(finished)} already stored, {6 - len(finished)} to run" in again.stdout
+    assert len(list(out.glob("trials/*/*.json"))) == 6
+    assert all(p.stat().st_mtime_ns == stamp for p, stamp in stamps.items())
+    assert not list(out.glob("trials/*/*.tmp"))
