@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test bench clean
+.PHONY: venv demo test reference clean
 
 venv: $(STAMP)
 
@@ -22,3 +22,8 @@ test: venv
 
 clean:
 	rm -rf $(VENV) build src/*.egg-info .pytest_cache
+
+# Every Sec. 5.2 scenario at full length into runs/reference, then the README's table (~15 min).
+reference: venv
+	for f in scenarios/dmpc-*.toml; do MPLBACKEND=Agg $(BIN)/curvetrack run $$f --out runs/reference/$$(basename $$f .toml) || exit 1; done
+	$(BIN)/python -m curvetrack.experiments.report runs/reference/*

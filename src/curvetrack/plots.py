@@ -84,8 +84,11 @@ def plot_solve_times(result: "RunResult", path: Path) -> Path:
         unique, starts = np.unique(cycles, return_index=True)
         groups = np.split(times_ms, starts[1:])
         t = result.t[unique]
-        ax.plot(t, [g.max() for g in groups], color="tab:red", lw=0.8, label="max")
-        ax.plot(t, [np.median(g) for g in groups], color="tab:blue", lw=1.0, label="median")
+        if max(len(g) for g in groups) == 1:  # centralized: one problem per cycle
+            ax.plot(t, [g[0] for g in groups], color="tab:blue", lw=1.0, label="solve")
+        else:
+            ax.plot(t, [g.max() for g in groups], color="tab:red", lw=0.8, label="max of the cycle's local solves")
+            ax.plot(t, [np.median(g) for g in groups], color="tab:blue", lw=1.0, label="median")
         failed = ~solves["success"][order]
         if failed.any():
             ax.plot(result.t[cycles[failed]], times_ms[failed], "kx", ms=4, label="failed")
