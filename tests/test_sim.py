@@ -60,3 +60,26 @@ def test_noise_is_seeded_and_reaches_only_the_controller():
     clean = run_dmpc(validate({**base, "noise": {}}))
     np.testing.assert_array_equal(first.position[0], clean.position[0])
     assert not np.allclose(first.position[-1], clean.position[-1])
+
+
+@pytest.mark.parametrize(
+    "override",
+    [
+        {"mpc": {"apply": "z"}},
+        {"mpc": {"admm_reset": "previous"}},
+        {"mpc": {"exponential_form": "5.9"}},
+        {"mpc": {"quadrature": "right", "avoidance": "set"}},
+        {"mpc": {"convergence": "linear"}},
+        {"simulation": {"integrator": "euler", "substeps": 1}},
+        {"robots": {"count": 3, "positions": [[1.0, 0.0], [1.5, 0.5], [-1.0, 1.0]], "dynamics": "double"}},
+    ],
+    ids=lambda o: "-".join(f"{k}.{'.'.join(v)}" for k, v in o.items()),
+)
+def test_every_reading_option_runs(override):
+    table = {"kind": "dmpc", "seed": 1, "duration": 0.5, "curve": {"name": "quartic-big"},
+             "robots": {"count": 4, "start_box": [-3.0, 3.0, -3.0, 3.0]}}
+    for key, value in override.items():
+        table[key] = {**table.get(key, {}), **value}
+    result = run_dmpc(validate(table))
+    assert result.metrics["solver_failures"] == 0
+    assert np.all(np.isfinite(result.position)) and np.all(np.abs(result.arrays["theta"]) <= 1.0)

@@ -160,7 +160,8 @@ def run_sweep(
 
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            # ":0": any free port for the scheduler's HTTP endpoint (8787 may be taken by another cluster).
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
         client = Client(scheduler if scheduler is not None else cluster)
         try:
             futures = {client.submit(run_trial, trial.scenario, pure=False, key=f"trial-{trial.configuration}-{trial.index}"): trial
