@@ -132,3 +132,14 @@ def test_failed_solves_keep_the_last_good_theta():
         np.testing.assert_allclose(trace.theta, 0.5)  # the initial theta_d, never replaced
         assert trace.fallbacks == 2 * 3
         assert not trace.solve_success.any() and len(trace.solve_success) > 0
+
+
+def test_pair_mask_follows_pair_index_order():
+    from curvetrack.mpc.problem import pair_index, pair_mask
+
+    rows, cols = pair_index(7)
+    rng = np.random.default_rng(0)
+    chosen = rng.random(len(rows)) < 0.4
+    mask = pair_mask(7, rows[chosen], cols[chosen])
+    np.testing.assert_array_equal(mask, chosen.astype(float))
+    assert pair_mask(7, [], []).sum() == 0

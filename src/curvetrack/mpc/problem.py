@@ -28,7 +28,7 @@ import numpy as np
 
 from curvetrack.mpc.costs import AvoidanceSettings, repulsion
 
-__all__ = ["OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index"]
+__all__ = ["OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
 
 Quadrature = Literal["left", "right"]
 
@@ -126,6 +126,14 @@ def build_local_problem(dynamics, settings: OcpSettings, n_neighbours: int) -> P
 def pair_index(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
     """Row and column of each unordered pair i < j, in the order of the central mask."""
     return np.triu_indices(n_robots, k=1)
+
+
+def pair_mask(n_robots: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """The central problem's mask parameter (N(N-1)/2,) with 1 at the given pairs (rows < cols)."""
+    mask = np.zeros(n_robots * (n_robots - 1) // 2)
+    rows, cols = np.asarray(rows, dtype=int), np.asarray(cols, dtype=int)
+    mask[rows * n_robots - rows * (rows + 1) // 2 + (cols - rows - 1)] = 1.0  # row-major triu order
+    return mask
 
 
 def build_central_problem(dynamics, settings: OcpSettings, n_robots: int) -> ParametricProblem:

@@ -33,7 +33,7 @@ from curvetrack.curves.planar import PlanarCurve
 from curvetrack.dynamics.planar import Integrator, make_dynamics
 from curvetrack.fields.planar import Convergence, ParameterizedFieldLaw
 from curvetrack.mpc.backends import SolverBackend
-from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_index
+from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
 
 __all__ = ["DmpcConfig", "DmpcTrace", "simulate_dmpc"]
 
@@ -125,7 +125,6 @@ def simulate_dmpc(
         return local_problems[n_neighbours]
 
     central = build_central_problem(dynamics, ocp, n_robots) if config.mode == "centralized" else None
-    pair_rows, pair_cols = pair_index(n_robots)
 
     state = dynamics.initial_state(config.initial_positions)
     theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (n_robots, 1))  # before the first solve
@@ -162,9 +161,7 @@ def simulate_dmpc(
         previous = theta
         if central is not None:
             rows, cols = neighbour_pairs(measured[:, :2], config.comm_range)
-            mask = np.zeros(len(pair_rows))
-            if len(rows):
-                mask[rows * n_robots - rows * (rows + 1) // 2 + (cols - rows - 1)] = 1.0  # triu order
+            mask = pair_mask(n_robots, rows, cols)
             counts[cycle] = np.bincount(np.concatenate([rows, cols]), minlength=n_robots)
             result = backend.solve(central, np.concatenate([measured.ravel(), mask])[None], previous.reshape(1, -1))
             batched = batched or result.batched
