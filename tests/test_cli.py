@@ -138,3 +138,24 @@ def test_help_lists_the_commands():
     result = runner.invoke(app, ["--help"])
     for command in ("run", "demo", "sweep", "example"):
         assert command in result.output
+
+
+def test_ctrl_c_saves_the_finished_cycles(tmp_path):
+    """Ipopt swallows SIGINT inside a solve; the CLI's handler stops after the current cycle."""
+    import os
+    import signal
+    import time
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", SMALL, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(5)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted at t =" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["interrupted"] is True and 0 < metrics["duration"] < 40
+    with np.load(out / "trajectory.npz") as data:
+        assert data["position"].shape[0] == round(metrics["duration"] / 0.1) + 1
+    assert metrics["solver_failures"] == 0

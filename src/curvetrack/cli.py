@@ -70,12 +70,52 @@ class _Progress:
         return False
 
 
+class _StopOnInterrupt:
+    """First Ctrl-C: finish the current MPC cycle, then stop and save; second: stop at once.
+
+    A flag, not an exception, because Ipopt swallows an exception raised inside a solve.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum, frame):
+        import signal
+
+        if self.requested:
+            signal.signal(signal.SIGINT, self._previous or signal.default_int_handler)
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __call__(self) -> bool:
+        return self.requested
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+        return False
+
+
 def _run_scenario(scenario, out: Path, plots: bool, label: str):
     from curvetrack.experiments.dmpc import run_dmpc
 
-    with _Progress(label) as progress:
-        result = run_dmpc(scenario, progress=progress)
+    with _Progress(label) as progress, _StopOnInterrupt() as stop:
+        result = run_dmpc(scenario, progress=progress, should_stop=stop)
     result.save(out, plots=plots)
+    if result.metrics.get("interrupted"):
+        typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
+        raise typer.Exit(code=130)
     return result
 
 

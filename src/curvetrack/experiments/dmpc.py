@@ -88,10 +88,14 @@ def build_config(scenario: DmpcScenario) -> DmpcConfig:
     )
 
 
-def run_dmpc(scenario: DmpcScenario, progress: Callable[[int, int], None] | None = None) -> RunResult:
+def run_dmpc(
+    scenario: DmpcScenario,
+    progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> RunResult:
     config = build_config(scenario)
     backend = make_backend(scenario.mpc.solver, max_iter=scenario.mpc.max_iter)
-    trace = simulate_dmpc(config, backend, progress=progress)
+    trace = simulate_dmpc(config, backend, progress=progress, should_stop=should_stop)
     metrics = dmpc_metrics(trace, scenario.duration, scenario.mpc.solver, scenario.mpc.mode)
     resolved = scenario.model_dump(mode="json")
     resolved["resolved"] = {

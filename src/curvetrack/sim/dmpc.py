@@ -90,6 +90,7 @@ class DmpcTrace:
     wall_time_s: float  # the simulation loop
     fallbacks: int  # robots x cycles in which theta fell back to the last good value
     neighbour_counts: np.ndarray  # (T-1, N)
+    interrupted: bool = False  # stopped by Ctrl-C: the arrays hold the finished cycles
 
 
 def _min_distance_and_contacts(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
@@ -106,7 +107,10 @@ def simulate_dmpc(
     config: DmpcConfig,
     backend: SolverBackend,
     progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> DmpcTrace:
+    """Simulate; ``progress(done, total)`` after each cycle; ``should_stop()`` checked after each
+    cycle (a Ctrl-C handler can set it: Ipopt swallows SIGINT inside a solve)."""
     rng = np.random.default_rng(config.seed)
     law = ParameterizedFieldLaw(config.curve, convergence=config.convergence)
     dynamics = make_dynamics(config.dynamics, law, kv=config.kv)
@@ -154,63 +158,77 @@ def simulate_dmpc(
     velocities[0] = state[:, 2:4] if state.shape[1] == 4 else 0.0
 
     start = time.perf_counter()
-    for cycle in range(cycles):
-        measured = state.copy()
-        if config.noise_sigma > 0:
-            measured[:, :2] += rng.normal(0.0, config.noise_sigma, size=(n_robots, 2))
-        previous = theta
-        if central is not None:
-            rows, cols = neighbour_pairs(measured[:, :2], config.comm_range)
-            mask = pair_mask(n_robots, rows, cols)
-            counts[cycle] = np.bincount(np.concatenate([rows, cols]), minlength=n_robots)
-            result = backend.solve(central, np.concatenate([measured.ravel(), mask])[None], previous.reshape(1, -1))
-            batched = batched or result.batched
-            ok = bool(result.success[0])
-            for key, value in zip(
-                ("cycle", "robot", "iteration", "time", "success", "status"),
-                (cycle, -1, 0, result.solve_time_s[0], ok, result.status[0]),
-            ):
-                solves[key].append(value)
-            if ok:
-                theta = np.clip(result.theta[0].reshape(n_robots, 2), -ocp.theta_max, ocp.theta_max)
+    completed = 0
+    interrupted = False
+    try:
+        for cycle in range(cycles):
+            measured = state.copy()
+            if config.noise_sigma > 0:
+                measured[:, :2] += rng.normal(0.0, config.noise_sigma, size=(n_robots, 2))
+            previous = theta
+            if central is not None:
+                rows, cols = neighbour_pairs(measured[:, :2], config.comm_range)
+                mask = pair_mask(n_robots, rows, cols)
+                counts[cycle] = np.bincount(np.concatenate([rows, cols]), minlength=n_robots)
+                result = backend.solve(central, np.concatenate([measured.ravel(), mask])[None], previous.reshape(1, -1))
+                batched = batched or result.batched
+                ok = bool(result.success[0])
+                for key, value in zip(
+                    ("cycle", "robot", "iteration", "time", "success", "status"),
+                    (cycle, -1, 0, result.solve_time_s[0], ok, result.status[0]),
+                ):
+                    solves[key].append(value)
+                if ok:
+                    theta = np.clip(result.theta[0].reshape(n_robots, 2), -ocp.theta_max, ocp.theta_max)
+                else:
+                    fallbacks += n_robots
             else:
-                fallbacks += n_robots
-        else:
-            nb = neighbourhood(measured[:, :2], config.comm_range)
-            counts[cycle] = nb.counts
-            agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), ocp.rho, config.admm_reset)
-            any_success = np.zeros(n_robots, dtype=bool)
-            own_z = previous
-            for iteration in range(config.admm_iterations):
-                agents, sent_theta, sent_y, report = propose(agents, problem_for, backend)
-                any_success |= report.success
-                batched = batched or report.batched
-                solves["cycle"].extend([cycle] * n_robots)
-                solves["robot"].extend(range(n_robots))
-                solves["iteration"].extend([iteration] * n_robots)
-                solves["time"].extend(report.solve_time_s.tolist())
-                solves["success"].extend(report.success.tolist())
-                solves["status"].extend(report.status)
-                own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
-                agents = update_duals(agents, nb.gather(own_z))
-            theta = applied_theta(agents, own_z, config.apply, ocp.theta_max)
-            bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
-            theta[bad] = previous[bad]
-            fallbacks += int(bad.sum())
-        thetas[cycle] = theta
+                nb = neighbourhood(measured[:, :2], config.comm_range)
+                counts[cycle] = nb.counts
+                agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), ocp.rho, config.admm_reset)
+                any_success = np.zeros(n_robots, dtype=bool)
+                own_z = previous
+                for iteration in range(config.admm_iterations):
+                    agents, sent_theta, sent_y, report = propose(agents, problem_for, backend)
+                    any_success |= report.success
+                    batched = batched or report.batched
+                    solves["cycle"].extend([cycle] * n_robots)
+                    solves["robot"].extend(range(n_robots))
+                    solves["iteration"].extend([iteration] * n_robots)
+                    solves["time"].extend(report.solve_time_s.tolist())
+                    solves["success"].extend(report.success.tolist())
+                    solves["status"].extend(report.status)
+                    own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
+                    agents = update_duals(agents, nb.gather(own_z))
+                theta = applied_theta(agents, own_z, config.apply, ocp.theta_max)
+                bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
+                theta[bad] = previous[bad]
+                fallbacks += int(bad.sum())
+            thetas[cycle] = theta
 
-        for sub in range(config.substeps):
-            state = dynamics.step(state, theta, h, 1, config.integrator)
-            distance = check_contacts(state[:, :2], cycle * dt + (sub + 1) * h)
-        min_distance_t[cycle + 1] = distance
-        record_sample(cycle + 1, state)
-        if progress is not None:
-            progress(cycle + 1, cycles)
+            for sub in range(config.substeps):
+                state = dynamics.step(state, theta, h, 1, config.integrator)
+                distance = check_contacts(state[:, :2], cycle * dt + (sub + 1) * h)
+            min_distance_t[cycle + 1] = distance
+            record_sample(cycle + 1, state)
+            completed = cycle + 1
+            if progress is not None:
+                progress(cycle + 1, cycles)
+            if should_stop is not None and should_stop():
+                interrupted = completed < cycles
+                break
+    except KeyboardInterrupt:  # Ctrl-C: keep what was finished, the caller saves it
+        interrupted = True
     wall = time.perf_counter() - start
 
+    # Drop the cycle that was under way when interrupted (nothing of it was applied).
+    positions, velocities = positions[: completed + 1], velocities[: completed + 1]
+    thetas, counts, min_distance_t = thetas[:completed], counts[:completed], min_distance_t[: completed + 1]
+    keep = np.asarray(solves["cycle"], dtype=int) < completed
+    solves = {k: [v for v, ok in zip(values, keep) if ok] for k, values in solves.items()}
     finite = min_distance_t[np.isfinite(min_distance_t)]
     return DmpcTrace(
-        t=np.arange(cycles + 1) * dt,
+        t=np.arange(completed + 1) * dt,
         position=positions,
         velocity=velocities,
         theta=thetas,
@@ -229,4 +247,5 @@ def simulate_dmpc(
         wall_time_s=wall,
         fallbacks=fallbacks,
         neighbour_counts=counts,
+        interrupted=interrupted,
     )
