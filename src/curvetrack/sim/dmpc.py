@@ -103,6 +103,69 @@ def _min_distance_and_contacts(positions: np.ndarray, contact: float) -> tuple[f
     return float(distance[:, 1].min()), close
 
 
+@dataclass
+class _SolveLog:
+    """Every solve of a run, appended per ADMM iteration (or per central solve)."""
+
+    cycle: list = field(default_factory=list)
+    robot: list = field(default_factory=list)
+    iteration: list = field(default_factory=list)
+    time: list = field(default_factory=list)
+    success: list = field(default_factory=list)
+    status: list = field(default_factory=list)
+    batched: bool = False
+
+    def add(self, cycle: int, robots, iteration: int, times, success, status, batched: bool) -> None:
+        count = len(robots)
+        self.cycle.extend([cycle] * count)
+        self.robot.extend(robots)
+        self.iteration.extend([iteration] * count)
+        self.time.extend(np.asarray(times, dtype=float).tolist())
+        self.success.extend(np.asarray(success, dtype=bool).tolist())
+        self.status.extend(status)
+        self.batched = self.batched or batched
+
+    def before(self, cycles: int) -> "_SolveLog":
+        keep = [c < cycles for c in self.cycle]
+        pick = lambda values: [v for v, ok in zip(values, keep) if ok]  # noqa: E731
+        return _SolveLog(pick(self.cycle), pick(self.robot), pick(self.iteration), pick(self.time),
+                         pick(self.success), pick(self.status), self.batched)
+
+
+def _centralized_theta(central, backend, measured, previous, config: DmpcConfig, log: _SolveLog, cycle: int):
+    """One solve of (5.8) for everyone; on failure everyone keeps the last theta."""
+    n_robots = previous.shape[0]
+    rows, cols = neighbour_pairs(measured[:, :2], config.comm_range)
+    counts = np.bincount(np.concatenate([rows, cols]), minlength=n_robots)
+    params = np.concatenate([measured.ravel(), pair_mask(n_robots, rows, cols)])[None]
+    result = backend.solve(central, params, previous.reshape(1, -1))
+    log.add(cycle, [-1], 0, result.solve_time_s, result.success, result.status, result.batched)
+    if not result.success[0]:
+        return previous, counts, n_robots
+    theta = np.clip(result.theta[0].reshape(n_robots, 2), -config.ocp.theta_max, config.ocp.theta_max)
+    return theta, counts, 0
+
+
+def _distributed_theta(problem_for, backend, measured, previous, config: DmpcConfig, log: _SolveLog, cycle: int):
+    """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers."""
+    n_robots = previous.shape[0]
+    nb = neighbourhood(measured[:, :2], config.comm_range)
+    agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), config.ocp.rho, config.admm_reset)
+    any_success = np.zeros(n_robots, dtype=bool)
+    own_z = previous
+    for iteration in range(config.admm_iterations):
+        agents, sent_theta, sent_y, report = propose(agents, problem_for, backend)
+        any_success |= report.success
+        log.add(cycle, range(n_robots), iteration, report.solve_time_s, report.success, report.status, report.batched)
+        own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
+        agents = update_duals(agents, nb.gather(own_z))
+    theta = applied_theta(agents, own_z, config.apply, config.ocp.theta_max)
+    # A robot none of whose solves succeeded this cycle keeps its last applied theta.
+    bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
+    theta[bad] = previous[bad]
+    return theta, nb.counts, int(bad.sum())
+
+
 def simulate_dmpc(
     config: DmpcConfig,
     backend: SolverBackend,
@@ -124,6 +187,7 @@ def simulate_dmpc(
     local_problems: dict[int, object] = {}
 
     def problem_for(n_neighbours: int):
+        """Each local NLP structure is built once per neighbour count and reused."""
         if n_neighbours not in local_problems:
             local_problems[n_neighbours] = build_local_problem(dynamics, ocp, n_neighbours)
         return local_problems[n_neighbours]
@@ -134,18 +198,13 @@ def simulate_dmpc(
     theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (n_robots, 1))  # before the first solve
 
     positions = np.empty((cycles + 1, n_robots, 2))
-    velocities = np.empty((cycles + 1, n_robots, 2))
+    velocities = np.zeros((cycles + 1, n_robots, 2))
     thetas = np.empty((cycles, n_robots, 2))
     counts = np.zeros((cycles, n_robots), dtype=int)
     min_distance_t = np.empty(cycles + 1)
-    solves: dict[str, list] = {k: [] for k in ("cycle", "robot", "iteration", "time", "success", "status")}
-    batched = False
+    log = _SolveLog()
     collisions: dict[tuple[int, int], float] = {}
     fallbacks = 0
-
-    def record_sample(k: int, state_now: np.ndarray) -> None:
-        positions[k] = state_now[:, :2]
-        velocities[k] = state_now[:, 2:4] if state_now.shape[1] == 4 else law.velocity(state_now[:, :2], theta)
 
     def check_contacts(true_positions: np.ndarray, t_now: float) -> float:
         distance, close = _min_distance_and_contacts(true_positions, contact)
@@ -153,9 +212,10 @@ def simulate_dmpc(
             collisions.setdefault((min(i, j), max(i, j)), t_now)
         return distance
 
-    record_sample(0, state)
+    positions[0] = state[:, :2]
+    if state.shape[1] == 4:
+        velocities[0] = state[:, 2:4]
     min_distance_t[0] = check_contacts(state[:, :2], 0.0)
-    velocities[0] = state[:, 2:4] if state.shape[1] == 4 else 0.0
 
     start = time.perf_counter()
     completed = 0
@@ -165,87 +225,52 @@ def simulate_dmpc(
             measured = state.copy()
             if config.noise_sigma > 0:
                 measured[:, :2] += rng.normal(0.0, config.noise_sigma, size=(n_robots, 2))
-            previous = theta
             if central is not None:
-                rows, cols = neighbour_pairs(measured[:, :2], config.comm_range)
-                mask = pair_mask(n_robots, rows, cols)
-                counts[cycle] = np.bincount(np.concatenate([rows, cols]), minlength=n_robots)
-                result = backend.solve(central, np.concatenate([measured.ravel(), mask])[None], previous.reshape(1, -1))
-                batched = batched or result.batched
-                ok = bool(result.success[0])
-                for key, value in zip(
-                    ("cycle", "robot", "iteration", "time", "success", "status"),
-                    (cycle, -1, 0, result.solve_time_s[0], ok, result.status[0]),
-                ):
-                    solves[key].append(value)
-                if ok:
-                    theta = np.clip(result.theta[0].reshape(n_robots, 2), -ocp.theta_max, ocp.theta_max)
-                else:
-                    fallbacks += n_robots
+                theta, counts[cycle], fell_back = _centralized_theta(central, backend, measured, theta, config, log, cycle)
             else:
-                nb = neighbourhood(measured[:, :2], config.comm_range)
-                counts[cycle] = nb.counts
-                agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), ocp.rho, config.admm_reset)
-                any_success = np.zeros(n_robots, dtype=bool)
-                own_z = previous
-                for iteration in range(config.admm_iterations):
-                    agents, sent_theta, sent_y, report = propose(agents, problem_for, backend)
-                    any_success |= report.success
-                    batched = batched or report.batched
-                    solves["cycle"].extend([cycle] * n_robots)
-                    solves["robot"].extend(range(n_robots))
-                    solves["iteration"].extend([iteration] * n_robots)
-                    solves["time"].extend(report.solve_time_s.tolist())
-                    solves["success"].extend(report.success.tolist())
-                    solves["status"].extend(report.status)
-                    own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
-                    agents = update_duals(agents, nb.gather(own_z))
-                theta = applied_theta(agents, own_z, config.apply, ocp.theta_max)
-                bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
-                theta[bad] = previous[bad]
-                fallbacks += int(bad.sum())
+                theta, counts[cycle], fell_back = _distributed_theta(problem_for, backend, measured, theta, config, log, cycle)
+            fallbacks += fell_back
             thetas[cycle] = theta
 
             for sub in range(config.substeps):
                 state = dynamics.step(state, theta, h, 1, config.integrator)
                 distance = check_contacts(state[:, :2], cycle * dt + (sub + 1) * h)
             min_distance_t[cycle + 1] = distance
-            record_sample(cycle + 1, state)
+            positions[cycle + 1] = state[:, :2]
+            velocities[cycle + 1] = state[:, 2:4] if state.shape[1] == 4 else law.velocity(state[:, :2], theta)
             completed = cycle + 1
             if progress is not None:
-                progress(cycle + 1, cycles)
+                progress(completed, cycles)
             if should_stop is not None and should_stop():
                 interrupted = completed < cycles
                 break
-    except KeyboardInterrupt:  # Ctrl-C: keep what was finished, the caller saves it
+    except KeyboardInterrupt:  # Ctrl-C from Python: keep what was finished, the caller saves it
         interrupted = True
     wall = time.perf_counter() - start
 
-    # Drop the cycle that was under way when interrupted (nothing of it was applied).
-    positions, velocities = positions[: completed + 1], velocities[: completed + 1]
-    thetas, counts, min_distance_t = thetas[:completed], counts[:completed], min_distance_t[: completed + 1]
-    keep = np.asarray(solves["cycle"], dtype=int) < completed
-    solves = {k: [v for v, ok in zip(values, keep) if ok] for k, values in solves.items()}
+    # Drop the cycle that was under way when interrupted (nothing of it was recorded).
+    log = log.before(completed)
+    min_distance_t = min_distance_t[: completed + 1]
     finite = min_distance_t[np.isfinite(min_distance_t)]
     return DmpcTrace(
         t=np.arange(completed + 1) * dt,
-        position=positions,
-        velocity=velocities,
-        theta=thetas,
-        W=config.curve.W(positions),
-        solve_cycle=np.asarray(solves["cycle"], dtype=int),
-        solve_robot=np.asarray(solves["robot"], dtype=int),
-        solve_iteration=np.asarray(solves["iteration"], dtype=int),
-        solve_time_s=np.asarray(solves["time"], dtype=float),
-        solve_success=np.asarray(solves["success"], dtype=bool),
-        solve_status=list(solves["status"]),
-        solve_batched=batched,
+        position=positions[: completed + 1],
+        velocity=velocities[: completed + 1],
+        theta=thetas[:completed],
+        W=config.curve.W(positions[: completed + 1]),
+        solve_cycle=np.asarray(log.cycle, dtype=int),
+        solve_robot=np.asarray(log.robot, dtype=int),
+        solve_iteration=np.asarray(log.iteration, dtype=int),
+        solve_time_s=np.asarray(log.time, dtype=float),
+        solve_success=np.asarray(log.success, dtype=bool),
+        solve_status=list(log.status),
+        solve_batched=log.batched,
         collision_pairs=sorted(collisions),
         first_contact_s={f"{i}-{j}": t for (i, j), t in sorted(collisions.items())},
         min_pair_distance=float(finite.min()) if len(finite) else float("inf"),
         min_pair_distance_t=min_distance_t,
         wall_time_s=wall,
         fallbacks=fallbacks,
-        neighbour_counts=counts,
+        neighbour_counts=counts[:completed],
         interrupted=interrupted,
     )
