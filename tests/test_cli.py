@@ -159,3 +159,13 @@ def test_ctrl_c_saves_the_finished_cycles(tmp_path):
     with np.load(out / "trajectory.npz") as data:
         assert data["position"].shape[0] == round(metrics["duration"] / 0.1) + 1
     assert metrics["solver_failures"] == 0
+
+
+def test_plot_redraws_a_saved_run(tmp_path):
+    out = tmp_path / "o"
+    assert runner.invoke(app, ["run", SMALL, "--out", str(out), "--no-plots", "--set", "duration=0.2"]).exit_code == 0
+    assert not (out / "W.png").exists()
+    result = runner.invoke(app, ["plot", str(out)])
+    assert result.exit_code == 0, result.output
+    assert (out / "W.png").exists() and (out / "trajectories.png").exists()
+    assert runner.invoke(app, ["plot", str(tmp_path / "nothing")]).exit_code == 2

@@ -183,6 +183,21 @@ def sweep(
     typer.echo(summary)
 
 
+@app.command()
+def plot(
+    run_dir: Path = typer.Argument(..., help="A run's output directory (with metrics.json, trajectory.npz)."),
+) -> None:
+    """Redraw the figures of a saved run and print its summary."""
+    from curvetrack.experiments.result import RunResult
+
+    if not (run_dir / "metrics.json").exists() or not (run_dir / "trajectory.npz").exists():
+        _fail(f"{run_dir}: not a run directory (no metrics.json / trajectory.npz)")
+    result = RunResult.load(run_dir)
+    paths = result.plot(run_dir)
+    typer.echo(result.summary())
+    typer.echo("redrew " + ", ".join(str(p) for p in paths))
+
+
 @example_app.command("admm")
 def example_admm(
     rho: float = typer.Option(1.0, "--rho", min=1e-9, help="ADMM penalty (the dissertation shows 1 and 5)."),
