@@ -93,3 +93,14 @@ def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
     assert len(list(out.glob("trials/*/*.json"))) == 6
     assert all(p.stat().st_mtime_ns == stamp for p, stamp in stamps.items())
     assert not list(out.glob("trials/*/*.tmp"))
+
+
+def test_sweep_on_an_existing_scheduler(tmp_path):
+    from distributed import LocalCluster
+
+    spec = load_sweep(write_sweep(tmp_path, 1, 0.2))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
+        lines = []
+        run_sweep(spec, tmp_path / "out", scheduler=cluster.scheduler_address, echo=lines.append)
+    assert "2 to run" in lines[0]
+    assert len(list((tmp_path / "out").glob("trials/*/*.json"))) == 2
