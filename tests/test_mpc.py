@@ -143,3 +143,28 @@ def test_pair_mask_follows_pair_index_order():
     mask = pair_mask(7, rows[chosen], cols[chosen])
     np.testing.assert_array_equal(mask, chosen.astype(float))
     assert pair_mask(7, [], []).sum() == 0
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@given(st.integers(1, 40), st.floats(0.3, 3.0), st.integers(0, 10_000))
+@settings(max_examples=60, deadline=None)
+def test_neighbourhood_routing_over_random_layouts(count, comm_range, seed):
+    positions = np.random.default_rng(seed).uniform(-3, 3, size=(count, 2))
+    nb = neighbourhood(positions, comm_range)
+    distance = np.linalg.norm(positions[:, None] - positions[None], axis=-1)
+    for i in range(count):
+        expected = sorted(j for j in range(count) if j != i and distance[i, j] <= comm_range)
+        assert list(nb.slots[i, 1 : 1 + nb.counts[i]]) == expected
+        assert nb.slots[i, 0] == i and np.all(nb.slots[i, 1 + nb.counts[i] :] == -1)
+    # a message i writes about j arrives at j, in the slot where j keeps i
+    outgoing = np.zeros(nb.slots.shape + (2,))
+    rows, cols = np.nonzero(nb.mask)
+    outgoing[rows, cols, 0], outgoing[rows, cols, 1] = rows, nb.slots[rows, cols]
+    incoming = nb.route(outgoing)
+    np.testing.assert_array_equal(incoming[rows, cols, 0], nb.slots[rows, cols])  # sender
+    np.testing.assert_array_equal(incoming[rows, cols, 1], rows)  # about the receiver itself
+    gathered = nb.gather(positions)
+    np.testing.assert_array_equal(gathered[rows, cols], positions[nb.slots[rows, cols]])

@@ -176,7 +176,7 @@ def propose(
     theta = agents.theta.copy()
     success = np.zeros(batch, dtype=bool)
     times = np.zeros(batch)
-    status = [""] * batch
+    status = np.full(batch, "", dtype=object)
     batched = False
     counts = agents.counts
     for n in np.unique(counts):
@@ -197,11 +197,10 @@ def propose(
         theta[members[good], :m] = solved[good]
         success[members] = good
         times[members] = result.solve_time_s
-        for k, member in enumerate(members):
-            status[member] = result.status[k]
+        status[members] = result.status
         batched = batched or result.batched
     new = replace(agents, theta=theta)
-    return new, theta, agents.y, SolveReport(success, times, tuple(status), batched)
+    return new, theta, agents.y, SolveReport(success, times, tuple(status.tolist()), batched)
 
 
 def consensus_mean(values: np.ndarray, multipliers: np.ndarray, mask: np.ndarray, rho: float) -> np.ndarray:
