@@ -104,3 +104,16 @@ def test_sweep_on_an_existing_scheduler(tmp_path):
         run_sweep(spec, tmp_path / "out", scheduler=cluster.scheduler_address, echo=lines.append)
     assert "2 to run" in lines[0]
     assert len(list((tmp_path / "out").glob("trials/*/*.json"))) == 2
+
+
+def test_a_failing_trial_is_reported_and_left_for_the_next_run(tmp_path):
+    path = write_sweep(tmp_path, 1, 0.2)
+    # 40 robots 0.8 m apart cannot be placed in a 1 m box: the trial fails inside the worker.
+    path.write_text(path.read_text().replace('"robots.count" = 4', '"robots.count" = 40, "robots.start_box" = [0.0, 1.0, 0.0, 1.0]'))
+    spec = load_sweep(path)
+    failures = []
+    summary = run_sweep(spec, tmp_path / "out", workers=1, echo=lambda s: None, failures=failures)
+    assert len(failures) == 2
+    assert summary.count("FAILED (will be retried on the next run)") == 2
+    assert "cannot place 40 robots" in summary
+    assert not list((tmp_path / "out").glob("trials/*/*.json"))

@@ -170,7 +170,10 @@ def sweep(
     set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE in every trial's scenario; repeatable."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Cap the trials per configuration."),
 ) -> None:
-    """Monte Carlo study on dask.distributed; resumable: finished trials are kept and skipped."""
+    """Monte Carlo study on dask.distributed; resumable: finished trials are kept and skipped.
+
+    Exit status 1 if a trial failed (it is not stored, so the next run retries it).
+    """
     from curvetrack.experiments.sweep import load_sweep, run_sweep
 
     try:
@@ -178,9 +181,13 @@ def sweep(
     except ScenarioError as error:
         _fail(str(error))
     out_dir = out or Path("runs") / sweep_file.stem
+    failures: list[str] = []
     with _Progress(f"sweep {sweep_file.stem}") as progress:
-        summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=typer.echo)
+        summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=typer.echo,
+                            failures=failures)
     typer.echo(summary)
+    if failures:
+        raise typer.Exit(code=1)
 
 
 @app.command()

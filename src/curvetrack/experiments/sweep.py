@@ -147,14 +147,19 @@ def run_sweep(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     echo: Callable[[str], None] = print,
+    failures: list[str] | None = None,
 ) -> str:
-    """Run the trials not yet stored under ``out``; then write the table and figures."""
+    """Run the trials not yet stored under ``out``; then write the table and figures.
+
+    Returns the collisions table as text; a trial that raised is described in ``failures`` (if
+    given) and at the end of the text, and is not stored, so the next run retries it.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     pending = [trial for trial in spec.trials if not _trial_paths(out, trial)[0].exists()]
     done = len(spec.trials) - len(pending)
     echo(f"sweep {spec.name}: {len(spec.trials)} trials, {done} already stored, {len(pending)} to run -> {out}/")
-    failures: list[str] = []
+    failures = [] if failures is None else failures
     if pending:
         from distributed import Client, LocalCluster, as_completed
 
