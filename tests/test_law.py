@@ -126,3 +126,29 @@ def test_single_integrator_converges_to_the_curve():
     for _ in range(600):
         state = single.step(state, theta, 0.1, 1, "rk4")
     assert np.max(np.abs(curve.alpha(state))) < 1e-3
+
+
+@pytest.mark.parametrize("kind", ["single", "double"])
+def test_plant_integration_matches_scipy(kind):
+    """The simulated plant (RK4, dt/10) against SciPy's adaptive RK45 at tight tolerances."""
+    from scipy.integrate import solve_ivp
+
+    law = ParameterizedFieldLaw(named_curve("quartic-small"))
+    model = make_dynamics(kind, law, kv=2.0)
+    state0 = model.initial_state(np.array([[1.8, 0.4], [-0.7, 1.9]]))
+    theta = np.array([[0.6, 0.4], [-0.3, 0.9]])
+
+    def rhs(_t, flat):
+        state = flat.reshape(state0.shape)
+        if kind == "single":
+            return law.velocity(state, theta).ravel()
+        kappa = law.velocity(state[:, :2], theta)
+        jac = law.jacobian(state[:, :2], theta)
+        accel = np.einsum("nij,nj->ni", jac, state[:, 2:]) - 2.0 * (state[:, 2:] - kappa)
+        return np.c_[state[:, 2:], accel].ravel()
+
+    reference = solve_ivp(rhs, (0, 2.0), state0.ravel(), rtol=1e-11, atol=1e-12).y[:, -1].reshape(state0.shape)
+    state = state0
+    for _ in range(20):
+        state = model.step(state, theta, 0.1, 10, "rk4")
+    np.testing.assert_allclose(state, reference, atol=1e-6)
