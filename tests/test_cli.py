@@ -149,7 +149,10 @@ def test_ctrl_c_saves_the_finished_cycles(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", SMALL, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(5)
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline:  # the handler is installed by then
+        time.sleep(0.1)
+    time.sleep(3)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

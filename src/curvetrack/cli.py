@@ -111,6 +111,7 @@ def _run_scenario(scenario, out: Path, plots: bool, label: str):
     from curvetrack.experiments.dmpc import run_dmpc
 
     with _Progress(label) as progress, _StopOnInterrupt() as stop:
+        out.mkdir(parents=True, exist_ok=True)  # after validation; from here Ctrl-C saves what is done
         result = run_dmpc(scenario, progress=progress, should_stop=stop)
     result.save(out, plots=plots)
     if result.metrics.get("interrupted"):
