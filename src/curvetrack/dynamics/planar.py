@@ -58,9 +58,6 @@ class _PlanarBase:
     def f_sx(self, state: ca.SX, theta: ca.SX) -> ca.SX:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def position_sx(self, state: ca.SX) -> ca.SX:
-        return state[0:2]
-
     def _stepper(self, n: int, dt: float, substeps: int, method: Integrator) -> ca.Function:
         key = (n, dt, substeps, method)
         if key not in self._steppers:

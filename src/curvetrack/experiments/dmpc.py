@@ -111,6 +111,7 @@ def run_dmpc(
         "theta": trace.theta,
         "W": trace.W,
         "min_pair_distance": trace.min_pair_distance_t,
+        "neighbour_count": trace.neighbour_counts,
     }
     solves = {
         "cycle": trace.solve_cycle,

@@ -33,7 +33,7 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "min_pair_distance": trace.min_pair_distance,
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
-        "duration": float(trace.t[-1]),
+        "duration": float(trace.t[-1]) if trace.interrupted else float(duration),
         "duration_requested": float(duration),
         "interrupted": bool(trace.interrupted),
         "cycles": int(len(trace.t) - 1),

@@ -13,7 +13,7 @@ import numpy as np
 
 __all__ = ["RunResult", "write_json_atomic", "write_npz_atomic"]
 
-TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance")
+TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance", "neighbour_count")
 SOLVE_KEYS = ("cycle", "robot", "iteration", "time_s", "success")
 
 
@@ -38,7 +38,7 @@ class RunResult:
     """One simulation run.
 
     ``arrays`` holds ``t`` (T,), ``position`` (T, N, 2), ``velocity`` (T, N, 2), ``theta``
-    (T-1, N, 2), ``W`` (T,), ``min_pair_distance`` (T,); ``solves`` the per-local-solve records
+    (T-1, N, 2), ``W`` (T,), ``min_pair_distance`` (T,), ``neighbour_count`` (T-1, N); ``solves`` the per-local-solve records
     ``cycle, robot, iteration, time_s, success`` (S,); ``scenario`` the validated settings.
     """
 

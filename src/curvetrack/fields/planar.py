@@ -60,17 +60,11 @@ class ParameterizedFieldLaw:
             kappa = theta[0] * normal + theta[1] * tangent
             jac = ca.jacobian(kappa, xy)
             self._functions.update(
-                components=ca.Function("components", [xy], [normal, tangent]),
                 kappa=ca.Function("kappa", [xy, theta], [kappa]),
                 jacobian=ca.Function("jacobian", [xy, theta], [jac]),
                 jacobian_flat=ca.Function("jacobian_flat", [xy, theta], [ca.reshape(jac.T, 4, 1)]),
             )
         return self._functions
-
-    def components_sx(self, xy: ca.SX) -> tuple[ca.SX, ca.SX]:
-        """Convergence direction G(alpha) grad/|grad| and circulation direction gradH/|gradH|."""
-        normal, tangent = self._symbolic()["components"](xy)
-        return normal, tangent
 
     def kappa_sx(self, xy: ca.SX, theta: ca.SX) -> ca.SX:
         return self._symbolic()["kappa"](xy, theta)

@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 
 from pydantic import BaseModel, ValidationError
 
-__all__ = ["ScenarioError", "read_toml", "apply_overrides", "parse_override", "validate", "load_scenario", "KINDS"]
+__all__ = ["ScenarioError", "read_toml", "apply_overrides", "parse_override", "validate", "load_scenario"]
 
 
 class ScenarioError(ValueError):
@@ -25,9 +25,6 @@ def _kinds() -> dict[str, type[BaseModel]]:
     from curvetrack.scenario.settings import DmpcScenario
 
     return {"dmpc": DmpcScenario}
-
-
-KINDS = ("dmpc",)
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
