@@ -117,3 +117,19 @@ def test_a_failing_trial_is_reported_and_left_for_the_next_run(tmp_path):
     assert summary.count("FAILED (will be retried on the next run)") == 2
     assert "cannot place 40 robots" in summary
     assert not list((tmp_path / "out").glob("trials/*/*.json"))
+
+
+def test_report_tables(tmp_path):
+    from curvetrack.experiments.report import markdown_table, sweep_markdown
+
+    spec = load_sweep(write_sweep(tmp_path, 1, 0.2))
+    run_sweep(spec, tmp_path / "out", workers=1, echo=lambda s: None)
+    table = sweep_markdown(tmp_path / "out").splitlines()
+    assert len(table) == 4 and table[2].startswith("| single exponential")
+    from curvetrack.experiments.dmpc import run_dmpc
+    from curvetrack.scenario import validate
+
+    run = run_dmpc(validate({"kind": "dmpc", "duration": 0.2, "curve": {"name": "circle"}, "robots": {"count": 3}}))
+    run.save(tmp_path / "run", plots=False)
+    lines = markdown_table([tmp_path / "run"]).splitlines()
+    assert len(lines) == 3 and "| run | 3 | single |" in lines[2]

@@ -1,7 +1,12 @@
-"""Tabulate finished runs: ``python -m curvetrack.experiments.report RUN_DIR ...`` prints Markdown."""
+"""Tabulate finished runs and sweeps as Markdown.
+
+    python -m curvetrack.experiments.report RUN_DIR ...
+    python -m curvetrack.experiments.report --sweep SWEEP_OUT_DIR
+"""
 
 from __future__ import annotations
 
+import csv
 import json
 import sys
 from pathlib import Path
@@ -36,5 +41,23 @@ def markdown_table(directories: list[Path]) -> str:
     return "\n".join(lines)
 
 
+def sweep_markdown(directory: Path) -> str:
+    """The collisions table of a sweep (its collisions.csv) as Markdown."""
+    with open(Path(directory) / "collisions.csv", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    lines = ["| configuration | trials with a collision | colliding pairs | median W(t_f) | median local solve [ms] | solver failures |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        name = r["configuration"].replace("series=", "").replace("_avoidance=", " ").replace("_horizon=", " Δ=")
+        w = f"{float(r['W_final_median']):.3g}" if r["W_final_median"] else "-"
+        t = f"{float(r['solve_time_median_ms']):.2f}" if r["solve_time_median_ms"] else "-"
+        lines.append(f"| {name} | {r['trials_with_collision']}/{r['trials_done']} | {r['colliding_pairs']} | {w} | {t} | "
+                     f"{r['solver_failures']} |")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    print(markdown_table([Path(p) for p in sys.argv[1:] if (Path(p) / "metrics.json").exists()]))
+    if sys.argv[1:2] == ["--sweep"]:
+        print(sweep_markdown(Path(sys.argv[2])))
+    else:
+        print(markdown_table([Path(p) for p in sys.argv[1:] if (Path(p) / "metrics.json").exists()]))
