@@ -1,6 +1,6 @@
 """curvetrack: multi-robot curve tracking with collision avoidance.
 
-The blocks, in import order (each imports only those before it):
+The blocks, in import order (each imports only those before it; `RunResult.plot` calls :mod:`curvetrack.plots` lazily):
 
 - :mod:`curvetrack.curves`      implicit curves alpha(x, y) = 0 from safe user text
 - :mod:`curvetrack.fields`      the parameterized vector-field law (5.6)
