@@ -83,3 +83,14 @@ def test_every_reading_option_runs(override):
     result = run_dmpc(validate(table))
     assert result.metrics["solver_failures"] == 0
     assert np.all(np.isfinite(result.position)) and np.all(np.abs(result.arrays["theta"]) <= 1.0)
+
+
+def test_a_single_robot_writes_strict_json(tmp_path):
+    import json
+
+    result = run_dmpc(validate({"kind": "dmpc", "duration": 0.3, "curve": {"name": "circle"},
+                                "robots": {"count": 1, "positions": [[3.0, 0.0]]}}))
+    result.save(tmp_path, plots=True)
+    metrics = json.loads((tmp_path / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(c))
+    assert metrics["min_pair_distance"] is None and metrics["collisions"] == 0
+    assert "min pair distance -" in result.summary()

@@ -30,7 +30,8 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "collisions": len(trace.collision_pairs),
         "collision_pairs": [list(pair) for pair in trace.collision_pairs],
         "first_contact_s": trace.first_contact_s,
-        "min_pair_distance": trace.min_pair_distance,
+        # null with a single robot (no pair): strict JSON has no Infinity
+        "min_pair_distance": trace.min_pair_distance if np.isfinite(trace.min_pair_distance) else None,
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
         "duration": float(trace.t[-1]) if trace.interrupted else float(duration),

@@ -21,7 +21,7 @@ COLUMNS = (
     ("avoidance", lambda n, s, m: s["mpc"]["avoidance"]),
     ("noise dB", lambda n, s, m: "-" if s["noise"]["power_db"] is None else f"{s['noise']['power_db']:g}"),
     ("collisions", lambda n, s, m: m["collisions"]),
-    ("min dist [m]", lambda n, s, m: f"{m['min_pair_distance']:.3f}"),
+    ("min dist [m]", lambda n, s, m: "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f}"),
     ("W(t_f)", lambda n, s, m: f"{m['W_final']:.3g}"),
     ("solves", lambda n, s, m: m["solves"]),
     ("failures", lambda n, s, m: m["solver_failures"]),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -17,11 +18,22 @@ TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance
 SOLVE_KEYS = ("cycle", "robot", "iteration", "time_s", "success")
 
 
+def _strict(value: Any) -> Any:
+    """Non-finite floats become null: strict JSON has no NaN or Infinity."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: _strict(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(item) for item in value]
+    return value
+
+
 def write_json_atomic(path: Path, data: Any) -> None:
-    """Write JSON so that a reader never sees half a file (temp file + rename)."""
+    """Write strict JSON so that a reader never sees half a file (temp file + rename)."""
     path = Path(path)
     with tempfile.NamedTemporaryFile("w", dir=path.parent, delete=False, suffix=".tmp", encoding="utf-8") as handle:
-        json.dump(data, handle, indent=2, sort_keys=False, allow_nan=True)
+        json.dump(_strict(data), handle, indent=2, sort_keys=False, allow_nan=False)
         handle.write("\n")
     os.replace(handle.name, path)
 
@@ -62,16 +74,13 @@ class RunResult:
 
     def summary(self) -> str:
         m = self.metrics
-        solve = m.get("solve_time_ms", {})
-        median = solve.get("median")
+        median = m.get("solve_time_ms", {}).get("median")
+        closest = "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f} m"
+        solves = f"{m['solves']} solves" + (f" (median {median:.2f} ms, failures {m['solver_failures']})" if median is not None else "")
         return (
             f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): "
-            f"collisions {m['collisions']}, min pair distance {m['min_pair_distance']:.3f} m, "
-            f"W(t_f) {m['W_final']:.4g}, {m['solves']} solves "
-            f"(median {median:.2f} ms, failures {m['solver_failures']}), "
-            f"loop wall time {m['wall_time_s']:.1f} s"
-            if median is not None
-            else f"{m['robots']} robots: collisions {m['collisions']}, W(t_f) {m['W_final']:.4g}"
+            f"collisions {m['collisions']}, min pair distance {closest}, W(t_f) {m['W_final']:.4g}, "
+            f"{solves}, loop wall time {m['wall_time_s']:.1f} s"
         )
 
     # -- persistence -------------------------------------------------------------------------
