@@ -58,15 +58,13 @@ class PlanarCurve:
         return self.expression.to_casadi({"x": xy[0], "y": xy[1]})
 
     def _function(self, which: str) -> ca.Function:
-        if which not in self._functions:
+        """alpha, its gradient and its Hessian as CasADi functions, built together once."""
+        if not self._functions:
             xy = ca.SX.sym("xy", 2)
             alpha = self.alpha_sx(xy)
-            outputs = {
-                "alpha": alpha,
-                "gradient": ca.gradient(alpha, xy),
-                "hessian": ca.hessian(alpha, xy)[0].reshape((4, 1)),
-            }
-            self._functions[which] = ca.Function(which, [xy], [outputs[which]])
+            hessian, gradient = ca.hessian(alpha, xy)
+            for name, out in (("alpha", alpha), ("gradient", gradient), ("hessian", ca.reshape(hessian, 4, 1))):
+                self._functions[name] = ca.Function(name, [xy], [out])
         return self._functions[which]
 
     def alpha(self, points: np.ndarray) -> np.ndarray:

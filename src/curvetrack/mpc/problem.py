@@ -26,6 +26,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from curvetrack.dynamics.planar import euler_step_sx
 from curvetrack.mpc.costs import AvoidanceSettings, repulsion
 
 __all__ = ["OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
@@ -76,7 +77,7 @@ def rollout_positions(dynamics, x0: ca.SX, theta: ca.SX, dt: float, steps: int) 
     """Euler rollout: the predicted positions (2,) at steps 0..K."""
     states = [x0]
     for _ in range(steps):
-        states.append(states[-1] + dt * dynamics.f_sx(states[-1], theta))
+        states.append(euler_step_sx(dynamics.f_sx, states[-1], theta, dt))
     return [s[0:2] for s in states]
 
 
