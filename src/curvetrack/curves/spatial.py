@@ -1,0 +1,109 @@
+"""Time-varying curves in 3-D: the intersection of two implicit surfaces (Sec. 3.1, (3.2)-(3.3)).
+
+``alpha1(x, y, t)`` is cylindric (it must not depend on z) and ``alpha2 = sigma z - Phi(x, y, t)``
+with a constant ``sigma != 0``. Both come from user text through the safe parser (variables
+``x y z t``); their space gradients and time derivatives are exact (CasADi AD). Evaluation is
+vectorised over a leading points axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol, runtime_checkable
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.curves.expr import Expression, ExpressionError, parse
+
+__all__ = ["Curve3D", "SurfaceValues", "SpaceCurve", "space_curve_from_expressions"]
+
+VARIABLES = ("x", "y", "z", "t")
+
+
+class SurfaceValues(NamedTuple):
+    """alpha_k, their space gradients and time derivatives at N points.
+
+    ``alpha`` (N, 2), ``gradient`` (N, 2, 3) (row k = grad alpha_k), ``dalpha_dt`` (N, 2).
+    """
+
+    alpha: np.ndarray
+    gradient: np.ndarray
+    dalpha_dt: np.ndarray
+
+
+@runtime_checkable
+class Curve3D(Protocol):
+    """What the 3-D guidance field needs from a curve."""
+
+    name: str
+
+    def evaluate(self, points: np.ndarray, t: float) -> SurfaceValues:
+        """alpha_1, alpha_2, gradients and time derivatives at ``points`` (N, 3), time ``t``."""
+
+
+@dataclass(frozen=True)
+class SpaceCurve:
+    """Gamma(t) = {alpha1 = 0} and {alpha2 = 0} (3.3)."""
+
+    name: str
+    alpha1: Expression
+    alpha2: Expression
+    sigma: float
+    _function: ca.Function = field(repr=False, compare=False)
+
+    def evaluate(self, points: np.ndarray, t: float) -> SurfaceValues:
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        n = points.shape[0]
+        values = self._function.map(n)(points.T, np.full((1, n), float(t)))
+        out = np.asarray(values).T  # (N, 10): alpha (2), gradient rows (6), dalpha_dt (2)
+        return SurfaceValues(out[:, 0:2], out[:, 2:8].reshape(n, 2, 3), out[:, 8:10])
+
+    def alpha(self, points: np.ndarray, t: float) -> np.ndarray:
+        """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2)."""
+        return self.evaluate(points, t).alpha
+
+    def W(self, points: np.ndarray, t: float) -> float:
+        """Convergence function (3.12): sum over robots of alpha1^2 + alpha2^2."""
+        return float(np.sum(self.alpha(points, t) ** 2))
+
+    def height(self, xy: np.ndarray, t: float) -> np.ndarray:
+        """z on the surface alpha2 = 0 above ``xy`` (M, 2): z = Phi / sigma (alpha2 is linear in z)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        ground = np.column_stack([xy, np.zeros(len(xy))])
+        return -self.alpha(ground, t)[:, 1] / self.sigma
+
+
+def _symbols():
+    return {name: ca.SX.sym(name) for name in VARIABLES}
+
+
+def space_curve_from_expressions(alpha1: str, alpha2: str, name: str | None = None) -> SpaceCurve:
+    """A curve from user text; refuses (:class:`ExpressionError`) what Sec. 3.1 excludes.
+
+    ``alpha1`` must not depend on z; ``alpha2`` must be ``sigma z - Phi(x, y, t)`` with a
+    constant, non-zero sigma.
+    """
+    first = parse(alpha1, variables=VARIABLES)
+    second = parse(alpha2, variables=VARIABLES)
+    symbols = _symbols()
+    point = ca.vertcat(symbols["x"], symbols["y"], symbols["z"])
+    everything = ca.vertcat(point, symbols["t"])
+    a1, a2 = first.to_casadi(symbols), second.to_casadi(symbols)
+    if ca.depends_on(a1, symbols["z"]):
+        raise ExpressionError("alpha1 must not depend on z (its level surfaces are cylinders, Sec. 3.1)")
+    slope = ca.jacobian(a2, symbols["z"])
+    if ca.depends_on(slope, everything):
+        raise ExpressionError("alpha2 must be sigma*z - Phi(x, y, t) with a constant sigma (3.2)")
+    sigma = float(ca.Function("sigma", [everything], [slope])(np.zeros(4)))
+    if not np.isfinite(sigma) or sigma == 0.0:
+        raise ExpressionError(f"alpha2: the coefficient sigma of z must be non-zero and finite (got {sigma})")
+    alphas = ca.vertcat(a1, a2)
+    gradient = ca.jacobian(alphas, point)  # (2, 3)
+    dalpha_dt = ca.jacobian(alphas, symbols["t"])
+    function = ca.Function(
+        "surfaces",
+        [point, symbols["t"]],
+        [ca.vertcat(alphas, ca.reshape(gradient.T, 6, 1), dalpha_dt)],
+    )
+    return SpaceCurve(name=name or f"{alpha1} ; {alpha2}", alpha1=first, alpha2=second, sigma=sigma, _function=function)

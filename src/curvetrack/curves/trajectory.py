@@ -1,0 +1,67 @@
+"""Time-parameterised references xi_r(t), psi_r(t) (the figure-eight of Sec. 5.1.1).
+
+The position comes from user text (variable ``t``) through the safe parser; its 1st-4th time
+derivatives are exact (CasADi AD), as the backstepping controller needs xi_r up to the snap.
+The yaw is either ``"velocity"`` -- psi_r = atan2(y_r', x_r') with its exact derivatives, as
+in Sec. 5.1.1 -- or another expression of t.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.curves.expr import Expression, parse
+
+__all__ = ["TimeReference", "reference_from_expressions", "FIGURE_EIGHT"]
+
+FIGURE_EIGHT = {"x": "0.5*cos(pi*t/40)", "y": "0.5*sin(pi*t/20)", "z": "2 - 0.5*cos(pi*t/40)", "yaw": "velocity"}
+
+
+@dataclass(frozen=True)
+class TimeReference:
+    """``evaluate(t)`` -> position derivatives (5, 3) (orders 0..4) and yaw derivatives (3,) (orders 0..2)."""
+
+    expressions: tuple[Expression, Expression, Expression]
+    yaw: str
+    _function: ca.Function = field(repr=False, compare=False)
+
+    def evaluate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        out = np.asarray(self._function(float(t))).ravel()
+        return out[:15].reshape(5, 3), out[15:18]
+
+    def first_non_finite(self, times: np.ndarray) -> float | None:
+        """The first of ``times`` at which the reference or a derivative is not finite, else None."""
+        times = np.asarray(times, dtype=float).ravel()
+        with np.errstate(all="ignore"):
+            out = np.asarray(self._function.map(len(times))(times[None, :]))
+        bad = ~np.all(np.isfinite(out), axis=0)
+        return float(times[np.argmax(bad)]) if bad.any() else None
+
+    def positions(self, times: np.ndarray) -> np.ndarray:
+        """xi_r at many times (T,) -> (T, 3)."""
+        times = np.asarray(times, dtype=float).ravel()
+        out = np.asarray(self._function.map(len(times))(times[None, :])).T
+        return out[:, :3]
+
+
+def reference_from_expressions(x: str, y: str, z: str, yaw: str = "velocity") -> TimeReference:
+    """A reference from text such as ``x = "0.5*cos(pi*t/40)"``; ``yaw`` is "velocity" or an expression of t."""
+    t = ca.SX.sym("t")
+    parsed = tuple(parse(text, variables=("t",)) for text in (x, y, z))
+    position = ca.vertcat(*(e.to_casadi({"t": t}) for e in parsed))
+    derivatives = [position]
+    for _ in range(4):
+        derivatives.append(ca.jacobian(derivatives[-1], t))
+    if yaw == "velocity":
+        velocity = derivatives[1]
+        psi = ca.atan2(velocity[1], velocity[0])
+    else:
+        psi = parse(yaw, variables=("t",)).to_casadi({"t": t})
+    psi_dot = ca.jacobian(psi, t)
+    psi_ddot = ca.jacobian(psi_dot, t)
+    outputs = ca.vertcat(*derivatives, psi, psi_dot, psi_ddot)
+    function = ca.Function("reference", [t], [outputs])
+    return TimeReference(expressions=parsed, yaw=yaw, _function=function)
