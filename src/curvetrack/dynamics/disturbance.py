@@ -1,0 +1,64 @@
+"""External force disturbances b(t) (Tables 5.3, 5.4): a sum of per-axis pulses, unknown to the controller."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["ForcePulse", "ForceDisturbance"]
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class ForcePulse:
+    """``amplitude`` [N] on inertial ``axis`` for ``start < t <= end`` [s]: ``"sin"`` is
+    amplitude sin(2 pi frequency t) (t absolute, as the tables print it), ``"constant"`` is amplitude."""
+
+    axis: str
+    shape: str
+    amplitude: float
+    frequency: float
+    start: float
+    end: float
+
+
+class ForceDisturbance:
+    """b(t) (3,) [N], the same force on every vehicle; evaluation is vectorised over pulses."""
+
+    def __init__(self, pulses: Iterable[ForcePulse] = ()):
+        self.pulses: tuple[ForcePulse, ...] = tuple(pulses)
+        self._axis = np.array([AXES[p.axis] for p in self.pulses], dtype=int)
+        self._sin = np.array([p.shape == "sin" for p in self.pulses], dtype=bool)
+        self._amplitude = np.array([p.amplitude for p in self.pulses], dtype=float)
+        self._omega = np.array([2 * np.pi * p.frequency for p in self.pulses], dtype=float)
+        self._start = np.array([p.start for p in self.pulses], dtype=float)
+        self._end = np.array([p.end for p in self.pulses], dtype=float)
+        self._zero = np.zeros(3)
+
+    def __call__(self, t: float) -> np.ndarray:
+        if not self.pulses:
+            return self._zero
+        active = (self._start < t) & (t <= self._end)
+        value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active
+        return np.bincount(self._axis, weights=value, minlength=3)
+
+    def rate(self, t: float) -> np.ndarray:
+        """db/dt (3,) [N/s] inside the pulses (the steps at their edges are not included)."""
+        if not self.pulses:
+            return self._zero
+        active = (self._start < t) & (t <= self._end)
+        value = self._amplitude * np.where(self._sin, self._omega * np.cos(self._omega * t), 0.0) * active
+        return np.bincount(self._axis, weights=value, minlength=3)
+
+    def bound(self) -> float:
+        """max over t and axes of |b_i(t)| (the varpi of (3.64)), an upper bound from the amplitudes."""
+        if not self.pulses:
+            return 0.0
+        return float(max(np.bincount(self._axis, weights=np.abs(self._amplitude), minlength=3)))
+
+    @classmethod
+    def from_tables(cls, tables: Sequence[dict]) -> "ForceDisturbance":
+        return cls(ForcePulse(**table) for table in tables)
