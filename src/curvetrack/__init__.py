@@ -43,9 +43,9 @@ __all__ = [
 
 def run(scenario, progress=None):
     """Run a validated scenario (see :func:`load_scenario`); returns a :class:`RunResult`."""
-    from curvetrack.experiments.dmpc import run_dmpc
+    from curvetrack.experiments.runner import run_scenario
 
-    return run_dmpc(scenario, progress=progress)
+    return run_scenario(scenario, progress=progress)
 
 
 def __getattr__(name):

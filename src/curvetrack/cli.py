@@ -108,11 +108,11 @@ class _StopOnInterrupt:
 
 
 def _run_scenario(scenario, out: Path, plots: bool, label: str):
-    from curvetrack.experiments.dmpc import run_dmpc
+    from curvetrack.experiments.runner import run_scenario
 
     with _Progress(label) as progress, _StopOnInterrupt() as stop:
         out.mkdir(parents=True, exist_ok=True)  # after validation; from here Ctrl-C saves what is done
-        result = run_dmpc(scenario, progress=progress, should_stop=stop)
+        result = run_scenario(scenario, progress=progress, should_stop=stop)
     result.save(out, plots=plots)
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)

@@ -16,11 +16,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
+from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
 
 if TYPE_CHECKING:  # pragma: no cover
     from curvetrack.experiments.result import RunResult
 
-__all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups"]
+__all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
+           "plot_quad_run", "curve_points_3d"]
 
 
 def _save(fig, path: Path) -> Path:
@@ -121,6 +123,141 @@ def plot_run(result: "RunResult", directory: Path) -> list[Path]:
         plot_solve_times(result, directory / "solve_time.png"),
         plot_theta(result, directory / "theta.png"),
     ]
+
+
+# -- cascade and tracking runs (Sec. 5.1) --------------------------------------------------------
+
+
+def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float], resolution: int = 300):
+    """Points of Gamma(t) (3.3): the zero contour of alpha1 on an xy grid, lifted onto alpha2 = 0.
+
+    Returns a list of (M, 3) polylines (one per closed branch inside ``bounds``).
+    """
+    xs = np.linspace(bounds[0], bounds[1], resolution)
+    ys = np.linspace(bounds[2], bounds[3], resolution)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    alpha1 = curve.alpha(grid, t)[:, 0].reshape(gx.shape)
+    fig, ax = plt.subplots()
+    contour = ax.contour(xs, ys, alpha1, levels=[0.0])
+    segments = contour.allsegs[0]
+    plt.close(fig)
+    return [np.column_stack([seg, curve.height(seg, t)]) for seg in segments if len(seg) > 1]
+
+
+def _quad_trajectories(result: "RunResult", path: Path) -> Path:
+    """3-D trajectories (Figs. 5.1, 5.6a/c/e): the curve at t = 0 and t_f, or the reference."""
+    position = result.position
+    fig = plt.figure(figsize=(7.0, 6.0))
+    ax = fig.add_subplot(projection="3d")
+    m = result.metrics
+    if result.kind == "cascade":
+        curve = space_curve_from_expressions(result.scenario["curve"]["alpha1"], result.scenario["curve"]["alpha2"])
+        flat = position.reshape(-1, 3)
+        lo, hi = flat.min(axis=0) - 1.0, flat.max(axis=0) + 1.0
+        for t, style, label in ((result.t[0], ":", "curve at t = 0"), (result.t[-1], "-", "curve at t_f")):
+            for k, line in enumerate(curve_points_3d(curve, float(t), (lo[0], hi[0], lo[1], hi[1]))):
+                ax.plot(line[:, 0], line[:, 1], line[:, 2], "k" + style, lw=1.4, label=label if k == 0 else None)
+        title = f"{m['robots']} quadrotors: collisions {m['collisions']}, W(t_f) = {m['W_final']:.3g}"
+    else:
+        ref = result.arrays["reference_position"][:, 0]
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
+        title = f"tracking ({'robust' if m['robust'] else 'nominal'}): RMS error {m['rms_position_error_m']:.3f} m"
+    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    for i in range(position.shape[1]):
+        c = colors[i % 10]
+        ax.plot(position[:, i, 0], position[:, i, 1], position[:, i, 2], color=c, lw=0.9)
+        ax.scatter(*position[0, i], color=c, marker="o", s=16)
+        ax.scatter(*position[-1, i], color=c, marker="s", s=22)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title, fontsize=10)
+    ax.legend(loc="upper left", fontsize=8)
+    return _save(fig, path)
+
+
+def _quad_W(result: "RunResult", path: Path) -> Path:
+    """W(t) (3.12) and the closest pair distance (Figs. 5.6b/d/f)."""
+    fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
+    axes[0].semilogy(result.t, np.maximum(result.W, 1e-12))
+    axes[0].set_ylabel("W")
+    axes[0].grid(alpha=0.3, which="both")
+    radius = result.scenario["robots"]["radius"]
+    distance = result.arrays["min_pair_distance"]
+    if np.isfinite(distance).any():
+        axes[1].plot(result.t, distance, lw=0.9, label="closest pair")
+        axes[1].axhline(2 * radius, color="tab:red", lw=1.0, ls="--", label="contact 2r")
+        robots = result.scenario["robots"]
+        axes[1].axhline(2 * robots["augmented_radius"], color="tab:orange", lw=0.8, ls=":", label="2 r~ (emergency stop)")
+        axes[1].legend(fontsize=8)
+    axes[1].set_ylabel("distance [m]")
+    axes[1].set_xlabel("t [s]")
+    axes[1].grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def _quad_states(result: "RunResult", path: Path) -> Path:
+    """x, y, z, psi against the reference (Fig. 5.2)."""
+    position, reference = result.position[:, 0], result.arrays["reference_position"][:, 0]
+    yaw, yaw_ref = np.unwrap(result.arrays["euler"][:, 0, 2]), np.unwrap(result.arrays["reference_yaw"][:, 0])
+    fig, axes = plt.subplots(4, 1, figsize=(6.4, 7.0), sharex=True)
+    for k, (ax, label) in enumerate(zip(axes, ("x [m]", "y [m]", "z [m]"))):
+        ax.plot(result.t, reference[:, k], "k--", lw=1.0, label="reference")
+        ax.plot(result.t, position[:, k], lw=0.9, label="vehicle")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[3].plot(result.t, yaw_ref, "k--", lw=1.0)
+    axes[3].plot(result.t, yaw, lw=0.9)
+    axes[3].set_ylabel("psi [rad]")
+    axes[3].grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def _quad_errors(result: "RunResult", path: Path) -> Path:
+    """Tracking error per axis (Fig. 5.3)."""
+    error = result.position[:, 0] - result.arrays["reference_position"][:, 0]
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for k, label in enumerate("xyz"):
+        ax.plot(result.t, error[:, k], lw=0.8, label=f"e_{label}")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("position error [m]")
+    m = result.metrics
+    steady = "-" if m["rms_position_error_steady_m"] is None else f"{m['rms_position_error_steady_m']:.4f} m"
+    ax.set_title(f"RMS {m['rms_position_error_m']:.4f} m; after {m['steady_from_s']:g} s {steady}", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, path)
+
+
+def _quad_inputs(result: "RunResult", path: Path) -> Path:
+    """Applied thrust and torques after the rotor limits (Fig. 5.4), every vehicle."""
+    thrust, torque = result.arrays["thrust"], result.arrays["torque"]
+    fig, axes = plt.subplots(4, 1, figsize=(6.4, 7.0), sharex=True)
+    axes[0].plot(result.t, thrust, lw=0.6)
+    axes[0].set_ylabel("T [N]")
+    for k, label in enumerate(("tau_phi [N m]", "tau_theta [N m]", "tau_psi [N m]")):
+        axes[k + 1].plot(result.t, torque[:, :, k], lw=0.6)
+        axes[k + 1].set_ylabel(label)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    return _save(fig, path)
+
+
+def plot_quad_run(result: "RunResult", directory: Path) -> list[Path]:
+    """Figures of a cascade run (trajectories_3d.png, W.png, inputs.png) or a tracking run
+    (trajectories_3d.png, states.png, tracking_error.png, inputs.png)."""
+    paths = [_quad_trajectories(result, directory / "trajectories_3d.png")]
+    if result.kind == "cascade":
+        paths.append(_quad_W(result, directory / "W.png"))
+    else:
+        paths.append(_quad_states(result, directory / "states.png"))
+        paths.append(_quad_errors(result, directory / "tracking_error.png"))
+    paths.append(_quad_inputs(result, directory / "inputs.png"))
+    return paths
 
 
 def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: Path, log: bool = False, title: str = "") -> Path:

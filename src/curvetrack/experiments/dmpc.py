@@ -22,13 +22,14 @@ __all__ = ["sample_positions", "build_config", "run_dmpc"]
 def sample_positions(
     rng: np.random.Generator, count: int, box: tuple[float, float, float, float], min_separation: float, attempts: int = 200
 ) -> np.ndarray:
-    """``count`` points uniform in ``box`` = (xmin, xmax, ymin, ymax), pairwise at least
-    ``min_separation`` apart (sequential rejection sampling, seeded)."""
-    low, high = np.array([box[0], box[2]]), np.array([box[1], box[3]])
-    points = np.empty((count, 2))
+    """``count`` points uniform in ``box`` = (xmin, xmax, ymin, ymax[, zmin, zmax]), pairwise at
+    least ``min_separation`` apart (sequential rejection sampling, seeded)."""
+    low, high = np.asarray(box[0::2], dtype=float), np.asarray(box[1::2], dtype=float)
+    dim = len(low)
+    points = np.empty((count, dim))
     placed = 0
     for _ in range(attempts):
-        candidates = rng.uniform(low, high, size=(max(4 * (count - placed), 16), 2))
+        candidates = rng.uniform(low, high, size=(max(4 * (count - placed), 16), dim))
         for candidate in candidates:
             if placed == 0 or np.min(np.sum((points[:placed] - candidate) ** 2, axis=1)) >= min_separation**2:
                 points[placed] = candidate

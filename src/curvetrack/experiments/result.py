@@ -14,7 +14,9 @@ import numpy as np
 
 __all__ = ["RunResult", "write_json_atomic", "write_npz_atomic"]
 
-TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance", "neighbour_count")
+TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance", "neighbour_count",
+                   # cascade and tracking runs (Sec. 5.1)
+                   "euler", "reference_position", "reference_yaw", "thrust", "torque", "alpha")
 SOLVE_KEYS = ("cycle", "robot", "iteration", "time_s", "success")
 
 
@@ -72,8 +74,14 @@ class RunResult:
     def W(self) -> np.ndarray:
         return self.arrays["W"]
 
+    @property
+    def kind(self) -> str:
+        return self.scenario.get("kind", "dmpc")
+
     def summary(self) -> str:
         m = self.metrics
+        if self.kind in ("cascade", "tracking"):
+            return self._quad_summary()
         median = m.get("solve_time_ms", {}).get("median")
         closest = "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f} m"
         solves = f"{m['solves']} solves" + (f" (median {median:.2f} ms, failures {m['solver_failures']})" if median is not None else "")
@@ -82,6 +90,20 @@ class RunResult:
             f"collisions {m['collisions']}, min pair distance {closest}, W(t_f) {m['W_final']:.4g}, "
             f"{solves}, loop wall time {m['wall_time_s']:.1f} s"
         )
+
+    def _quad_summary(self) -> str:
+        m = self.metrics
+        controller = ("robust" if m["robust"] else "nominal") + f" backstepping, acceleration {m['acceleration']}"
+        speed = f"loop wall time {m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)" if m.get(
+            "real_time_factor") else f"loop wall time {m['wall_time_s']:.1f} s"
+        if self.kind == "tracking":
+            steady = "-" if m["rms_position_error_steady_m"] is None else f"{m['rms_position_error_steady_m']:.4f} m"
+            return (f"tracking, {m['duration']:g} s ({controller}): RMS position error {m['rms_position_error_m']:.4f} m "
+                    f"(after {m['steady_from_s']:g} s: {steady}), max "
+                    f"{m['max_position_error_m']:.3f} m, RMS yaw error {m['rms_yaw_error_rad']:.3f} rad, {speed}")
+        closest = "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f} m"
+        return (f"{m['robots']} quadrotors, {m['duration']:g} s ({controller}): collisions {m['collisions']}, "
+                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {speed}")
 
     # -- persistence -------------------------------------------------------------------------
     def save(self, directory: str | Path, plots: bool = True) -> list[Path]:
@@ -116,6 +138,10 @@ class RunResult:
 
     def plot(self, directory: str | Path) -> list[Path]:
         """Draw the run's figures into ``directory``; returns their paths."""
+        if self.kind in ("cascade", "tracking"):
+            from curvetrack.plots import plot_quad_run
+
+            return plot_quad_run(self, Path(directory))
         from curvetrack.plots import plot_run
 
         return plot_run(self, Path(directory))

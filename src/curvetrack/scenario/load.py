@@ -22,9 +22,9 @@ class ScenarioError(ValueError):
 
 
 def _kinds() -> dict[str, type[BaseModel]]:
-    from curvetrack.scenario.settings import DmpcScenario
+    from curvetrack.scenario.settings import CascadeScenario, DmpcScenario, TrackingScenario
 
-    return {"dmpc": DmpcScenario}
+    return {"dmpc": DmpcScenario, "cascade": CascadeScenario, "tracking": TrackingScenario}
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,289 @@
+"""The multi-rate cascade (Fig. 3.1): guidance at 10 Hz, backstepping at 100 Hz, plant at 1 kHz.
+
+A :class:`Guidance` turns the measured states into a reference for each vehicle: either the
+modulated vector field with the reference (3.14) refreshed at the high-level rate
+(:class:`FieldGuidance`) or a time-parameterised trajectory (:class:`TrajectoryGuidance`).
+The controller holds T'' and the torques for one controller period; the plant integrates
+(2.1) by RK4 with the thrust polynomial of the dynamic extension and the rotor limits applied
+at each 1 ms step. Collisions are checked on every plant step. Everything carries a vehicles
+axis; the only Python loops are over time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional, Protocol
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from curvetrack.controllers.backstepping import IntegralBackstepping, ReferenceJet
+from curvetrack.curves.spatial import Curve3D
+from curvetrack.curves.trajectory import TimeReference
+from curvetrack.dynamics.disturbance import ForceDisturbance
+from curvetrack.dynamics.quadrotor import Quadrotor, QuadState, apply_rotor_limits, euler_from_rotation, hover_state
+from curvetrack.fields.cascade import ModulatedField
+
+__all__ = ["Guidance", "FieldGuidance", "TrajectoryGuidance", "CascadeConfig", "CascadeTrace", "simulate_cascade",
+           "pair_distances"]
+
+
+class Guidance(Protocol):
+    """What produces each vehicle's reference. ``period`` [s] is how often ``update`` runs
+    (``None``: never, the reference is a function of time only)."""
+
+    period: Optional[float]
+
+    def update(self, t: float, state: QuadState) -> None:
+        """Refresh the reference from the measured state at time ``t``."""
+
+    def reference(self, t: float) -> ReferenceJet:
+        """The reference jet at time ``t``."""
+
+
+class FieldGuidance:
+    """(3.14): xi_r(t) = xi(t0) + u (t - t0), xi_r' = u, higher derivatives 0, psi_r = 0, with u
+    the saturated, modulated field at the positions measured at the last update t0."""
+
+    def __init__(self, field_law: ModulatedField, count: int, period: float = 0.1):
+        self.field = field_law
+        self.period = period
+        self._origin = np.zeros((count, 3))
+        self._velocity = np.zeros((count, 3))
+        self._t0 = 0.0
+        self.last = None  # the last FieldCommand, for logging
+        zeros3, zeros = np.zeros((count, 3)), np.zeros(count)
+        self._zeros3, self._zeros = zeros3, zeros
+
+    def update(self, t: float, state: QuadState) -> None:
+        command = self.field.command(state.position, t)
+        velocity = command.velocity
+        finite = np.all(np.isfinite(velocity), axis=1)
+        # A non-finite command never reaches a vehicle: it hovers where it is for this cycle.
+        self._velocity = np.where(finite[:, None], velocity, 0.0)
+        self._origin = state.position.copy()
+        self._t0 = t
+        self.last = command
+
+    def reference(self, t: float) -> ReferenceJet:
+        z3, z = self._zeros3, self._zeros
+        return ReferenceJet(self._origin + self._velocity * (t - self._t0), self._velocity, z3, z3, z3, z, z, z)
+
+
+class TrajectoryGuidance:
+    """The same time-parameterised reference for every vehicle (Sec. 5.1.1)."""
+
+    period = None
+
+    def __init__(self, trajectory: TimeReference, count: int = 1):
+        self.trajectory = trajectory
+        self.count = count
+
+    def update(self, t: float, state: QuadState) -> None:  # the reference does not depend on the state
+        return None
+
+    def reference(self, t: float) -> ReferenceJet:
+        position, yaw = self.trajectory.evaluate(t)
+        tile = lambda row: np.tile(row, (self.count, 1))  # noqa: E731
+        full = lambda value: np.full(self.count, value)  # noqa: E731
+        return ReferenceJet(tile(position[0]), tile(position[1]), tile(position[2]), tile(position[3]),
+                            tile(position[4]), full(yaw[0]), full(yaw[1]), full(yaw[2]))
+
+
+@dataclass
+class CascadeConfig:
+    """One cascade run. Rates in Hz; the plant rate must be a multiple of the controller rate,
+    and the controller rate of the guidance rate."""
+
+    plant: Quadrotor
+    controller: IntegralBackstepping
+    guidance: Guidance
+    initial_positions: np.ndarray  # (N, 3) [m]
+    duration: float
+    initial_yaw: np.ndarray | float = 0.0
+    disturbance: ForceDisturbance = field(default_factory=ForceDisturbance)
+    plant_rate: float = 1000.0
+    controller_rate: float = 100.0
+    radius: float = 0.3  # collision when centres are closer than 2 radius
+    curve: Optional[Curve3D] = None  # for W (3.12) and alpha in the trace
+    # Where the controller's xi'' and xi''' come from: "model" (the nominal model and the measured
+    # states, b unknown: SPEC.md) or "measured" (an accelerometer, Remark 3.2).
+    acceleration: str = "model"
+
+    def steps(self) -> tuple[int, int, int]:
+        """(plant steps per controller period, controller periods per guidance period, controller periods)."""
+        per_control = int(round(self.plant_rate / self.controller_rate))
+        period = self.guidance.period
+        per_guidance = 0 if period is None else int(round(period * self.controller_rate))
+        return per_control, per_guidance, int(round(self.duration * self.controller_rate))
+
+
+@dataclass
+class CascadeTrace:
+    """Samples at the controller rate: ``t`` (K,), ``position``, ``velocity``, ``euler`` (K, N, 3),
+    ``reference_position`` (K, N, 3), ``reference_yaw`` (K, N), ``thrust`` (K, N) and ``torque``
+    (K, N, 3) applied after the rotor limits (at the sample time), ``alpha`` (K, N, 2) and ``W``
+    (K,) when a curve is given, ``min_pair_distance`` (K,) (over the plant steps since the last
+    sample); ``colliding_pairs``; ``rotor_saturated`` (N,) plant steps with a rotor at a limit."""
+
+    t: np.ndarray
+    position: np.ndarray
+    velocity: np.ndarray
+    euler: np.ndarray
+    reference_position: np.ndarray
+    reference_yaw: np.ndarray
+    thrust: np.ndarray
+    torque: np.ndarray
+    alpha: Optional[np.ndarray]
+    W: Optional[np.ndarray]
+    min_pair_distance: np.ndarray
+    colliding_pairs: set
+    rotor_saturated: np.ndarray
+    wall_time_s: float
+    interrupted: bool = False
+    reference_fallbacks: int = 0  # controller periods that kept the last finite reference
+    controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
+
+
+def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
+    """(smallest centre distance, the pairs (P, 2) i < j closer than ``contact``) among N points."""
+    n = len(positions)
+    if n < 2:
+        return np.inf, np.empty((0, 2), dtype=int)
+    if n <= 64:
+        diff = positions[:, None, :] - positions[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        iu = np.triu_indices(n, 1)
+        upper = dist[iu]
+        close = upper < contact
+        return float(upper.min()), np.column_stack([iu[0][close], iu[1][close]])
+    tree = cKDTree(positions)
+    distance, _ = tree.query(positions, k=2)
+    return float(distance[:, 1].min()), tree.query_pairs(contact, output_type="ndarray")
+
+
+def simulate_cascade(
+    config: CascadeConfig,
+    progress: Optional[Callable[[int, int], None]] = None,
+    should_stop: Optional[Callable[[], bool]] = None,
+) -> CascadeTrace:
+    """Run the cascade for ``config.duration`` s; Ctrl-C (or ``should_stop()``) ends it early with
+    the finished samples kept (``interrupted``)."""
+    per_control, per_guidance, periods = config.steps()
+    dt_plant = 1.0 / config.plant_rate
+    dt_control = 1.0 / config.controller_rate
+    plant, controller, guidance = config.plant, config.controller, config.guidance
+    state = hover_state(config.initial_positions, config.initial_yaw)
+    n = state.count
+    memory = controller.initial_state(n)
+    limits = controller.params.thrust_limits
+    contact = 2 * config.radius
+
+    samples = {key: [] for key in ("t", "position", "velocity", "euler", "reference_position", "reference_yaw",
+                                   "thrust", "torque", "min_pair_distance")}
+    colliding: set = set()
+    saturated = np.zeros(n, dtype=int)
+    closest_since_sample = pair_distances(state.position, contact)[0]
+    interrupted = False
+    reference_fallbacks = controller_fallbacks = 0
+    last_reference = None
+    started = time.perf_counter()
+    t = 0.0
+    applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
+    if config.acceleration not in ("model", "measured"):
+        raise ValueError(f"acceleration: unknown reading {config.acceleration!r}")
+
+    def record(t_now: float, reference: ReferenceJet, thrust, torque, closest):
+        samples["t"].append(t_now)
+        samples["position"].append(state.position.copy())
+        samples["velocity"].append(state.velocity.copy())
+        samples["euler"].append(euler_from_rotation(state.rotation))
+        samples["reference_position"].append(reference.position.copy())
+        samples["reference_yaw"].append(np.asarray(reference.yaw, dtype=float).copy())
+        samples["thrust"].append(thrust.copy())
+        samples["torque"].append(torque.copy())
+        samples["min_pair_distance"].append(closest)
+
+    try:
+        for k in range(periods):
+            if should_stop is not None and should_stop():
+                interrupted = True
+                break
+            t = k * dt_control
+            if per_guidance and k % per_guidance == 0:
+                guidance.update(t, state)
+            if progress is not None and k % 10 == 0:
+                progress(k, periods)
+            reference = guidance.reference(t)
+            if not all(np.all(np.isfinite(part)) for part in reference):
+                # A non-finite reference never reaches a controller: keep the last good one.
+                reference_fallbacks += 1
+                reference = last_reference if last_reference is not None else _hold(state)
+            last_reference = reference
+            if config.acceleration == "measured":
+                # Remark 3.2: xi'' and xi''' measured/estimated, i.e. including the external force
+                # b and its rate; plant mismatch and rotor clipping stay unknown to the controller.
+                mass = controller.params.mass
+                estimate = (controller.model_acceleration(state, memory) + config.disturbance(t) / mass,
+                            controller.model_jerk(state, memory) + config.disturbance.rate(t) / mass)
+            else:
+                estimate = ()
+            output = controller.compute(state, reference, memory, *estimate)
+            if not (np.all(np.isfinite(output.torque)) and np.all(np.isfinite(output.thrust_acceleration))):
+                # Nor does a non-finite control: those vehicles get zero torque and a held thrust.
+                bad = ~(np.all(np.isfinite(output.torque), axis=1) & np.isfinite(output.thrust_acceleration))
+                controller_fallbacks += int(bad.sum())
+                output = output._replace(
+                    torque=np.where(bad[:, None], 0.0, output.torque),
+                    thrust_rate=np.where(bad, 0.0, output.thrust_rate),
+                    thrust_acceleration=np.where(bad, 0.0, output.thrust_acceleration),
+                    z1=np.where(bad[:, None], 0.0, output.z1), z4=np.where(bad, 0.0, output.z4))
+            memory_next = controller.advance(memory, output, dt_control)
+            for j in range(per_control):
+                s = j * dt_plant
+                thrust = np.clip(output.thrust + output.thrust_rate * s + 0.5 * output.thrust_acceleration * s * s,
+                                 *limits)
+                thrust, torque, forces = apply_rotor_limits(thrust, output.torque, plant.params)
+                saturated += np.any((forces <= 0.0) | (forces >= plant.params.max_rotor_force), axis=1)
+                if j == 0:
+                    applied = (thrust, torque)
+                    record(t, reference, thrust, torque, closest_since_sample)
+                    closest_since_sample = np.inf
+                state = plant.step(state, thrust, torque, config.disturbance, t + s, dt_plant)
+                closest, pairs = pair_distances(state.position, contact)
+                closest_since_sample = min(closest_since_sample, closest)
+                colliding.update(map(tuple, pairs.tolist()))
+            memory = memory_next
+            if not np.all(np.isfinite(state.position)):
+                raise FloatingPointError(f"the quadrotor state became non-finite at t = {t:.2f} s")
+        else:
+            t = periods * dt_control
+    except KeyboardInterrupt:
+        interrupted = True
+    if not interrupted:
+        record(periods * dt_control, guidance.reference(periods * dt_control), *applied, closest_since_sample)
+    wall = time.perf_counter() - started
+    if progress is not None:
+        progress(periods, periods)
+
+    arrays = {key: np.asarray(value) for key, value in samples.items()}
+    alpha = W = None
+    if config.curve is not None and len(arrays["t"]):
+        alpha = np.stack([config.curve.evaluate(p, tk).alpha for p, tk in zip(arrays["position"], arrays["t"])])
+        W = np.sum(alpha**2, axis=(1, 2))
+    return CascadeTrace(
+        t=arrays["t"], position=arrays["position"], velocity=arrays["velocity"], euler=arrays["euler"],
+        reference_position=arrays["reference_position"], reference_yaw=arrays["reference_yaw"],
+        thrust=arrays["thrust"], torque=arrays["torque"], alpha=alpha, W=W,
+        min_pair_distance=arrays["min_pair_distance"], colliding_pairs=colliding, rotor_saturated=saturated,
+        wall_time_s=wall, interrupted=interrupted, reference_fallbacks=reference_fallbacks,
+        controller_fallbacks=controller_fallbacks,
+    )
+
+
+def _hold(state: QuadState) -> ReferenceJet:
+    """Hover where the vehicles are, keeping their yaw."""
+    n = state.count
+    z3, z = np.zeros((n, 3)), np.zeros(n)
+    return ReferenceJet(state.position.copy(), z3, z3, z3, z3, euler_from_rotation(state.rotation)[:, 2], z, z)
