@@ -263,3 +263,19 @@ def test_a_non_finite_reference_never_reaches_the_controller():
     trace = simulate_cascade(config)
     assert trace.reference_fallbacks == 50 and trace.controller_fallbacks == 0
     assert np.all(np.isfinite(trace.position)) and np.abs(trace.position[:, 0] - [0, 0, 1]).max() < 1e-6
+
+
+def test_a_lost_vehicle_stops_the_run_and_keeps_the_finished_samples():
+    """An absurd force (1e308 N from t = 1 s) makes the state overflow; the run stops in that
+    period with every finished sample kept and the time reported."""
+    blast = ForceDisturbance([ForcePulse("z", "constant", 1e308, 0.0, 1.0, 100.0)])
+    config = CascadeConfig(
+        plant=Quadrotor(PARAMS), controller=IntegralBackstepping(GAINS_5_1, PARAMS),
+        guidance=HoldPoint([0.0, 0.0, 1.0]), initial_positions=np.array([[0.0, 0.0, 1.0]]), duration=5.0,
+        disturbance=blast,
+    )
+    with np.errstate(all="ignore"):
+        trace = simulate_cascade(config)
+    assert trace.diverged_at is not None and 1.0 <= trace.diverged_at < 1.1
+    assert len(trace.t) == int(round(trace.diverged_at * 100)) + 1
+    assert np.all(np.isfinite(trace.position))

@@ -99,6 +99,7 @@ def quad_metrics(trace: CascadeTrace, scenario: _QuadScenario) -> dict:
         "interrupted": trace.interrupted,
         "reference_fallbacks": trace.reference_fallbacks,
         "controller_fallbacks": trace.controller_fallbacks,
+        "diverged_at_s": trace.diverged_at,
     }
     if trace.W is not None:
         metrics["W_final"] = float(trace.W[-1])

@@ -94,6 +94,8 @@ class RunResult:
     def _quad_summary(self) -> str:
         m = self.metrics
         controller = ("robust" if m["robust"] else "nominal") + f" backstepping, acceleration {m['acceleration']}"
+        if m.get("diverged_at_s") is not None:
+            controller += f"; a vehicle was lost at t = {m['diverged_at_s']:g} s and the run stopped"
         speed = f"loop wall time {m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)" if m.get(
             "real_time_factor") else f"loop wall time {m['wall_time_s']:.1f} s"
         if self.kind == "tracking":
@@ -118,7 +120,8 @@ class RunResult:
             write_npz_atomic(directory / "solves.npz", **self.solves)
         write_json_atomic(directory / "scenario.json", self.scenario)
         write_json_atomic(directory / "metrics.json", self.metrics)
-        written = [directory / name for name in ("metrics.json", "trajectory.npz", "solves.npz", "scenario.json")]
+        written = [directory / name for name in ("metrics.json", "trajectory.npz", "solves.npz", "scenario.json")
+                   if (directory / name).exists()]
         if plots:
             written += self.plot(directory)
         return written

@@ -8,12 +8,14 @@ and the rule (:class:`ScenarioError`), never as a traceback.
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 
 import numpy as np
 from typing import Annotated, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from curvetrack.controllers.backstepping import GAINS_5_1, GAINS_5_4
 from curvetrack.curves.expr import ExpressionError, parse
 from curvetrack.curves.library import NAMED_CURVES
 
@@ -269,24 +271,21 @@ class ControllerSettings(_Strict):
     """
 
     robust: Annotated[bool, Field(strict=True)] = True
-    k1: Gain3 = (3.0, 3.0, 4.6)
-    k2: Gain3 = (5.0, 5.0, 5.0)
-    k_xi: Gain3 = (10.0, 10.0, 10.0)
-    k3: Gain3 = (6.0, 6.0, 6.0)
-    k4: Gain3 = (10.0, 10.0, 10.0)
-    k5: PositiveFloat = 10.0
-    k6: PositiveFloat = 6.0
-    k_psi: PositiveFloat = 20.0
-    zeta: PositiveFloat = 4.5
-    varsigma: PositiveFloat = 20.0
+    k1: Gain3 = GAINS_5_1.k1
+    k2: Gain3 = GAINS_5_1.k2
+    k_xi: Gain3 = GAINS_5_1.k_xi
+    k3: Gain3 = GAINS_5_1.k3
+    k4: Gain3 = GAINS_5_1.k4
+    k5: PositiveFloat = GAINS_5_1.k5
+    k6: PositiveFloat = GAINS_5_1.k6
+    k_psi: PositiveFloat = GAINS_5_1.k_psi
+    zeta: PositiveFloat = GAINS_5_1.zeta
+    varsigma: PositiveFloat = GAINS_5_1.varsigma
     acceleration: Literal["model", "measured"] = "model"
     anti_windup: Annotated[bool, Field(strict=True)] = True
 
 
-CASCADE_GAINS = {  # (5.4)
-    "k1": (3.0, 2.0, 4.5), "k2": (5.0, 5.0, 5.0), "k_xi": (25.0, 25.0, 25.0), "k3": (5.0, 5.0, 5.0),
-    "k4": (35.0, 35.0, 35.0), "k5": 15.0, "k6": 60.0, "k_psi": 25.0, "zeta": 4.5, "varsigma": 20.0,
-}
+CASCADE_GAINS = {key: value for key, value in asdict(GAINS_5_4).items() if key != "robust"}  # (5.4)
 
 
 class PlantSettings(_Strict):

@@ -144,6 +144,7 @@ class CascadeTrace:
     interrupted: bool = False
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
+    diverged_at: Optional[float] = None  # s: the period in which the state became non-finite (run stopped)
 
 
 def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
@@ -187,6 +188,7 @@ def simulate_cascade(
     closest_since_sample = pair_distances(state.position, contact)[0]
     interrupted = False
     reference_fallbacks = controller_fallbacks = 0
+    diverged_at = None
     last_reference = None
     started = time.perf_counter()
     t = 0.0
@@ -255,14 +257,19 @@ def simulate_cascade(
                 closest_since_sample = min(closest_since_sample, closest)
                 colliding.update(map(tuple, pairs.tolist()))
             memory = memory_next
-            if not np.all(np.isfinite(state.position)):
-                raise FloatingPointError(f"the quadrotor state became non-finite at t = {t:.2f} s")
+            if not (np.all(np.isfinite(state.position)) and np.all(np.isfinite(state.rotation))):
+                # A vehicle was lost (the physics diverged): stop, keeping every finished sample.
+                diverged_at = t
+                break
         else:
             t = periods * dt_control
     except KeyboardInterrupt:
         interrupted = True
-    if not interrupted:
-        record(periods * dt_control, guidance.reference(periods * dt_control), *applied, closest_since_sample)
+    if not interrupted and diverged_at is None:
+        final = guidance.reference(periods * dt_control)
+        if not all(np.all(np.isfinite(part)) for part in final) and last_reference is not None:
+            final = last_reference
+        record(periods * dt_control, final, *applied, closest_since_sample)
     wall = time.perf_counter() - started
     if progress is not None:
         progress(periods, periods)
@@ -278,7 +285,7 @@ def simulate_cascade(
         thrust=arrays["thrust"], torque=arrays["torque"], alpha=alpha, W=W,
         min_pair_distance=arrays["min_pair_distance"], colliding_pairs=colliding, rotor_saturated=saturated,
         wall_time_s=wall, interrupted=interrupted, reference_fallbacks=reference_fallbacks,
-        controller_fallbacks=controller_fallbacks,
+        controller_fallbacks=controller_fallbacks, diverged_at=diverged_at,
     )
 
 
