@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test reference clean
+.PHONY: venv demo test reference reference-cascade clean
 
 venv: $(STAMP)
 
@@ -27,3 +27,8 @@ clean:
 reference: venv
 	for f in scenarios/dmpc-*.toml; do MPLBACKEND=Agg $(BIN)/curvetrack run $$f --out runs/reference/$$(basename $$f .toml) || exit 1; done
 	$(BIN)/python -m curvetrack.experiments.report runs/reference/*
+
+# The three Sec. 5.1 scenarios, robust and nominal, at full length, then their table (~4 min).
+reference-cascade: venv
+	for f in scenarios/quad-*.toml; do for r in true false; do MPLBACKEND=Agg $(BIN)/curvetrack run $$f --set controller.robust=$$r --out runs/reference/$$(basename $$f .toml)-robust-$$r || exit 1; done; done
+	$(BIN)/python -m curvetrack.experiments.report runs/reference/quad-*

@@ -279,3 +279,68 @@ def test_a_lost_vehicle_stops_the_run_and_keeps_the_finished_samples():
     assert trace.diverged_at is not None and 1.0 <= trace.diverged_at < 1.1
     assert len(trace.t) == int(round(trace.diverged_at * 100)) + 1
     assert np.all(np.isfinite(trace.position))
+
+
+def test_closed_loop_error_dynamics_are_those_of_the_derivation():
+    """The re-derived steps, checked against the chain rule: at random states, with the control
+    applied continuously to the nominal plant (b = 0, no limits), the errors obey
+        E1' = -k1 E1 + z1,  z1' = -E1 - k2 z1 - kX X + z2/m + gamma/m,
+        z2' = -z1/m - k3 z2 + z3,  z3' = -z2 - k4 z3,  E_psi' = -k5 E_psi + z4,
+        z4' = -E_psi - k6 z4 - k_psi X_psi,
+    i.e. V4' = -E1'k1E1 - z1'k2z1 - z2'k3z2 - z3'k4z3 + z1'gamma/m (3.43) and (3.56)."""
+    from curvetrack.controllers.backstepping import ControllerState
+    from curvetrack.dynamics.quadrotor import QuadState, rotation_from_euler, skew
+
+    rng = np.random.default_rng(11)
+    free = replace(PARAMS, torque_limits=(1e9, 1e9, 1e9), thrust_limits=(1e-9, 1e9))
+    n = 6
+    gains = replace(GAINS_5_4, robust=True, varsigma=3.0)
+    controller = IntegralBackstepping(gains, free, anti_windup=False)
+    m, inertia = free.mass, np.asarray(free.inertia)
+    coefficients = rng.normal(0, 0.3, (5, n, 3))  # xi_r(t) = sum_k c_k t^k / k!
+    yaw_coefficients = rng.normal(0, 0.3, (3, n))
+
+    def reference(t):
+        fact = [1, 1, 2, 6, 24]
+        jets = [sum(coefficients[k + d] * t**k / fact[k] for k in range(5 - d)) for d in range(5)]
+        yaw = [sum(yaw_coefficients[k + d] * t**k / fact[k] for k in range(3 - d)) for d in range(3)]
+        return ReferenceJet(*jets, *yaw)
+
+    def unpack(vector):
+        p, v, r, w, thrust, rate, x_xi, x_psi = np.split(vector, [3, 6, 15, 18, 19, 20, 23], axis=1)
+        return (QuadState(p, v, r.reshape(n, 3, 3), w),
+                ControllerState(x_xi, x_psi[:, 0], thrust[:, 0], rate[:, 0]))
+
+    state = QuadState(rng.normal(0, 0.5, (n, 3)), rng.normal(0, 0.3, (n, 3)),
+                      rotation_from_euler(*rng.uniform(-0.4, 0.4, (3, n))), rng.normal(0, 0.3, (n, 3)))
+    memory = ControllerState(rng.normal(0, 0.05, (n, 3)), rng.normal(0, 0.05, n), rng.uniform(18, 26, n),
+                             rng.normal(0, 1.0, n))
+    t0 = 0.7
+    out = controller.compute(state, reference(t0), memory)
+    # The closed-loop vector field at t0: omega' follows (p'_d, q'_d, r'_d) exactly when tau is not limited.
+    omega_dot = (out.torque - np.cross(state.omega, state.omega * inertia)) / inertia
+    derivative = np.concatenate([
+        state.velocity,
+        state.rotation[:, :, 2] * (memory.thrust / m)[:, None] - free.gravity * np.array([0, 0, 1.0]),
+        (state.rotation @ skew(state.omega)).reshape(n, 9),
+        omega_dot, memory.thrust_rate[:, None], out.thrust_acceleration[:, None], out.z1, out.z4[:, None],
+    ], axis=1)
+    vector = np.concatenate([state.position, state.velocity, state.rotation.reshape(n, 9), state.omega,
+                             memory.thrust[:, None], memory.thrust_rate[:, None], memory.x_xi, memory.x_psi[:, None]],
+                            axis=1)
+    h = 1e-6
+    ahead = controller.compute(*unpack(vector + h * derivative)[:1], reference(t0 + h), unpack(vector + h * derivative)[1])
+    behind = controller.compute(*unpack(vector - h * derivative)[:1], reference(t0 - h), unpack(vector - h * derivative)[1])
+
+    def rate(name):
+        return (getattr(ahead, name) - getattr(behind, name)) / (2 * h)
+
+    k1, k2, kx, k3, k4 = (np.asarray(v) for v in (gains.k1, gains.k2, gains.k_xi, gains.k3, gains.k4))
+    gamma = -gains.zeta * np.tanh(gains.varsigma * out.z1)
+    tol = dict(rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(rate("position_error"), -k1 * out.position_error + out.z1, **tol)
+    np.testing.assert_allclose(rate("z1"), -out.position_error - k2 * out.z1 - kx * memory.x_xi + out.z2 / m + gamma / m, **tol)
+    np.testing.assert_allclose(rate("z2"), -out.z1 / m - k3 * out.z2 + out.z3, **tol)
+    np.testing.assert_allclose(rate("z3"), -out.z2 - k4 * out.z3, **tol)
+    np.testing.assert_allclose(rate("yaw_error"), -gains.k5 * out.yaw_error + out.z4, **tol)
+    np.testing.assert_allclose(rate("z4"), -out.yaw_error - gains.k6 * out.z4 - gains.k_psi * memory.x_psi, **tol)

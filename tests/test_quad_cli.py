@@ -8,6 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from curvetrack.cli import app
+from curvetrack.experiments.report import quad_markdown_table
 from curvetrack.experiments.result import RunResult
 from curvetrack.scenario import load_scenario
 from curvetrack.scenario.load import ScenarioError
@@ -44,6 +45,10 @@ def test_every_quadrotor_scenario_runs_headless(path, tmp_path):
     assert figures <= {p.name for p in out.iterdir()}
     loaded = RunResult.load(out)
     assert loaded.kind == metrics["kind"] and loaded.summary()
+    redrawn = runner.invoke(app, ["plot", str(out)])
+    assert redrawn.exit_code == 0 and "redrew" in redrawn.output, redrawn.output
+    table = quad_markdown_table([out]).splitlines()
+    assert len(table) == 3 and f"| {metrics['collisions']} |" in table[2]
 
 
 def test_disturbance_can_be_replaced_from_the_command_line():
@@ -90,3 +95,21 @@ def test_bad_quadrotor_input_is_refused_in_one_line(path, override, key, tmp_pat
 def test_scenario_errors_name_the_key_directly():
     with pytest.raises(ScenarioError, match=r"^robots: give exactly one of 'positions' or 'start_box'"):
         load_scenario(FOUR, ["robots.start_box=[-3.0, 3.0, -3.0, 3.0, 0.0, 1.0]"])
+
+
+def test_a_stopped_cascade_keeps_what_it_finished(tmp_path):
+    """Ctrl-C in the CLI sets the stop flag (see test_cli for the signal itself); the loop stops
+    at the next controller period and the finished samples are saved."""
+    from curvetrack.experiments.runner import run_scenario
+
+    calls = {"n": 0}
+
+    def stop_after_half_a_second():
+        calls["n"] += 1
+        return calls["n"] > 50
+
+    result = run_scenario(load_scenario(FOUR, ["duration=5.0"]), should_stop=stop_after_half_a_second)
+    assert result.metrics["interrupted"] is True
+    assert result.metrics["duration"] == pytest.approx(0.49)
+    result.save(tmp_path / "stopped", plots=False)
+    assert RunResult.load(tmp_path / "stopped").position.shape == (50, 4, 3)

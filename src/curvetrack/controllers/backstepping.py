@@ -97,8 +97,8 @@ class ControllerState:
 class ControlOutput(NamedTuple):
     """One controller update: the thrust polynomial over the next period
     T(t0 + s) = thrust + thrust_rate s + thrust_acceleration s^2 / 2, and ``torque`` (N, 3),
-    plus the errors (``position_error`` (N, 3), ``yaw_error`` (N,), ``z1`` (N, 3), ``z4`` (N,)); the
-    controller integrates z1 and z4."""
+    plus the errors (``position_error`` E1 (N, 3), ``yaw_error`` E_psi (N,), ``z1``, ``z2``, ``z3``
+    (N, 3), ``z4`` (N,)); the controller integrates z1 and z4."""
 
     thrust: np.ndarray
     thrust_rate: np.ndarray
@@ -108,6 +108,8 @@ class ControlOutput(NamedTuple):
     yaw_error: np.ndarray
     z1: np.ndarray
     z4: np.ndarray
+    z2: np.ndarray
+    z3: np.ndarray
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:
@@ -213,7 +215,7 @@ class IntegralBackstepping:
         torque = np.clip(torque, -limits, limits)  # Table 5.2
         if self.anti_windup:
             z4 = np.where(yaw_saturated, 0.0, z4)
-        return ControlOutput(thrust, thrust_rate, thrust_acceleration, torque, e0, yaw_error, z1, z4)
+        return ControlOutput(thrust, thrust_rate, thrust_acceleration, torque, e0, yaw_error, z1, z4, z2, z3)
 
     def model_acceleration(self, state: QuadState, memory: ControllerState) -> np.ndarray:
         """xi'' of the nominal model with the controller's thrust: -g e3 + R e3 T / m."""

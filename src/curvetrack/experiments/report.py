@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["markdown_table"]
+__all__ = ["markdown_table", "quad_markdown_table", "sweep_markdown"]
 
 COLUMNS = (
     ("run", lambda n, s, m: n),
@@ -41,6 +41,40 @@ def markdown_table(directories: list[Path]) -> str:
     return "\n".join(lines)
 
 
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+QUAD_COLUMNS = (
+    ("run", lambda n, s, m: n),
+    ("kind", lambda n, s, m: m["kind"]),
+    ("robots", lambda n, s, m: m["robots"]),
+    ("controller", lambda n, s, m: "robust" if m["robust"] else "nominal"),
+    ("acceleration", lambda n, s, m: m["acceleration"]),
+    ("collisions", lambda n, s, m: m["collisions"]),
+    ("min dist [m]", lambda n, s, m: _fmt(m["min_pair_distance"], ".3f")),
+    ("W(t_f)", lambda n, s, m: _fmt(m.get("W_final"), ".3g")),
+    ("RMS error [m]", lambda n, s, m: _fmt(m.get("rms_position_error_m"), ".4f")),
+    ("RMS error after transient [m]", lambda n, s, m: _fmt(m.get("rms_position_error_steady_m"), ".4f")),
+    ("rotor-saturated steps", lambda n, s, m: sum(m["rotor_saturated_steps"])),
+    ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
+)
+
+
+def quad_markdown_table(directories: list[Path]) -> str:
+    """Cascade and tracking runs (Sec. 5.1) as one Markdown table."""
+    lines = ["| " + " | ".join(name for name, _ in QUAD_COLUMNS) + " |", "|" + "---|" * len(QUAD_COLUMNS)]
+    for directory in directories:
+        metrics = json.loads((directory / "metrics.json").read_text(encoding="utf-8"))
+        scenario = json.loads((directory / "scenario.json").read_text(encoding="utf-8"))
+        lines.append("| " + " | ".join(str(get(directory.name, scenario, metrics)) for _, get in QUAD_COLUMNS) + " |")
+    return "\n".join(lines)
+
+
+def _kind(directory: Path) -> str:
+    return json.loads((directory / "metrics.json").read_text(encoding="utf-8")).get("kind", "dmpc")
+
+
 def sweep_markdown(directory: Path) -> str:
     """The collisions table of a sweep (its collisions.csv) as Markdown."""
     with open(Path(directory) / "collisions.csv", encoding="utf-8") as handle:
@@ -60,4 +94,8 @@ if __name__ == "__main__":  # pragma: no cover
     if sys.argv[1:2] == ["--sweep"]:
         print(sweep_markdown(Path(sys.argv[2])))
     else:
-        print(markdown_table([Path(p) for p in sys.argv[1:] if (Path(p) / "metrics.json").exists()]))
+        runs = [Path(p) for p in sys.argv[1:] if (Path(p) / "metrics.json").exists()]
+        dmpc = [r for r in runs if _kind(r) == "dmpc"]
+        quad = [r for r in runs if _kind(r) != "dmpc"]
+        print("\n\n".join(table for table in ((markdown_table(dmpc) if dmpc else ""),
+                                                (quad_markdown_table(quad) if quad else "")) if table))
