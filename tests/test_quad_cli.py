@@ -113,3 +113,40 @@ def test_a_stopped_cascade_keeps_what_it_finished(tmp_path):
     assert result.metrics["duration"] == pytest.approx(0.49)
     result.save(tmp_path / "stopped", plots=False)
     assert RunResult.load(tmp_path / "stopped").position.shape == (50, 4, 3)
+
+
+def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", FOUR, "--out", str(out), "--no-plots"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.1)
+    time.sleep(2)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["interrupted"] is True and 0 < metrics["duration"] < 60
+    with np.load(out / "trajectory.npz") as data:
+        assert data["position"].shape == (round(metrics["duration"] * 100) + 1, 4, 3)
+
+
+def test_start_box_starts_are_seeded_and_separated():
+    from curvetrack.experiments.cascade import build_cascade_config
+
+    overrides = ["robots.positions=[]", "robots.start_box=[-3.0, 3.0, -3.0, 3.0, 0.0, 1.5]", "robots.count=10"]
+    first = build_cascade_config(load_scenario(FOUR, overrides + ["seed=7"])).initial_positions
+    again = build_cascade_config(load_scenario(FOUR, overrides + ["seed=7"])).initial_positions
+    other = build_cascade_config(load_scenario(FOUR, overrides + ["seed=8"])).initial_positions
+    np.testing.assert_array_equal(first, again)
+    assert not np.allclose(first, other)
+    assert first.shape == (10, 3) and first[:, 2].min() >= 0.0 and first[:, 2].max() <= 1.5
+    gaps = np.linalg.norm(first[:, None] - first[None], axis=-1)[np.triu_indices(10, 1)]
+    assert gaps.min() >= 0.8

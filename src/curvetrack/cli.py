@@ -122,7 +122,7 @@ def _run_scenario(scenario, out: Path, plots: bool, label: str):
 
 @app.command()
 def run(
-    scenario: Path = typer.Argument(..., help="Scenario file (TOML), e.g. scenarios/dmpc-distributed-small.toml."),
+    scenario: Path = typer.Argument(..., help="Scenario file (TOML), e.g. scenarios/dmpc-distributed-small.toml or scenarios/quad-4.toml."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory [default: runs/<scenario name>]."),
     set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE (dotted key, TOML value); repeatable."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),

@@ -237,6 +237,12 @@ class QuadRobotSettings(_Strict):
     min_separation: Optional[NonNegativeFloat] = None  # default: 2 radius + 0.2 m
     yaw: FiniteFloat = 0.0
 
+    @field_validator("positions", mode="before")
+    @classmethod
+    def _empty_is_none(cls, value):
+        # TOML has no null: `--set robots.positions=[]` lets a file's start_box take over.
+        return None if isinstance(value, list) and not value else value
+
     @field_validator("start_box")
     @classmethod
     def _box_ordered(cls, box):
