@@ -14,7 +14,7 @@ from curvetrack.dynamics.quadrotor import Quadrotor, QuadrotorParams
 from curvetrack.fields.cascade import ModulatedField
 from curvetrack.fields.modulation import ModulationSettings, collision_distance, emergency_stop, modulate
 from curvetrack.fields.spatial import competitive_projection, feedforward, field_terms, saturate
-from curvetrack.sim.cascade import CascadeConfig, FieldGuidance, TrajectoryGuidance, simulate_cascade
+from curvetrack.sim.cascade import CascadeConfig, FieldGuidance, simulate_cascade
 
 # Sec. 5.1.2, first curve (5.2)-(5.3).
 ALPHA1 = "0.3*(x - 0.04*t)**4 - 0.03*(x - 0.04*t)**2*y**2 + 0.3*y**4 - 1"

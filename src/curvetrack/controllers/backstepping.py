@@ -31,7 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from curvetrack.dynamics.quadrotor import QuadrotorParams, QuadState, euler_from_rotation, skew
+from curvetrack.dynamics.quadrotor import QuadrotorParams, QuadState, euler_from_rotation
 
 __all__ = ["GAINS_5_1", "GAINS_5_4", "BacksteppingGains", "ReferenceJet", "ControllerState", "ControlOutput", "IntegralBackstepping", "wrap_angle"]
 

@@ -30,8 +30,6 @@ __all__ = [
     "Quadrotor",
 ]
 
-E3 = np.array([0.0, 0.0, 1.0])
-
 
 @dataclass(frozen=True)
 class QuadrotorParams:
@@ -80,6 +78,7 @@ class QuadState:
 
 
 def hover_state(positions: np.ndarray, yaw: np.ndarray | float = 0.0) -> QuadState:
+    """Vehicles at rest, level, at ``positions`` (N, 3) [m] with heading ``yaw`` [rad] (scalar or (N,))."""
     positions = np.asarray(positions, dtype=float).reshape(-1, 3)
     n = len(positions)
     yaw = np.broadcast_to(np.asarray(yaw, dtype=float), (n,))
