@@ -28,7 +28,10 @@ reference: venv
 	for f in scenarios/dmpc-*.toml; do MPLBACKEND=Agg $(BIN)/curvetrack run $$f --out runs/reference/$$(basename $$f .toml) || exit 1; done
 	$(BIN)/python -m curvetrack.experiments.report runs/reference/*
 
-# The three Sec. 5.1 scenarios, robust and nominal, at full length, then their table (~4 min).
+# The three Sec. 5.1 scenarios, robust and nominal, under both acceleration readings, at full
+# length, then their table (~8 min): the README's Sec. 5.1 tables.
 reference-cascade: venv
-	for f in scenarios/quad-*.toml; do for r in true false; do MPLBACKEND=Agg $(BIN)/curvetrack run $$f --set controller.robust=$$r --out runs/reference/$$(basename $$f .toml)-robust-$$r || exit 1; done; done
+	for f in scenarios/quad-*.toml; do for r in true false; do for a in measured model; do \
+	  MPLBACKEND=Agg $(BIN)/curvetrack run $$f --set controller.robust=$$r --set "controller.acceleration=\"$$a\"" \
+	    --out runs/reference/$$(basename $$f .toml)-robust-$$r-$$a || exit 1; done; done; done
 	$(BIN)/python -m curvetrack.experiments.report runs/reference/quad-*

@@ -241,8 +241,3 @@ class IntegralBackstepping:
             thrust=clipped,
             thrust_rate=thrust_rate,
         )
-
-    def update(self, state: QuadState, reference: ReferenceJet, memory: ControllerState, dt: float):
-        """One controller period: the output now and the controller state ``dt`` later."""
-        output = self.compute(state, reference, memory)
-        return output, self.advance(memory, output, dt)

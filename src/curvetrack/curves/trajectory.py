@@ -40,12 +40,6 @@ class TimeReference:
         bad = ~np.all(np.isfinite(out), axis=0)
         return float(times[np.argmax(bad)]) if bad.any() else None
 
-    def positions(self, times: np.ndarray) -> np.ndarray:
-        """xi_r at many times (T,) -> (T, 3)."""
-        times = np.asarray(times, dtype=float).ravel()
-        out = np.asarray(self._function.map(len(times))(times[None, :])).T
-        return out[:, :3]
-
 
 def reference_from_expressions(x: str, y: str, z: str, yaw: str = "velocity") -> TimeReference:
     """A reference from text such as ``x = "0.5*cos(pi*t/40)"``; ``yaw`` is "velocity" or an expression of t."""

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterable, Sequence
+from typing import Iterable
 
 import numpy as np
 
@@ -58,7 +58,3 @@ class ForceDisturbance:
         if not self.pulses:
             return 0.0
         return float(max(np.bincount(self._axis, weights=np.abs(self._amplitude), minlength=3)))
-
-    @classmethod
-    def from_tables(cls, tables: Sequence[dict]) -> "ForceDisturbance":
-        return cls(ForcePulse(**table) for table in tables)

@@ -15,13 +15,13 @@ from curvetrack.experiments.dmpc import sample_positions
 from curvetrack.experiments.result import RunResult
 from curvetrack.fields.cascade import ModulatedField
 from curvetrack.fields.modulation import ModulationSettings
-from curvetrack.scenario.settings import CascadeScenario, TrackingScenario, _QuadScenario
+from curvetrack.scenario.settings import CascadeScenario, TrackingScenario, QuadScenario
 from curvetrack.sim.cascade import CascadeConfig, CascadeTrace, FieldGuidance, TrajectoryGuidance, simulate_cascade
 
 __all__ = ["build_cascade_config", "build_tracking_config", "run_cascade", "run_tracking", "quad_metrics"]
 
 
-def _vehicle_models(scenario: _QuadScenario) -> tuple[Quadrotor, IntegralBackstepping]:
+def _vehicle_models(scenario: QuadScenario) -> tuple[Quadrotor, IntegralBackstepping]:
     """The true plant (with the mismatch) and the controller (nominal parameters)."""
     p = scenario.plant
     nominal = QuadrotorParams(
@@ -38,7 +38,7 @@ def _vehicle_models(scenario: _QuadScenario) -> tuple[Quadrotor, IntegralBackste
     return plant, IntegralBackstepping(gains=gains, params=nominal, anti_windup=c.anti_windup)
 
 
-def _disturbance(scenario: _QuadScenario) -> ForceDisturbance:
+def _disturbance(scenario: QuadScenario) -> ForceDisturbance:
     return ForceDisturbance(ForcePulse(**d.model_dump()) for d in scenario.disturbance)
 
 
@@ -80,7 +80,7 @@ def build_tracking_config(scenario: TrackingScenario) -> CascadeConfig:
     )
 
 
-def quad_metrics(trace: CascadeTrace, scenario: _QuadScenario) -> dict:
+def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
     """metrics.json of a cascade or tracking run."""
     count = trace.position.shape[1] if trace.position.size else 0
     closest = float(np.min(trace.min_pair_distance)) if count > 1 and len(trace.min_pair_distance) else None
@@ -118,7 +118,7 @@ def quad_metrics(trace: CascadeTrace, scenario: _QuadScenario) -> dict:
     return metrics
 
 
-def _result(trace: CascadeTrace, scenario: _QuadScenario, extra: dict) -> RunResult:
+def _result(trace: CascadeTrace, scenario: QuadScenario, extra: dict) -> RunResult:
     arrays = {
         "t": trace.t, "position": trace.position, "velocity": trace.velocity, "euler": trace.euler,
         "reference_position": trace.reference_position, "reference_yaw": trace.reference_yaw,

@@ -32,13 +32,19 @@ COLUMNS = (
 )
 
 
-def markdown_table(directories: list[Path]) -> str:
-    lines = ["| " + " | ".join(name for name, _ in COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+def _table(directories: list[Path], columns) -> str:
+    """One row per run directory; each column reads (name, scenario.json, metrics.json)."""
+    lines = ["| " + " | ".join(name for name, _ in columns) + " |", "|" + "---|" * len(columns)]
     for directory in directories:
         metrics = json.loads((directory / "metrics.json").read_text(encoding="utf-8"))
         scenario = json.loads((directory / "scenario.json").read_text(encoding="utf-8"))
-        lines.append("| " + " | ".join(str(get(directory.name, scenario, metrics)) for _, get in COLUMNS) + " |")
+        lines.append("| " + " | ".join(str(get(directory.name, scenario, metrics)) for _, get in columns) + " |")
     return "\n".join(lines)
+
+
+def markdown_table(directories: list[Path]) -> str:
+    """DMPC runs (Sec. 5.2) as one Markdown table."""
+    return _table(directories, COLUMNS)
 
 
 def _fmt(value, spec: str) -> str:
@@ -63,12 +69,7 @@ QUAD_COLUMNS = (
 
 def quad_markdown_table(directories: list[Path]) -> str:
     """Cascade and tracking runs (Sec. 5.1) as one Markdown table."""
-    lines = ["| " + " | ".join(name for name, _ in QUAD_COLUMNS) + " |", "|" + "---|" * len(QUAD_COLUMNS)]
-    for directory in directories:
-        metrics = json.loads((directory / "metrics.json").read_text(encoding="utf-8"))
-        scenario = json.loads((directory / "scenario.json").read_text(encoding="utf-8"))
-        lines.append("| " + " | ".join(str(get(directory.name, scenario, metrics)) for _, get in QUAD_COLUMNS) + " |")
-    return "\n".join(lines)
+    return _table(directories, QUAD_COLUMNS)
 
 
 def _kind(directory: Path) -> str:

@@ -353,7 +353,9 @@ class RatesSettings(_Strict):
         return self
 
 
-class _QuadScenario(_Strict):
+class QuadScenario(_Strict):
+    """What cascade and tracking scenarios share: controller, plant, disturbances, loop rates."""
+
     name: Optional[str] = None
     description: Optional[str] = None
     seed: _int(ge=0) = 0
@@ -371,7 +373,7 @@ class _QuadScenario(_Strict):
         return self
 
 
-class CascadeScenario(_QuadScenario):
+class CascadeScenario(QuadScenario):
     """A ``kind = "cascade"`` scenario: quadrotors circulating a time-varying curve (Sec. 5.1.2)."""
 
     kind: Literal["cascade"] = "cascade"
@@ -416,7 +418,7 @@ class ReferenceSettings(_Strict):
         return text if text == "velocity" else _expression(text, ("t",))
 
 
-class TrackingScenario(_QuadScenario):
+class TrackingScenario(QuadScenario):
     """A ``kind = "tracking"`` scenario: one quadrotor following a time-parameterised reference."""
 
     kind: Literal["tracking"] = "tracking"

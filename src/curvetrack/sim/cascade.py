@@ -53,8 +53,7 @@ class FieldGuidance:
         self._velocity = np.zeros((count, 3))
         self._t0 = 0.0
         self.last = None  # the last FieldCommand, for logging
-        zeros3, zeros = np.zeros((count, 3)), np.zeros(count)
-        self._zeros3, self._zeros = zeros3, zeros
+        self._zeros3, self._zeros = np.zeros((count, 3)), np.zeros(count)
 
     def update(self, t: float, state: QuadState) -> None:
         command = self.field.command(state.position, t)
@@ -84,11 +83,10 @@ class TrajectoryGuidance:
         return None
 
     def reference(self, t: float) -> ReferenceJet:
-        position, yaw = self.trajectory.evaluate(t)
-        tile = lambda row: np.tile(row, (self.count, 1))  # noqa: E731
-        full = lambda value: np.full(self.count, value)  # noqa: E731
-        return ReferenceJet(tile(position[0]), tile(position[1]), tile(position[2]), tile(position[3]),
-                            tile(position[4]), full(yaw[0]), full(yaw[1]), full(yaw[2]))
+        position, yaw = self.trajectory.evaluate(t)  # (5, 3), (3,): one row per derivative order
+        rows = np.broadcast_to(position[:, None, :], (5, self.count, 3))
+        angles = np.broadcast_to(yaw[:, None], (3, self.count))
+        return ReferenceJet(*rows, *angles)
 
 
 @dataclass
@@ -261,8 +259,6 @@ def simulate_cascade(
                 # A vehicle was lost (the physics diverged): stop, keeping every finished sample.
                 diverged_at = t
                 break
-        else:
-            t = periods * dt_control
     except KeyboardInterrupt:
         interrupted = True
     if not interrupted and diverged_at is None:
