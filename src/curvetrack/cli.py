@@ -206,6 +206,36 @@ def plot(
     typer.echo("redrew " + ", ".join(str(p) for p in paths))
 
 
+@app.command()
+def bench(
+    as_json: bool = typer.Option(False, "--json", help="Print the full report as JSON instead of tables."),
+    quick: bool = typer.Option(False, "--quick", help="A seconds-long smoke run with the same shape (figures meaningless)."),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Also write the report to this JSON file."),
+) -> None:
+    """Speed, measured side by side in one run: every backend on the recorded local problems of
+    short DMPC runs (median / p95 per solve, ratio, largest relative cost gap); the quadrotor
+    cascade's real-time factor for 1, 8 and 64 vehicles; DMPC time per cycle for 12, 100 and
+    1000 robots. Takes about 5 minutes (Ipopt solves ~5000 problems). Run from the repository
+    root (it reads scenarios/)."""
+    from curvetrack.experiments.bench import bench_table, run_bench
+
+    for needed in ("scenarios/dmpc-distributed-small.toml", "scenarios/quad-8.toml"):
+        if not Path(needed).exists():
+            _fail(f"{needed} not found: run curvetrack bench from the repository root")
+    echo = (lambda _: None) if as_json else (lambda line: typer.echo(line, err=True))
+    report = run_bench(quick=quick, echo=echo)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(report, indent=2), encoding="utf-8")
+    if as_json:
+        typer.echo(json.dumps(report, indent=2))
+        return
+    info = report["machine"]
+    typer.echo(f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}"
+               f"; bench took {report['bench_wall_s']:.0f} s")
+    typer.echo(bench_table(report))
+
+
 @example_app.command("admm")
 def example_admm(
     rho: float = typer.Option(1.0, "--rho", min=1e-9, help="ADMM penalty (the dissertation shows 1 and 5)."),

@@ -22,7 +22,7 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from curvetrack.mpc.backends import SolverBackend
+from curvetrack.mpc.backends import SolverBackend, solve_groups
 from curvetrack.mpc.problem import ParametricProblem
 
 __all__ = [
@@ -168,8 +168,9 @@ def propose(
 ) -> tuple[AgentBatch, np.ndarray, np.ndarray, SolveReport]:
     """Line 10: solve each agent's local problem; returns (new state, theta_ij, y_ij, report).
 
-    Agents with the same neighbour count share one NLP structure (``problem_for(n)``) and are
-    solved in one backend call. A failed or non-finite solve keeps the agent's previous
+    Agents with the same neighbour count share one NLP structure (``problem_for(n)``); all groups
+    go to the backend together (:func:`~curvetrack.mpc.backends.solve_groups`: one call for the
+    fast backend, one per group for Ipopt). A failed or non-finite solve keeps the agent's previous
     iterate (the warm start), so nothing bad is ever proposed or applied; it is reported.
     """
     batch = agents.theta.shape[0]
@@ -179,10 +180,10 @@ def propose(
     status = np.full(batch, "", dtype=object)
     batched = False
     counts = agents.counts
+    groups, members_of = [], []
     for n in np.unique(counts):
         members = np.nonzero(counts == n)[0]
         m = n + 1
-        problem = problem_for(int(n))
         params = np.concatenate(
             [
                 agents.x0[members, :m].reshape(len(members), -1),
@@ -191,7 +192,10 @@ def propose(
             ],
             axis=1,
         )
-        result = backend.solve(problem, params, agents.theta[members, :m].reshape(len(members), -1))
+        groups.append((problem_for(int(n)), params, agents.theta[members, :m].reshape(len(members), -1)))
+        members_of.append(members)
+    for members, result in zip(members_of, solve_groups(backend, groups)):
+        m = result.theta.shape[1] // 2
         good = result.success & np.all(np.isfinite(result.theta), axis=1)
         solved = result.theta.reshape(len(members), m, 2)
         theta[members[good], :m] = solved[good]

@@ -71,6 +71,27 @@ class _PlanarBase:
             self._steppers[key] = single.map(n)
         return self._steppers[key]
 
+    def _tracer(self, n: int, dt: float, substeps: int, method: Integrator) -> ca.Function:
+        key = ("trace", n, dt, substeps, method)
+        if key not in self._steppers:
+            state, theta = ca.SX.sym("x", self.state_dim), ca.SX.sym("theta", 2)
+            rule = rk4_step_sx if method == "rk4" else euler_step_sx
+            h = dt / substeps
+            x, out = state, []
+            for _ in range(substeps):
+                x = rule(self.f_sx, x, theta, h)
+                out.append(x)
+            single = ca.Function("trace", [state, theta], [ca.vertcat(*out)])
+            self._steppers[key] = single.map(n)
+        return self._steppers[key]
+
+    def trajectory(self, states, theta, dt, substeps=1, method: Integrator = "rk4") -> np.ndarray:
+        """The states after each of ``substeps`` steps over dt, in one call: (substeps, N, state_dim)."""
+        states = np.asarray(states, dtype=float)
+        theta = np.asarray(theta, dtype=float)
+        out = np.asarray(self._tracer(states.shape[0], float(dt), int(substeps), method)(states.T, theta.T))
+        return out.reshape(substeps, self.state_dim, states.shape[0]).transpose(0, 2, 1)
+
     def step(self, states, theta, dt, substeps=1, method: Integrator = "rk4"):
         states = np.asarray(states, dtype=float)
         theta = np.asarray(theta, dtype=float)

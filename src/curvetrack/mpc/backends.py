@@ -6,7 +6,9 @@ solution, its cost, whether it succeeded, a status string and the solve time. Th
 never applies a solution whose ``success`` is False or that is not finite: see
 :mod:`curvetrack.admm.agent` and :mod:`curvetrack.sim.dmpc` for the fallback.
 
-``"ipopt"`` (the dissertation's stack, CasADi + Ipopt with exact Hessians) is the reference.
+``"ipopt"`` (the dissertation's stack, CasADi + Ipopt with exact Hessians) is the reference;
+``"fast"`` (:mod:`curvetrack.mpc.fast`) solves the same problems by projected Newton in
+compiled C, a whole batch per call.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 
 from curvetrack.mpc.problem import ParametricProblem
 
-__all__ = ["BatchSolution", "SolverBackend", "IpoptBackend", "make_backend", "BACKENDS"]
+__all__ = ["BatchSolution", "SolverBackend", "IpoptBackend", "make_backend", "solve_groups", "BACKENDS"]
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,7 @@ class BatchSolution:
     status: tuple[str, ...]  # (B,)
     solve_time_s: np.ndarray  # (B,) wall time per instance
     batched: bool = False  # True when solve_time_s is a batch time divided by B
+    iterations: np.ndarray | None = None  # (B,) solver iterations, where the backend reports them
 
 
 @runtime_checkable
@@ -41,6 +44,15 @@ class SolverBackend(Protocol):
 
     def solve(self, problem: ParametricProblem, params: np.ndarray, theta0: np.ndarray) -> BatchSolution:
         """Solve instances: params (B, n_param), initial guesses theta0 (B, n_theta)."""
+
+
+def solve_groups(backend: SolverBackend, groups: list) -> list[BatchSolution]:
+    """Solve [(problem, params, theta0), ...] of several structures: in one call when the backend
+    can (``backend.solve_groups``, e.g. the fast backend), else one ``solve`` per group."""
+    many = getattr(backend, "solve_groups", None)
+    if many is not None:
+        return many(groups)
+    return [backend.solve(problem, params, theta0) for problem, params, theta0 in groups]
 
 
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -81,11 +93,13 @@ class IpoptBackend:
         success = np.zeros(count, dtype=bool)
         status: list[str] = []
         times = np.empty(count)
+        iterations = np.full(count, -1)
         for b in range(count):
             start = time.perf_counter()
             try:
                 out = solver(x0=theta0[b], p=params[b], lbx=problem.lb, ubx=problem.ub)
                 stats = solver.stats()
+                iterations[b] = stats.get("iter_count", -1)
                 theta[b] = np.clip(np.asarray(out["x"]).ravel(), problem.lb, problem.ub)  # Ipopt relaxes bounds by ~1e-8
                 cost[b] = float(out["f"])
                 state = str(stats.get("return_status", "unknown"))
@@ -95,10 +109,16 @@ class IpoptBackend:
             finite = bool(np.all(np.isfinite(theta[b])) and np.isfinite(cost[b]))
             success[b] = finite and state in _IPOPT_SUCCESS
             status.append(state if finite else f"{state} (non-finite)")
-        return BatchSolution(theta, cost, success, tuple(status), times)
+        return BatchSolution(theta, cost, success, tuple(status), times, iterations=iterations)
 
 
-BACKENDS = {"ipopt": IpoptBackend}
+def _fast(**options) -> SolverBackend:
+    from curvetrack.mpc.fast import FastBackend  # compiles C on first use; import only when asked
+
+    return FastBackend(**options)
+
+
+BACKENDS = {"ipopt": IpoptBackend, "fast": _fast}
 
 
 def make_backend(name: str, **options) -> SolverBackend:

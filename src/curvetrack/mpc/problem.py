@@ -60,6 +60,7 @@ class ParametricProblem:
     cost: ca.SX
     lb: np.ndarray
     ub: np.ndarray
+    dynamics: object = field(default=None, compare=False, repr=False)  # the closed-loop model rolled out
 
     @property
     def n_theta(self) -> int:
@@ -121,7 +122,7 @@ def build_local_problem(dynamics, settings: OcpSettings, n_neighbours: int) -> P
     cost += ca.dot(y, residual) + settings.rho / 2 * ca.sumsqr(residual)
     lb, ub = _bounds(m, settings.theta_max)
     key = ("local", dynamics.name, n_neighbours, settings)
-    return ParametricProblem(key, theta, ca.vertcat(x0, y, z), cost, lb, ub)
+    return ParametricProblem(key, theta, ca.vertcat(x0, y, z), cost, lb, ub, dynamics)
 
 
 def pair_index(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,4 +156,4 @@ def build_central_problem(dynamics, settings: OcpSettings, n_robots: int) -> Par
         cost += 2 * mask[p] * _pair_repulsion(paths[i], paths[j], settings)
     lb, ub = _bounds(n_robots, settings.theta_max)
     key = ("central", dynamics.name, n_robots, settings)
-    return ParametricProblem(key, theta, ca.vertcat(x0, mask), cost, lb, ub)
+    return ParametricProblem(key, theta, ca.vertcat(x0, mask), cost, lb, ub, dynamics)

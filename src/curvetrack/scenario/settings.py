@@ -119,7 +119,7 @@ class MpcSettings(_Strict):
     dt: PositiveFloat = 0.1
     horizon: PositiveFloat = 1.0
     avoidance: Literal["exponential", "set"] = "exponential"
-    solver: Literal["ipopt"] = "ipopt"
+    solver: Literal["ipopt", "fast"] = "ipopt"  # "fast": projected Newton in compiled C (mpc/fast.py)
     rho: PositiveFloat = 4.0
     admm_iterations: _int(gt=0, le=1000) = 5
     eta1: NonNegativeFloat = 1.0

@@ -93,10 +93,19 @@ class DmpcTrace:
     interrupted: bool = False  # stopped by Ctrl-C: the arrays hold the finished cycles
 
 
+_DENSE_CONTACTS = 48  # below this many robots all pairs are cheaper than building a k-d tree
+
+
 def _min_distance_and_contacts(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
     """Smallest pair distance and the pairs closer than ``contact`` (k-d tree, linear in N)."""
-    if positions.shape[0] < 2:
+    count = positions.shape[0]
+    if count < 2:
         return np.inf, np.zeros((0, 2), dtype=int)
+    if count < _DENSE_CONTACTS:
+        rows, cols = np.triu_indices(count, k=1)
+        distance = np.sqrt(np.sum((positions[rows] - positions[cols]) ** 2, axis=1))
+        close = distance < contact * (1 - 1e-12)
+        return float(distance.min()), np.stack([rows[close], cols[close]], axis=1)
     tree = cKDTree(positions)
     distance, _ = tree.query(positions, k=2)
     close = tree.query_pairs(contact * (1 - 1e-12), output_type="ndarray")
@@ -232,8 +241,7 @@ def simulate_dmpc(
             fallbacks += fell_back
             thetas[cycle] = theta
 
-            for sub in range(config.substeps):
-                state = dynamics.step(state, theta, h, 1, config.integrator)
+            for sub, state in enumerate(dynamics.trajectory(state, theta, dt, config.substeps, config.integrator)):
                 distance = check_contacts(state[:, :2], cycle * dt + (sub + 1) * h)
             min_distance_t[cycle + 1] = distance
             positions[cycle + 1] = state[:, :2]

@@ -1,0 +1,209 @@
+"""``curvetrack bench``: the speed figures of the README, measured side by side in one run.
+
+1. **Solvers.** Run short distributed DMPC scenarios (both avoidance schemes, both dynamics)
+   with the fast backend while recording every local problem as it was handed to the backend
+   (parameters, warm start, and which call it came in). Then solve every recorded problem with
+   every backend: Ipopt one by one (its own per-solve times), the fast backend in the batches
+   the run formed (one C call per ADMM iteration; time per solve = batch time / batch size).
+   Costs of both solutions are evaluated by the problem's own CasADi cost function, so the
+   gap is measured by neither solver. Relative gap = (f_fast - f_ipopt) / max(|f_ipopt|, 1e-9),
+   over problems where Ipopt converged; positive means fast is worse.
+2. **Quadrotors.** The full cascade (1 kHz plant, 100 Hz controller, 10 Hz field) for 1, 8 and
+   64 vehicles: simulated seconds per wall second.
+3. **DMPC cycles.** Distributed MPC (fast backend) for 12, 100 and 1000 robots at a fixed
+   density: start box and curve both scaled by sqrt(N / 12); wall time per MPC cycle (all
+   agents, all ADMM iterations, the plant and the collision checks).
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from curvetrack.curves.library import quartic
+from curvetrack.experiments.cascade import build_cascade_config
+from curvetrack.experiments.dmpc import build_config
+from curvetrack.mpc.backends import IpoptBackend, solve_groups
+from curvetrack.mpc.fast import FastBackend
+from curvetrack.scenario.load import load_scenario, validate
+from curvetrack.sim.cascade import simulate_cascade
+from curvetrack.sim.dmpc import simulate_dmpc
+
+__all__ = ["RecordingBackend", "bench_solvers", "bench_quadrotors", "bench_dmpc_scaling", "run_bench", "machine"]
+
+
+@dataclass
+class RecordingBackend:
+    """Wraps a backend and keeps every call: a list of groups [(problem, params, theta0), ...]."""
+
+    inner: object
+    calls: list = field(default_factory=list)
+
+    @property
+    def name(self) -> str:
+        return self.inner.name
+
+    def solve(self, problem, params, theta0):
+        return self.solve_groups([(problem, params, theta0)])[0]
+
+    def solve_groups(self, groups):
+        self.calls.append([(p, np.array(x, dtype=float), np.array(t, dtype=float)) for p, x, t in groups])
+        return solve_groups(self.inner, groups)
+
+
+SOLVER_CASES = {  # label -> scenario overrides of dmpc-distributed-small
+    "single, exponential": [],
+    "single, set": ['mpc.avoidance="set"'],
+    "double, exponential": ['robots.dynamics="double"'],
+    "double, set": ['robots.dynamics="double"', 'mpc.avoidance="set"'],
+}
+
+
+def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lambda _: None) -> dict:
+    """Record the local problems of short runs and solve each with both backends."""
+    fast, ipopt = FastBackend(), IpoptBackend()
+    cases = {}
+    for label, overrides in SOLVER_CASES.items():
+        scenario = load_scenario(base, [*overrides, f"duration={duration}", 'mpc.solver="fast"'])
+        recorder = RecordingBackend(FastBackend())
+        simulate_dmpc(build_config(scenario), recorder)
+        echo(f"  {label}: recorded {sum(len(g[1]) for c in recorder.calls for g in c)} local problems")
+        times = {"ipopt": [], "fast": []}
+        gaps, violations, fails = [], [], {"ipopt": 0, "fast": 0}
+        count = 0
+        for call in recorder.calls:
+            fast_out = fast.solve_groups(call)
+            for (problem, params, theta0), fsol in zip(call, fast_out):
+                isol = ipopt.solve(problem, params, theta0)
+                times["fast"].extend(fsol.solve_time_s.tolist())
+                times["ipopt"].extend(isol.solve_time_s.tolist())
+                fails["fast"] += int((~fsol.success).sum())
+                fails["ipopt"] += int((~isol.success).sum())
+                cost = problem.cost_function().map(len(params))
+                f_fast = np.asarray(cost(fsol.theta.T, params.T)).ravel()
+                f_ipopt = np.asarray(cost(isol.theta.T, params.T)).ravel()
+                ok = isol.success & fsol.success
+                gaps.extend(((f_fast - f_ipopt) / np.maximum(np.abs(f_ipopt), 1e-9))[ok].tolist())
+                violations.append(float(np.max(np.maximum(problem.lb - fsol.theta, fsol.theta - problem.ub))))
+                count += len(params)
+        stats = {name: {"median_ms": 1e3 * float(np.median(t)), "p95_ms": 1e3 * float(np.percentile(t, 95))}
+                 for name, t in times.items()}
+        gaps_arr = np.asarray(gaps)
+        cases[label] = {
+            "problems": count,
+            "ipopt": {**stats["ipopt"], "failures": fails["ipopt"]},
+            "fast": {**stats["fast"], "failures": fails["fast"], "batched": True},
+            "median_ratio": stats["ipopt"]["median_ms"] / stats["fast"]["median_ms"],
+            "max_rel_cost_gap": float(gaps_arr.max()) if len(gaps_arr) else None,
+            "problems_gap_above_1e-6": int(np.sum(gaps_arr > 1e-6)),
+            "max_bound_violation": max(violations) if violations else 0.0,
+        }
+        echo(f"  {label}: ipopt median {stats['ipopt']['median_ms']:.3f} ms, fast {stats['fast']['median_ms']:.4f} ms,"
+             f" ratio {cases[label]['median_ratio']:.0f}, max gap {cases[label]['max_rel_cost_gap']:.1e}")
+    return cases
+
+
+def _quad_scenario(base: str, count: int, duration: float):
+    side = 3.0 * np.sqrt(count / 8)  # 8 vehicles in a 6 m x 6 m box; the same density for more
+    return load_scenario(base, [f"duration={duration}", "robots.positions=[]", f"robots.count={count}",
+                                f"robots.start_box=[{-side}, {side}, {-side}, {side}, 0.5, 1.5]", "robots.min_separation=0.8"])
+
+
+def bench_quadrotors(base: str, counts=(1, 8, 64), duration: float = 2.0, echo: Callable[[str], None] = lambda _: None) -> dict:
+    out = {}
+    for count in counts:
+        config = build_cascade_config(_quad_scenario(base, count, duration))
+        trace = simulate_cascade(config)
+        out[str(count)] = {"simulated_s": duration, "wall_s": trace.wall_time_s,
+                           "real_time_factor": duration / trace.wall_time_s}
+        echo(f"  {count} quadrotors: {duration / trace.wall_time_s:.1f}x real time")
+    return out
+
+
+def _scaled_dmpc(base: str, count: int, cycles: int):
+    scale = float(np.sqrt(count / 12))
+    scenario = load_scenario(base, [f"robots.count={count}", 'mpc.solver="fast"'])
+    data = scenario.model_dump(mode="json")
+    data["duration"] = cycles * scenario.mpc.dt
+    data["curve"] = {"expr": quartic(0.5 / scale**4, -0.6 / scale**4, 0.3 / scale**4)}
+    data["robots"]["start_box"] = [v * scale for v in scenario.robots.start_box]
+    return validate(data)
+
+
+def bench_dmpc_scaling(base: str, counts=(12, 100, 1000), cycles: int = 10,
+                       echo: Callable[[str], None] = lambda _: None) -> dict:
+    out = {}
+    for count in counts:
+        config = build_config(_scaled_dmpc(base, count, cycles))
+        backend = FastBackend()
+        simulate_dmpc(_short(config, 1), backend)  # compile / warm up outside the timed run
+        trace = simulate_dmpc(config, backend)
+        per_cycle = trace.wall_time_s / config.cycles
+        out[str(count)] = {"cycles": config.cycles, "s_per_cycle": per_cycle,
+                           "mean_neighbours": float(trace.neighbour_counts.mean()),
+                           "per_robot_ms": 1e3 * per_cycle / count}
+        echo(f"  {count} robots: {per_cycle * 1e3:.1f} ms per cycle, {out[str(count)]['mean_neighbours']:.2f} neighbours")
+    return out
+
+
+def _short(config, cycles: int):
+    from dataclasses import replace
+
+    return replace(config, duration=cycles * config.ocp.dt)
+
+
+def machine() -> dict:
+    info = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count()}
+    try:
+        with open("/proc/cpuinfo") as handle:
+            names = [line.split(":", 1)[1].strip() for line in handle if line.startswith("model name")]
+        if names:
+            info["cpu"] = names[0]
+    except OSError:
+        pass
+    return info
+
+
+def run_bench(quick: bool = False, echo: Callable[[str], None] = lambda _: None) -> dict:
+    """Everything, or (``quick``) a seconds-long smoke version with the same shape."""
+    dmpc_base, quad_base = "scenarios/dmpc-distributed-small.toml", "scenarios/quad-8.toml"
+    start = time.perf_counter()
+    echo("solvers (recorded local problems, both backends):")
+    solvers = bench_solvers(dmpc_base, duration=0.5 if quick else 10.0, echo=echo)
+    echo("quadrotor cascade:")
+    quads = bench_quadrotors(quad_base, counts=(1, 2) if quick else (1, 8, 64), duration=0.2 if quick else 2.0, echo=echo)
+    echo("DMPC per cycle:")
+    scaling = bench_dmpc_scaling(dmpc_base, counts=(12, 24) if quick else (12, 100, 1000), cycles=2 if quick else 10,
+                                 echo=echo)
+    return {"machine": machine(), "quick": quick, "solvers": solvers, "quadrotors": quads, "dmpc_cycle": scaling,
+            "bench_wall_s": time.perf_counter() - start}
+
+
+def _table(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(str(v) for v in row) + " |" for row in rows])
+
+
+def bench_table(report: dict) -> str:
+    """The README's tables (Markdown) from a bench report."""
+
+    solver_rows = [
+        [label, str(c["problems"]), f"{c['ipopt']['median_ms']:.3f}", f"{c['ipopt']['p95_ms']:.3f}",
+         f"{c['fast']['median_ms']:.4f}", f"{c['fast']['p95_ms']:.4f}", f"{c['median_ratio']:.0f}",
+         f"{c['max_rel_cost_gap']:.1e}" if c["max_rel_cost_gap"] is not None else "-",
+         f"{c['ipopt']['failures']} / {c['fast']['failures']}"]
+        for label, c in report["solvers"].items()
+    ]
+    parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms", "fast median ms",
+                     "fast p95 ms", "ratio", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
+    parts.append(_table(["quadrotors", "real-time factor (1 kHz cascade)"],
+                        [[n, f"{q['real_time_factor']:.1f}x"] for n, q in report["quadrotors"].items()]))
+    parts.append(_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],
+                        [[n, f"{c['s_per_cycle']:.4f}", f"{c['per_robot_ms']:.3f}", f"{c['mean_neighbours']:.2f}"]
+                         for n, c in report["dmpc_cycle"].items()]))
+    return "\n\n".join(parts)

@@ -1,0 +1,397 @@
+/* Batched projected-Newton solver for the parameterized OCPs of Ch. 4 (curvetrack "fast" backend).
+ *
+ * Compiled together with CasADi-generated C for one closed-loop model (curve, law, dynamics):
+ *   ct_f(x, theta)      -> f                       the state derivative x' = f(x, theta)
+ *   ct_fderiv(x, theta) -> [f, f_x, f_th, f_xx, f_xth, f_thth]   exact, flattened row-major
+ * Everything else (Euler rollout, its first and second sensitivities to theta, the cost,
+ * its gradient and Hessian, the box-constrained Newton iteration) is here.
+ *
+ * A problem has m robots r = 0..m-1, each with its own theta_r (2,), initial state x0_r (d,),
+ * Euler rollout over K steps and position p_r,k (the first two state components). Its cost is
+ *
+ *   F(theta) = c + sum_r sum_a (qa_ra theta_ra^2 + qb_ra theta_ra)
+ *                + sum_pairs w_p sum_{k = ks}^{ke - 1} phi(|p_i,k - p_j,k|^2)
+ *
+ * with phi(D) = cexp exp(-zeta D) (scheme 0) or max(cset - D, 0)^2 (scheme 1). The local
+ * problem (4.9) and the central problem (5.8) are both of this form (see fast.py).
+ *
+ * Method: projected Newton with an epsilon-active set on the box (Bertsekas 1982), exact
+ * Hessian of the free variables, modified Cholesky (diagonal shift) when it is not positive
+ * definite, Armijo backtracking along the projection arc. Converged when the projected
+ * gradient |x - P(x - g)|_inf <= tol, or after a full Newton step (no shift, no bound reached)
+ * of length <= step_tol.
+ */
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+#ifdef CT_DEBUG
+#include <stdio.h>
+#endif
+
+#ifndef casadi_int
+#define casadi_int long long int
+#endif
+
+int ct_f(const double** arg, double** res, casadi_int* iw, double* w, int mem);
+int ct_f_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+int ct_fderiv(const double** arg, double** res, casadi_int* iw, double* w, int mem);
+int ct_fderiv_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+
+enum { CT_CONVERGED = 0, CT_MAX_ITER = 1, CT_LINE_SEARCH = 2, CT_NON_FINITE = 3, CT_ALLOC = 4 };
+
+typedef struct {
+    int m, M, d, K, ks, ke, scheme, P; /* m: robots of the current instance, M: the batch's stride */
+    double dt, zeta, cexp, cset;
+    const double *x0, *qa, *qb, *pw;
+    const int* pairs;
+    double qc;
+    /* rollout storage: positions (m, K+1, 2), J (m, K+1, 2, 2), S (m, K+1, 2, 3) */
+    double *pos, *jac, *sec;
+    /* model work */
+    double *f, *fd;
+    casadi_int* iw;
+    double* w;
+    /* state buffers (d), (d*2), (d*3) x 2 */
+    double *x, *J, *S, *xn, *Jn, *Sn;
+} Ctx;
+
+static int work_size(casadi_int* iw, casadi_int* w) {
+    casadi_int a, r, i1, w1, i2, w2;
+    ct_f_work(&a, &r, &i1, &w1);
+    ct_fderiv_work(&a, &r, &i2, &w2);
+    *iw = i1 > i2 ? i1 : i2;
+    *w = w1 > w2 ? w1 : w2;
+    return 0;
+}
+
+/* Euler rollout of robot r with theta th; with sens, also dp/dth and d2p/dth2. */
+static void rollout(Ctx* c, int r, const double* th, int sens) {
+    const int d = c->d, K = c->K;
+    double* pos = c->pos + (size_t)r * (K + 1) * 2;
+    double* jac = c->jac + (size_t)r * (K + 1) * 4;
+    double* sec = c->sec + (size_t)r * (K + 1) * 6;
+    memcpy(c->x, c->x0 + (size_t)r * d, sizeof(double) * d);
+    memset(c->J, 0, sizeof(double) * d * 2);
+    memset(c->S, 0, sizeof(double) * d * 3);
+    for (int k = 0;; ++k) {
+        pos[2 * k] = c->x[0];
+        pos[2 * k + 1] = c->x[1];
+        if (sens) {
+            for (int i = 0; i < 2; ++i) {
+                for (int a = 0; a < 2; ++a) jac[4 * k + 2 * i + a] = c->J[2 * i + a];
+                for (int s = 0; s < 3; ++s) sec[6 * k + 3 * i + s] = c->S[3 * i + s];
+            }
+        }
+        if (k == K) break;
+        const double* arg[2] = {c->x, th};
+        if (!sens) {
+            double* res[1] = {c->f};
+            ct_f(arg, res, c->iw, c->w, 0);
+            for (int i = 0; i < d; ++i) c->x[i] += c->dt * c->f[i];
+            continue;
+        }
+        double* res[1] = {c->fd};
+        ct_fderiv(arg, res, c->iw, c->w, 0);
+        const double* f = c->fd;
+        const double* fx = f + d;              /* [i][l]        d*d   */
+        const double* fth = fx + d * d;        /* [i][a]        d*2   */
+        const double* fxx = fth + d * 2;       /* [i][l][q]     d*d*d */
+        const double* fxth = fxx + d * d * d;  /* [i][l][a]     d*d*2 */
+        const double* fthth = fxth + d * d * 2;/* [i][a][b]     d*2*2 */
+        static const int A[3] = {0, 0, 1}, Bi[3] = {0, 1, 1};
+        for (int i = 0; i < d; ++i) {
+            c->xn[i] = c->x[i] + c->dt * f[i];
+            for (int a = 0; a < 2; ++a) {
+                double acc = fth[2 * i + a];
+                for (int l = 0; l < d; ++l) acc += fx[d * i + l] * c->J[2 * l + a];
+                c->Jn[2 * i + a] = c->J[2 * i + a] + c->dt * acc;
+            }
+            for (int s = 0; s < 3; ++s) {
+                const int a = A[s], b = Bi[s];
+                double acc = fthth[4 * i + 2 * a + b];
+                for (int l = 0; l < d; ++l) {
+                    const double* row = fxx + (size_t)(d * i + l) * d;
+                    double inner = 0.0;
+                    for (int q = 0; q < d; ++q) inner += row[q] * c->J[2 * q + b];
+                    acc += inner * c->J[2 * l + a];
+                    acc += fx[d * i + l] * c->S[3 * l + s];
+                    acc += fxth[2 * (d * i + l) + b] * c->J[2 * l + a] + fxth[2 * (d * i + l) + a] * c->J[2 * l + b];
+                }
+                c->Sn[3 * i + s] = c->S[3 * i + s] + c->dt * acc;
+            }
+        }
+        double* t;
+        t = c->x; c->x = c->xn; c->xn = t;
+        t = c->J; c->J = c->Jn; c->Jn = t;
+        t = c->S; c->S = c->Sn; c->Sn = t;
+    }
+}
+
+static inline void penalty(const Ctx* c, double D, double* phi, double* d1, double* d2) {
+    if (c->scheme == 0) {
+        const double e = c->cexp * exp(-c->zeta * D);
+        *phi = e; *d1 = -c->zeta * e; *d2 = c->zeta * c->zeta * e;
+    } else {
+        const double u = c->cset - D;
+        if (u > 0) { *phi = u * u; *d1 = -2 * u; *d2 = 2; }
+        else { *phi = 0; *d1 = 0; *d2 = 0; }
+    }
+}
+
+/* Cost at th (2m,); with g, H (2m, 2m) also their exact values. */
+static double evaluate(Ctx* c, const double* th, double* g, double* H) {
+    const int m = c->m, n = 2 * m, K = c->K, sens = g != NULL;
+    for (int r = 0; r < m; ++r) rollout(c, r, th + 2 * r, sens);
+    double F = c->qc;
+    if (sens) { memset(g, 0, sizeof(double) * n); memset(H, 0, sizeof(double) * n * n); }
+    for (int v = 0; v < n; ++v) {
+        F += c->qa[v] * th[v] * th[v] + c->qb[v] * th[v];
+        if (sens) { g[v] = 2 * c->qa[v] * th[v] + c->qb[v]; H[n * v + v] = 2 * c->qa[v]; }
+    }
+    for (int p = 0; p < c->P; ++p) {
+        const double wp = c->pw[p];
+        if (wp == 0.0) continue;
+        const int ri = c->pairs[2 * p], rj = c->pairs[2 * p + 1];
+        const double* pi = c->pos + (size_t)ri * (K + 1) * 2;
+        const double* pj = c->pos + (size_t)rj * (K + 1) * 2;
+        for (int k = c->ks; k < c->ke; ++k) {
+            const double dx = pi[2 * k] - pj[2 * k], dy = pi[2 * k + 1] - pj[2 * k + 1];
+            double phi, d1, d2;
+            penalty(c, dx * dx + dy * dy, &phi, &d1, &d2);
+            F += wp * phi;
+            if (!sens || (d1 == 0.0 && d2 == 0.0)) continue;
+            const double* Ji = c->jac + ((size_t)ri * (K + 1) + k) * 4; /* [c][a] */
+            const double* Jj = c->jac + ((size_t)rj * (K + 1) + k) * 4;
+            const double* Si = c->sec + ((size_t)ri * (K + 1) + k) * 6; /* [c][s] */
+            const double* Sj = c->sec + ((size_t)rj * (K + 1) + k) * 6;
+            const double delta[2] = {dx, dy};
+            double gi[2], gj[2], Hii[2][2], Hjj[2][2], Hij[2][2];
+            for (int a = 0; a < 2; ++a) {
+                gi[a] = 2 * (Ji[a] * dx + Ji[2 + a] * dy);
+                gj[a] = -2 * (Jj[a] * dx + Jj[2 + a] * dy);
+            }
+            for (int a = 0; a < 2; ++a)
+                for (int b = 0; b < 2; ++b) {
+                    const int s = a + b; /* (0,0)->0, (0,1),(1,0)->1, (1,1)->2 */
+                    double ii = 0, jj = 0, ij = 0;
+                    for (int q = 0; q < 2; ++q) {
+                        ii += Ji[2 * q + a] * Ji[2 * q + b] + delta[q] * Si[3 * q + s];
+                        jj += Jj[2 * q + a] * Jj[2 * q + b] - delta[q] * Sj[3 * q + s];
+                        ij -= Ji[2 * q + a] * Jj[2 * q + b];
+                    }
+                    Hii[a][b] = 2 * ii; Hjj[a][b] = 2 * jj; Hij[a][b] = 2 * ij;
+                }
+            const int oi = 2 * ri, oj = 2 * rj;
+            for (int a = 0; a < 2; ++a) {
+                g[oi + a] += wp * d1 * gi[a];
+                g[oj + a] += wp * d1 * gj[a];
+                for (int b = 0; b < 2; ++b) {
+                    H[n * (oi + a) + oi + b] += wp * (d2 * gi[a] * gi[b] + d1 * Hii[a][b]);
+                    H[n * (oj + a) + oj + b] += wp * (d2 * gj[a] * gj[b] + d1 * Hjj[a][b]);
+                    const double cross = wp * (d2 * gi[a] * gj[b] + d1 * Hij[a][b]);
+                    H[n * (oi + a) + oj + b] += cross;
+                    H[n * (oj + b) + oi + a] += cross;
+                }
+            }
+        }
+    }
+    return F;
+}
+
+/* In-place Cholesky of the k x k matrix A (row-major, stride k); 0 on success. */
+static int cholesky(double* A, int k) {
+    for (int j = 0; j < k; ++j) {
+        double s = A[k * j + j];
+        for (int q = 0; q < j; ++q) s -= A[k * j + q] * A[k * j + q];
+        if (!(s > 0.0)) return 1;
+        const double l = sqrt(s);
+        A[k * j + j] = l;
+        for (int i = j + 1; i < k; ++i) {
+            double t = A[k * i + j];
+            for (int q = 0; q < j; ++q) t -= A[k * i + q] * A[k * j + q];
+            A[k * i + j] = t / l;
+        }
+    }
+    return 0;
+}
+
+static void cholesky_solve(const double* L, int k, double* b) {
+    for (int i = 0; i < k; ++i) {
+        double s = b[i];
+        for (int q = 0; q < i; ++q) s -= L[k * i + q] * b[q];
+        b[i] = s / L[k * i + i];
+    }
+    for (int i = k - 1; i >= 0; --i) {
+        double s = b[i];
+        for (int q = i + 1; q < k; ++q) s -= L[k * q + i] * b[q];
+        b[i] = s / L[k * i + i];
+    }
+}
+
+static inline double clip(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
+static int solve_one(Ctx* c, const double* th0, const double* lb, const double* ub, double tol, double step_tol, int max_iter,
+                     double* th, double* cost, int* iterations) {
+    const int n = 2 * c->m;
+    double* g = malloc(sizeof(double) * (n + n * n + n * n + 4 * n));
+    if (!g) return CT_ALLOC;
+    double *H = g + n, *R = H + n * n, *dir = R + n * n, *trial = dir + n, *rhs = trial + n;
+    int* freev = (int*)(rhs + n);
+    for (int v = 0; v < n; ++v) th[v] = clip(th0[v], lb[v], ub[v]);
+    double F = evaluate(c, th, g, H);
+    int status = CT_MAX_ITER, it;
+    for (it = 0; it <= max_iter; ++it) {
+        int finite = isfinite(F);
+        double pg = 0.0;
+        for (int v = 0; v < n; ++v) {
+            finite = finite && isfinite(g[v]);
+            const double step = fabs(th[v] - clip(th[v] - g[v], lb[v], ub[v]));
+            if (step > pg) pg = step;
+        }
+#ifdef CT_DEBUG
+        fprintf(stderr, "it %d F %.15g pg %.3e\n", it, F, pg);
+#endif
+        if (!finite) { status = CT_NON_FINITE; break; }
+        if (pg <= tol) { status = CT_CONVERGED; break; }
+        if (it == max_iter) break;
+        const double eps = pg < 1e-3 ? pg : 1e-3;
+        int k = 0, shifted = 0;
+        for (int v = 0; v < n; ++v) {
+            const int active = (th[v] <= lb[v] + eps && g[v] > 0) || (th[v] >= ub[v] - eps && g[v] < 0);
+            if (!active) freev[k++] = v;
+            dir[v] = active ? -g[v] : 0.0;
+        }
+        if (k > 0) {
+            double shift = 0.0, scale = 0.0;
+            for (int i = 0; i < k; ++i) scale = fmax(scale, fabs(H[n * freev[i] + freev[i]]));
+            scale = fmax(scale, 1e-8);
+            for (int attempt = 0;; ++attempt) {
+                for (int i = 0; i < k; ++i)
+                    for (int j = 0; j < k; ++j) R[k * i + j] = H[n * freev[i] + freev[j]] + (i == j ? shift : 0.0);
+                if (!cholesky(R, k)) break;
+                shifted = 1;
+                shift = shift == 0.0 ? 1e-10 * scale : 10.0 * shift;
+                if (attempt > 30) { status = CT_NON_FINITE; goto done; }
+            }
+            for (int i = 0; i < k; ++i) rhs[i] = -g[freev[i]];
+            cholesky_solve(R, k, rhs);
+            for (int i = 0; i < k; ++i) dir[freev[i]] = rhs[i];
+        }
+        double alpha = 1.0, Fn = F, step_norm = 0.0;
+        int accepted = 0, clipped = 0;
+        for (int v = 0; v < n; ++v) {
+            step_norm = fmax(step_norm, fabs(dir[v]));
+            clipped = clipped || th[v] + dir[v] < lb[v] || th[v] + dir[v] > ub[v];
+        }
+        for (int ls = 0; ls < 50; ++ls, alpha *= 0.5) {
+            double decrease = 0.0;
+            for (int v = 0; v < n; ++v) {
+                trial[v] = clip(th[v] + alpha * dir[v], lb[v], ub[v]);
+                decrease += g[v] * (trial[v] - th[v]);
+            }
+            Fn = evaluate(c, trial, NULL, NULL);
+            /* The trial cost comes from the plain rollout, F from the one with sensitivities: the two
+             * round differently, so the test allows a few ulps of |F|. */
+            if (isfinite(Fn) && Fn <= F + 1e-4 * decrease + 1e-14 * fmax(1.0, fabs(F))) { accepted = 1; break; }
+        }
+        if (!accepted) { status = CT_LINE_SEARCH; break; }
+        memcpy(th, trial, sizeof(double) * n);
+        /* A full, unshifted, unclipped Newton step shorter than step_tol: Newton converges
+         * quadratically, so the new iterate is within ~step_tol^2 of the solution; stop without
+         * the last derivative evaluation. */
+        if (alpha == 1.0 && !shifted && !clipped && step_norm <= step_tol) {
+            F = Fn;
+            status = CT_CONVERGED;
+            ++it;
+            break;
+        }
+        F = evaluate(c, th, g, H);
+    }
+done:
+    *cost = F;
+    *iterations = it;
+    free(g);
+    return status;
+}
+
+/* Set up the context of one batch; returns its memory (free() it), NULL on failure. */
+static double* setup(Ctx* c, const int* ints, const double* opts, casadi_int** iw) {
+    const int m = ints[0], d = ints[1], K = ints[2];
+    casadi_int siw, sw;
+    work_size(&siw, &sw);
+    c->m = m; c->M = m; c->d = d; c->K = K; c->ks = ints[3]; c->ke = ints[4]; c->scheme = ints[5]; c->P = ints[6];
+    c->dt = opts[0]; c->zeta = opts[1]; c->cexp = opts[2]; c->cset = opts[3];
+    const size_t fd_size = (size_t)d + d * d + d * 2 + d * d * d + d * d * 2 + d * 4;
+    const size_t doubles = (size_t)m * (K + 1) * 12 + d + fd_size + sw + 2 * (d + 2 * d + 3 * d);
+    double* mem = malloc(sizeof(double) * doubles);
+    *iw = malloc(sizeof(casadi_int) * (siw > 0 ? siw : 1));
+    if (!mem || !*iw) { free(mem); free(*iw); *iw = NULL; return NULL; }
+    c->pos = mem; c->jac = c->pos + (size_t)m * (K + 1) * 2; c->sec = c->jac + (size_t)m * (K + 1) * 4;
+    c->f = c->sec + (size_t)m * (K + 1) * 6; c->fd = c->f + d; c->w = c->fd + fd_size;
+    c->x = c->w + sw; c->J = c->x + d; c->S = c->J + 2 * d; c->xn = c->S + 3 * d; c->Jn = c->xn + d; c->Sn = c->Jn + 2 * d;
+    c->iw = *iw;
+    return mem;
+}
+
+static void select_instance(Ctx* c, int b, const int* mb, const double* x0, const double* qa, const double* qb,
+                            const double* qc, const int* pairs, const double* pw) {
+    const int N = 2 * c->M;
+    c->m = mb[b];
+    c->x0 = x0 + (size_t)b * c->M * c->d;
+    c->qa = qa + (size_t)b * N;
+    c->qb = qb + (size_t)b * N;
+    c->qc = qc[b];
+    c->pairs = pairs + (size_t)b * c->P * 2;
+    c->pw = pw + (size_t)b * c->P;
+}
+
+/* Solve B instances of up to M robots each (instance b has mb[b]; arrays are strided by M).
+ * Per instance: x0 (M, d), qa, qb, lb, ub, theta0 (2M), qc, pairs (P, 2), pair weights (P; 0 = none).
+ * opts: dt, zeta, cexp, cset, tol, step_tol. ints: M, d, K, ks, ke, scheme, P, max_iter, threads
+ * (instances are shared out among OpenMP threads when there are at least two per thread).
+ * Outputs theta (B, 2M) (entries past 2 mb[b] untouched), cost, status, iterations. */
+int ct_solve(int B, const int* ints, const double* opts, const int* mb, const double* x0, const double* qa,
+             const double* qb, const double* qc, const int* pairs, const double* pw, const double* lb,
+             const double* ub, const double* theta0, double* theta, double* cost, int* status, int* iterations) {
+    const size_t N = 2 * (size_t)ints[0];
+    const int max_iter = ints[7], threads = ints[8] > 0 ? ints[8] : 1;
+    int failed = 0;
+#ifdef _OPENMP
+#pragma omp parallel num_threads(threads) if (threads > 1 && B >= 2 * threads) reduction(| : failed)
+#endif
+    {
+        Ctx c;
+        casadi_int* iw;
+        double* mem = setup(&c, ints, opts, &iw);
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 2)
+#endif
+        for (int b = 0; b < B; ++b) {
+            if (!mem) { status[b] = CT_ALLOC; failed = 1; continue; }
+            select_instance(&c, b, mb, x0, qa, qb, qc, pairs, pw);
+            status[b] = solve_one(&c, theta0 + b * N, lb + b * N, ub + b * N, opts[4], opts[5], max_iter,
+                                  theta + b * N, cost + b, iterations + b);
+        }
+        free(mem);
+        free(iw);
+    }
+    return failed;
+}
+
+/* The cost, its exact gradient (B, 2M) and Hessian (B, 2M, 2M; leading 2mb block) at theta. */
+int ct_cost(int B, const int* ints, const double* opts, const int* mb, const double* x0, const double* qa,
+            const double* qb, const double* qc, const int* pairs, const double* pw, const double* theta, double* cost,
+            double* grad, double* hess) {
+    const size_t N = 2 * (size_t)ints[0];
+    Ctx c;
+    casadi_int* iw;
+    double* mem = setup(&c, ints, opts, &iw);
+    if (!mem) return 1;
+    for (int b = 0; b < B; ++b) {
+        select_instance(&c, b, mb, x0, qa, qb, qc, pairs, pw);
+        cost[b] = evaluate(&c, theta + b * N, grad + b * N, hess + b * N * N);
+    }
+    free(mem);
+    free(iw);
+    return 0;
+}
