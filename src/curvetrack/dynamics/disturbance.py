@@ -45,6 +45,19 @@ class ForceDisturbance:
         value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active
         return np.bincount(self._axis, weights=value, minlength=3)
 
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """b at many times: (T,) -> (T, 3), the same values as calling it at each."""
+        times = np.asarray(times, dtype=float)
+        if not self.pulses:
+            return np.zeros((len(times), 3))
+        t = times[:, None]
+        active = (self._start < t) & (t <= self._end)
+        value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active  # (T, P)
+        out = np.zeros((len(times), 3))
+        for axis in range(3):
+            out[:, axis] = value[:, self._axis == axis].sum(axis=1)
+        return out
+
     def rate(self, t: float) -> np.ndarray:
         """db/dt (3,) [N/s] inside the pulses (the steps at their edges are not included)."""
         if not self.pulses:

@@ -101,7 +101,7 @@ def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lamb
             "median_ratio": stats["ipopt"]["median_ms"] / stats["fast"]["median_ms"],
             "max_rel_cost_gap": float(gaps_arr.max()) if len(gaps_arr) else None,
             "problems_gap_above_1e-6": int(np.sum(gaps_arr > 1e-6)),
-            "max_bound_violation": max(violations) if violations else 0.0,
+            "max_bound_violation": max(0.0, max(violations)) if violations else 0.0,  # 0: inside the box
         }
         echo(f"  {label}: ipopt median {stats['ipopt']['median_ms']:.3f} ms, fast {stats['fast']['median_ms']:.4f} ms,"
              f" ratio {cases[label]['median_ratio']:.0f}, max gap {cases[label]['max_rel_cost_gap']:.1e}")

@@ -23,11 +23,7 @@ local optimum as Ipopt started from the same point (the benchmark records the la
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import os
-import shutil
-import subprocess
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,24 +31,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from curvetrack.codegen import CompileError, compile_library
 from curvetrack.mpc.backends import BatchSolution
-from curvetrack.mpc.problem import OcpSettings, ParametricProblem, pair_index
+from curvetrack.mpc.problem import ParametricProblem, pair_index
 
-__all__ = ["FastBackend", "CompileError", "cache_dir", "STATUS"]
+__all__ = ["FastBackend", "CompileError", "STATUS"]
 
 STATUS = ("converged", "max_iter", "line_search_failed", "non_finite", "alloc_failed")
 _DRIVER = Path(__file__).with_name("fast_driver.c")
-_FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
-
-
-class CompileError(RuntimeError):
-    """The C compiler is missing or failed on the generated model."""
-
-
-def cache_dir() -> Path:
-    """Where compiled models live: $CURVETRACK_CACHE, else ~/.cache/curvetrack/kernels."""
-    root = os.environ.get("CURVETRACK_CACHE")
-    return Path(root) if root else Path.home() / ".cache" / "curvetrack" / "kernels"
 
 
 def _model_functions(dynamics) -> list[ca.Function]:
@@ -77,39 +63,6 @@ def _model_functions(dynamics) -> list[ca.Function]:
     parts += [h(i, d + a, d + b) for i in range(d) for a in range(2) for b in range(2)]
     flat = ca.cse(ca.densify(ca.vertcat(*parts)))
     return [ca.Function("ct_f", [x, theta], [f]), ca.Function("ct_fderiv", [x, theta], [flat])]
-
-
-def _compiler() -> str:
-    for candidate in (os.environ.get("CC"), "cc", "gcc"):
-        if candidate and shutil.which(candidate):
-            return candidate
-    raise CompileError("the fast solver needs a C compiler: install gcc or set CC (mpc.solver = \"ipopt\" needs none)")
-
-
-def _build(dynamics) -> Path:
-    """Generate, compile (once per model; cached on disk by content hash) and return the library."""
-    generator = ca.CodeGenerator("ct_model.c", {"with_header": False, "casadi_int": "long long int"})
-    for function in _model_functions(dynamics):
-        generator.add(function)
-    model = generator.dump()
-    driver = _DRIVER.read_text()
-    compiler = _compiler()
-    digest = hashlib.sha256("\0".join([model, driver, compiler, *_FLAGS]).encode()).hexdigest()[:24]
-    target = cache_dir() / f"ct_{digest}.so"
-    if target.exists():
-        return target
-    target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=target.parent) as work:
-        source = Path(work) / "ct_model.c"
-        source.write_text(model)
-        built = Path(work) / target.name
-        command = [compiler, *_FLAGS, str(source), str(_DRIVER), "-o", str(built), "-lm"]
-        done = subprocess.run(command, capture_output=True, text=True)
-        if done.returncode != 0:
-            first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise CompileError(f"compiling the fast solver failed: {first}")
-        os.replace(built, target)  # atomic: concurrent builders of one model agree
-    return target
 
 
 _ARGS = {"ct_solve": 17, "ct_cost": 14}
@@ -258,7 +211,7 @@ class FastBackend:
             raise ValueError("the fast solver needs a problem built by build_local_problem or build_central_problem")
         entry = self._libraries.get(id(dynamics))
         if entry is None or entry[0] is not dynamics:
-            entry = (dynamics, _load(_build(dynamics)))
+            entry = (dynamics, _load(compile_library("ct", _model_functions(dynamics), (_DRIVER,))))
             self._libraries[id(dynamics)] = entry
         return entry[1]
 

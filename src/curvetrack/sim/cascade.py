@@ -23,6 +23,7 @@ from curvetrack.curves.spatial import Curve3D
 from curvetrack.curves.trajectory import TimeReference
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor, QuadState, apply_rotor_limits, euler_from_rotation, hover_state
+from curvetrack.dynamics.quadrotor_fast import CompiledQuadrotor
 from curvetrack.fields.cascade import ModulatedField
 
 __all__ = ["Guidance", "FieldGuidance", "TrajectoryGuidance", "CascadeConfig", "CascadeTrace", "simulate_cascade",
@@ -108,6 +109,9 @@ class CascadeConfig:
     # Where the controller's xi'' and xi''' come from: "model" (the nominal model and the measured
     # states, b unknown: SPEC.md) or "measured" (an accelerometer, Remark 3.2).
     acceleration: str = "model"
+    # Integrate each controller period's plant steps in one compiled call (CompiledQuadrotor);
+    # False: the NumPy plant step by step (the reference the tests hold it to).
+    compiled_plant: bool = True
 
     def steps(self) -> tuple[int, int, int]:
         """(plant steps per controller period, controller periods per guidance period, controller periods)."""
@@ -143,6 +147,22 @@ class CascadeTrace:
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
     diverged_at: Optional[float] = None  # s: the period in which the state became non-finite (run stopped)
+
+
+def pair_distances_over(steps: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
+    """:func:`pair_distances` over many instants at once: positions (S, N, 3) -> (smallest
+    distance over all, the pairs closer than ``contact`` at any instant)."""
+    n = steps.shape[1]
+    if n < 2 or n > 64:
+        found = [pair_distances(p, contact) for p in steps]
+        pairs = [p for _, p in found if len(p)]
+        return min((d for d, _ in found), default=np.inf), (np.unique(np.concatenate(pairs), axis=0) if pairs
+                                                          else np.empty((0, 2), dtype=int))
+    rows, cols = np.triu_indices(n, 1)
+    diff = steps[:, rows] - steps[:, cols]
+    dist = np.sqrt(np.einsum("spk,spk->sp", diff, diff))
+    close = np.any(dist < contact, axis=0)
+    return float(dist.min()), np.column_stack([rows[close], cols[close]])
 
 
 def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
@@ -188,6 +208,9 @@ def simulate_cascade(
     reference_fallbacks = controller_fallbacks = 0
     diverged_at = None
     last_reference = None
+    kernel = None
+    if config.compiled_plant and isinstance(plant, Quadrotor) and plant.orthonormalize:
+        kernel = CompiledQuadrotor(plant.params, dt_plant, per_control)  # compiled once, then cached
     started = time.perf_counter()
     t = 0.0
     applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
@@ -240,7 +263,17 @@ def simulate_cascade(
                     thrust_acceleration=np.where(bad, 0.0, output.thrust_acceleration),
                     z1=np.where(bad[:, None], 0.0, output.z1), z4=np.where(bad, 0.0, output.z4))
             memory_next = controller.advance(memory, output, dt_control)
-            for j in range(per_control):
+            if kernel is not None:
+                forces = config.disturbance.at(t + np.arange(2 * per_control + 1) * (dt_plant / 2))
+                period = kernel.period(state, output.thrust, output.thrust_rate, output.thrust_acceleration,
+                                       output.torque, forces)
+                saturated += period.saturated.sum(axis=0)
+                applied = (period.thrust, period.torque)
+                record(t, reference, period.thrust, period.torque, closest_since_sample)
+                state = period.state
+                closest_since_sample, pairs = pair_distances_over(period.positions, contact)
+                colliding.update(map(tuple, pairs.tolist()))
+            for j in range(0 if kernel is not None else per_control):
                 s = j * dt_plant
                 thrust = np.clip(output.thrust + output.thrust_rate * s + 0.5 * output.thrust_acceleration * s * s,
                                  *limits)
