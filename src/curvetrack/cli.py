@@ -215,7 +215,7 @@ def bench(
     """Speed, measured side by side in one run: every backend on the recorded local problems of
     short DMPC runs (median / p95 per solve, ratio, largest relative cost gap); the quadrotor
     cascade's real-time factor for 1, 8 and 64 vehicles; DMPC time per cycle for 12, 100 and
-    1000 robots. Takes about 5 minutes (Ipopt solves ~5000 problems). Run from the repository
+    1000 robots. Takes about 1.5 minutes (Ipopt solves 24 000 recorded problems). Run from the repository
     root (it reads scenarios/)."""
     from curvetrack.experiments.bench import bench_table, run_bench
 

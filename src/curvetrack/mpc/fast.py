@@ -23,7 +23,6 @@ local optimum as Ipopt started from the same point (the benchmark records the la
 from __future__ import annotations
 
 import ctypes
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -200,7 +199,9 @@ class FastBackend:
     max_iter: int = 100
     tol: float = 1e-10
     step_tol: float = 1e-6
-    threads: int = field(default_factory=lambda: min(os.cpu_count() or 1, 2))
+    # OpenMP threads per call. 1 by default: on two shared cores, with Ipopt's own threads or a
+    # second process about, two threads gave 20 % lower medians but 10x worse p95 (descheduled).
+    threads: int = 1
     name: str = "fast"
     _libraries: dict = field(default_factory=dict, repr=False)
     _layouts: dict = field(default_factory=dict, repr=False)
