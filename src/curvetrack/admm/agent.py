@@ -31,6 +31,7 @@ __all__ = [
     "SolveReport",
     "neighbourhood",
     "start_cycle",
+    "local_groups",
     "propose",
     "fuse",
     "update_duals",
@@ -163,14 +164,31 @@ def start_cycle(
 ProblemFor = Callable[[int], ParametricProblem]
 
 
+def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor) -> tuple[list, list]:
+    """Agents grouped by neighbour count: ([(problem, params (B_n, n_param), theta0 (B_n, 2m)), ...],
+    [member indices, ...]) with ``params = [x0, y, z]`` of slots 0..n (the local problem's layout)."""
+    groups, members_of = [], []
+    for n in np.unique(counts):
+        members = np.nonzero(counts == n)[0]
+        m = n + 1
+        params = np.concatenate(
+            [x0[members, :m].reshape(len(members), -1), y[members, :m].reshape(len(members), -1),
+             z[members, :m].reshape(len(members), -1)],
+            axis=1,
+        )
+        groups.append((problem_for(int(n)), params, theta[members, :m].reshape(len(members), -1)))
+        members_of.append(members)
+    return groups, members_of
+
+
 def propose(
     agents: AgentBatch, problem_for: ProblemFor, backend: SolverBackend
 ) -> tuple[AgentBatch, np.ndarray, np.ndarray, SolveReport]:
     """Line 10: solve each agent's local problem; returns (new state, theta_ij, y_ij, report).
 
-    Agents with the same neighbour count share one NLP structure (``problem_for(n)``); all groups
-    go to the backend together (:func:`~curvetrack.mpc.backends.solve_groups`: one call for the
-    fast backend, one per group for Ipopt). A failed or non-finite solve keeps the agent's previous
+    Agents with the same neighbour count share one NLP structure (``problem_for(n)``). A backend
+    with ``solve_agents`` (the fast one) gets all agents at once, padded; otherwise the groups go
+    to :func:`~curvetrack.mpc.backends.solve_groups` (one Ipopt call per group). A failed or non-finite solve keeps the agent's previous
     iterate (the warm start), so nothing bad is ever proposed or applied; it is reported.
     """
     batch = agents.theta.shape[0]
@@ -179,22 +197,14 @@ def propose(
     times = np.zeros(batch)
     status = np.full(batch, "", dtype=object)
     batched = False
-    counts = agents.counts
-    groups, members_of = [], []
-    for n in np.unique(counts):
-        members = np.nonzero(counts == n)[0]
-        m = n + 1
-        params = np.concatenate(
-            [
-                agents.x0[members, :m].reshape(len(members), -1),
-                agents.y[members, :m].reshape(len(members), -1),
-                agents.z[members, :m].reshape(len(members), -1),
-            ],
-            axis=1,
-        )
-        groups.append((problem_for(int(n)), params, agents.theta[members, :m].reshape(len(members), -1)))
-        members_of.append(members)
-    for members, result in zip(members_of, solve_groups(backend, groups)):
+    vectorised = getattr(backend, "solve_agents", None)
+    if vectorised is not None:  # all agents, padded to the widest neighbourhood, in one call
+        whole = vectorised(problem_for, agents.x0, agents.y, agents.z, agents.theta, agents.counts)
+        members_and_results = [(np.arange(batch), whole)]
+    else:
+        groups, members_of = local_groups(agents.x0, agents.y, agents.z, agents.theta, agents.counts, problem_for)
+        members_and_results = list(zip(members_of, solve_groups(backend, groups)))
+    for members, result in members_and_results:
         m = result.theta.shape[1] // 2
         good = result.success & np.all(np.isfinite(result.theta), axis=1)
         solved = result.theta.reshape(len(members), m, 2)

@@ -28,6 +28,7 @@ import numpy as np
 from curvetrack.curves.library import quartic
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.experiments.dmpc import build_config
+from curvetrack.admm.agent import local_groups
 from curvetrack.mpc.backends import IpoptBackend, solve_groups
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario, validate
@@ -42,7 +43,8 @@ class RecordingBackend:
     """Wraps a backend and keeps every call: a list of groups [(problem, params, theta0), ...]."""
 
     inner: object
-    calls: list = field(default_factory=list)
+    calls: list = field(default_factory=list)  # per backend call: [(problem, params, theta0), ...]
+    agent_calls: list = field(default_factory=list)  # per ADMM iteration: (problem_for, (x0, y, z, theta0, counts))
 
     @property
     def name(self) -> str:
@@ -54,6 +56,33 @@ class RecordingBackend:
     def solve_groups(self, groups):
         self.calls.append([(p, np.array(x, dtype=float), np.array(t, dtype=float)) for p, x, t in groups])
         return solve_groups(self.inner, groups)
+
+    def solve_agents(self, problem_for, x0, y, z, theta0, counts):
+        """Record an ADMM iteration as its groups (and as the agent arrays, for replaying the call)."""
+        arrays = tuple(np.array(a) for a in (x0, y, z, theta0, counts))
+        groups, _ = local_groups(*arrays[:4], arrays[4], problem_for)
+        self.calls.append(groups)
+        self.agent_calls.append((problem_for, arrays))
+        inner = getattr(self.inner, "solve_agents", None)
+        if inner is not None:
+            return inner(problem_for, *arrays)
+        return _as_one(groups, solve_groups(self.inner, groups), arrays[4])
+
+
+def _as_one(groups, results, counts):  # pragma: no cover - only for backends without solve_agents
+    from curvetrack.mpc.backends import BatchSolution
+
+    width = 2 * (int(counts.max()) + 1)
+    theta = np.zeros((len(counts), width))
+    cost, success, times = np.empty(len(counts)), np.zeros(len(counts), dtype=bool), np.empty(len(counts))
+    status = [""] * len(counts)
+    for (_, _, _), result, n in zip(groups, results, np.unique(counts)):
+        members = np.nonzero(counts == n)[0]
+        theta[members, : result.theta.shape[1]] = result.theta
+        cost[members], success[members], times[members] = result.cost, result.success, result.solve_time_s
+        for b, text in zip(members, result.status):
+            status[b] = text
+    return BatchSolution(theta, cost, success, tuple(status), times, any(r.batched for r in results))
 
 
 SOLVER_CASES = {  # label -> scenario overrides of dmpc-distributed-small
@@ -76,11 +105,12 @@ def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lamb
         times = {"ipopt": [], "fast": []}
         gaps, violations, fails = [], [], {"ipopt": 0, "fast": 0}
         count = 0
-        for call in recorder.calls:
-            fast_out = fast.solve_groups(call)
+        for call, (problem_for, arrays) in zip(recorder.calls, recorder.agent_calls):
+            whole = fast.solve_agents(problem_for, *arrays)  # timed as the run calls it: one call per iteration
+            times["fast"].extend(whole.solve_time_s.tolist())
+            fast_out = fast.solve_groups(call)  # the same solutions, per problem, for the cost gaps
             for (problem, params, theta0), fsol in zip(call, fast_out):
                 isol = ipopt.solve(problem, params, theta0)
-                times["fast"].extend(fsol.solve_time_s.tolist())
                 times["ipopt"].extend(isol.solve_time_s.tolist())
                 fails["fast"] += int((~fsol.success).sum())
                 fails["ipopt"] += int((~isol.success).sum())

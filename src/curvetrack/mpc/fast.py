@@ -261,6 +261,43 @@ class FastBackend:
                 out[index] = BatchSolution(sol, val, (code == 0) & finite, names, np.full(len(val), per_solve), True, its)
         return out
 
+    def solve_agents(self, problem_for, x0, y, z, theta0, counts) -> BatchSolution:
+        """All ADMM agents of one iteration in one call, without grouping: slot-aligned x0 (B, M, d),
+        y, z, theta0 (B, M, 2) and neighbour counts (B,) (slots past counts[b] are padding).
+        Agent b solves ``problem_for(counts[b])``; returns theta as (B, 2M) (padding untouched)."""
+        start = time.perf_counter()
+        count, M = x0.shape[0], x0.shape[1]
+        problem = problem_for(M - 1)
+        library, layout = self._library(problem), self._layout(problem)
+        rho = problem.key[3].rho
+        mask = np.arange(M)[None, :] <= counts[:, None]  # (B, M)
+        mask2 = np.repeat(mask, 2, axis=1)
+        yv, zv = y.reshape(count, 2 * M) * mask2, z.reshape(count, 2 * M) * mask2
+        qa = np.ascontiguousarray(np.broadcast_to(layout.qa, (count, 2 * M)))
+        qb = layout.qb + yv - rho * zv
+        qc = layout.qc - np.sum(yv * zv, axis=1) + rho / 2 * np.sum(zv * zv, axis=1)
+        P = max(M - 1, 1)
+        pairs = np.zeros((count, P, 2), dtype=np.int32)
+        pairs[:, : M - 1] = layout.pairs
+        pw = np.zeros((count, P))
+        pw[:, : M - 1] = layout.weight * mask[:, 1:]
+        lb = np.ascontiguousarray(np.broadcast_to(problem.lb, (count, 2 * M)))
+        ub = np.ascontiguousarray(np.broadcast_to(problem.ub, (count, 2 * M)))
+        mb = (counts + 1).astype(np.int32)
+        x0c = np.ascontiguousarray(x0, dtype=float)
+        th0 = np.ascontiguousarray(theta0.reshape(count, 2 * M), dtype=float)
+        ints = np.array([M, layout.d, *layout.ints, P, self.max_iter, self.threads], dtype=np.int32)
+        opts = np.array([*layout.opts, self.tol, self.step_tol])
+        theta = np.zeros((count, 2 * M))
+        cost = np.empty(count)
+        status, iterations = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
+        library.ct_solve(count, *(a.ctypes.data for a in (ints, opts, mb, x0c, qa, qb, qc, pairs, pw, lb, ub, th0,
+                                                          theta, cost, status, iterations)))
+        finite = np.all(np.isfinite(theta), axis=1) & np.isfinite(cost)
+        names = tuple(STATUS[c] if ok else f"{STATUS[c]} (non-finite)" for c, ok in zip(status.tolist(), finite))
+        per_solve = (time.perf_counter() - start) / max(count, 1)
+        return BatchSolution(theta, cost, (status == 0) & finite, names, np.full(count, per_solve), True, iterations)
+
     def evaluate(self, problem: ParametricProblem, params: np.ndarray, theta: np.ndarray):
         """The driver's cost, exact gradient and Hessian at theta: (B,), (B, n), (B, n, n)."""
         library = self._library(problem)
