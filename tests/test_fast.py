@@ -249,3 +249,57 @@ def test_bench_quick_json(tmp_path):
         assert case["max_rel_cost_gap"] <= 1e-6 and case["max_bound_violation"] <= 0
     assert set(report["quadrotors"]) == {"1", "2"} and set(report["dmpc_cycle"]) == {"12", "24"}
     assert all(q["real_time_factor"] > 0 for q in report["quadrotors"].values())
+
+
+@pytest.mark.parametrize("robust,anti_windup", [(True, True), (False, False)])
+def test_compiled_controller_equals_numpy_controller(robust, anti_windup):
+    """The SX controller of the compiled loop against IntegralBackstepping.compute, random states."""
+    from curvetrack.controllers.backstepping import GAINS_5_4, ControllerState, IntegralBackstepping, ReferenceJet
+    from curvetrack.dynamics.quadrotor import rotation_from_euler
+    from curvetrack.sim.cascade_compiled import controller_function
+
+    rng = np.random.default_rng(7)
+    controller = IntegralBackstepping(dataclasses.replace(GAINS_5_4, robust=robust), QuadrotorParams(),
+                                      anti_windup=anti_windup)
+    n = 40
+    state = hover_state(rng.normal(0, 1, (n, 3)))
+    state.rotation = rotation_from_euler(*rng.uniform(-0.6, 0.6, (2, n)), rng.uniform(-3.1, 3.1, n))
+    state.velocity, state.omega = rng.normal(0, 1, (n, 3)), rng.normal(0, 1, (n, 3))
+    memory = ControllerState(rng.normal(0, 0.2, (n, 3)), rng.normal(0, 0.2, n), rng.uniform(10, 40, n),
+                             rng.normal(0, 5, n))
+    jet = ReferenceJet(*rng.normal(0, 1, (5, n, 3)), *rng.normal(0, 1, (3, n)))
+    offsets = rng.normal(0, 1, (n, 6))
+    acceleration = controller.model_acceleration(state, memory) + offsets[:, :3]
+    jerk = controller.model_jerk(state, memory) + offsets[:, 3:]
+    expected = controller.compute(state, jet, memory, acceleration, jerk)
+    function = controller_function(controller)
+    x = np.concatenate([state.position, state.velocity, state.rotation.reshape(n, 9), state.omega], axis=1)
+    ref = np.column_stack([*jet[:5], jet.yaw, jet.yaw_rate, jet.yaw_acceleration])
+    mem = np.column_stack([memory.x_xi, memory.x_psi, memory.thrust, memory.thrust_rate])
+    out = np.asarray(function.map(n)(x.T, ref.T, mem.T, offsets.T)).T
+    np.testing.assert_allclose(out[:, 0], expected.thrust_acceleration, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(out[:, 1:4], expected.torque, rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(out[:, 4:7], expected.z1, atol=1e-12)
+    np.testing.assert_allclose(out[:, 7], expected.z4, atol=1e-9)
+    np.testing.assert_allclose(out[:, 11], expected.yaw_error, atol=1e-12)
+    assert np.any(np.abs(expected.torque[:, 2]) >= controller.params.torque_limits[2])  # the clip is exercised
+
+
+@pytest.mark.parametrize("scenario,reading", [("scenarios/quad-4.toml", "measured"), ("scenarios/quad-4.toml", "model"),
+                                              ("scenarios/quad-figure-eight.toml", "measured")])
+def test_compiled_loop_equals_python_loop(scenario, reading):
+    """Controller + plant in C per guidance period against the Python loop per controller period."""
+    from curvetrack.experiments.cascade import build_tracking_config
+
+    settings = load_scenario(scenario, ["duration=2.0", f'controller.acceleration="{reading}"'])
+    build = build_cascade_config if settings.kind == "cascade" else build_tracking_config
+    config = dataclasses.replace(build(settings), disturbance=DISTURBANCE)
+    fast, reference = simulate_cascade(config), simulate_cascade(dataclasses.replace(config, compiled_loop=False))
+    for key in ("t", "position", "velocity", "euler", "reference_position", "reference_yaw"):
+        np.testing.assert_allclose(getattr(fast, key), getattr(reference, key), atol=1e-8, err_msg=key)
+    np.testing.assert_allclose(fast.thrust, reference.thrust, atol=1e-6)
+    np.testing.assert_allclose(fast.torque, reference.torque, atol=1e-6)
+    np.testing.assert_array_equal(fast.rotor_saturated, reference.rotor_saturated)
+    assert fast.colliding_pairs == reference.colliding_pairs
+    if fast.W is not None:
+        np.testing.assert_allclose(fast.W, reference.W, atol=1e-8)

@@ -99,20 +99,30 @@ def test_scenario_errors_name_the_key_directly():
 
 def test_a_stopped_cascade_keeps_what_it_finished(tmp_path):
     """Ctrl-C in the CLI sets the stop flag (see test_cli for the signal itself); the loop stops
-    at the next controller period and the finished samples are saved."""
+    at the next guidance period (0.1 s: the compiled loop runs one per call; the Python loop checks
+    every controller period) and the finished samples are saved."""
+    import dataclasses
+
+    from curvetrack.experiments.cascade import build_cascade_config
     from curvetrack.experiments.runner import run_scenario
+    from curvetrack.sim.cascade import simulate_cascade
 
     calls = {"n": 0}
 
     def stop_after_half_a_second():
         calls["n"] += 1
-        return calls["n"] > 50
+        return calls["n"] > 5
 
     result = run_scenario(load_scenario(FOUR, ["duration=5.0"]), should_stop=stop_after_half_a_second)
     assert result.metrics["interrupted"] is True
     assert result.metrics["duration"] == pytest.approx(0.49)
     result.save(tmp_path / "stopped", plots=False)
     assert RunResult.load(tmp_path / "stopped").position.shape == (50, 4, 3)
+
+    calls["n"] = -45  # the Python loop: 50 checks, one per controller period
+    config = dataclasses.replace(build_cascade_config(load_scenario(FOUR, ["duration=5.0"])), compiled_loop=False)
+    trace = simulate_cascade(config, should_stop=stop_after_half_a_second)
+    assert trace.interrupted and trace.position.shape == (50, 4, 3)
 
 
 def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):
@@ -123,7 +133,8 @@ def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):
     import time
 
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", FOUR, "--out", str(out), "--no-plots"],
+    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", FOUR, "--out", str(out), "--no-plots",
+                             "--set", "duration=3600.0"],  # the compiled loop does 60 s in under a second
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 120
     while not out.exists() and time.monotonic() < deadline:
@@ -133,7 +144,7 @@ def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["interrupted"] is True and 0 < metrics["duration"] < 60
+    assert metrics["interrupted"] is True and 0 < metrics["duration"] < 3600
     with np.load(out / "trajectory.npz") as data:
         assert data["position"].shape == (round(metrics["duration"] * 100) + 1, 4, 3)
 

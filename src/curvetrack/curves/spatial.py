@@ -51,11 +51,16 @@ class SpaceCurve:
     alpha2: Expression
     sigma: float
     _function: ca.Function = field(repr=False, compare=False)
+    _mapped: dict = field(default_factory=dict, repr=False, compare=False)
 
-    def evaluate(self, points: np.ndarray, t: float) -> SurfaceValues:
+    def evaluate(self, points: np.ndarray, t) -> SurfaceValues:
+        """At ``points`` (N, 3) and time ``t`` (scalar, or (N,): one time per point)."""
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         n = points.shape[0]
-        values = self._function.map(n)(points.T, np.full((1, n), float(t)))
+        if n not in self._mapped:
+            self._mapped[n] = self._function.map(n)
+        times = np.broadcast_to(np.asarray(t, dtype=float), (n,)).reshape(1, n)
+        values = self._mapped[n](points.T, times)
         out = np.asarray(values).T  # (N, 10): alpha (2), gradient rows (6), dalpha_dt (2)
         return SurfaceValues(out[:, 0:2], out[:, 2:8].reshape(n, 2, 3), out[:, 8:10])
 

@@ -32,6 +32,12 @@ class TimeReference:
         out = np.asarray(self._function(float(t))).ravel()
         return out[:15].reshape(5, 3), out[15:18]
 
+    def evaluate_many(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`evaluate` at many times in one call: (K,) -> (K, 18) = [position derivatives 0-4, yaw 0-2]."""
+        times = np.asarray(times, dtype=float).ravel()
+        with np.errstate(all="ignore"):
+            return np.asarray(self._function.map(len(times))(times[None, :])).T
+
     def first_non_finite(self, times: np.ndarray) -> float | None:
         """The first of ``times`` at which the reference or a derivative is not finite, else None."""
         times = np.asarray(times, dtype=float).ravel()

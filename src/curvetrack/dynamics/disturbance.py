@@ -37,6 +37,7 @@ class ForceDisturbance:
         self._start = np.array([p.start for p in self.pulses], dtype=float)
         self._end = np.array([p.end for p in self.pulses], dtype=float)
         self._zero = np.zeros(3)
+        self._onehot = np.eye(3)[self._axis] if self.pulses else np.zeros((0, 3))  # (P, 3)
 
     def __call__(self, t: float) -> np.ndarray:
         if not self.pulses:
@@ -53,10 +54,17 @@ class ForceDisturbance:
         t = times[:, None]
         active = (self._start < t) & (t <= self._end)
         value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active  # (T, P)
-        out = np.zeros((len(times), 3))
-        for axis in range(3):
-            out[:, axis] = value[:, self._axis == axis].sum(axis=1)
-        return out
+        return value @ self._onehot
+
+    def rate_at(self, times: np.ndarray) -> np.ndarray:
+        """db/dt at many times: (T,) -> (T, 3), the same values as :meth:`rate` at each."""
+        times = np.asarray(times, dtype=float)
+        if not self.pulses:
+            return np.zeros((len(times), 3))
+        t = times[:, None]
+        active = (self._start < t) & (t <= self._end)
+        value = self._amplitude * np.where(self._sin, self._omega * np.cos(self._omega * t), 0.0) * active
+        return value @ self._onehot
 
     def rate(self, t: float) -> np.ndarray:
         """db/dt (3,) [N/s] inside the pulses (the steps at their edges are not included)."""

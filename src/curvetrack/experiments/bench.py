@@ -9,7 +9,8 @@
    gap is measured by neither solver. Relative gap = (f_fast - f_ipopt) / max(|f_ipopt|, 1e-9),
    over problems where Ipopt converged; positive means fast is worse.
 2. **Quadrotors.** The full cascade (1 kHz plant, 100 Hz controller, 10 Hz field) for 1, 8 and
-   64 vehicles: simulated seconds per wall second.
+   64 vehicles, 30 s of quad-8 (disturbances from 20 s): simulated seconds per wall second, for
+   the compiled loop and (over 3 s) the Python loop per controller period.
 3. **DMPC cycles.** Distributed MPC (fast backend) for 12, 100 and 1000 robots at a fixed
    density: start box and curve both scaled by sqrt(N / 12); wall time per MPC cycle (all
    agents, all ADMM iterations, the plant and the collision checks).
@@ -20,7 +21,7 @@ from __future__ import annotations
 import os
 import platform
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -144,14 +145,20 @@ def _quad_scenario(base: str, count: int, duration: float):
                                 f"robots.start_box=[{-side}, {side}, {-side}, {side}, 0.5, 1.5]", "robots.min_separation=0.8"])
 
 
-def bench_quadrotors(base: str, counts=(1, 8, 64), duration: float = 2.0, echo: Callable[[str], None] = lambda _: None) -> dict:
+def bench_quadrotors(base: str, counts=(1, 8, 64), duration: float = 20.0, echo: Callable[[str], None] = lambda _: None) -> dict:
+    """The cascade of ``base`` (quad-8: disturbances from 20 s) for each vehicle count; the
+    compiled loop, and for comparison the Python loop per controller period over a tenth of it."""
     out = {}
     for count in counts:
         config = build_cascade_config(_quad_scenario(base, count, duration))
         trace = simulate_cascade(config)
+        short = replace(config, duration=duration / 10, compiled_loop=False)
+        python = simulate_cascade(short)
         out[str(count)] = {"simulated_s": duration, "wall_s": trace.wall_time_s,
-                           "real_time_factor": duration / trace.wall_time_s}
-        echo(f"  {count} quadrotors: {duration / trace.wall_time_s:.1f}x real time")
+                           "real_time_factor": duration / trace.wall_time_s,
+                           "real_time_factor_python_loop": short.duration / python.wall_time_s}
+        echo(f"  {count} quadrotors: {duration / trace.wall_time_s:.1f}x real time "
+             f"(Python loop: {short.duration / python.wall_time_s:.1f}x)")
     return out
 
 
@@ -182,8 +189,6 @@ def bench_dmpc_scaling(base: str, counts=(12, 100, 1000), cycles: int = 10,
 
 
 def _short(config, cycles: int):
-    from dataclasses import replace
-
     return replace(config, duration=cycles * config.ocp.dt)
 
 
@@ -206,7 +211,7 @@ def run_bench(quick: bool = False, echo: Callable[[str], None] = lambda _: None)
     echo("solvers (recorded local problems, both backends):")
     solvers = bench_solvers(dmpc_base, duration=0.5 if quick else 10.0, echo=echo)
     echo("quadrotor cascade:")
-    quads = bench_quadrotors(quad_base, counts=(1, 2) if quick else (1, 8, 64), duration=0.2 if quick else 2.0, echo=echo)
+    quads = bench_quadrotors(quad_base, counts=(1, 2) if quick else (1, 8, 64), duration=0.5 if quick else 30.0, echo=echo)
     echo("DMPC per cycle:")
     scaling = bench_dmpc_scaling(dmpc_base, counts=(12, 24) if quick else (12, 100, 1000), cycles=2 if quick else 10,
                                  echo=echo)
@@ -231,8 +236,9 @@ def bench_table(report: dict) -> str:
     ]
     parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms", "fast median ms",
                      "fast p95 ms", "ratio", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
-    parts.append(_table(["quadrotors", "real-time factor (1 kHz cascade)"],
-                        [[n, f"{q['real_time_factor']:.1f}x"] for n, q in report["quadrotors"].items()]))
+    parts.append(_table(["quadrotors", "real-time factor, compiled loop", "real-time factor, Python loop"],
+                        [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_python_loop']:.1f}x"]
+                         for n, q in report["quadrotors"].items()]))
     parts.append(_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],
                         [[n, f"{c['s_per_cycle']:.4f}", f"{c['per_robot_ms']:.3f}", f"{c['mean_neighbours']:.2f}"]
                          for n, c in report["dmpc_cycle"].items()]))

@@ -70,6 +70,13 @@ class FieldGuidance:
         z3, z = self._zeros3, self._zeros
         return ReferenceJet(self._origin + self._velocity * (t - self._t0), self._velocity, z3, z3, z3, z, z, z)
 
+    def reference_rows(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`reference` at many times as rows (K, N, 18) (see :func:`_reference_rows`)."""
+        rows = np.zeros((len(times), len(self._origin), 18))
+        rows[:, :, 0:3] = self._origin + self._velocity * (np.asarray(times)[:, None, None] - self._t0)
+        rows[:, :, 3:6] = self._velocity
+        return rows
+
 
 class TrajectoryGuidance:
     """The same time-parameterised reference for every vehicle (Sec. 5.1.1)."""
@@ -88,6 +95,11 @@ class TrajectoryGuidance:
         rows = np.broadcast_to(position[:, None, :], (5, self.count, 3))
         angles = np.broadcast_to(yaw[:, None], (3, self.count))
         return ReferenceJet(*rows, *angles)
+
+    def reference_rows(self, times: np.ndarray) -> np.ndarray:
+        """:meth:`reference` at many times as rows (K, N, 18), in one call."""
+        values = self.trajectory.evaluate_many(times)  # (K, 18)
+        return np.ascontiguousarray(np.broadcast_to(values[:, None, :], (len(times), self.count, 18)))
 
 
 @dataclass
@@ -112,6 +124,9 @@ class CascadeConfig:
     # Integrate each controller period's plant steps in one compiled call (CompiledQuadrotor);
     # False: the NumPy plant step by step (the reference the tests hold it to).
     compiled_plant: bool = True
+    # Run controller + plant + collision checks of a whole guidance period in one compiled call
+    # (sim/cascade_compiled.py); needs compiled_plant. False: the Python loop per controller period.
+    compiled_loop: bool = True
 
     def steps(self) -> tuple[int, int, int]:
         """(plant steps per controller period, controller periods per guidance period, controller periods)."""
@@ -182,6 +197,126 @@ def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.nda
     return float(distance[:, 1].min()), tree.query_pairs(contact, output_type="ndarray")
 
 
+def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
+    """alpha (K, N, 2) and W (3.12) (K,) at the samples, in one evaluation."""
+    count, n = position.shape[:2]
+    try:
+        alpha = curve.evaluate(position.reshape(-1, 3), np.repeat(t, n)).alpha.reshape(count, n, 2)
+    except (TypeError, ValueError):  # a Curve3D that takes one scalar time only
+        alpha = np.stack([curve.evaluate(p, tk).alpha for p, tk in zip(position, t)])
+    return alpha, np.sum(alpha**2, axis=(1, 2))
+
+
+def _reference_rows(reference: ReferenceJet) -> np.ndarray:
+    """A reference jet as the compiled controller's rows (N, 18)."""
+    return np.column_stack([reference.position, reference.velocity, reference.acceleration, reference.jerk,
+                            reference.snap, reference.yaw, reference.yaw_rate, reference.yaw_acceleration])
+
+
+def _simulate_compiled(config: CascadeConfig, progress, should_stop) -> CascadeTrace:
+    """The loop of :func:`simulate_cascade` with each guidance period's controller and plant
+    work in one compiled call (:class:`~curvetrack.sim.cascade_compiled.CompiledCascade`)."""
+    from curvetrack.sim.cascade_compiled import CompiledCascade, pack_state, unpack_state
+
+    per_control, per_guidance, periods = config.steps()
+    dt_plant, dt_control = 1.0 / config.plant_rate, 1.0 / config.controller_rate
+    plant, controller, guidance = config.plant, config.controller, config.guidance
+    state = hover_state(config.initial_positions, config.initial_yaw)
+    n = state.count
+    contact = 2 * config.radius
+    kernel = CompiledCascade(controller, plant.params, dt_plant, per_control, dt_control, contact)
+    start_memory = controller.initial_state(n)
+    memory = np.ascontiguousarray(np.column_stack([start_memory.x_xi, start_memory.x_psi, start_memory.thrust,
+                                                   start_memory.thrust_rate]))
+    x = pack_state(state)
+    colliding = np.zeros((n, n), dtype=np.uint8)
+    saturated = np.zeros(n, dtype=np.int64)
+    counters = np.zeros(2, dtype=np.int64)
+    chunks: list[dict] = []
+    closest_since_sample = pair_distances(state.position, contact)[0]
+    reference_fallbacks, diverged_at, interrupted = 0, None, False
+    last_reference = None
+    applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
+    chunk = per_guidance if per_guidance else 10
+    offsets = np.arange(2 * per_control + 1) * (dt_plant / 2)
+    started = time.perf_counter()
+    k = 0
+    try:
+        while k < periods:
+            if should_stop is not None and should_stop():
+                interrupted = True
+                break
+            t = k * dt_control
+            if per_guidance and k % per_guidance == 0:
+                guidance.update(t, unpack_state(x))
+            if progress is not None:
+                progress(k, periods)
+            count = min(chunk, periods - k)
+            times = (k + np.arange(count)) * dt_control
+            many = getattr(guidance, "reference_rows", None)
+            rows = many(times) if many is not None else np.stack([_reference_rows(guidance.reference(tk))
+                                                                  for tk in times])
+            finite = np.all(np.isfinite(rows), axis=(1, 2))
+            for i in np.nonzero(~finite)[0]:  # never reaches a controller: the last good one instead
+                reference_fallbacks += 1
+                rows[i] = rows[i - 1] if i else (last_reference if last_reference is not None
+                                                 else _reference_rows(_hold(unpack_state(x))))
+            last_reference = rows[-1].copy()
+            if config.acceleration == "measured":
+                mass = controller.params.mass
+                estimates = np.column_stack([config.disturbance.at(times), config.disturbance.rate_at(times)]) / mass
+            else:
+                estimates = np.zeros((count, 6))
+            forces = config.disturbance.at((times[:, None] + offsets[None, :]).ravel()).reshape(count, -1, 3)
+            result = kernel.run(x, memory, rows, estimates, forces, colliding, saturated, counters)
+            done = result.periods
+            closest = np.concatenate([[closest_since_sample], result.closest[:-1]])
+            chunks.append({"t": times[:done], "x": result.start_states, "reference": rows[:done],
+                           "applied": result.applied, "closest": closest[:done]})
+            closest_since_sample = result.closest[-1] if done else closest_since_sample
+            if done:
+                applied = (result.applied[-1, :, 0], result.applied[-1, :, 1:4])
+            if result.diverged:
+                diverged_at = float(times[done - 1])
+                break
+            k += count
+    except KeyboardInterrupt:
+        interrupted = True
+    state = unpack_state(x)
+    if not interrupted and diverged_at is None:
+        final = _reference_rows(guidance.reference(periods * dt_control))
+        if not np.all(np.isfinite(final)) and last_reference is not None:
+            final = last_reference
+        chunks.append({"t": np.array([periods * dt_control]), "x": x[None].copy(), "reference": final[None],
+                       "applied": np.concatenate([applied[0][:, None], applied[1]], axis=1)[None],
+                       "closest": np.array([closest_since_sample])})
+    wall = time.perf_counter() - started
+    if progress is not None:
+        progress(periods, periods)
+    joined = {key: np.concatenate([c[key] for c in chunks]) if chunks else np.zeros((0,)) for key in
+              ("t", "x", "reference", "applied", "closest")}
+    if chunks:
+        xs, refs, app = joined["x"], joined["reference"], joined["applied"]
+        position, velocity = xs[..., 0:3], xs[..., 3:6]
+        euler = euler_from_rotation(xs[..., 6:15].reshape(xs.shape[:2] + (3, 3)))
+        reference_position, reference_yaw = refs[..., 0:3], refs[..., 15]
+        thrust, torque = app[..., 0], app[..., 1:4]
+    else:
+        position = velocity = euler = reference_position = torque = np.zeros((0, n, 3))
+        reference_yaw = thrust = np.zeros((0, n))
+    alpha = W = None
+    if config.curve is not None and len(joined["t"]):
+        alpha, W = _alpha_and_W(config.curve, position, joined["t"])
+    rows, cols = np.nonzero(colliding)
+    return CascadeTrace(
+        t=joined["t"], position=position, velocity=velocity, euler=euler, reference_position=reference_position,
+        reference_yaw=reference_yaw, thrust=thrust, torque=torque, alpha=alpha, W=W,
+        min_pair_distance=joined["closest"], colliding_pairs=set(zip(rows.tolist(), cols.tolist())),
+        rotor_saturated=saturated.astype(int), wall_time_s=wall, interrupted=interrupted,
+        reference_fallbacks=reference_fallbacks, controller_fallbacks=int(counters[0]), diverged_at=diverged_at,
+    )
+
+
 def simulate_cascade(
     config: CascadeConfig,
     progress: Optional[Callable[[int, int], None]] = None,
@@ -189,6 +324,12 @@ def simulate_cascade(
 ) -> CascadeTrace:
     """Run the cascade for ``config.duration`` s; Ctrl-C (or ``should_stop()``) ends it early with
     the finished samples kept (``interrupted``)."""
+    if config.acceleration not in ("model", "measured"):
+        raise ValueError(f"acceleration: unknown reading {config.acceleration!r}")
+    if (config.compiled_loop and config.compiled_plant and isinstance(config.plant, Quadrotor)
+            and config.plant.orthonormalize and isinstance(config.controller, IntegralBackstepping)
+            and config.steps()[0] <= 64 and len(config.initial_positions) <= 256):
+        return _simulate_compiled(config, progress, should_stop)
     per_control, per_guidance, periods = config.steps()
     dt_plant = 1.0 / config.plant_rate
     dt_control = 1.0 / config.controller_rate
@@ -306,8 +447,7 @@ def simulate_cascade(
     arrays = {key: np.asarray(value) for key, value in samples.items()}
     alpha = W = None
     if config.curve is not None and len(arrays["t"]):
-        alpha = np.stack([config.curve.evaluate(p, tk).alpha for p, tk in zip(arrays["position"], arrays["t"])])
-        W = np.sum(alpha**2, axis=(1, 2))
+        alpha, W = _alpha_and_W(config.curve, arrays["position"], arrays["t"])
     return CascadeTrace(
         t=arrays["t"], position=arrays["position"], velocity=arrays["velocity"], euler=arrays["euler"],
         reference_position=arrays["reference_position"], reference_yaw=arrays["reference_yaw"],
