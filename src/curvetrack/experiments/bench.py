@@ -3,8 +3,11 @@
 1. **Solvers.** Run short distributed DMPC scenarios (both avoidance schemes, both dynamics)
    with the fast backend while recording every local problem as it was handed to the backend
    (parameters, warm start, and which call it came in). Then solve every recorded problem with
-   every backend: Ipopt one by one (its own per-solve times), the fast backend in the batches
-   the run formed (one C call per ADMM iteration; time per solve = batch time / batch size).
+   every backend, one backend after the other in the same process: the fast backend in the
+   batches the run formed (one C call per ADMM iteration; time per solve = batch time / batch
+   size), then Ipopt one by one (its own per-solve times). (Interleaving the two per call made
+   the fast solves ~1.5x slower: Ipopt evicts them from the caches between calls, which no run
+   with the fast backend does.)
    Costs of both solutions are evaluated by the problem's own CasADi cost function, so the
    gap is measured by neither solver. Relative gap = (f_fast - f_ipopt) / max(|f_ipopt|, 1e-9),
    over problems where Ipopt converged; positive means fast is worse.
@@ -96,7 +99,7 @@ SOLVER_CASES = {  # label -> scenario overrides of dmpc-distributed-small
 
 def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lambda _: None) -> dict:
     """Record the local problems of short runs and solve each with both backends."""
-    fast, ipopt = FastBackend(), IpoptBackend()
+    fast, ipopt, one_thread = FastBackend(), IpoptBackend(), FastBackend(threads=1)
     cases = {}
     for label, overrides in SOLVER_CASES.items():
         scenario = load_scenario(base, [*overrides, f"duration={duration}", 'mpc.solver="fast"'])
@@ -105,22 +108,32 @@ def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lamb
         echo(f"  {label}: recorded {sum(len(g[1]) for c in recorder.calls for g in c)} local problems")
         times = {"ipopt": [], "fast": []}
         gaps, violations, fails = [], [], {"ipopt": 0, "fast": 0}
-        count = 0
-        for call, (problem_for, arrays) in zip(recorder.calls, recorder.agent_calls):
-            whole = fast.solve_agents(problem_for, *arrays)  # timed as the run calls it: one call per iteration
+        # Pass 1: the fast backend, timed as the run calls it (one call per ADMM iteration), with
+        # its default threads and with one.
+        fast_results, single = [], []
+        for problem_for, arrays in recorder.agent_calls:
+            whole = fast.solve_agents(problem_for, *arrays)
             times["fast"].extend(whole.solve_time_s.tolist())
-            fast_out = fast.solve_groups(call)  # the same solutions, per problem, for the cost gaps
-            for (problem, params, theta0), fsol in zip(call, fast_out):
+            fast_results.append(whole)
+        for problem_for, arrays in recorder.agent_calls:
+            single.extend(one_thread.solve_agents(problem_for, *arrays).solve_time_s.tolist())
+        # Pass 2: Ipopt on every recorded problem, one by one; then both costed by CasADi.
+        count = 0
+        for call, (problem_for, arrays), whole in zip(recorder.calls, recorder.agent_calls, fast_results):
+            _, members_of = local_groups(*arrays[:4], arrays[4], problem_for)
+            for (problem, params, theta0), members in zip(call, members_of):
                 isol = ipopt.solve(problem, params, theta0)
                 times["ipopt"].extend(isol.solve_time_s.tolist())
-                fails["fast"] += int((~fsol.success).sum())
+                theta_fast = whole.theta[members, : problem.n_theta]
+                success_fast = whole.success[members]
+                fails["fast"] += int((~success_fast).sum())
                 fails["ipopt"] += int((~isol.success).sum())
                 cost = problem.cost_function().map(len(params))
-                f_fast = np.asarray(cost(fsol.theta.T, params.T)).ravel()
+                f_fast = np.asarray(cost(theta_fast.T, params.T)).ravel()
                 f_ipopt = np.asarray(cost(isol.theta.T, params.T)).ravel()
-                ok = isol.success & fsol.success
+                ok = isol.success & success_fast
                 gaps.extend(((f_fast - f_ipopt) / np.maximum(np.abs(f_ipopt), 1e-9))[ok].tolist())
-                violations.append(float(np.max(np.maximum(problem.lb - fsol.theta, fsol.theta - problem.ub))))
+                violations.append(float(np.max(np.maximum(problem.lb - theta_fast, theta_fast - problem.ub))))
                 count += len(params)
         stats = {name: {"median_ms": 1e3 * float(np.median(t)), "p95_ms": 1e3 * float(np.percentile(t, 95))}
                  for name, t in times.items()}
@@ -128,8 +141,11 @@ def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lamb
         cases[label] = {
             "problems": count,
             "ipopt": {**stats["ipopt"], "failures": fails["ipopt"]},
-            "fast": {**stats["fast"], "failures": fails["fast"], "batched": True},
+            "fast": {**stats["fast"], "failures": fails["fast"], "batched": True, "threads": fast.threads},
+            "fast_one_thread": {"median_ms": 1e3 * float(np.median(single)),
+                                "p95_ms": 1e3 * float(np.percentile(single, 95))},
             "median_ratio": stats["ipopt"]["median_ms"] / stats["fast"]["median_ms"],
+            "median_ratio_one_thread": stats["ipopt"]["median_ms"] / (1e3 * float(np.median(single))),
             "max_rel_cost_gap": float(gaps_arr.max()) if len(gaps_arr) else None,
             "problems_gap_above_1e-6": int(np.sum(gaps_arr > 1e-6)),
             "max_bound_violation": max(0.0, max(violations)) if violations else 0.0,  # 0: inside the box
@@ -230,13 +246,16 @@ def bench_table(report: dict) -> str:
     solver_rows = [
         [label, str(c["problems"]), f"{c['ipopt']['median_ms']:.3f}", f"{c['ipopt']['p95_ms']:.3f}",
          f"{c['fast']['median_ms']:.4f}", f"{c['fast']['p95_ms']:.4f}", f"{c['median_ratio']:.0f}",
+         f"{c['fast_one_thread']['median_ms']:.4f}", f"{c['median_ratio_one_thread']:.0f}",
          f"{c['max_rel_cost_gap']:.1e}" if c["max_rel_cost_gap"] is not None else "-",
          f"{c['ipopt']['failures']} / {c['fast']['failures']}"]
         for label, c in report["solvers"].items()
     ]
-    parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms", "fast median ms",
-                     "fast p95 ms", "ratio", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
-    parts.append(_table(["quadrotors", "real-time factor, compiled loop", "real-time factor, Python loop"],
+    threads = next(iter(report["solvers"].values()))["fast"]["threads"] if report["solvers"] else 1
+    parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms",
+                     f"fast median ms ({threads} threads)", "fast p95 ms", "ratio", "fast 1 thread median ms",
+                     "ratio 1 thread", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
+    parts.append(_table(["quadrotors", "real-time factor, compiled loop", "real-time factor, Python loop (compiled plant)"],
                         [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_python_loop']:.1f}x"]
                          for n, q in report["quadrotors"].items()]))
     parts.append(_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],

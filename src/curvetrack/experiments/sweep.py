@@ -115,6 +115,11 @@ def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | No
 
 def run_trial(scenario: dict) -> tuple[dict, dict[str, np.ndarray]]:
     """Run one trial (in a worker process): its metrics and the arrays kept for the study."""
+    import os
+
+    # Trials already fill the cores, one per worker: the fast solver's OpenMP threads would
+    # only contend with them (CURVETRACK_THREADS set by the user wins).
+    os.environ.setdefault("CURVETRACK_THREADS", "1")
     from curvetrack.experiments.dmpc import run_dmpc
 
     result = run_dmpc(validate(scenario))

@@ -23,6 +23,7 @@ local optimum as Ipopt started from the same point (the benchmark records the la
 from __future__ import annotations
 
 import ctypes
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -64,7 +65,7 @@ def _model_functions(dynamics) -> list[ca.Function]:
     return [ca.Function("ct_f", [x, theta], [f]), ca.Function("ct_fderiv", [x, theta], [flat])]
 
 
-_ARGS = {"ct_solve": 17, "ct_cost": 14}
+_ARGS = {"ct_solve": 17, "ct_cost": 14, "ct_solve_local": 13}
 
 
 def _load(path: Path) -> ctypes.CDLL:
@@ -185,6 +186,13 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
     return _Packed(ints, opts, mb, x0, qa, qb, qc, pairs, pw, lb, ub, theta0, rows)
 
 
+def default_threads() -> int:
+    value = os.environ.get("CURVETRACK_THREADS")
+    if value is not None and value.strip().isdigit() and int(value) > 0:
+        return int(value)
+    return max(1, min(2, os.cpu_count() or 1))
+
+
 @dataclass
 class FastBackend:
     """Projected Newton in compiled C over a whole batch (see the module docstring).
@@ -199,9 +207,9 @@ class FastBackend:
     max_iter: int = 100
     tol: float = 1e-10
     step_tol: float = 1e-6
-    # OpenMP threads per call. 1 by default: on two shared cores, with Ipopt's own threads or a
-    # second process about, two threads gave 20 % lower medians but 10x worse p95 (descheduled).
-    threads: int = 1
+    # OpenMP threads sharing a call's agents: $CURVETRACK_THREADS, else min(2, cores). Two halve
+    # the time per solve on the two-core machines (bench); sweeps set 1 (their workers fill the cores).
+    threads: int = field(default_factory=lambda: default_threads())
     name: str = "fast"
     _libraries: dict = field(default_factory=dict, repr=False)
     _layouts: dict = field(default_factory=dict, repr=False)
@@ -269,30 +277,18 @@ class FastBackend:
         count, M = x0.shape[0], x0.shape[1]
         problem = problem_for(M - 1)
         library, layout = self._library(problem), self._layout(problem)
-        rho = problem.key[3].rho
-        mask = np.arange(M)[None, :] <= counts[:, None]  # (B, M)
-        mask2 = np.repeat(mask, 2, axis=1)
-        yv, zv = y.reshape(count, 2 * M) * mask2, z.reshape(count, 2 * M) * mask2
-        qa = np.ascontiguousarray(np.broadcast_to(layout.qa, (count, 2 * M)))
-        qb = layout.qb + yv - rho * zv
-        qc = layout.qc - np.sum(yv * zv, axis=1) + rho / 2 * np.sum(zv * zv, axis=1)
-        P = max(M - 1, 1)
-        pairs = np.zeros((count, P, 2), dtype=np.int32)
-        pairs[:, : M - 1] = layout.pairs
-        pw = np.zeros((count, P))
-        pw[:, : M - 1] = layout.weight * mask[:, 1:]
-        lb = np.ascontiguousarray(np.broadcast_to(problem.lb, (count, 2 * M)))
-        ub = np.ascontiguousarray(np.broadcast_to(problem.ub, (count, 2 * M)))
-        mb = (counts + 1).astype(np.int32)
-        x0c = np.ascontiguousarray(x0, dtype=float)
-        th0 = np.ascontiguousarray(theta0.reshape(count, 2 * M), dtype=float)
-        ints = np.array([M, layout.d, *layout.ints, P, self.max_iter, self.threads], dtype=np.int32)
+        settings = problem.key[3]
+        local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
+                          float(problem.ub[0])])
+        ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, self.threads], dtype=np.int32)
         opts = np.array([*layout.opts, self.tol, self.step_tol])
+        mb = (np.asarray(counts) + 1).astype(np.int32)
+        arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, y, z, theta0)]
         theta = np.zeros((count, 2 * M))
         cost = np.empty(count)
         status, iterations = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
-        library.ct_solve(count, *(a.ctypes.data for a in (ints, opts, mb, x0c, qa, qb, qc, pairs, pw, lb, ub, th0,
-                                                          theta, cost, status, iterations)))
+        library.ct_solve_local(count, *(a.ctypes.data for a in (ints, opts, local, mb, *arrays, theta, cost, status,
+                                                                iterations)))
         finite = np.all(np.isfinite(theta), axis=1) & np.isfinite(cost)
         names = tuple(STATUS[c] if ok else f"{STATUS[c]} (non-finite)" for c, ok in zip(status.tolist(), finite))
         per_solve = (time.perf_counter() - start) / max(count, 1)

@@ -378,6 +378,62 @@ int ct_solve(int B, const int* ints, const double* opts, const int* mb, const do
     return failed;
 }
 
+/* The local problems (4.9) of B ADMM agents, straight from their slot arrays: agent b has
+ * mb[b] = 1 + its neighbour count robots; x0 (B, M, d), y, z, theta0 (B, M, 2) slot-aligned.
+ * local: [qa0, qb0 (of slot 0's theta deviation, 2 each), qc0, rho, pair weight, theta_max].
+ * Builds F = deviation + sum_s w phi + y (theta - z) + rho/2 |theta - z|^2 per agent and solves. */
+int ct_solve_local(int B, const int* ints, const double* opts, const double* local, const int* mb, const double* x0,
+                   const double* y, const double* z, const double* theta0, double* theta, double* cost, int* status,
+                   int* iterations) {
+    const int M = ints[0], max_iter = ints[7], threads = ints[8] > 0 ? ints[8] : 1;
+    const size_t N = 2 * (size_t)M;
+    const int P = M > 1 ? M - 1 : 1;
+    const double rho = local[5], weight = local[6], bound = local[7];
+    int failed = 0;
+    int localints[9];
+    memcpy(localints, ints, sizeof(localints));
+    localints[6] = P;
+#ifdef _OPENMP
+#pragma omp parallel num_threads(threads) if (threads > 1 && B >= 2 * threads) reduction(| : failed)
+#endif
+    {
+        Ctx c;
+        casadi_int* iw;
+        double* mem = setup(&c, localints, opts, &iw);
+        double* buf = malloc(sizeof(double) * (4 * N + P));
+        int* pairs = malloc(sizeof(int) * 2 * P);
+        if (pairs) for (int s = 0; s < P; ++s) { pairs[2 * s] = 0; pairs[2 * s + 1] = s + 1; }
+#ifdef _OPENMP
+#pragma omp for schedule(dynamic, 2)
+#endif
+        for (int b = 0; b < B; ++b) {
+            if (!mem || !buf || !pairs) { status[b] = CT_ALLOC; failed = 1; continue; }
+            double *qa = buf, *qb = qa + N, *lb = qb + N, *ub = lb + N, *pw = ub + N;
+            const double *yb = y + b * N, *zb = z + b * N;
+            const int n = 2 * mb[b];
+            double qc = local[4];
+            for (int v = 0; v < n; ++v) {
+                qa[v] = rho / 2 + (v < 2 ? local[v] : 0.0);
+                qb[v] = yb[v] - rho * zb[v] + (v < 2 ? local[2 + v] : 0.0);
+                qc += -yb[v] * zb[v] + rho / 2 * zb[v] * zb[v];
+                lb[v] = -bound;
+                ub[v] = bound;
+            }
+            for (int s = 0; s < P; ++s) pw[s] = s + 1 < mb[b] ? weight : 0.0;
+            c.m = mb[b];
+            c.x0 = x0 + (size_t)b * M * c.d;
+            c.qa = qa; c.qb = qb; c.qc = qc; c.pairs = pairs; c.pw = pw;
+            status[b] = solve_one(&c, theta0 + b * N, lb, ub, opts[4], opts[5], max_iter, theta + b * N, cost + b,
+                                  iterations + b);
+        }
+        free(mem);
+        free(iw);
+        free(buf);
+        free(pairs);
+    }
+    return failed;
+}
+
 /* The cost, its exact gradient (B, 2M) and Hessian (B, 2M, 2M; leading 2mb block) at theta. */
 int ct_cost(int B, const int* ints, const double* opts, const int* mb, const double* x0, const double* qa,
             const double* qb, const double* qc, const int* pairs, const double* pw, const double* theta, double* cost,
