@@ -29,7 +29,7 @@ reference: venv
 	$(BIN)/python -m curvetrack.experiments.report runs/reference/*
 
 # The three Sec. 5.1 scenarios, robust and nominal, under both acceleration readings, at full
-# length, then their table (~8 min): the README's Sec. 5.1 tables.
+# length, then their table (under a minute): the README's Sec. 5.1 tables.
 reference-cascade: venv
 	for f in scenarios/quad-*.toml; do for r in true false; do for a in measured model; do \
 	  MPLBACKEND=Agg $(BIN)/curvetrack run $$f --set controller.robust=$$r --set "controller.acceleration=\"$$a\"" \

@@ -1,4 +1,4 @@
-"""The measurements behind README "Readings" for the cascade, rerun in one go (~5 min).
+"""The measurements behind README "Readings" for the cascade, rerun in one go (~20 s).
 
     .venv/bin/python benchmarks/robust_readings.py
 
@@ -30,8 +30,9 @@ def report(label: str, overrides: list[str]) -> None:
     m = result.metrics
     error = np.linalg.norm(result.position - result.arrays["reference_position"], axis=-1)
     lost = m["diverged_at_s"] is not None or error.max() > 10.0
-    when = m["diverged_at_s"] if m["diverged_at_s"] is not None else (
-        float(result.t[np.argmax(error > 10.0)]) if error.max() > 10.0 else None)
+    # The first of: position error above 10 m, state no longer finite.
+    times = [float(result.t[np.argmax(error > 10.0)])] if error.max() > 10.0 else []
+    when = min(times + ([m["diverged_at_s"]] if m["diverged_at_s"] is not None else []), default=None)
     steady = m["rms_position_error_steady_m"]
     print(f"{label:<58} {'LOST at %5.1f s' % when if lost else 'bounded        '}  "
           f"RMS after 10 s {'-' if lost or steady is None else f'{steady:.4f} m'}  "
