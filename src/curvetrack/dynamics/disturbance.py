@@ -39,40 +39,32 @@ class ForceDisturbance:
         self._zero = np.zeros(3)
         self._onehot = np.eye(3)[self._axis] if self.pulses else np.zeros((0, 3))  # (P, 3)
 
-    def __call__(self, t: float) -> np.ndarray:
-        if not self.pulses:
-            return self._zero
+    def _values(self, times: np.ndarray, rate: bool) -> np.ndarray:
+        """Each pulse's value (or its rate) at each time: (T,) -> (T, P)."""
+        t = np.asarray(times, dtype=float)[:, None]
         active = (self._start < t) & (t <= self._end)
-        value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active
-        return np.bincount(self._axis, weights=value, minlength=3)
+        if rate:
+            return self._amplitude * np.where(self._sin, self._omega * np.cos(self._omega * t), 0.0) * active
+        return self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active
 
     def at(self, times: np.ndarray) -> np.ndarray:
-        """b at many times: (T,) -> (T, 3), the same values as calling it at each."""
-        times = np.asarray(times, dtype=float)
+        """b at many times: (T,) -> (T, 3)."""
         if not self.pulses:
-            return np.zeros((len(times), 3))
-        t = times[:, None]
-        active = (self._start < t) & (t <= self._end)
-        value = self._amplitude * np.where(self._sin, np.sin(self._omega * t), 1.0) * active  # (T, P)
-        return value @ self._onehot
+            return np.zeros((len(np.atleast_1d(times)), 3))
+        return self._values(np.atleast_1d(times), rate=False) @ self._onehot
 
     def rate_at(self, times: np.ndarray) -> np.ndarray:
-        """db/dt at many times: (T,) -> (T, 3), the same values as :meth:`rate` at each."""
-        times = np.asarray(times, dtype=float)
+        """db/dt at many times: (T,) -> (T, 3) [N/s], inside the pulses (the steps at their edges are not included)."""
         if not self.pulses:
-            return np.zeros((len(times), 3))
-        t = times[:, None]
-        active = (self._start < t) & (t <= self._end)
-        value = self._amplitude * np.where(self._sin, self._omega * np.cos(self._omega * t), 0.0) * active
-        return value @ self._onehot
+            return np.zeros((len(np.atleast_1d(times)), 3))
+        return self._values(np.atleast_1d(times), rate=True) @ self._onehot
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.at(np.array([t]))[0] if self.pulses else self._zero
 
     def rate(self, t: float) -> np.ndarray:
-        """db/dt (3,) [N/s] inside the pulses (the steps at their edges are not included)."""
-        if not self.pulses:
-            return self._zero
-        active = (self._start < t) & (t <= self._end)
-        value = self._amplitude * np.where(self._sin, self._omega * np.cos(self._omega * t), 0.0) * active
-        return np.bincount(self._axis, weights=value, minlength=3)
+        """db/dt (3,) [N/s] at one time (see :meth:`rate_at`)."""
+        return self.rate_at(np.array([t]))[0] if self.pulses else self._zero
 
     def bound(self) -> float:
         """max over t and axes of |b_i(t)| (the varpi of (3.64)), an upper bound from the amplitudes."""
