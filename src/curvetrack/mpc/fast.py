@@ -47,8 +47,8 @@ def _model_functions(dynamics) -> list[ca.Function]:
     [f (d), f_x (d, d), f_th (d, 2), f_xx (d, d, d), f_xth (d, d, 2), f_thth (d, 2, 2)].
 
     The second derivatives are one Jacobian of the first (sharing their subexpressions) and
-    common subexpressions are eliminated (``ca.cse``): 2-3x fewer instructions than per-row
-    Hessians (``benchmarks/fast_candidates.py``)."""
+    common subexpressions are eliminated (``ca.cse``), which gave fewer instructions than a
+    Hessian per row of f when this was written (the counts: ``benchmarks/fast_candidates.py``)."""
     d = dynamics.state_dim
     x, theta = ca.SX.sym("x", d), ca.SX.sym("theta", 2)
     v = ca.vertcat(x, theta)
