@@ -17,7 +17,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CompileError", "cache_dir", "compile_library"]
+__all__ = ["CompileError", "cache_dir", "compile_library", "default_threads"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
@@ -30,6 +30,14 @@ def cache_dir() -> Path:
     """Where compiled libraries live: $CURVETRACK_CACHE, else ~/.cache/curvetrack/kernels."""
     root = os.environ.get("CURVETRACK_CACHE")
     return Path(root) if root else Path.home() / ".cache" / "curvetrack" / "kernels"
+
+
+def default_threads() -> int:
+    """OpenMP threads for the compiled kernels: $CURVETRACK_THREADS, else min(2, cores)."""
+    value = os.environ.get("CURVETRACK_THREADS")
+    if value is not None and value.strip().isdigit() and int(value) > 0:
+        return int(value)
+    return max(1, min(2, os.cpu_count() or 1))
 
 
 def _compiler() -> str:

@@ -24,7 +24,6 @@ local optimum as Ipopt started from the same point (the benchmark records the la
 from __future__ import annotations
 
 import ctypes
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import CompileError, compile_library
+from curvetrack.codegen import CompileError, compile_library, default_threads
 from curvetrack.mpc.backends import BatchSolution
 from curvetrack.mpc.problem import ParametricProblem, pair_index
 
@@ -185,13 +184,6 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
     ints = np.array([M, d, *first.ints, P, max_iter, threads], dtype=np.int32)
     opts = np.array([*first.opts, tol, step_tol])
     return _Packed(ints, opts, mb, x0, qa, qb, qc, pairs, pw, lb, ub, theta0, rows)
-
-
-def default_threads() -> int:
-    value = os.environ.get("CURVETRACK_THREADS")
-    if value is not None and value.strip().isdigit() and int(value) > 0:
-        return int(value)
-    return max(1, min(2, os.cpu_count() or 1))
 
 
 @dataclass

@@ -18,7 +18,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import compile_library
+from curvetrack.codegen import compile_library, default_threads
 from curvetrack.controllers.backstepping import IntegralBackstepping
 from curvetrack.dynamics.quadrotor import QuadrotorParams, QuadState
 from curvetrack.dynamics.quadrotor_fast import _period_function
@@ -117,14 +117,15 @@ class CompiledCascade:
     MAX_STEPS = 64  # plant steps per controller period (cascade_chunk.c)
 
     def __init__(self, controller: IntegralBackstepping, plant_params: QuadrotorParams, dt_plant: float, steps: int,
-                 dt_control: float, contact: float):
+                 dt_control: float, contact: float, threads: int | None = None):
         if steps > self.MAX_STEPS:
             raise ValueError(f"at most {self.MAX_STEPS} plant steps per controller period")
         functions = [controller_function(controller), _period_function(plant_params, dt_plant, steps)]
         self._library = ctypes.CDLL(str(compile_library("cascade", functions, (_CHUNK,))))
+        threads = default_threads() if threads is None else threads
         self._library.cascade_chunk.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 12
         self.steps = steps
-        self._opts = np.array([dt_control, *controller.params.thrust_limits, contact])
+        self._opts = np.array([dt_control, *controller.params.thrust_limits, contact, threads])
 
     def run(self, x: np.ndarray, memory: np.ndarray, references: np.ndarray, estimates: np.ndarray,
             forces: np.ndarray, colliding: np.ndarray, saturated: np.ndarray, counters: np.ndarray) -> ChunkResult:
