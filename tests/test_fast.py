@@ -303,3 +303,22 @@ def test_compiled_loop_equals_python_loop(scenario, reading):
     assert fast.colliding_pairs == reference.colliding_pairs
     if fast.W is not None:
         np.testing.assert_allclose(fast.W, reference.W, atol=1e-8)
+
+
+def test_without_a_compiler_fast_is_refused_in_one_line_and_the_cascade_falls_back(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from curvetrack.cli import app
+
+    monkeypatch.setenv("CC", "no-such-compiler")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no cc, no gcc
+    monkeypatch.setenv("CURVETRACK_CACHE", str(tmp_path / "cache"))  # nothing compiled yet
+    out = tmp_path / "run"
+    result = CliRunner().invoke(app, ["run", "scenarios/dmpc-distributed-small.toml", "--set", 'mpc.solver="fast"',
+                                      "--set", "duration=0.2", "--out", str(out), "--no-plots"])
+    assert result.exit_code == 2
+    assert "C compiler" in result.output and not out.exists()
+    config = build_cascade_config(load_scenario("scenarios/quad-4.toml", ["duration=0.2"]))
+    with pytest.warns(RuntimeWarning, match="in Python"):
+        trace = simulate_cascade(config)
+    assert len(trace.t) == 21 and np.all(np.isfinite(trace.position))

@@ -13,6 +13,7 @@ from typing import List, Optional
 
 import typer
 
+from curvetrack.codegen import CompileError
 from curvetrack.scenario.load import ScenarioError
 
 app = typer.Typer(
@@ -110,6 +111,10 @@ class _StopOnInterrupt:
 def _run_scenario(scenario, out: Path, plots: bool, label: str):
     from curvetrack.experiments.runner import run_scenario
 
+    if getattr(getattr(scenario, "mpc", None), "solver", None) == "fast":
+        from curvetrack.codegen import require_compiler
+
+        require_compiler()  # before anything is written
     with _Progress(label) as progress, _StopOnInterrupt() as stop:
         out.mkdir(parents=True, exist_ok=True)  # after validation; from here Ctrl-C saves what is done
         result = run_scenario(scenario, progress=progress, should_stop=stop)
@@ -135,7 +140,7 @@ def run(
         settings = load_scenario(scenario, set_)
         out_dir = out or Path("runs") / scenario.stem
         result = _run_scenario(settings, out_dir, plots, scenario.stem)
-    except ScenarioError as error:
+    except (ScenarioError, CompileError) as error:
         _fail(str(error))
     if quiet:
         typer.echo(str(out_dir))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["CompileError", "cache_dir", "compile_library", "default_threads"]
+__all__ = ["CompileError", "cache_dir", "compile_library", "default_threads", "require_compiler"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
@@ -40,11 +40,15 @@ def default_threads() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
-def _compiler() -> str:
+def require_compiler() -> str:
+    """The C compiler to use ($CC, cc or gcc); :class:`CompileError` if there is none."""
     for candidate in (os.environ.get("CC"), "cc", "gcc"):
         if candidate and shutil.which(candidate):
             return candidate
     raise CompileError("compiled kernels need a C compiler: install gcc or set CC")
+
+
+_compiler = require_compiler
 
 
 def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Path, ...] = ()) -> Path:
@@ -59,6 +63,13 @@ def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Pa
     target = cache_dir() / f"{prefix}_{digest}.so"
     if target.exists():
         return target
+    try:
+        return _build(target, model, sources, compiler, prefix)
+    except OSError as error:  # an unwritable cache, a full disk
+        raise CompileError(f"cannot build {prefix} in {target.parent}: {error} (set CURVETRACK_CACHE)") from None
+
+
+def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, prefix: str) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as work:
         source = Path(work) / f"{prefix}_model.c"

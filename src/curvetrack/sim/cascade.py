@@ -12,12 +12,14 @@ axis; the only Python loops are over time.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Protocol
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from curvetrack.codegen import CompileError
 from curvetrack.controllers.backstepping import IntegralBackstepping, ReferenceJet
 from curvetrack.curves.spatial import Curve3D
 from curvetrack.curves.trajectory import TimeReference
@@ -329,7 +331,11 @@ def simulate_cascade(
     if (config.compiled_loop and config.compiled_plant and isinstance(config.plant, Quadrotor)
             and config.plant.orthonormalize and isinstance(config.controller, IntegralBackstepping)
             and config.steps()[0] <= 64 and len(config.initial_positions) <= 256):
-        return _simulate_compiled(config, progress, should_stop)
+        try:
+            return _simulate_compiled(config, progress, should_stop)
+        except CompileError as error:  # no C compiler here: the same loop in Python, slower
+            warnings.warn(f"{error}; running the cascade in Python", RuntimeWarning, stacklevel=2)
+            config = replace(config, compiled_loop=False, compiled_plant=False)
     per_control, per_guidance, periods = config.steps()
     dt_plant = 1.0 / config.plant_rate
     dt_control = 1.0 / config.controller_rate
@@ -351,7 +357,10 @@ def simulate_cascade(
     last_reference = None
     kernel = None
     if config.compiled_plant and isinstance(plant, Quadrotor) and plant.orthonormalize:
-        kernel = CompiledQuadrotor(plant.params, dt_plant, per_control)  # compiled once, then cached
+        try:
+            kernel = CompiledQuadrotor(plant.params, dt_plant, per_control)  # compiled once, then cached
+        except CompileError as error:
+            warnings.warn(f"{error}; stepping the plant in NumPy", RuntimeWarning, stacklevel=2)
     started = time.perf_counter()
     t = 0.0
     applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
