@@ -6,7 +6,9 @@ modulated vector field with the reference (3.14) refreshed at the high-level rat
 The controller holds T'' and the torques for one controller period; the plant integrates
 (2.1) by RK4 with the thrust polynomial of the dynamic extension and the rotor limits applied
 at each 1 ms step. Collisions are checked on every plant step. Everything carries a vehicles
-axis; the only Python loops are over time.
+axis; the only Python loops are over time. By default each guidance period's controller and
+plant work runs as one compiled call (:mod:`curvetrack.sim.cascade_compiled`); the loop per
+controller period below stays as its reference (``CascadeConfig.compiled_loop = False``).
 """
 
 from __future__ import annotations
