@@ -5,9 +5,9 @@
    (parameters, warm start, and which call it came in). Then solve every recorded problem with
    every backend, one backend after the other in the same process: the fast backend in the
    batches the run formed (one C call per ADMM iteration; time per solve = batch time / batch
-   size), then Ipopt one by one (its own per-solve times). (Interleaving the two per call made
-   the fast solves ~1.5x slower: Ipopt evicts them from the caches between calls, which no run
-   with the fast backend does.)
+   size), then Ipopt one by one (its own per-solve times). (Interleaving the two per call slowed
+   the fast solves: Ipopt evicts them from the caches between calls, which no run with the fast
+   backend does.)
    Costs of both solutions are evaluated by the problem's own CasADi cost function, so the
    gap is measured by neither solver. Relative gap = (f_fast - f_ipopt) / max(|f_ipopt|, 1e-9),
    over problems where Ipopt converged; positive means fast is worse.

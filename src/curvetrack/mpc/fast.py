@@ -200,8 +200,8 @@ class FastBackend:
     max_iter: int = 100
     tol: float = 1e-10
     step_tol: float = 1e-6
-    # OpenMP threads sharing a call's agents: $CURVETRACK_THREADS, else min(2, cores). Two halve
-    # the time per solve on the two-core machines (bench); sweeps set 1 (their workers fill the cores).
+    # OpenMP threads sharing a call's agents: $CURVETRACK_THREADS, else min(2, cores) (the bench
+    # reports one and the default side by side); sweeps set 1 (their workers fill the cores).
     threads: int = field(default_factory=lambda: default_threads())
     name: str = "fast"
     _libraries: dict = field(default_factory=dict, repr=False)
