@@ -58,21 +58,8 @@ class _PlanarBase:
     def f_sx(self, state: ca.SX, theta: ca.SX) -> ca.SX:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _stepper(self, n: int, dt: float, substeps: int, method: Integrator) -> ca.Function:
-        key = (n, dt, substeps, method)
-        if key not in self._steppers:
-            state, theta = ca.SX.sym("x", self.state_dim), ca.SX.sym("theta", 2)
-            rule = rk4_step_sx if method == "rk4" else euler_step_sx
-            h = dt / substeps
-            x = state
-            for _ in range(substeps):
-                x = rule(self.f_sx, x, theta, h)
-            single = ca.Function("step", [state, theta], [x])
-            self._steppers[key] = single.map(n)
-        return self._steppers[key]
-
     def _tracer(self, n: int, dt: float, substeps: int, method: Integrator) -> ca.Function:
-        key = ("trace", n, dt, substeps, method)
+        key = (n, dt, substeps, method)
         if key not in self._steppers:
             state, theta = ca.SX.sym("x", self.state_dim), ca.SX.sym("theta", 2)
             rule = rk4_step_sx if method == "rk4" else euler_step_sx
@@ -93,10 +80,8 @@ class _PlanarBase:
         return out.reshape(substeps, self.state_dim, states.shape[0]).transpose(0, 2, 1)
 
     def step(self, states, theta, dt, substeps=1, method: Integrator = "rk4"):
-        states = np.asarray(states, dtype=float)
-        theta = np.asarray(theta, dtype=float)
-        out = self._stepper(states.shape[0], float(dt), int(substeps), method)(states.T, theta.T)
-        return np.asarray(out).T.reshape(states.shape)
+        """The states after dt (in ``substeps`` steps): the last of :meth:`trajectory`."""
+        return self.trajectory(states, theta, dt, substeps, method)[-1]
 
     def initial_state(self, positions: np.ndarray) -> np.ndarray:
         """States (N, state_dim) at rest at ``positions`` (N, 2)."""

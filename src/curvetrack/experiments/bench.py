@@ -33,7 +33,7 @@ from curvetrack.curves.library import quartic
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.experiments.dmpc import build_config
 from curvetrack.admm.agent import local_groups
-from curvetrack.mpc.backends import IpoptBackend, solve_groups
+from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario, validate
 from curvetrack.sim.cascade import simulate_cascade
@@ -44,49 +44,27 @@ __all__ = ["RecordingBackend", "bench_solvers", "bench_quadrotors", "bench_dmpc_
 
 @dataclass
 class RecordingBackend:
-    """Wraps a backend and keeps every call: a list of groups [(problem, params, theta0), ...]."""
+    """Wraps a backend with ``solve_agents`` (the fast one) and keeps every ADMM iteration it
+    solves: ``calls[i]`` its local problems [(problem, params, theta0), ...] grouped by neighbour
+    count, ``agent_calls[i]`` the agent arrays, to replay the call as the run made it."""
 
     inner: object
-    calls: list = field(default_factory=list)  # per backend call: [(problem, params, theta0), ...]
-    agent_calls: list = field(default_factory=list)  # per ADMM iteration: (problem_for, (x0, y, z, theta0, counts))
+    calls: list = field(default_factory=list)
+    agent_calls: list = field(default_factory=list)  # (problem_for, (x0, y, z, theta0, counts))
 
     @property
     def name(self) -> str:
         return self.inner.name
 
-    def solve(self, problem, params, theta0):
-        return self.solve_groups([(problem, params, theta0)])[0]
-
-    def solve_groups(self, groups):
-        self.calls.append([(p, np.array(x, dtype=float), np.array(t, dtype=float)) for p, x, t in groups])
-        return solve_groups(self.inner, groups)
+    def solve(self, problem, params, theta0):  # not an ADMM iteration (a central problem): not recorded
+        return self.inner.solve(problem, params, theta0)
 
     def solve_agents(self, problem_for, x0, y, z, theta0, counts):
-        """Record an ADMM iteration as its groups (and as the agent arrays, for replaying the call)."""
         arrays = tuple(np.array(a) for a in (x0, y, z, theta0, counts))
         groups, _ = local_groups(*arrays[:4], arrays[4], problem_for)
         self.calls.append(groups)
         self.agent_calls.append((problem_for, arrays))
-        inner = getattr(self.inner, "solve_agents", None)
-        if inner is not None:
-            return inner(problem_for, *arrays)
-        return _as_one(groups, solve_groups(self.inner, groups), arrays[4])
-
-
-def _as_one(groups, results, counts):  # pragma: no cover - only for backends without solve_agents
-    from curvetrack.mpc.backends import BatchSolution
-
-    width = 2 * (int(counts.max()) + 1)
-    theta = np.zeros((len(counts), width))
-    cost, success, times = np.empty(len(counts)), np.zeros(len(counts), dtype=bool), np.empty(len(counts))
-    status = [""] * len(counts)
-    for (_, _, _), result, n in zip(groups, results, np.unique(counts)):
-        members = np.nonzero(counts == n)[0]
-        theta[members, : result.theta.shape[1]] = result.theta
-        cost[members], success[members], times[members] = result.cost, result.success, result.solve_time_s
-        for b, text in zip(members, result.status):
-            status[b] = text
-    return BatchSolution(theta, cost, success, tuple(status), times, any(r.batched for r in results))
+        return self.inner.solve_agents(problem_for, *arrays)
 
 
 SOLVER_CASES = {  # label -> scenario overrides of dmpc-distributed-small

@@ -19,7 +19,6 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Protocol
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from curvetrack.codegen import CompileError
 from curvetrack.controllers.backstepping import IntegralBackstepping, ReferenceJet
@@ -29,6 +28,7 @@ from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor, QuadState, apply_rotor_limits, euler_from_rotation, hover_state
 from curvetrack.dynamics.quadrotor_fast import CompiledQuadrotor
 from curvetrack.fields.cascade import ModulatedField
+from curvetrack.sim.contacts import pair_distances, pair_distances_over
 
 __all__ = ["Guidance", "FieldGuidance", "TrajectoryGuidance", "CascadeConfig", "CascadeTrace", "simulate_cascade",
            "pair_distances"]
@@ -166,39 +166,6 @@ class CascadeTrace:
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
     diverged_at: Optional[float] = None  # s: the period in which the state became non-finite (run stopped)
-
-
-def pair_distances_over(steps: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
-    """:func:`pair_distances` over many instants at once: positions (S, N, 3) -> (smallest
-    distance over all, the pairs closer than ``contact`` at any instant)."""
-    n = steps.shape[1]
-    if n < 2 or n > 64:
-        found = [pair_distances(p, contact) for p in steps]
-        pairs = [p for _, p in found if len(p)]
-        return min((d for d, _ in found), default=np.inf), (np.unique(np.concatenate(pairs), axis=0) if pairs
-                                                          else np.empty((0, 2), dtype=int))
-    rows, cols = np.triu_indices(n, 1)
-    diff = steps[:, rows] - steps[:, cols]
-    dist = np.sqrt(np.einsum("spk,spk->sp", diff, diff))
-    close = np.any(dist < contact, axis=0)
-    return float(dist.min()), np.column_stack([rows[close], cols[close]])
-
-
-def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
-    """(smallest centre distance, the pairs (P, 2) i < j closer than ``contact``) among N points."""
-    n = len(positions)
-    if n < 2:
-        return np.inf, np.empty((0, 2), dtype=int)
-    if n <= 64:
-        diff = positions[:, None, :] - positions[None, :, :]
-        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        iu = np.triu_indices(n, 1)
-        upper = dist[iu]
-        close = upper < contact
-        return float(upper.min()), np.column_stack([iu[0][close], iu[1][close]])
-    tree = cKDTree(positions)
-    distance, _ = tree.query(positions, k=2)
-    return float(distance[:, 1].min()), tree.query_pairs(contact, output_type="ndarray")
 
 
 def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):

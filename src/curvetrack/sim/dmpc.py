@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from typing import Callable, Literal
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from curvetrack.admm.agent import (
     ApplyRule,
@@ -34,6 +33,7 @@ from curvetrack.dynamics.planar import Integrator, make_dynamics
 from curvetrack.fields.planar import Convergence, ParameterizedFieldLaw
 from curvetrack.mpc.backends import SolverBackend
 from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
+from curvetrack.sim.contacts import pair_distances
 
 __all__ = ["DmpcConfig", "DmpcTrace", "simulate_dmpc"]
 
@@ -91,25 +91,6 @@ class DmpcTrace:
     fallbacks: int  # robots x cycles in which theta fell back to the last good value
     neighbour_counts: np.ndarray  # (T-1, N)
     interrupted: bool = False  # stopped by Ctrl-C: the arrays hold the finished cycles
-
-
-_DENSE_CONTACTS = 48  # below this many robots all pairs are cheaper than building a k-d tree
-
-
-def _min_distance_and_contacts(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
-    """Smallest pair distance and the pairs closer than ``contact`` (k-d tree, linear in N)."""
-    count = positions.shape[0]
-    if count < 2:
-        return np.inf, np.zeros((0, 2), dtype=int)
-    if count < _DENSE_CONTACTS:
-        rows, cols = np.triu_indices(count, k=1)
-        distance = np.sqrt(np.sum((positions[rows] - positions[cols]) ** 2, axis=1))
-        close = distance < contact * (1 - 1e-12)
-        return float(distance.min()), np.stack([rows[close], cols[close]], axis=1)
-    tree = cKDTree(positions)
-    distance, _ = tree.query(positions, k=2)
-    close = tree.query_pairs(contact * (1 - 1e-12), output_type="ndarray")
-    return float(distance[:, 1].min()), close
 
 
 @dataclass
@@ -216,7 +197,7 @@ def simulate_dmpc(
     fallbacks = 0
 
     def check_contacts(true_positions: np.ndarray, t_now: float) -> float:
-        distance, close = _min_distance_and_contacts(true_positions, contact)
+        distance, close = pair_distances(true_positions, contact)
         for i, j in close.tolist():
             collisions.setdefault((min(i, j), max(i, j)), t_now)
         return distance
