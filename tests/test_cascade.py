@@ -1,7 +1,5 @@
 """The cascade of Ch. 3: 3-D curves, the modulated field, the backstepping controller, the loop."""
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -11,7 +9,7 @@ from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import FIGURE_EIGHT, reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.quadrotor import Quadrotor, QuadrotorParams
-from curvetrack.fields.cascade import ModulatedField
+from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.fields.modulation import ModulationSettings, collision_distance, emergency_stop, modulate
 from curvetrack.fields.spatial import competitive_projection, feedforward, field_terms, saturate
 from curvetrack.sim.cascade import CascadeConfig, FieldGuidance, simulate_cascade
@@ -117,7 +115,7 @@ def test_unmodulated_field_decreases_V_at_random_points():
 
 def test_single_integrator_converges_to_the_moving_curve():
     """Theorem 3.1 on (3.1) with saturation (3.15): V decays towards 0 while the curve moves."""
-    law = ModulatedField(CURVE, v_max=0.4, avoidance=False)
+    law = ModulatedField(CURVE, FieldSettings(v_max=0.4, avoidance=False))
     position, dt = np.array([[2.5, 1.0, 1.5]]), 0.01
     values = []
     for k in range(3000):
@@ -164,7 +162,7 @@ def test_saturation():
 class HoldPoint:
     """A fixed reference (position, yaw) for every vehicle."""
 
-    period = None
+    refreshed = False
 
     def __init__(self, point, yaw=0.0):
         self.point, self.yaw = np.atleast_2d(point), yaw
@@ -181,8 +179,8 @@ class HoldPoint:
 def hold(start, point, seconds, gains=GAINS_5_1, disturbance=ForceDisturbance(), acceleration="model", yaw=0.0,
          plant=PARAMS):
     config = CascadeConfig(
-        plant=Quadrotor(plant), controller=IntegralBackstepping(gains, PARAMS), guidance=HoldPoint(point, yaw),
-        initial_positions=np.atleast_2d(start), duration=seconds, disturbance=disturbance, acceleration=acceleration,
+        plant=Quadrotor(plant), controller=IntegralBackstepping(gains.replace(acceleration=acceleration), PARAMS),
+        guidance=HoldPoint(point, yaw), initial_positions=np.atleast_2d(start), duration=seconds, disturbance=disturbance,
     )
     return simulate_cascade(config)
 
@@ -203,7 +201,7 @@ def test_backstepping_yaw_transient_of_a_quarter_turn_settles():
 
 def test_integral_action_removes_the_steady_error_of_a_constant_force():
     push = ForceDisturbance([ForcePulse("x", "constant", 2.0, 0.0, 0.0, 100.0), ForcePulse("z", "constant", -3.0, 0.0, 0.0, 100.0)])
-    trace = hold([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], 15.0, gains=replace(GAINS_5_1, robust=False), disturbance=push)
+    trace = hold([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], 15.0, gains=GAINS_5_1.replace(robust=False), disturbance=push)
     error = trace.position[:, 0] - trace.reference_position[:, 0]
     assert np.abs(error).max() > 0.02  # the push does move it ...
     assert np.linalg.norm(error[-1]) < 2e-3  # ... and the integral brings it back
@@ -216,7 +214,7 @@ def test_gamma_reduces_the_error_under_table_5_3_disturbances(acceleration, fact
     shake = ForceDisturbance([ForcePulse("x", "sin", 4.0, 1.0, 0.0, 100.0), ForcePulse("y", "sin", 4.0, 1.0, 0.0, 100.0)])
     rms = {}
     for robust in (True, False):
-        trace = hold([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], 6.0, gains=replace(GAINS_5_1, robust=robust),
+        trace = hold([0.0, 0.0, 1.0], [0.0, 0.0, 1.0], 6.0, gains=GAINS_5_1.replace(robust=robust),
                      disturbance=shake, acceleration=acceleration)
         error = (trace.position[:, 0] - trace.reference_position[:, 0])[trace.t >= 2.0]
         rms[robust] = np.sqrt(np.mean(np.sum(error**2, axis=1)))
@@ -224,7 +222,7 @@ def test_gamma_reduces_the_error_under_table_5_3_disturbances(acceleration, fact
 
 
 def test_one_quadrotor_converges_to_the_moving_curve():
-    law = ModulatedField(CURVE, v_max=0.4)
+    law = ModulatedField(CURVE, FieldSettings(v_max=0.4))
     config = CascadeConfig(
         plant=Quadrotor(PARAMS), controller=IntegralBackstepping(GAINS_5_4, PARAMS),
         guidance=FieldGuidance(law, 1), initial_positions=np.array([[2.0, 0.5, 1.0]]), duration=20.0, curve=CURVE,
@@ -237,14 +235,14 @@ def test_one_quadrotor_converges_to_the_moving_curve():
 
 def test_two_quadrotors_meet_on_the_curve_without_colliding():
     """Both start inside 2 r~ + eps of each other near the curve; the priorities separate them."""
-    law = ModulatedField(CURVE, v_max=0.4)
+    law = ModulatedField(CURVE, FieldSettings(v_max=0.4))
     start = np.array([[1.35, 0.0, 0.1], [1.25, 0.8, 0.0]])
     config = CascadeConfig(
         plant=Quadrotor(PARAMS), controller=IntegralBackstepping(GAINS_5_4, PARAMS),
         guidance=FieldGuidance(law, 2), initial_positions=start, duration=15.0, curve=CURVE, radius=0.3,
     )
     trace = simulate_cascade(config)
-    assert not trace.colliding_pairs
+    assert not trace.collision_pairs
     assert trace.min_pair_distance.min() > 0.6
     assert trace.min_pair_distance[-1] > 1.2  # they end apart, beyond the emergency distance
     assert trace.W[-1] < 0.05
@@ -292,10 +290,10 @@ def test_closed_loop_error_dynamics_are_those_of_the_derivation():
     from curvetrack.dynamics.quadrotor import QuadState, rotation_from_euler, skew
 
     rng = np.random.default_rng(11)
-    free = replace(PARAMS, torque_limits=(1e9, 1e9, 1e9), thrust_limits=(1e-9, 1e9))
+    free = PARAMS.replace(torque_limits=(1e9, 1e9, 1e9), thrust_limits=(1e-9, 1e9))
     n = 6
-    gains = replace(GAINS_5_4, robust=True, varsigma=3.0)
-    controller = IntegralBackstepping(gains, free, anti_windup=False)
+    gains = GAINS_5_4.replace(robust=True, varsigma=3.0, anti_windup=False)
+    controller = IntegralBackstepping(gains, free)
     m, inertia = free.mass, np.asarray(free.inertia)
     coefficients = rng.normal(0, 0.3, (5, n, 3))  # xi_r(t) = sum_k c_k t^k / k!
     yaw_coefficients = rng.normal(0, 0.3, (3, n))

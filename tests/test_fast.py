@@ -1,9 +1,7 @@
-"""The fast OCP backend and the compiled quadrotor plant, held to second implementations:
-CasADi's own cost, gradient and Hessian of the same problems, Ipopt's optima, and the NumPy plant."""
+"""The fast OCP backend, held to second implementations: CasADi's own cost, gradient and Hessian
+of the same problems, and Ipopt's optima. (The cascade's engines: test_engines.py.)"""
 
 from __future__ import annotations
-
-import dataclasses
 
 import casadi as ca
 import numpy as np
@@ -14,8 +12,6 @@ from curvetrack.curves.library import NAMED_CURVES
 from curvetrack.curves.planar import curve_from_expression
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.planar import make_dynamics
-from curvetrack.dynamics.quadrotor import Quadrotor, QuadrotorParams, apply_rotor_limits, hover_state
-from curvetrack.dynamics.quadrotor_fast import CompiledQuadrotor
 from curvetrack.experiments.bench import RecordingBackend
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.experiments.dmpc import build_config
@@ -195,42 +191,6 @@ def test_disturbance_at_equals_calls():
     np.testing.assert_array_equal(DISTURBANCE.at(times), np.array([DISTURBANCE(t) for t in times]))
 
 
-def test_compiled_plant_period_equals_numpy_plant():
-    rng = np.random.default_rng(0)
-    params = QuadrotorParams().scaled(1.2, 1.2)
-    plant, kernel = Quadrotor(params), CompiledQuadrotor(params, 1e-3, 10)
-    n = 6
-    state = hover_state(rng.normal(0, 1, (n, 3)), rng.uniform(-3, 3, n))
-    state.velocity, state.omega = rng.normal(0, 1, (n, 3)), rng.normal(0, 2, (n, 3))
-    thrust, rate, acceleration = rng.uniform(5, 60, n), rng.normal(0, 50, n), rng.normal(0, 500, n)
-    torque = rng.normal(0, 1, (n, 3))
-    t, dt = 0.25, 1e-3
-    reference, positions, saturated = state.copy(), [], []
-    for j in range(10):
-        s = j * dt
-        applied, tau, forces = apply_rotor_limits(np.clip(thrust + rate * s + 0.5 * acceleration * s * s,
-                                                          *params.thrust_limits), torque, params)
-        saturated.append(np.any((forces <= 0) | (forces >= params.max_rotor_force), axis=1))
-        reference = plant.step(reference, applied, tau, DISTURBANCE, t + s, dt)
-        positions.append(reference.position)
-    period = kernel.period(state, thrust, rate, acceleration, torque, DISTURBANCE.at(t + np.arange(21) * dt / 2))
-    assert np.array(saturated).any()  # the limits are exercised
-    np.testing.assert_allclose(period.positions, np.array(positions), atol=1e-12)
-    np.testing.assert_allclose(period.state.rotation, reference.rotation, atol=1e-12)
-    np.testing.assert_allclose(period.state.omega, reference.omega, atol=1e-11)
-    np.testing.assert_array_equal(period.saturated, np.array(saturated))
-
-
-def test_compiled_cascade_equals_numpy_cascade():
-    config = build_cascade_config(load_scenario("scenarios/quad-4.toml", ["duration=2.0"]))
-    config = dataclasses.replace(config, disturbance=DISTURBANCE)
-    fast, reference = simulate_cascade(config), simulate_cascade(dataclasses.replace(config, compiled_plant=False))
-    np.testing.assert_allclose(fast.position, reference.position, atol=1e-9)
-    np.testing.assert_allclose(fast.thrust, reference.thrust, atol=1e-7)
-    np.testing.assert_array_equal(fast.rotor_saturated, reference.rotor_saturated)
-    np.testing.assert_allclose(fast.min_pair_distance, reference.min_pair_distance, atol=1e-9)
-
-
 def test_bench_quick_json(tmp_path):
     """`curvetrack bench --quick --json`: the report's shape (the figures of a smoke run mean nothing)."""
     import json
@@ -251,60 +211,6 @@ def test_bench_quick_json(tmp_path):
     assert all(q["real_time_factor"] > 0 for q in report["quadrotors"].values())
 
 
-@pytest.mark.parametrize("robust,anti_windup", [(True, True), (False, False)])
-def test_compiled_controller_equals_numpy_controller(robust, anti_windup):
-    """The SX controller of the compiled loop against IntegralBackstepping.compute, random states."""
-    from curvetrack.controllers.backstepping import GAINS_5_4, ControllerState, IntegralBackstepping, ReferenceJet
-    from curvetrack.dynamics.quadrotor import rotation_from_euler
-    from curvetrack.sim.cascade_compiled import controller_function
-
-    rng = np.random.default_rng(7)
-    controller = IntegralBackstepping(dataclasses.replace(GAINS_5_4, robust=robust), QuadrotorParams(),
-                                      anti_windup=anti_windup)
-    n = 40
-    state = hover_state(rng.normal(0, 1, (n, 3)))
-    state.rotation = rotation_from_euler(*rng.uniform(-0.6, 0.6, (2, n)), rng.uniform(-3.1, 3.1, n))
-    state.velocity, state.omega = rng.normal(0, 1, (n, 3)), rng.normal(0, 1, (n, 3))
-    memory = ControllerState(rng.normal(0, 0.2, (n, 3)), rng.normal(0, 0.2, n), rng.uniform(10, 40, n),
-                             rng.normal(0, 5, n))
-    jet = ReferenceJet(*rng.normal(0, 1, (5, n, 3)), *rng.normal(0, 1, (3, n)))
-    offsets = rng.normal(0, 1, (n, 6))
-    acceleration = controller.model_acceleration(state, memory) + offsets[:, :3]
-    jerk = controller.model_jerk(state, memory) + offsets[:, 3:]
-    expected = controller.compute(state, jet, memory, acceleration, jerk)
-    function = controller_function(controller)
-    x = np.concatenate([state.position, state.velocity, state.rotation.reshape(n, 9), state.omega], axis=1)
-    ref = np.column_stack([*jet[:5], jet.yaw, jet.yaw_rate, jet.yaw_acceleration])
-    mem = np.column_stack([memory.x_xi, memory.x_psi, memory.thrust, memory.thrust_rate])
-    out = np.asarray(function.map(n)(x.T, ref.T, mem.T, offsets.T)).T
-    np.testing.assert_allclose(out[:, 0], expected.thrust_acceleration, rtol=1e-10, atol=1e-9)
-    np.testing.assert_allclose(out[:, 1:4], expected.torque, rtol=1e-10, atol=1e-9)
-    np.testing.assert_allclose(out[:, 4:7], expected.z1, atol=1e-12)
-    np.testing.assert_allclose(out[:, 7], expected.z4, atol=1e-9)
-    np.testing.assert_allclose(out[:, 11], expected.yaw_error, atol=1e-12)
-    assert np.any(np.abs(expected.torque[:, 2]) >= controller.params.torque_limits[2])  # the clip is exercised
-
-
-@pytest.mark.parametrize("scenario,reading", [("scenarios/quad-4.toml", "measured"), ("scenarios/quad-4.toml", "model"),
-                                              ("scenarios/quad-figure-eight.toml", "measured")])
-def test_compiled_loop_equals_python_loop(scenario, reading):
-    """Controller + plant in C per guidance period against the Python loop per controller period."""
-    from curvetrack.experiments.cascade import build_tracking_config
-
-    settings = load_scenario(scenario, ["duration=2.0", f'controller.acceleration="{reading}"'])
-    build = build_cascade_config if settings.kind == "cascade" else build_tracking_config
-    config = dataclasses.replace(build(settings), disturbance=DISTURBANCE)
-    fast, reference = simulate_cascade(config), simulate_cascade(dataclasses.replace(config, compiled_loop=False))
-    for key in ("t", "position", "velocity", "euler", "reference_position", "reference_yaw"):
-        np.testing.assert_allclose(getattr(fast, key), getattr(reference, key), atol=1e-8, err_msg=key)
-    np.testing.assert_allclose(fast.thrust, reference.thrust, atol=1e-6)
-    np.testing.assert_allclose(fast.torque, reference.torque, atol=1e-6)
-    np.testing.assert_array_equal(fast.rotor_saturated, reference.rotor_saturated)
-    assert fast.colliding_pairs == reference.colliding_pairs
-    if fast.W is not None:
-        np.testing.assert_allclose(fast.W, reference.W, atol=1e-8)
-
-
 def test_without_a_compiler_fast_is_refused_in_one_line_and_the_cascade_falls_back(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
@@ -319,6 +225,6 @@ def test_without_a_compiler_fast_is_refused_in_one_line_and_the_cascade_falls_ba
     assert result.exit_code == 2
     assert "C compiler" in result.output and not out.exists()
     config = build_cascade_config(load_scenario("scenarios/quad-4.toml", ["duration=0.2"]))
-    with pytest.warns(RuntimeWarning, match="in Python"):
+    with pytest.warns(RuntimeWarning, match="mapped"):
         trace = simulate_cascade(config)
     assert len(trace.t) == 21 and np.all(np.isfinite(trace.position))

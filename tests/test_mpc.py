@@ -10,7 +10,7 @@ from curvetrack.curves import named_curve
 from curvetrack.dynamics import make_dynamics
 from curvetrack.fields import ParameterizedFieldLaw
 from curvetrack.mpc import AvoidanceSettings, IpoptBackend, OcpSettings, build_central_problem, build_local_problem
-from curvetrack.mpc.backends import BatchSolution
+from curvetrack.mpc.solution import BatchSolution
 from curvetrack.mpc.costs import exponential_repulsion, set_repulsion
 
 
@@ -30,7 +30,7 @@ def test_repulsion_terms():
 def test_local_problem_cost_by_hand():
     """Evaluate (4.9) with (4.23) for one robot and one neighbour against a NumPy rollout."""
     dynamics = _dynamics("single")
-    settings = OcpSettings(steps=5)
+    settings = OcpSettings(horizon=0.5)
     problem = build_local_problem(dynamics, settings, 1)
     x0 = np.array([1.2, 0.1, 1.5, -0.2])
     y, z = np.array([0.1, -0.2, 0.3, 0.05]), np.array([0.4, 0.2, -0.1, 0.3])
@@ -83,7 +83,7 @@ def test_ipopt_matches_a_second_solver(kind, scheme):
 def test_distributed_admm_agrees_with_centralized():
     """With many ADMM iterations, Algorithm 4.1 reaches the centralized optimum of (5.8)."""
     dynamics = _dynamics("single")
-    settings = OcpSettings(steps=5, rho=4.0)
+    settings = OcpSettings(horizon=0.5, rho=4.0)
     positions = np.array([[1.35, 0.0], [1.45, 0.55], [1.0, -0.6]])
     backend = IpoptBackend()
     central = build_central_problem(dynamics, settings, 3)
@@ -122,11 +122,11 @@ class FailingBackend:
 
 
 def test_failed_solves_keep_the_last_good_theta():
-    from curvetrack.sim.dmpc import DmpcConfig, simulate_dmpc
+    from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, simulate_dmpc
 
     for mode in ("distributed", "centralized"):
-        config = DmpcConfig(curve=named_curve("quartic-small"), initial_positions=np.array([[1.0, 0.0], [1.5, 0.4]]),
-                            duration=0.3, mode=mode)
+        config = DmpcConfig(plant=_dynamics("single"), initial_positions=np.array([[1.0, 0.0], [1.5, 0.4]]),
+                            duration=0.3, loop=DmpcLoop(mode=mode))
         trace = simulate_dmpc(config, FailingBackend())
         assert np.all(np.isfinite(trace.position))
         np.testing.assert_allclose(trace.theta, 0.5)  # the initial theta_d, never replaced

@@ -97,15 +97,11 @@ def test_scenario_errors_name_the_key_directly():
         load_scenario(FOUR, ["robots.start_box=[-3.0, 3.0, -3.0, 3.0, 0.0, 1.0]"])
 
 
-def test_a_stopped_cascade_keeps_what_it_finished(tmp_path):
-    """Ctrl-C in the CLI sets the stop flag (see test_cli for the signal itself); the loop stops
-    at the next guidance period (0.1 s: the compiled loop runs one per call; the Python loop checks
-    every controller period) and the finished samples are saved."""
-    import dataclasses
-
-    from curvetrack.experiments.cascade import build_cascade_config
+@pytest.mark.parametrize("engine", ["compiled", "mapped"])
+def test_a_stopped_cascade_keeps_what_it_finished(tmp_path, engine):
+    """Ctrl-C in the CLI sets the stop flag (see test_cli for the signal itself); the loop stops at
+    the next field period (0.1 s: one engine call each) and the finished samples are saved."""
     from curvetrack.experiments.runner import run_scenario
-    from curvetrack.sim.cascade import simulate_cascade
 
     calls = {"n": 0}
 
@@ -113,16 +109,12 @@ def test_a_stopped_cascade_keeps_what_it_finished(tmp_path):
         calls["n"] += 1
         return calls["n"] > 5
 
-    result = run_scenario(load_scenario(FOUR, ["duration=5.0"]), should_stop=stop_after_half_a_second)
-    assert result.metrics["interrupted"] is True
+    settings = load_scenario(FOUR, ["duration=5.0", f'simulation.engine="{engine}"'])
+    result = run_scenario(settings, should_stop=stop_after_half_a_second)
+    assert result.metrics["interrupted"] is True and result.metrics["engine"] == engine
     assert result.metrics["duration"] == pytest.approx(0.49)
     result.save(tmp_path / "stopped", plots=False)
     assert RunResult.load(tmp_path / "stopped").position.shape == (50, 4, 3)
-
-    calls["n"] = -45  # the Python loop: 50 checks, one per controller period
-    config = dataclasses.replace(build_cascade_config(load_scenario(FOUR, ["duration=5.0"])), compiled_loop=False)
-    trace = simulate_cascade(config, should_stop=stop_after_half_a_second)
-    assert trace.interrupted and trace.position.shape == (50, 4, 3)
 
 
 def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):

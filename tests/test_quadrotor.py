@@ -1,9 +1,13 @@
-"""The quadrotor plant (2.1): equilibria, SO(3), free fall, rotor limits, and a second model."""
+"""The quadrotor plant (2.1): equilibria, SO(3), free fall, rotor limits, and two second models
+(Euler angles integrated by CVODES, and an independent NumPy plant)."""
 
 import casadi as ca
 import numpy as np
+import numpy_quadrotor
 import pytest
+from pydantic import ValidationError
 
+from curvetrack.codegen import Mapped
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.quadrotor import (
     Quadrotor,
@@ -18,13 +22,16 @@ from curvetrack.dynamics.quadrotor import (
 )
 
 PARAMS = QuadrotorParams()
-NO_FORCE = ForceDisturbance()
 
 
-def run(plant, state, thrust, torque, seconds, dt=1e-3, force=NO_FORCE):
-    for k in range(int(round(seconds / dt))):
-        state = plant.step(state, thrust, torque, force, k * dt, dt)
-    return state
+def run(plant, state, thrust, torque, seconds, dt=1e-3, force=(0.0, 0.0, 0.0)):
+    """The symbolic plant's RK4 step (inputs as given, no limits), mapped, for ``seconds``."""
+    step = Mapped(plant.step_function(dt))
+    wrench = np.column_stack([thrust, torque])
+    x = state.pack()
+    for _ in range(int(round(seconds / dt))):
+        (x,) = step(x, wrench, np.tile(np.asarray(force, dtype=float), 3))
+    return QuadState.unpack(x)
 
 
 def test_hover_is_an_equilibrium():
@@ -65,7 +72,7 @@ def test_euler_angles_round_trip():
 
 
 def test_table_5_2_limits_agree_with_the_rotor_limit():
-    """4 x 12.2 = 48.8 N >= 48 N, l x 12.2 = 4.05 N m >= 4, 2 x 12.2 x k_tau/b = 0.437 N m >= 0.425 (SPEC.md)."""
+    """4 x 12.2 = 48.8 N >= 48 N, l x 12.2 = 4.05 N m >= 4, 2 x 12.2 x k_tau/b = 0.437 N m >= 0.425 (docs/readings.md)."""
     assert 4 * PARAMS.max_rotor_force == pytest.approx(48.8)
     assert PARAMS.arm * PARAMS.max_rotor_force == pytest.approx(4.05, abs=0.01)
     assert 2 * PARAMS.max_rotor_force * PARAMS.yaw_factor == pytest.approx(0.437, abs=0.001)
@@ -86,8 +93,12 @@ def test_rotor_mixing_inverts_and_clipping_recomputes_the_wrench():
     applied_thrust, applied_torque, clipped = apply_rotor_limits(thrust, torque, PARAMS)
     assert clipped.min() >= 0.0 and clipped.max() <= PARAMS.max_rotor_force
     wrench = clipped @ mixer(PARAMS).T
-    np.testing.assert_allclose(applied_thrust, wrench[:, 0])
-    np.testing.assert_allclose(applied_torque, wrench[:, 1:])
+    np.testing.assert_allclose(applied_thrust, wrench[:, 0], atol=1e-12)
+    np.testing.assert_allclose(applied_torque, wrench[:, 1:], atol=1e-12)
+    # ... as the NumPy rotor limits of the tests compute them.
+    independent = numpy_quadrotor.rotor_limits(thrust, torque, PARAMS)
+    for ours, theirs in zip((applied_thrust, applied_torque, clipped), independent):
+        np.testing.assert_allclose(ours, theirs, atol=1e-12)
     assert applied_thrust.max() <= 4 * PARAMS.max_rotor_force + 1e-9
     # A yaw demand larger than hover allows lifts the applied thrust: two rotors hit 0 N.
     hover_thrust = PARAMS.mass * PARAMS.gravity
@@ -119,14 +130,52 @@ def test_plant_agrees_with_an_euler_angle_model_integrated_by_cvodes():
         rotation=rotation_from_euler(np.array([0.1]), np.array([-0.05]), np.array([0.7])),
         omega=np.array([[0.2, -0.1, 0.3]]),
     )
-    pulse = ForceDisturbance([ForcePulse(axis, "constant", value, 0.0, -1.0, 10.0) for axis, value in zip("xyz", force)])
-    end = run(Quadrotor(PARAMS), start, np.array([thrust]), np.array([torque]), 2.0, force=pulse)
+    end = run(Quadrotor(PARAMS), start, np.array([thrust]), np.array([torque]), 2.0, force=force)
     x0 = np.concatenate([start.position[0], start.velocity[0], [0.1, -0.05, 0.7], start.omega[0]])
     reference = np.asarray(_euler_model(PARAMS, thrust, torque, force)(x0=x0)["xf"]).ravel()
     np.testing.assert_allclose(end.position[0], reference[0:3], atol=1e-8)
     np.testing.assert_allclose(end.velocity[0], reference[3:6], atol=1e-8)
     np.testing.assert_allclose(euler_from_rotation(end.rotation)[0], reference[6:9], atol=1e-8)
     np.testing.assert_allclose(end.omega[0], reference[9:12], atol=1e-8)
+    # The NumPy plant of the tests, integrated alike, agrees with both.
+    state = start.copy()
+    for k in range(2000):
+        state = numpy_quadrotor.step(PARAMS, state, np.array([thrust]), np.array([torque]), lambda t: np.array(force),
+                                     k * 1e-3, 1e-3)
+    np.testing.assert_allclose(state.position, end.position, atol=1e-12)
+    np.testing.assert_allclose(state.rotation, end.rotation, atol=1e-12)
+
+
+def test_a_plant_period_equals_the_numpy_plant_with_the_limits_exercised():
+    """One controller period of the symbolic plant (thrust polynomial, Table 5.2, rotor limits,
+    RK4 at each step), mapped over six vehicles, against the NumPy plant stepped one by one."""
+    rng = np.random.default_rng(0)
+    params = QuadrotorParams().scaled(1.2, 1.2)
+    plant, n, dt, t = Quadrotor(params), 6, 1e-3, 0.25
+    state = hover_state(rng.normal(0, 1, (n, 3)), rng.uniform(-3, 3, n))
+    state.velocity, state.omega = rng.normal(0, 1, (n, 3)), rng.normal(0, 2, (n, 3))
+    thrust, rate, acceleration = rng.uniform(5, 60, n), rng.normal(0, 50, n), rng.normal(0, 500, n)
+    torque = rng.normal(0, 1, (n, 3)) * np.array([1, 1, 0.1])
+    thrust[:3], rate[:3], acceleration[:3], torque[:3] = 22.0, 0.0, 0.0, 0.01  # three inside the limits
+    disturbance = ForceDisturbance([ForcePulse("x", "sin", 4.0, 1.0, 0.0, 1.0), ForcePulse("z", "constant", 2.0, 0.0, 0.0, 0.3)])
+    reference, positions, saturated, first = numpy_quadrotor.period(params, state.copy(), thrust, rate, acceleration,
+                                                                    torque, disturbance, t, dt, 10)
+    period = plant.period(state, thrust, rate, acceleration, torque, disturbance.at(t + np.arange(21) * dt / 2), dt, 10)
+    assert saturated.any() and not saturated.all()  # the limits are exercised
+    np.testing.assert_allclose(period.positions, positions, atol=1e-12)
+    np.testing.assert_allclose(period.state.rotation, reference.rotation, atol=1e-12)
+    np.testing.assert_allclose(period.state.omega, reference.omega, atol=1e-11)
+    np.testing.assert_array_equal(period.saturated, saturated.sum(axis=0))
+    np.testing.assert_allclose(period.thrust, first[0], atol=1e-12)
+    np.testing.assert_allclose(period.torque, first[1], atol=1e-12)
+
+
+def test_parameters_are_validated_where_they_are_declared():
+    with pytest.raises(ValidationError, match="mass"):
+        QuadrotorParams(mass=-1.0)
+    with pytest.raises(ValidationError, match="thrust_limits"):
+        QuadrotorParams(thrust_limits=(48.0, 1.0))
+    assert PARAMS.scaled(1.2, 1.5).mass == pytest.approx(2.688) and PARAMS.scaled(1.2, 1.5).inertia[2] == pytest.approx(0.09225)
 
 
 def test_disturbance_pulses_follow_the_tables():

@@ -4,10 +4,16 @@ import numpy as np
 import pytest
 
 from curvetrack.curves import named_curve
-from curvetrack.experiments.dmpc import run_dmpc, sample_positions
+from curvetrack.dynamics import SingleIntegrator
+from curvetrack.experiments.runner import run_scenario as run_dmpc
+from curvetrack.fields import ParameterizedFieldLaw
 from curvetrack.mpc import IpoptBackend, OcpSettings
 from curvetrack.scenario import validate
-from curvetrack.sim.dmpc import DmpcConfig, simulate_dmpc
+from curvetrack.scenario.common import sample_positions
+from curvetrack.sim.contacts import ContactLog, block_closest
+from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, simulate_dmpc
+
+CENTRALIZED = DmpcLoop(mode="centralized")
 
 
 def test_short_distributed_run_has_no_collision_and_converges():
@@ -24,17 +30,55 @@ def test_short_distributed_run_has_no_collision_and_converges():
 
 def test_collisions_are_counted_on_true_positions():
     """Without repulsion (eta3 = 0) two robots converging to one point of a circle collide."""
-    curve = named_curve("circle")  # radius 2
+    plant = SingleIntegrator(ParameterizedFieldLaw(named_curve("circle")))  # radius 2
     start = np.array([[1.5, 0.0], [2.5, 0.0]])  # inside and outside, pure convergence
     ocp = OcpSettings(eta3=0.0, theta_d=(1.0, 0.0))
-    config = DmpcConfig(curve=curve, initial_positions=start, duration=1.0, ocp=ocp, mode="centralized")
+    config = DmpcConfig(plant=plant, initial_positions=start, duration=1.0, ocp=ocp, loop=CENTRALIZED)
     trace = simulate_dmpc(config, IpoptBackend())
-    assert trace.min_pair_distance < 0.6
-    assert trace.collision_pairs == [(0, 1)]
+    assert trace.closest_pair_distance < 0.6
+    assert trace.collision_pairs == [(0, 1)] and set(trace.first_contact_s) == {"0-1"}
+    # The closest distance per sample is over the sub-steps, so it shows the contact too.
+    first = trace.first_contact_s["0-1"]
+    assert trace.min_pair_distance[int(np.ceil(first / 0.1 - 1e-9))] < 0.6
     # With repulsion (the default weights) the same start collides no more.
-    config = DmpcConfig(curve=curve, initial_positions=start, duration=1.0, mode="centralized",
+    config = DmpcConfig(plant=plant, initial_positions=start, duration=1.0, loop=CENTRALIZED,
                         ocp=OcpSettings(theta_d=(1.0, 0.0)))
     assert simulate_dmpc(config, IpoptBackend()).collision_pairs == []
+
+
+def _brute_force(positions, contact):
+    """Every pair at every step: (closest per block, {pair: first flat step})."""
+    blocks, steps, n = positions.shape[:3]
+    flat = positions.reshape(blocks * steps, n, -1)
+    distance = np.linalg.norm(flat[:, :, None] - flat[:, None], axis=-1) + np.where(np.eye(n, dtype=bool), np.inf, 0)
+    closest = distance.reshape(blocks, steps, n, n).min(axis=(1, 2, 3))
+    first = {}
+    for step, i, j in zip(*np.nonzero(distance < contact)):
+        if i < j:
+            first.setdefault((int(i), int(j)), int(step))
+    return closest, first
+
+
+@pytest.mark.parametrize("n, dim", [(2, 2), (7, 3), (40, 2), (90, 3)])  # 90 > DENSE: the k-d tree path
+def test_block_closest_equals_brute_force(n, dim):
+    rng = np.random.default_rng(n)
+    for _ in range(5):
+        start = rng.uniform(0, 1.5 * np.sqrt(n), (n, dim))
+        walk = np.cumsum(rng.normal(0, 0.03, (6, 10, n, dim)), axis=1) + start  # 6 blocks of 10 steps
+        closest, pairs, first = block_closest(walk, 0.6)
+        expected, contacts = _brute_force(walk, 0.6)
+        np.testing.assert_allclose(closest, expected, rtol=1e-12)
+        assert {tuple(p): f for p, f in zip(pairs.tolist(), first.tolist())} == contacts
+
+
+def test_contact_log_keeps_first_contact_times():
+    log = ContactLog(0.6)
+    positions = np.array([[[[0.0, 0.0], [1.0, 0.0]], [[0.0, 0.0], [0.5, 0.0]]],
+                          [[[0.0, 0.0], [0.4, 0.0]], [[0.0, 0.0], [2.0, 0.0]]]])  # (2 blocks, 2 steps, 2, 2)
+    closest = log.blocks(positions, np.array([[0.1, 0.2], [0.3, 0.4]]))
+    np.testing.assert_allclose(closest, [0.5, 0.4])
+    assert log.pairs == [(0, 1)] and log.first_contact_s == {"0-1": 0.2}
+    assert log.instant(np.zeros((1, 2)), 0.0) == np.inf
 
 
 def test_initial_positions_are_seeded_and_separated():

@@ -126,7 +126,7 @@ def test_report_tables(tmp_path):
     run_sweep(spec, tmp_path / "out", workers=1, echo=lambda s: None)
     table = sweep_markdown(tmp_path / "out").splitlines()
     assert len(table) == 4 and table[2].startswith("| single exponential")
-    from curvetrack.experiments.dmpc import run_dmpc
+    from curvetrack.experiments.runner import run_scenario as run_dmpc
     from curvetrack.scenario import validate
 
     run = run_dmpc(validate({"kind": "dmpc", "duration": 0.2, "curve": {"name": "circle"}, "robots": {"count": 3}}))

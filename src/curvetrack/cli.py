@@ -109,12 +109,10 @@ class _StopOnInterrupt:
 
 
 def _run_scenario(scenario, out: Path, plots: bool, label: str):
+    from curvetrack.experiments.kind import experiment_for
     from curvetrack.experiments.runner import run_scenario
 
-    if getattr(getattr(scenario, "mpc", None), "solver", None) == "fast":
-        from curvetrack.codegen import require_compiler
-
-        require_compiler()  # before anything is written
+    experiment_for(scenario.kind).preflight(scenario)  # e.g. the fast solver without a compiler: before anything is written
     with _Progress(label) as progress, _StopOnInterrupt() as stop:
         out.mkdir(parents=True, exist_ok=True)  # after validation; from here Ctrl-C saves what is done
         result = run_scenario(scenario, progress=progress, should_stop=stop)

@@ -1,9 +1,17 @@
-"""Generated C, compiled once and cached: CasADi functions (+ hand-written C) -> a shared library.
+"""How the symbolic blocks are evaluated fast: mapped over robots, or generated C compiled once.
 
-Used by the fast OCP backend (:mod:`curvetrack.mpc.fast`) and the compiled quadrotor plant
-(:mod:`curvetrack.dynamics.quadrotor_fast`). Libraries are keyed by the SHA-256 of everything
-that goes into them (sources, compiler, flags), so a changed model or driver rebuilds and an
-unchanged one loads in microseconds; concurrent builders agree through an atomic rename.
+Every physical block (a law, a plant, a controller) is written once, as a CasADi function of
+one robot. Two ways evaluate it for N robots:
+
+- :class:`Mapped`: CasADi's ``map`` over a leading robots axis, run by CasADi's virtual
+  machine; needs no compiler.
+- :func:`compile_library`: the function's generated C plus hand-written drivers, compiled by
+  the machine's C compiler into a shared library. Libraries are keyed by the SHA-256 of
+  everything that goes into them (sources, compiler, flags), so a changed model or driver
+  rebuilds and an unchanged one loads in microseconds; concurrent builders agree through an
+  atomic rename. Every failure (no compiler, a missing or unreadable source, an unwritable
+  cache) is a :class:`CompileError`, which callers turn into the mapped fallback or a
+  one-line refusal.
 """
 
 from __future__ import annotations
@@ -16,14 +24,39 @@ import tempfile
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["CompileError", "cache_dir", "compile_library", "default_threads", "require_compiler"]
+__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "require_compiler"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
 
 class CompileError(RuntimeError):
-    """The C compiler is missing or failed."""
+    """The C compiler is missing or failed, or a source or the cache could not be used."""
+
+
+class Mapped:
+    """A CasADi function of one robot, evaluated for N robots in one call (no compiler).
+
+    Inputs are (N, k) arrays, one row per robot, or (k,) vectors shared by all robots;
+    outputs are (N, m) arrays. The mapped function is built once per N.
+    """
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+        self._maps: dict[int, ca.Function] = {}
+
+    def __call__(self, *inputs) -> tuple[np.ndarray, ...]:
+        arrays = [np.asarray(value, dtype=float) for value in inputs]
+        count = next((a.shape[0] for a in arrays if a.ndim == 2), 1)
+        if count not in self._maps:
+            self._maps[count] = self.function.map(count)
+        columns = [a.T if a.ndim == 2 else a.reshape(-1, 1) for a in arrays]
+        with np.errstate(all="ignore"):
+            outputs = self._maps[count](*columns)
+        if not isinstance(outputs, (list, tuple)):
+            outputs = (outputs,)
+        return tuple(np.asarray(out).T for out in outputs)
 
 
 def cache_dir() -> Path:
@@ -48,17 +81,17 @@ def require_compiler() -> str:
     raise CompileError("compiled kernels need a C compiler: install gcc or set CC")
 
 
-_compiler = require_compiler
-
-
 def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Path, ...] = ()) -> Path:
     """C for ``functions`` (CasADi code generation) plus ``sources``, compiled into one library."""
+    try:
+        texts = [Path(source).read_text(encoding="utf-8") for source in sources]
+    except OSError as error:  # e.g. an install that left out a C source
+        raise CompileError(f"cannot read the C source of {prefix}: {error}") from None
     generator = ca.CodeGenerator(f"{prefix}_model.c", {"with_header": False, "casadi_int": "long long int"})
     for function in functions:
         generator.add(function)
     model = generator.dump()
-    texts = [Path(source).read_text() for source in sources]
-    compiler = _compiler()
+    compiler = require_compiler()
     digest = hashlib.sha256("\0".join([model, *texts, compiler, *FLAGS]).encode()).hexdigest()[:24]
     target = cache_dir() / f"{prefix}_{digest}.so"
     if target.exists():

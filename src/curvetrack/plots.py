@@ -1,13 +1,14 @@
 """Figures of a run (Figs. 5.8, 5.9, 5.16) and of a sweep (Figs. 5.12, 5.14).
 
-Plotting lives here, apart from the numerics; everything uses matplotlib's Agg backend so
-that it works headless.
+Plotting lives here, apart from the numerics: the functions draw what a run holds (its
+arrays, settings and metrics) and import nothing of the experiments; each scenario kind calls
+the ones it needs. Everything uses matplotlib's Agg backend so that it works headless.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Protocol, Sequence
 
 import matplotlib
 
@@ -18,11 +19,21 @@ import numpy as np  # noqa: E402
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
 
-if TYPE_CHECKING:  # pragma: no cover
-    from curvetrack.experiments.result import RunResult
-
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
            "plot_quad_run", "curve_points_3d"]
+
+
+class RunResult(Protocol):
+    """What the figures read of a run (:class:`curvetrack.experiments.result.RunResult` is one)."""
+
+    scenario: dict
+    metrics: dict
+    arrays: dict
+    solves: dict
+    t: np.ndarray
+    position: np.ndarray
+    W: np.ndarray
+    kind: str
 
 
 def _save(fig, path: Path) -> Path:
@@ -41,7 +52,7 @@ def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> 
     ax.contour(xs, ys, alpha, levels=[0.0], colors="k", linewidths=1.5)
 
 
-def plot_trajectories(result: "RunResult", path: Path) -> Path:
+def plot_trajectories(result: RunResult, path: Path) -> Path:
     """Trajectories with the curve, start (o) and end (disc of the robot's radius) markers."""
     position = result.position
     radius = result.scenario["robots"]["radius"]
@@ -64,7 +75,7 @@ def plot_trajectories(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_W(result: "RunResult", path: Path) -> Path:
+def plot_W(result: RunResult, path: Path) -> Path:
     """The convergence function W(t) (5.7), log scale (Fig. 5.9a)."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     ax.semilogy(result.t, np.maximum(result.W, 1e-12))
@@ -74,7 +85,7 @@ def plot_W(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_solve_times(result: "RunResult", path: Path) -> Path:
+def plot_solve_times(result: RunResult, path: Path) -> Path:
     """Solve time per MPC cycle (Fig. 5.9b): median and max over that cycle's local solves."""
     solves = result.solves
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
@@ -102,7 +113,7 @@ def plot_solve_times(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_theta(result: "RunResult", path: Path) -> Path:
+def plot_theta(result: RunResult, path: Path) -> Path:
     """Applied parameters theta_1, theta_2 of every robot (Fig. 5.16b)."""
     theta = result.arrays["theta"]
     t = result.t[:-1]
@@ -116,7 +127,7 @@ def plot_theta(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_run(result: "RunResult", directory: Path) -> list[Path]:
+def plot_run(result: RunResult, directory: Path) -> list[Path]:
     return [
         plot_trajectories(result, directory / "trajectories.png"),
         plot_W(result, directory / "W.png"),
@@ -145,7 +156,7 @@ def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, flo
     return [np.column_stack([seg, curve.height(seg, t)]) for seg in segments if len(seg) > 1]
 
 
-def _quad_trajectories(result: "RunResult", path: Path) -> Path:
+def _quad_trajectories(result: RunResult, path: Path) -> Path:
     """3-D trajectories (Figs. 5.1, 5.6a/c/e): the curve at t = 0 and t_f, or the reference."""
     position = result.position
     fig = plt.figure(figsize=(7.0, 6.0))
@@ -177,7 +188,7 @@ def _quad_trajectories(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def _quad_W(result: "RunResult", path: Path) -> Path:
+def _quad_W(result: RunResult, path: Path) -> Path:
     """W(t) (3.12) and the closest pair distance (Figs. 5.6b/d/f)."""
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
     axes[0].semilogy(result.t, np.maximum(result.W, 1e-12))
@@ -197,7 +208,7 @@ def _quad_W(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def _quad_states(result: "RunResult", path: Path) -> Path:
+def _quad_states(result: RunResult, path: Path) -> Path:
     """x, y, z, psi against the reference (Fig. 5.2)."""
     position, reference = result.position[:, 0], result.arrays["reference_position"][:, 0]
     yaw, yaw_ref = np.unwrap(result.arrays["euler"][:, 0, 2]), np.unwrap(result.arrays["reference_yaw"][:, 0])
@@ -216,7 +227,7 @@ def _quad_states(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def _quad_errors(result: "RunResult", path: Path) -> Path:
+def _quad_errors(result: RunResult, path: Path) -> Path:
     """Tracking error per axis (Fig. 5.3)."""
     error = result.position[:, 0] - result.arrays["reference_position"][:, 0]
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
@@ -232,7 +243,7 @@ def _quad_errors(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def _quad_inputs(result: "RunResult", path: Path) -> Path:
+def _quad_inputs(result: RunResult, path: Path) -> Path:
     """Applied thrust and torques after the rotor limits (Fig. 5.4), every vehicle."""
     thrust, torque = result.arrays["thrust"], result.arrays["torque"]
     fig, axes = plt.subplots(4, 1, figsize=(6.4, 7.0), sharex=True)
@@ -247,7 +258,7 @@ def _quad_inputs(result: "RunResult", path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_quad_run(result: "RunResult", directory: Path) -> list[Path]:
+def plot_quad_run(result: RunResult, directory: Path) -> list[Path]:
     """Figures of a cascade run (trajectories_3d.png, W.png, inputs.png) or a tracking run
     (trajectories_3d.png, states.png, tracking_error.png, inputs.png)."""
     paths = [_quad_trajectories(result, directory / "trajectories_3d.png")]

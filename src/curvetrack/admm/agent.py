@@ -22,10 +22,12 @@ from typing import Callable, Literal
 
 import numpy as np
 
-from curvetrack.mpc.backends import SolverBackend, solve_groups
 from curvetrack.mpc.problem import ParametricProblem
+from curvetrack.mpc.solution import SolverBackend, solve_groups
+from curvetrack.params import Int, Params
 
 __all__ = [
+    "AdmmSettings",
     "Neighbourhood",
     "AgentBatch",
     "SolveReport",
@@ -41,6 +43,16 @@ __all__ = [
 
 ApplyRule = Literal["theta_ii", "z"]
 ResetRule = Literal["zero", "previous"]
+
+
+class AdmmSettings(Params):
+    """Algorithm 4.1's iteration count n_max per MPC cycle, what robot i applies after them
+    (``apply``: theta_ii or its consensus value z_i) and how y, z start each cycle
+    (``admm_reset``: "zero" as lines 6-7, or "previous": z = the theta applied last)."""
+
+    admm_iterations: Int(gt=0, le=1000) = 5
+    apply: ApplyRule = "theta_ii"
+    admm_reset: ResetRule = "zero"
 
 
 @dataclass(frozen=True)
@@ -188,7 +200,7 @@ def propose(
 
     Agents with the same neighbour count share one NLP structure (``problem_for(n)``). A backend
     with ``solve_agents`` (the fast one) gets all agents at once, padded; otherwise the groups go
-    to :func:`~curvetrack.mpc.backends.solve_groups` (one Ipopt call per group). A failed or non-finite solve keeps the agent's previous
+    to :func:`~curvetrack.mpc.solution.solve_groups` (one Ipopt call per group). A failed or non-finite solve keeps the agent's previous
     iterate (the warm start), so nothing bad is ever proposed or applied; it is reported.
     """
     batch = agents.theta.shape[0]

@@ -53,7 +53,7 @@ def _local_problem(agent: int, rho: float) -> ParametricProblem:
     cost = (x[component] - target) ** 2 + (x[0] - x[1]) ** 2 / 3
     cost += ca.dot(y, x - z) + rho / 2 * ca.sumsqr(x - z)
     big = np.full(2, np.inf)
-    return ParametricProblem(("admm-example", agent, rho), x, ca.vertcat(y, z), cost, -big, big)
+    return ParametricProblem("admm-example", agent, None, x, ca.vertcat(y, z), cost, -big, big)
 
 
 def run_admm_example(rho: float = 1.0, iterations: int = 20, backend: SolverBackend | None = None) -> AdmmExampleResult:

@@ -1,7 +1,8 @@
 """Robust integral backstepping for the quadrotor (Sec. 3.3), all six steps with yaw.
 
 The text's equations (3.37)-(3.42) and (3.59) were damaged by the PDF extraction; this module
-re-derives them from the construction (each step's Lyapunov function), in the text's notation:
+re-derives them from the construction (each step's Lyapunov function), in the text's notation
+(docs/readings.md):
 
     E1 = xi - xi_r                                  (3.16)
     z1 = xi' - phi1,  phi1 = xi_r' - k1 E1           (3.21), so E1' = -k1 E1 + z1
@@ -17,46 +18,63 @@ re-derives them from the construction (each step's Lyapunov function), in the te
     r'_d from psi'' = phi6 via (3.57); tau = I w'_d + w x I w              (3.58), (3.60)
 
 with V4' = -E1'k1E1 - z1'k2z1 - z2'k3z2 - z3'k4z3 + z1'(b + gamma)/m (3.43). gamma =
--zeta tanh(varsigma z1) (3.66) when ``robust``. The derivatives phi2', phi2'' need xi'', xi''':
-the controller does not know b, so it takes them from the nominal model and the measured
-state (Remark 3.2): xi'' = -g e3 + R e3 T / m, xi''' = (R S(w) e3 T + R e3 T') / m. T and T'
-are controller states (a dynamic extension, (3.61)); T'' is the step-4 output. Everything
-carries a leading vehicles axis.
+-zeta tanh(varsigma z1) (3.66) when ``robust``. The derivatives phi2', phi2'' need xi'', xi''';
+by default the controller does not know b and takes them from the nominal model and the
+measured state (Remark 3.2): xi'' = -g e3 + R e3 T / m, xi''' = (R S(w) e3 T + R e3 T') / m.
+T and T' are controller states (a dynamic extension, (3.61)); T'' is the step-4 output.
+
+Written once, symbolically, for one vehicle: :meth:`IntegralBackstepping.law_function` (the six
+steps) and :meth:`IntegralBackstepping.period_function` (the law, the fallback for a
+non-finite output and the update of the controller's states over one period). The loops
+evaluate them for all vehicles, mapped or compiled; :meth:`IntegralBackstepping.compute` is
+the law over N vehicles in NumPy arrays.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal, NamedTuple
 
+import casadi as ca
 import numpy as np
 
-from curvetrack.dynamics.quadrotor import QuadrotorParams, QuadState, euler_from_rotation
+from curvetrack.codegen import Mapped
+from curvetrack.dynamics.quadrotor import STATE_SIZE, QuadrotorParams, QuadState, all_finite
+from curvetrack.params import Params, PositiveFloat, PositiveVector3, StrictBool
 
-__all__ = ["GAINS_5_1", "GAINS_5_4", "BacksteppingGains", "ReferenceJet", "ControllerState", "ControlOutput", "IntegralBackstepping", "wrap_angle"]
+__all__ = ["GAINS_5_1", "GAINS_5_4", "BacksteppingGains", "ReferenceJet", "ControllerState", "ControlOutput",
+           "IntegralBackstepping", "wrap_angle", "REFERENCE_SIZE", "MEMORY_SIZE"]
 
-E3 = np.array([0.0, 0.0, 1.0])
+REFERENCE_SIZE = 18  # xi_r and its 1st-4th derivatives (15), psi_r, psi_r', psi_r''
+MEMORY_SIZE = 6  # X_xi (3), X_psi, T, T'
+E3 = ca.DM([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True)
-class BacksteppingGains:
-    """Gains of Sec. 3.3; defaults are (5.1) (the figure-eight of Sec. 5.1.1).
+class BacksteppingGains(Params):
+    """Gains and options of Sec. 3.3; the gains' defaults are (5.1) (the figure-eight, Sec. 5.1.1).
 
-    ``zeta`` [N] is the magnitude and ``varsigma`` [s/m] the slope of gamma (3.66) (SPEC.md:
-    (5.1)/(5.4) print both symbols as zeta).
+    ``zeta`` [N] is the magnitude and ``varsigma`` [s/m] the slope of gamma (3.66) ((5.1)/(5.4)
+    print both symbols as zeta: docs/readings.md). ``robust``: add gamma. ``acceleration``: where
+    the controller's xi'' and xi''' come from -- ``"model"`` (the nominal model and the measured
+    states; b unknown) or ``"measured"`` (Remark 3.2: accelerations measured and the jerk
+    estimated, so they include the external force b). ``anti_windup`` (not in the text): the yaw
+    integral X_psi is not integrated while the yaw torque is saturated.
     """
 
-    k1: tuple[float, float, float] = (3.0, 3.0, 4.6)
-    k2: tuple[float, float, float] = (5.0, 5.0, 5.0)
-    k_xi: tuple[float, float, float] = (10.0, 10.0, 10.0)
-    k3: tuple[float, float, float] = (6.0, 6.0, 6.0)
-    k4: tuple[float, float, float] = (10.0, 10.0, 10.0)
-    k5: float = 10.0
-    k6: float = 6.0
-    k_psi: float = 20.0
-    zeta: float = 4.5
-    varsigma: float = 20.0
-    robust: bool = True
+    robust: StrictBool = True
+    k1: PositiveVector3 = (3.0, 3.0, 4.6)
+    k2: PositiveVector3 = (5.0, 5.0, 5.0)
+    k_xi: PositiveVector3 = (10.0, 10.0, 10.0)
+    k3: PositiveVector3 = (6.0, 6.0, 6.0)
+    k4: PositiveVector3 = (10.0, 10.0, 10.0)
+    k5: PositiveFloat = 10.0
+    k6: PositiveFloat = 6.0
+    k_psi: PositiveFloat = 20.0
+    zeta: PositiveFloat = 4.5
+    varsigma: PositiveFloat = 20.0
+    acceleration: Literal["model", "measured"] = "model"
+    anti_windup: StrictBool = True
 
 
 GAINS_5_1 = BacksteppingGains()
@@ -82,6 +100,16 @@ class ReferenceJet(NamedTuple):
     yaw_rate: np.ndarray
     yaw_acceleration: np.ndarray
 
+    def rows(self) -> np.ndarray:
+        """The symbolic blocks' reference rows (N, 18)."""
+        return np.column_stack([self.position, self.velocity, self.acceleration, self.jerk, self.snap,
+                                self.yaw, self.yaw_rate, self.yaw_acceleration])
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> "ReferenceJet":
+        rows = np.asarray(rows, dtype=float).reshape(-1, REFERENCE_SIZE)
+        return cls(*(rows[:, 3 * i : 3 * i + 3] for i in range(5)), rows[:, 15], rows[:, 16], rows[:, 17])
+
 
 @dataclass
 class ControllerState:
@@ -92,6 +120,15 @@ class ControllerState:
     x_psi: np.ndarray
     thrust: np.ndarray
     thrust_rate: np.ndarray
+
+    def pack(self) -> np.ndarray:
+        """Rows (N, 6) = [X_xi, X_psi, T, T']."""
+        return np.ascontiguousarray(np.column_stack([self.x_xi, self.x_psi, self.thrust, self.thrust_rate]))
+
+    @classmethod
+    def unpack(cls, rows: np.ndarray) -> "ControllerState":
+        rows = np.asarray(rows, dtype=float).reshape(-1, MEMORY_SIZE)
+        return cls(rows[:, 0:3].copy(), rows[:, 3].copy(), rows[:, 4].copy(), rows[:, 5].copy())
 
 
 class ControlOutput(NamedTuple):
@@ -112,21 +149,136 @@ class ControlOutput(NamedTuple):
     z3: np.ndarray
 
 
-def wrap_angle(angle: np.ndarray) -> np.ndarray:
-    """To (-pi, pi]."""
-    return np.pi - np.mod(np.pi - angle, 2 * np.pi)
+def wrap_angle(angle):
+    """To (-pi, pi]: pi - mod(pi - a, 2 pi) with a floor modulo (NumPy arrays or CasADi SX)."""
+    floor = ca.floor if isinstance(angle, (ca.SX, ca.MX)) else np.floor
+    folded = np.pi - angle
+    return np.pi - (folded - 2 * np.pi * floor(folded / (2 * np.pi)))
 
 
-@dataclass
+@dataclass(frozen=True)
 class IntegralBackstepping:
-    """The controller of Sec. 3.3 for N vehicles; ``params`` are the nominal model it assumes."""
+    """The controller of Sec. 3.3 (``gains`` with its options); ``params`` is the nominal model it
+    assumes."""
 
-    gains: BacksteppingGains = field(default_factory=BacksteppingGains)
-    params: QuadrotorParams = field(default_factory=QuadrotorParams)
-    anti_windup: bool = True
+    gains: BacksteppingGains = GAINS_5_1
+    params: QuadrotorParams = QuadrotorParams()
 
+    # -- the symbolic law, one vehicle --------------------------------------------------------
+    def model_derivatives(self, x, memory):
+        """xi'' and xi''' of the nominal model with the controller's thrust (b unknown):
+        -g e3 + R e3 T / m and (R S(w) e3 T + R e3 T') / m."""
+        m, g = self.params.mass, self.params.gravity
+        rotation, omega = ca.reshape(x[6:15], 3, 3).T, x[15:18]
+        thrust, thrust_rate = memory[4], memory[5]
+        axis = rotation[:, 2]
+        r_s_e3 = ca.mtimes(rotation, ca.cross(omega, E3))
+        return axis * (thrust / m) - g * E3, (r_s_e3 * thrust + axis * thrust_rate) / m
+
+    def law(self, x, ref, memory, acceleration, jerk):
+        """The six steps at one instant: [T'', torque (3), z1 (3), z4, E1 (3), E_psi, z2 (3), z3 (3)]
+        for the state ``x`` (18), reference ``ref`` (18), controller states ``memory`` (6) and the
+        vehicle's xi'', xi''' as the controller knows them."""
+        g, params = self.gains, self.params
+        m, grav = params.mass, params.gravity
+        k1, k2, kx, k3, k4 = (ca.DM(list(v)) for v in (g.k1, g.k2, g.k_xi, g.k3, g.k4))
+        position, velocity, omega = x[0:3], x[3:6], x[15:18]
+        rotation = ca.reshape(x[6:15], 3, 3).T
+        r_pos, r_vel, r_acc, r_jerk, r_snap = (ref[3 * i : 3 * i + 3] for i in range(5))
+        yaw, yaw_rate, yaw_acc = ref[15], ref[16], ref[17]
+        x_xi, x_psi, thrust, thrust_rate = memory[0:3], memory[3], memory[4], memory[5]
+        axis = rotation[:, 2]  # R e3
+        s_e3 = ca.cross(omega, E3)  # S(w) e3
+        r_s_e3 = ca.mtimes(rotation, s_e3)
+        r_ss_e3 = ca.mtimes(rotation, ca.cross(omega, s_e3))
+        e0, e1 = position - r_pos, velocity - r_vel
+        e2, e3 = acceleration - r_acc, jerk - r_jerk
+        z1 = e1 + k1 * e0
+        z1_dot = e2 + k1 * e1
+        z1_ddot = e3 + k1 * e2
+        if g.robust:
+            tanh = ca.tanh(g.varsigma * z1)
+            sech2 = 1.0 - tanh**2
+            gamma = -g.zeta * tanh
+            gamma_dot = -g.zeta * g.varsigma * sech2 * z1_dot
+            gamma_ddot = -g.zeta * g.varsigma * sech2 * (z1_ddot - 2.0 * g.varsigma * tanh * z1_dot**2)
+        else:
+            gamma = gamma_dot = gamma_ddot = ca.DM.zeros(3)
+        phi2 = m * (grav * E3 + r_acc - k1 * e1 - e0 - k2 * z1 - kx * x_xi) + gamma
+        phi2_dot = m * (r_jerk - k1 * e2 - e1 - k2 * z1_dot - kx * z1) + gamma_dot
+        phi2_ddot = m * (r_snap - k1 * e3 - e2 - k2 * z1_ddot - kx * z1_dot) + gamma_ddot
+        z2 = axis * thrust - phi2
+        z2_dot = m * jerk - phi2_dot
+        phi3 = phi2_dot - z1 / m - k3 * z2
+        z3 = m * jerk - phi3
+        phi3_dot = phi2_ddot - z1_dot / m - k3 * z2_dot
+        rhs = phi3_dot - 2.0 * r_s_e3 * thrust_rate - r_ss_e3 * thrust - z2 - k4 * z3
+        body = ca.mtimes(rotation.T, rhs)  # R^T rhs = A [p', q', T'']
+        safe_thrust = ca.fmax(thrust, 1e-6)
+        p_dot, q_dot, thrust_acceleration = -body[1] / safe_thrust, body[0] / safe_thrust, body[2]
+        # Yaw, steps 5-6, and the map (3.57) from psi'' to r'.
+        phi = ca.atan2(rotation[2, 1], rotation[2, 2])
+        theta = -ca.asin(ca.fmin(ca.fmax(rotation[2, 0], -1.0), 1.0))
+        psi = ca.atan2(rotation[1, 0], rotation[0, 0])
+        sf, cf, st, ct = ca.sin(phi), ca.cos(phi), ca.sin(theta), ca.cos(theta)
+        p, q, r = omega[0], omega[1], omega[2]
+        phi_rate = p + (sf * q + cf * r) * st / ct
+        theta_rate = cf * q - sf * r
+        psi_rate = (sf * q + cf * r) / ct
+        yaw_error = wrap_angle(psi - yaw)
+        yaw_error_rate = psi_rate - yaw_rate
+        z4 = yaw_error_rate + g.k5 * yaw_error
+        phi6 = yaw_acc - g.k5 * yaw_error_rate - g.k6 * z4 - yaw_error - g.k_psi * x_psi
+        # psi'' = (sf q' + cf r') / ct + drift, drift from differentiating psi' = (sf q + cf r) / ct.
+        drift = (cf * q - sf * r) * phi_rate / ct + (sf * q + cf * r) * st * theta_rate / ct**2
+        r_dot = (ct * (phi6 - drift) - sf * q_dot) / cf
+        inertia = ca.DM(list(params.inertia))
+        omega_dot = ca.vertcat(p_dot, q_dot, r_dot)
+        torque = omega_dot * inertia + ca.cross(omega, omega * inertia)  # (3.60)
+        limits = ca.DM(list(params.torque_limits))
+        yaw_saturated = ca.fabs(torque[2]) > limits[2]
+        torque = ca.fmin(ca.fmax(torque, -limits), limits)  # Table 5.2
+        if g.anti_windup:
+            z4 = ca.if_else(yaw_saturated, 0.0, z4)
+        return ca.vertcat(thrust_acceleration, torque, z1, z4, e0, yaw_error, z2, z3)
+
+    def law_function(self) -> ca.Function:
+        """backstepping(x (18), ref (18), memory (6), xi'' (3), xi''' (3)) -> :meth:`law` (18)."""
+        x, ref, memory = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("ref", REFERENCE_SIZE), ca.SX.sym("mem", MEMORY_SIZE)
+        acceleration, jerk = ca.SX.sym("acc", 3), ca.SX.sym("jerk", 3)
+        out = self.law(x, ref, memory, acceleration, jerk)
+        return ca.Function("backstepping", [x, ref, memory, acceleration, jerk], [ca.cse(out)])
+
+    def period_function(self, dt: float) -> ca.Function:
+        """control_period(x (18), ref (18), memory (6), est (6)) -> [u (6) = [T, T', T'', tau] for the
+        plant over the period, the controller states after it (6), 1 if the output was not finite].
+
+        ``est`` is what the vehicle's xi'', xi''' differ from the nominal model's ((b, b') / m
+        for the "measured" reading, zeros for "model"). A non-finite output never reaches the
+        vehicle: zero torque, the thrust held (T', T'' zero), nothing integrated. Then X' = z1,
+        X_psi' = z4 and T'' held over ``dt``; T is kept inside the Table 5.2 thrust limits (T'
+        zeroed at a limit: no wind-up)."""
+        x, ref, memory = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("ref", REFERENCE_SIZE), ca.SX.sym("mem", MEMORY_SIZE)
+        est = ca.SX.sym("est", 6)
+        acceleration, jerk = self.model_derivatives(x, memory)
+        out = self.law(x, ref, memory, acceleration + est[0:3], jerk + est[3:6])
+        finite = all_finite(out[0:4])
+        thrust_acceleration = ca.if_else(finite, out[0], 0.0)
+        torque = ca.if_else(finite, out[1:4], ca.DM.zeros(3))
+        z1, z4 = ca.if_else(finite, out[4:7], ca.DM.zeros(3)), ca.if_else(finite, out[7], 0.0)
+        thrust, thrust_rate = memory[4], memory[5]
+        u = ca.vertcat(thrust, ca.if_else(finite, thrust_rate, 0.0), thrust_acceleration, torque)
+        low, high = self.params.thrust_limits
+        next_thrust = thrust + thrust_rate * dt + 0.5 * thrust_acceleration * dt**2
+        next_rate = thrust_rate + thrust_acceleration * dt
+        clipped = ca.fmin(ca.fmax(next_thrust, low), high)
+        next_rate = ca.if_else((next_thrust < low) + (next_thrust > high) > 0, 0.0, next_rate)
+        following = ca.vertcat(memory[0:3] + z1 * dt, memory[3] + z4 * dt, clipped, next_rate)
+        return ca.Function("control_period", [x, ref, memory, est], [ca.cse(u), ca.cse(following), 1 - finite])
+
+    # -- NumPy conveniences: the symbolic functions over N vehicles ------------------------------
     def initial_state(self, count: int) -> ControllerState:
-        """Zero integrals, T = m g, T' = 0 (SPEC.md)."""
+        """Zero integrals, T = m g, T' = 0 (docs/readings.md)."""
         return ControllerState(
             x_xi=np.zeros((count, 3)),
             x_psi=np.zeros(count),
@@ -134,110 +286,35 @@ class IntegralBackstepping:
             thrust_rate=np.zeros(count),
         )
 
+    @cached_property
+    def _law(self) -> Mapped:
+        return Mapped(self.law_function())
+
+    @cached_property
+    def _model(self) -> Mapped:
+        x, memory = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("mem", MEMORY_SIZE)
+        return Mapped(ca.Function("model", [x, memory], list(self.model_derivatives(x, memory))))
+
+    def model_acceleration(self, state: QuadState, memory: ControllerState) -> np.ndarray:
+        """xi'' (N, 3) of the nominal model with the controller's thrust: -g e3 + R e3 T / m."""
+        return self._model(state.pack(), memory.pack())[0]
+
+    def model_jerk(self, state: QuadState, memory: ControllerState) -> np.ndarray:
+        """xi''' (N, 3) of the nominal model: (R S(w) e3 T + R e3 T') / m."""
+        return self._model(state.pack(), memory.pack())[1]
+
     def compute(self, state: QuadState, reference: ReferenceJet, memory: ControllerState,
                 acceleration: np.ndarray | None = None, jerk: np.ndarray | None = None) -> ControlOutput:
-        """The control law at one instant (no state change).
+        """The control law at one instant for N vehicles (no state change).
 
         ``acceleration``, ``jerk`` (N, 3): the vehicle's measured/estimated xi'' and xi''' (Remark
         3.2); when omitted they come from the nominal model, which does not know b.
         """
-        g = self.gains
-        m, grav = self.params.mass, self.params.gravity
-        k1, k2, kx, k3, k4 = (np.asarray(v, dtype=float) for v in (g.k1, g.k2, g.k_xi, g.k3, g.k4))
-        rotation, omega = state.rotation, state.omega
-        thrust, thrust_rate = memory.thrust, memory.thrust_rate
-        axis = rotation[:, :, 2]  # R e3
-        s_e3 = np.cross(omega, E3)  # S(w) e3
-        r_s_e3 = np.einsum("nij,nj->ni", rotation, s_e3)
-        r_ss_e3 = np.einsum("nij,nj->ni", rotation, np.cross(omega, s_e3))
-
-        # Nominal acceleration and jerk of the vehicle (Remark 3.2), and the E1 derivatives.
-        if acceleration is None:
-            acceleration = self.model_acceleration(state, memory)
-        if jerk is None:
-            jerk = self.model_jerk(state, memory)
-        e0 = state.position - reference.position
-        e1 = state.velocity - reference.velocity
-        e2 = acceleration - reference.acceleration
-        e3 = jerk - reference.jerk
-
-        z1 = e1 + k1 * e0
-        z1_dot = e2 + k1 * e1
-        z1_ddot = e3 + k1 * e2
-
-        if g.robust:
-            tanh = np.tanh(g.varsigma * z1)
-            sech2 = 1.0 - tanh**2
-            gamma = -g.zeta * tanh
-            gamma_dot = -g.zeta * g.varsigma * sech2 * z1_dot
-            gamma_ddot = -g.zeta * g.varsigma * sech2 * (z1_ddot - 2.0 * g.varsigma * tanh * z1_dot**2)
-        else:
-            gamma = gamma_dot = gamma_ddot = np.zeros_like(z1)
-
-        x_xi = memory.x_xi
-        phi2 = m * (grav * E3 + reference.acceleration - k1 * e1 - e0 - k2 * z1 - kx * x_xi) + gamma
-        phi2_dot = m * (reference.jerk - k1 * e2 - e1 - k2 * z1_dot - kx * z1) + gamma_dot
-        phi2_ddot = m * (reference.snap - k1 * e3 - e2 - k2 * z1_ddot - kx * z1_dot) + gamma_ddot
-
-        z2 = axis * thrust[:, None] - phi2
-        z2_dot = m * jerk - phi2_dot
-        phi3 = phi2_dot - z1 / m - k3 * z2
-        z3 = m * jerk - phi3
-        phi3_dot = phi2_ddot - z1_dot / m - k3 * z2_dot
-
-        rhs = phi3_dot - 2.0 * r_s_e3 * thrust_rate[:, None] - r_ss_e3 * thrust[:, None] - z2 - k4 * z3
-        body = np.einsum("nji,nj->ni", rotation, rhs)  # R^T rhs = A [p', q', T'']
-        safe_thrust = np.maximum(thrust, 1e-6)
-        p_dot = -body[:, 1] / safe_thrust
-        q_dot = body[:, 0] / safe_thrust
-        thrust_acceleration = body[:, 2]
-
-        # Yaw, steps 5-6, and the map (3.57) from psi'' to r'.
-        phi, theta, psi = euler_from_rotation(rotation).T
-        sf, cf, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
-        p, q, r = omega.T
-        phi_rate = p + (sf * q + cf * r) * st / ct
-        theta_rate = cf * q - sf * r
-        psi_rate = (sf * q + cf * r) / ct
-        yaw_error = wrap_angle(psi - reference.yaw)
-        yaw_error_rate = psi_rate - reference.yaw_rate
-        z4 = yaw_error_rate + g.k5 * yaw_error
-        phi6 = reference.yaw_acceleration - g.k5 * yaw_error_rate - g.k6 * z4 - yaw_error - g.k_psi * memory.x_psi
-        # psi'' = (sf q' + cf r') / ct + drift, drift from differentiating psi' = (sf q + cf r) / ct.
-        drift = (cf * q - sf * r) * phi_rate / ct + (sf * q + cf * r) * st * theta_rate / ct**2
-        r_dot = (ct * (phi6 - drift) - sf * q_dot) / cf
-
-        inertia = np.asarray(self.params.inertia, dtype=float)
-        omega_dot = np.column_stack([p_dot, q_dot, r_dot])
-        torque = omega_dot * inertia + np.cross(omega, omega * inertia)  # (3.60)
-        limits = np.asarray(self.params.torque_limits, dtype=float)
-        yaw_saturated = np.abs(torque[:, 2]) > limits[2]
-        torque = np.clip(torque, -limits, limits)  # Table 5.2
-        if self.anti_windup:
-            z4 = np.where(yaw_saturated, 0.0, z4)
-        return ControlOutput(thrust, thrust_rate, thrust_acceleration, torque, e0, yaw_error, z1, z4, z2, z3)
-
-    def model_acceleration(self, state: QuadState, memory: ControllerState) -> np.ndarray:
-        """xi'' of the nominal model with the controller's thrust: -g e3 + R e3 T / m."""
-        return state.rotation[:, :, 2] * (memory.thrust / self.params.mass)[:, None] - self.params.gravity * E3
-
-    def model_jerk(self, state: QuadState, memory: ControllerState) -> np.ndarray:
-        """xi''' of the nominal model: (R S(w) e3 T + R e3 T') / m."""
-        r_s_e3 = np.einsum("nij,nj->ni", state.rotation, np.cross(state.omega, E3))
-        axis = state.rotation[:, :, 2]
-        return (r_s_e3 * memory.thrust[:, None] + axis * memory.thrust_rate[:, None]) / self.params.mass
-
-    def advance(self, memory: ControllerState, output: ControlOutput, dt: float) -> ControllerState:
-        """Integrate the controller states over one period ``dt`` [s]: X' = z1, X_psi' = z4,
-        T'' held. T is kept inside the Table 5.2 thrust limits (T' zeroed at a limit: no wind-up)."""
-        low, high = self.params.thrust_limits
-        thrust = memory.thrust + memory.thrust_rate * dt + 0.5 * output.thrust_acceleration * dt**2
-        thrust_rate = memory.thrust_rate + output.thrust_acceleration * dt
-        clipped = np.clip(thrust, low, high)
-        thrust_rate = np.where(clipped != thrust, 0.0, thrust_rate)
-        return ControllerState(
-            x_xi=memory.x_xi + output.z1 * dt,
-            x_psi=memory.x_psi + output.z4 * dt,
-            thrust=clipped,
-            thrust_rate=thrust_rate,
-        )
+        x, mem = state.pack(), memory.pack()
+        if acceleration is None or jerk is None:
+            model_acceleration, model_jerk = self._model(x, mem)
+            acceleration = model_acceleration if acceleration is None else acceleration
+            jerk = model_jerk if jerk is None else jerk
+        (out,) = self._law(x, reference.rows(), mem, acceleration, jerk)
+        return ControlOutput(memory.thrust, memory.thrust_rate, out[:, 0], out[:, 1:4], out[:, 8:11], out[:, 11],
+                             out[:, 4:7], out[:, 7], out[:, 12:15], out[:, 15:18])

@@ -2,37 +2,50 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Iterable
+from typing import Iterable, Literal
 
 import numpy as np
+from pydantic import model_validator
+
+from curvetrack.params import FiniteFloat, NonNegativeFloat, Params, PositiveFloat
 
 __all__ = ["ForcePulse", "ForceDisturbance"]
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
 
-@dataclass(frozen=True)
-class ForcePulse:
+class ForcePulse(Params):
     """``amplitude`` [N] on inertial ``axis`` for ``start < t <= end`` [s]: ``"sin"`` is
-    amplitude sin(2 pi frequency t) (t absolute, as the tables print it), ``"constant"`` is amplitude."""
+    amplitude sin(2 pi frequency t) (t absolute, as the tables print it), ``"constant"`` is
+    amplitude. Positional arguments in that order are accepted too."""
 
-    axis: str
-    shape: str
-    amplitude: float
-    frequency: float
-    start: float
-    end: float
+    axis: Literal["x", "y", "z"]
+    shape: Literal["sin", "constant"]
+    amplitude: FiniteFloat
+    frequency: NonNegativeFloat = 0.0
+    start: NonNegativeFloat = 0.0
+    end: PositiveFloat
+
+    def __init__(self, *args, **values):
+        super().__init__(**dict(zip(type(self).model_fields, args)), **values)
+
+    @model_validator(mode="after")
+    def _interval(self):
+        if not self.end > self.start:
+            raise ValueError(f"end: must be after start (got start {self.start:g}, end {self.end:g})")
+        return self
 
 
 class ForceDisturbance:
     """b(t) (3,) [N], the same force on every vehicle; evaluation is vectorised over pulses."""
 
-    def __init__(self, pulses: Iterable[ForcePulse] = ()):
+    def __init__(self, pulses: Iterable[ForcePulse] = (), scale: float = 1.0):
+        """``scale`` multiplies every amplitude (a sweep over disturbance strength)."""
         self.pulses: tuple[ForcePulse, ...] = tuple(pulses)
+        self.scale = float(scale)
         self._axis = np.array([AXES[p.axis] for p in self.pulses], dtype=int)
         self._sin = np.array([p.shape == "sin" for p in self.pulses], dtype=bool)
-        self._amplitude = np.array([p.amplitude for p in self.pulses], dtype=float)
+        self._amplitude = self.scale * np.array([p.amplitude for p in self.pulses], dtype=float)
         self._omega = np.array([2 * np.pi * p.frequency for p in self.pulses], dtype=float)
         self._start = np.array([p.start for p in self.pulses], dtype=float)
         self._end = np.array([p.end for p in self.pulses], dtype=float)

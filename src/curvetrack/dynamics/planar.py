@@ -17,8 +17,9 @@ import casadi as ca
 import numpy as np
 
 from curvetrack.fields.planar import ParameterizedFieldLaw
+from curvetrack.params import Params, PositiveFloat
 
-__all__ = ["ClosedLoopPlant", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator"]
+__all__ = ["ClosedLoopPlant", "PlanarDynamics", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator"]
 
 Integrator = Literal["euler", "rk4"]
 
@@ -27,13 +28,31 @@ Integrator = Literal["euler", "rk4"]
 class ClosedLoopPlant(Protocol):
     """A robot model closed by a parameterized law: x' = f(x, theta)."""
 
+    name: str
     state_dim: int
+    law: ParameterizedFieldLaw
 
     def f_sx(self, state: ca.SX, theta: ca.SX) -> ca.SX:
         """Symbolic state derivative (state_dim,)."""
 
-    def step(self, states: np.ndarray, theta: np.ndarray, dt: float, substeps: int, method: Integrator) -> np.ndarray:
-        """Advance states (N, state_dim) over dt with theta (N, 2) held constant."""
+    def initial_state(self, positions: np.ndarray) -> np.ndarray:
+        """States (N, state_dim) at rest at ``positions`` (N, 2)."""
+
+    def trajectory(self, states: np.ndarray, theta: np.ndarray, dt: float, substeps: int,
+                   method: Integrator) -> np.ndarray:
+        """The states (substeps, N, state_dim) after each of ``substeps`` steps over dt from states
+        (N, state_dim), theta (N, 2) held constant."""
+
+
+class PlanarDynamics(Params):
+    """Which closed-loop model: ``"single"`` (4.10) or ``"double"`` (5.12) integrators, and the
+    double integrator's velocity gain ``kv`` k_v [1/s] (Sec. 5.2)."""
+
+    dynamics: Literal["single", "double"] = "single"
+    kv: PositiveFloat = 2.0
+
+    def build(self, law: ParameterizedFieldLaw) -> "ClosedLoopPlant":
+        return make_dynamics(self.dynamics, law, kv=self.kv)
 
 
 def euler_step_sx(f, state: ca.SX, theta: ca.SX, dt: float) -> ca.SX:
@@ -106,7 +125,7 @@ class SingleIntegrator(_PlanarBase):
 class DoubleIntegrator(_PlanarBase):
     """(5.12): xi'' = J(kappa) xi' - k_v (xi' - kappa)."""
 
-    kv: float = 2.0
+    kv: float = PlanarDynamics.model_fields["kv"].default
     name = "double"
     state_dim = 4
 
@@ -117,7 +136,7 @@ class DoubleIntegrator(_PlanarBase):
         return ca.vertcat(v, ca.mtimes(jac, v) - self.kv * (v - kappa))
 
 
-def make_dynamics(kind: str, law: ParameterizedFieldLaw, kv: float = 2.0) -> _PlanarBase:
+def make_dynamics(kind: str, law: ParameterizedFieldLaw, kv: float = PlanarDynamics.model_fields["kv"].default):
     if kind == "single":
         return SingleIntegrator(law)
     if kind == "double":

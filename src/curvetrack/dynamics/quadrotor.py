@@ -4,46 +4,70 @@
 
 (the rigid-body Euler equation; the text of (2.1) prints "+ omega x I omega", while the
 controller's inversion (3.60) tau = I omega'_d + omega x I omega is the Newton-Euler form used
-here). Inputs: total thrust T [N] and body torques tau [N m]. Each rotor force is clipped to
-[0, f_max] and the applied T, tau are recomputed from the clipped forces.
+here: docs/readings.md). Inputs: total thrust T [N] and body torques tau [N m]. Each rotor force
+is clipped to [0, f_max] and the applied T, tau are recomputed from the clipped forces.
 
-State is a :class:`QuadState` of arrays with a leading vehicles axis; one fixed RK4 step
-advances all vehicles at once.
+The plant is written once, symbolically, for one vehicle (state ``x`` (18,) = position,
+velocity, R row-major, omega): :func:`rigid_body` (2.1), :func:`rotor_limits`,
+:func:`rk4_step` (RK4 and the pull back onto SO(3)) and, composed from them,
+:meth:`Quadrotor.period_function` (one controller period: the thrust polynomial of the
+controller's dynamic extension clipped to Table 5.2, the rotor limits and RK4 at each plant
+step). The simulation evaluates these functions over all vehicles, mapped or compiled
+(:mod:`curvetrack.codegen`); the NumPy conveniences here evaluate them mapped.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
+import casadi as ca
 import numpy as np
+from pydantic import model_validator
+
+from curvetrack.codegen import Mapped
+from curvetrack.params import Params, PositiveFloat, PositiveVector3
 
 __all__ = [
+    "STATE_SIZE",
     "QuadrotorParams",
     "QuadState",
+    "PeriodResult",
     "hover_state",
     "skew",
     "rotation_from_euler",
     "euler_from_rotation",
     "mixer",
     "rotor_forces",
+    "rigid_body",
+    "rotor_limits",
+    "rk4_step",
     "apply_rotor_limits",
     "Quadrotor",
 ]
 
+STATE_SIZE = 18  # position (3), velocity (3), R row-major (9), omega (3)
 
-@dataclass(frozen=True)
-class QuadrotorParams:
-    """Table 5.1 (Raffo, 2011) and the input limits of Table 5.2."""
 
-    mass: float = 2.24  # kg
-    arm: float = 0.332  # m, rotor to centre of gravity
-    thrust_coefficient: float = 9.5e-6  # b [N s^2]
-    drag_coefficient: float = 1.7e-7  # k_tau [N m s^2]
-    max_rotor_force: float = 12.2  # N
-    gravity: float = 9.81  # m/s^2
-    inertia: tuple[float, float, float] = (0.0363, 0.0363, 0.0615)  # kg m^2 (diagonal)
-    thrust_limits: tuple[float, float] = (0.01, 48.0)  # N (Table 5.2)
-    torque_limits: tuple[float, float, float] = (4.0, 4.0, 0.425)  # N m, symmetric (Table 5.2)
+class QuadrotorParams(Params):
+    """Table 5.1 (Raffo, 2011) and the input limits of Table 5.2 (symmetric torque limits)."""
+
+    mass: PositiveFloat = 2.24  # kg
+    arm: PositiveFloat = 0.332  # m, rotor to centre of gravity
+    thrust_coefficient: PositiveFloat = 9.5e-6  # b [N s^2]
+    drag_coefficient: PositiveFloat = 1.7e-7  # k_tau [N m s^2]
+    max_rotor_force: PositiveFloat = 12.2  # N
+    gravity: PositiveFloat = 9.81  # m/s^2
+    inertia: PositiveVector3 = (0.0363, 0.0363, 0.0615)  # kg m^2 (diagonal)
+    thrust_limits: tuple[PositiveFloat, PositiveFloat] = (0.01, 48.0)  # N (Table 5.2)
+    torque_limits: PositiveVector3 = (4.0, 4.0, 0.425)  # N m (Table 5.2)
+
+    @model_validator(mode="after")
+    def _ordered_thrust_limits(self):
+        if not self.thrust_limits[0] < self.thrust_limits[1]:
+            raise ValueError("thrust_limits: must be [minimum, maximum] with minimum < maximum")
+        return self
 
     @property
     def yaw_factor(self) -> float:
@@ -56,7 +80,7 @@ class QuadrotorParams:
 
     def scaled(self, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> "QuadrotorParams":
         """The same vehicle with mass and inertia multiplied (plant mismatch, Sec. 5.1.2)."""
-        return replace(self, mass=self.mass * mass_scale, inertia=tuple(float(v) * inertia_scale for v in self.inertia))
+        return self.replace(mass=self.mass * mass_scale, inertia=tuple(float(v) * inertia_scale for v in self.inertia))
 
 
 @dataclass
@@ -75,6 +99,19 @@ class QuadState:
 
     def copy(self) -> "QuadState":
         return QuadState(self.position.copy(), self.velocity.copy(), self.rotation.copy(), self.omega.copy())
+
+    def pack(self) -> np.ndarray:
+        """The symbolic blocks' state rows (N, 18)."""
+        n = self.count
+        return np.ascontiguousarray(np.concatenate([self.position, self.velocity, self.rotation.reshape(n, 9),
+                                                    self.omega], axis=1))
+
+    @classmethod
+    def unpack(cls, x: np.ndarray) -> "QuadState":
+        """From state rows (N, 18) (copies)."""
+        x = np.asarray(x, dtype=float).reshape(-1, STATE_SIZE)
+        n = x.shape[0]
+        return cls(x[:, 0:3].copy(), x[:, 3:6].copy(), x[:, 6:15].reshape(n, 3, 3).copy(), x[:, 15:18].copy())
 
 
 def hover_state(positions: np.ndarray, yaw: np.ndarray | float = 0.0) -> QuadState:
@@ -138,63 +175,137 @@ def mixer(params: QuadrotorParams) -> np.ndarray:
 
 
 def rotor_forces(thrust: np.ndarray, torque: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """The rotor forces (N, 4) that produce ``thrust`` (N,) and ``torque`` (N, 3)."""
+    """The rotor forces (N, 4) that produce ``thrust`` (N,) and ``torque`` (N, 3) (no limits)."""
     wrench = np.column_stack([thrust, torque])
     return np.linalg.solve(mixer(params), wrench.T).T
 
 
+# -- the symbolic plant, one vehicle -------------------------------------------------------------
+
+
+def _skew_sx(w):
+    return ca.vertcat(ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0))
+
+
+def rigid_body(params: QuadrotorParams, x, thrust, torque, force):
+    """(2.1): x' (18,) for the state ``x`` (18,), applied ``thrust``, ``torque`` (3,) and the
+    external ``force`` b (3,) [N] in the inertial frame."""
+    m, g = params.mass, params.gravity
+    inertia = np.asarray(params.inertia, dtype=float)
+    rotation = ca.reshape(x[6:15], 3, 3).T
+    omega = x[15:18]
+    acceleration = rotation[:, 2] * (thrust / m) + force / m - ca.vertcat(0, 0, g)
+    rotation_rate = ca.mtimes(rotation, _skew_sx(omega))
+    momentum = omega * inertia
+    omega_rate = (torque - ca.cross(omega, momentum)) / inertia
+    return ca.vertcat(x[3:6], acceleration, ca.reshape(rotation_rate.T, 9, 1), omega_rate)
+
+
+def rotor_limits(params: QuadrotorParams, thrust, torque):
+    """Each rotor force clipped to [0, f_max]: (applied wrench (4,) = [T, tau], the clipped
+    forces (4,), 1 if a rotor is at a limit else 0)."""
+    A = mixer(params)
+    forces = ca.mtimes(ca.DM(np.linalg.inv(A)), ca.vertcat(thrust, torque))
+    forces = ca.fmin(ca.fmax(forces, 0.0), params.max_rotor_force)
+    saturated = ca.mmax(ca.if_else((forces <= 0.0) + (forces >= params.max_rotor_force) > 0, 1, 0))
+    return ca.mtimes(ca.DM(A), forces), forces, saturated
+
+
+def rk4_step(params: QuadrotorParams, x, thrust, torque, forces, dt: float):
+    """One RK4 step of ``dt`` [s] with the inputs held; ``forces`` = b at t, t + dt/2, t + dt.
+    R is then pulled back onto SO(3) by one Newton step of the polar decomposition,
+    R <- R (3 I - R^T R) / 2 (RK4 alone drifts by ~1e-12 per step)."""
+    k1 = rigid_body(params, x, thrust, torque, forces[0])
+    k2 = rigid_body(params, x + dt / 2 * k1, thrust, torque, forces[1])
+    k3 = rigid_body(params, x + dt / 2 * k2, thrust, torque, forces[1])
+    k4 = rigid_body(params, x + dt * k3, thrust, torque, forces[2])
+    x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    r = ca.reshape(x[6:15], 3, 3).T
+    r = 0.5 * ca.mtimes(r, 3 * ca.DM.eye(3) - ca.mtimes(r.T, r))
+    return ca.vertcat(x[0:6], ca.reshape(r.T, 9, 1), x[15:18])
+
+
+def all_finite(values):
+    """1 if every entry of ``values`` is finite, else 0 (NaN and inf compare false)."""
+    return ca.mmin(ca.fabs(values) < ca.inf)
+
+
+class PeriodResult(NamedTuple):
+    """One controller period of N vehicles (see :meth:`Quadrotor.period`)."""
+
+    state: "QuadState"  # after the period
+    positions: np.ndarray  # (steps, N, 3) after each plant step
+    saturated: np.ndarray  # (N,) plant steps with a rotor at 0 or f_max
+    thrust: np.ndarray  # (N,) applied at the first step (after the limits)
+    torque: np.ndarray  # (N, 3)
+
+
+@dataclass(frozen=True)
+class Quadrotor:
+    """The plant: the true vehicle's ``params`` and the symbolic functions of one vehicle."""
+
+    params: QuadrotorParams = QuadrotorParams()
+
+    def step_function(self, dt: float) -> ca.Function:
+        """quad_step(x (18), wrench (4) applied as given, b (9) at t, t + dt/2, t + dt) -> x after dt."""
+        x, wrench, b = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("wrench", 4), ca.SX.sym("b", 9)
+        forces = [b[3 * i : 3 * i + 3] for i in range(3)]
+        return ca.Function("quad_step", [x, wrench, b], [rk4_step(self.params, x, wrench[0], wrench[1:4], forces, dt)])
+
+    def period_function(self, dt: float, steps: int) -> ca.Function:
+        """quad_period(x (18), u (6) = [T, T', T'', tau], b (3 (2 steps + 1)) = b at t0 + i dt / 2)
+        -> [x after ``steps`` plant steps (18), positions after each step (3 steps), plant steps
+        with a rotor at a limit (1), the wrench applied at the first step (4), 1 if the
+        position and R stayed finite (1)].
+
+        The thrust follows T + T' s + T'' s^2 / 2 clipped to Table 5.2, the torques are held,
+        and each step applies the rotor limits (Sec. 3.3, (3.61))."""
+        params = self.params
+        low, high = params.thrust_limits
+        x = ca.SX.sym("x", STATE_SIZE)
+        u = ca.SX.sym("u", 6)
+        b = ca.SX.sym("b", 3 * (2 * steps + 1))
+        state, positions, saturated, applied = x, [], 0, None
+        for j in range(steps):
+            s = j * dt
+            thrust = ca.fmin(ca.fmax(u[0] + u[1] * s + 0.5 * u[2] * s * s, low), high)
+            wrench, _, at_limit = rotor_limits(params, thrust, u[3:6])
+            saturated += at_limit
+            if applied is None:
+                applied = wrench
+            forces = [b[3 * i : 3 * i + 3] for i in (2 * j, 2 * j + 1, 2 * j + 2)]
+            state = rk4_step(params, state, wrench[0], wrench[1:4], forces, dt)
+            positions.append(state[0:3])
+        finite = all_finite(ca.vertcat(state[0:3], state[6:15]))
+        outputs = [state, ca.vertcat(*positions), saturated, applied, finite]
+        return ca.Function("quad_period", [x, u, b], [ca.cse(o) for o in outputs])
+
+    @cached_property
+    def _limits(self) -> Mapped:
+        thrust, torque = ca.SX.sym("T"), ca.SX.sym("tau", 3)
+        wrench, forces, _ = rotor_limits(self.params, thrust, torque)
+        return Mapped(ca.Function("rotor_limits", [thrust, torque], [wrench, forces]))
+
+    def apply_rotor_limits(self, thrust: np.ndarray, torque: np.ndarray):
+        """(applied thrust (N,), torque (N, 3), clipped rotor forces (N, 4)) for demanded ``thrust``
+        (N,) and ``torque`` (N, 3): :func:`rotor_limits` over N vehicles."""
+        wrench, forces = self._limits(np.reshape(thrust, (-1, 1)), np.reshape(torque, (-1, 3)))
+        return wrench[:, 0], wrench[:, 1:4], forces
+
+    def period(self, state: QuadState, thrust, thrust_rate, thrust_acceleration, torque, forces, dt: float,
+               steps: int) -> PeriodResult:
+        """:meth:`period_function` over N vehicles; ``forces`` (2 steps + 1, 3) [N], shared."""
+        key = (float(dt), int(steps))
+        cache = self.__dict__.setdefault("_periods", {})
+        if key not in cache:
+            cache[key] = Mapped(self.period_function(dt, steps))
+        u = np.column_stack([thrust, thrust_rate, thrust_acceleration, torque])
+        final, positions, saturated, applied, _ = cache[key](state.pack(), u, np.asarray(forces, dtype=float).ravel())
+        n = state.count
+        return PeriodResult(QuadState.unpack(final), positions.reshape(n, steps, 3).transpose(1, 0, 2),
+                            np.rint(saturated[:, 0]).astype(int), applied[:, 0], applied[:, 1:4])
+
+
 def apply_rotor_limits(thrust: np.ndarray, torque: np.ndarray, params: QuadrotorParams):
     """Clip each rotor force to [0, f_max]; return the applied (thrust (N,), torque (N, 3), forces (N, 4))."""
-    forces = np.clip(rotor_forces(thrust, torque, params), 0.0, params.max_rotor_force)
-    wrench = forces @ mixer(params).T
-    return wrench[:, 0], wrench[:, 1:], forces
-
-
-@dataclass
-class Quadrotor:
-    """The plant: (2.1) integrated by fixed-step RK4; ``params`` are the true vehicle's.
-
-    ``orthonormalize``: after each step R is pulled back onto SO(3) by one Newton step of the
-    polar decomposition, R <- R (3 I - R^T R) / 2 (RK4 alone drifts by ~1e-12 per step).
-    """
-
-    params: QuadrotorParams = field(default_factory=QuadrotorParams)
-    orthonormalize: bool = True
-
-    def __post_init__(self):
-        self._inertia = np.asarray(self.params.inertia, dtype=float)
-        self._inverse_inertia = 1.0 / self._inertia
-
-    def derivatives(self, state: QuadState, thrust: np.ndarray, torque: np.ndarray, force: np.ndarray):
-        """(xi', v', R', omega') for applied ``thrust`` (N,), ``torque`` (N, 3), disturbance ``force`` (N, 3) or (3,)."""
-        m, g = self.params.mass, self.params.gravity
-        acceleration = state.rotation[:, :, 2] * (thrust / m)[:, None] + force / m
-        acceleration[:, 2] -= g
-        rotation_rate = state.rotation @ skew(state.omega)
-        momentum = state.omega * self._inertia
-        omega_rate = (torque - np.cross(state.omega, momentum)) * self._inverse_inertia
-        return state.velocity, acceleration, rotation_rate, omega_rate
-
-    def step(self, state: QuadState, thrust: np.ndarray, torque: np.ndarray, force_at, t: float, dt: float) -> QuadState:
-        """One RK4 step of ``dt`` [s] from time ``t`` with inputs held; ``force_at(t)`` is the
-        disturbance force (3,) or (N, 3) [N] at time t. Inputs are applied as given (limit them
-        first with :func:`apply_rotor_limits`)."""
-
-        def shifted(base: QuadState, slope, h: float) -> QuadState:
-            return QuadState(
-                base.position + h * slope[0],
-                base.velocity + h * slope[1],
-                base.rotation + h * slope[2],
-                base.omega + h * slope[3],
-            )
-
-        k1 = self.derivatives(state, thrust, torque, force_at(t))
-        k2 = self.derivatives(shifted(state, k1, dt / 2), thrust, torque, force_at(t + dt / 2))
-        k3 = self.derivatives(shifted(state, k2, dt / 2), thrust, torque, force_at(t + dt / 2))
-        k4 = self.derivatives(shifted(state, k3, dt), thrust, torque, force_at(t + dt))
-        slope = tuple((a + 2 * b + 2 * c + d) / 6 for a, b, c, d in zip(k1, k2, k3, k4))
-        new = shifted(state, slope, dt)
-        if self.orthonormalize:
-            r = new.rotation
-            new.rotation = 0.5 * r @ (3 * np.eye(3) - np.swapaxes(r, -1, -2) @ r)
-        return new
+    return Quadrotor(params).apply_rotor_limits(thrust, torque)

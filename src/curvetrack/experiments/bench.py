@@ -12,8 +12,8 @@
    gap is measured by neither solver. Relative gap = (f_fast - f_ipopt) / max(|f_ipopt|, 1e-9),
    over problems where Ipopt converged; positive means fast is worse.
 2. **Quadrotors.** The full cascade (1 kHz plant, 100 Hz controller, 10 Hz field) for 1, 8 and
-   64 vehicles, 30 s of quad-8 (disturbances from 20 s): simulated seconds per wall second, for
-   the compiled loop and (over 3 s) the Python loop per controller period.
+   64 vehicles, 30 s of quad-8 (disturbances from 20 s): simulated seconds per wall second, on
+   the compiled engine and (over 3 s) the mapped engine (CasADi's virtual machine, no compiler).
 3. **DMPC cycles.** Distributed MPC (fast backend) for 12, 100 and 1000 robots at a fixed
    density: start box and curve both scaled by sqrt(N / 12); wall time per MPC cycle (all
    agents, all ADMM iterations, the plant and the collision checks).
@@ -37,6 +37,7 @@ from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario, validate
 from curvetrack.sim.cascade import simulate_cascade
+from curvetrack.sim.engines import CompiledEngine, MappedEngine
 from curvetrack.sim.dmpc import simulate_dmpc
 
 __all__ = ["RecordingBackend", "bench_solvers", "bench_quadrotors", "bench_dmpc_scaling", "run_bench", "machine"]
@@ -140,19 +141,19 @@ def _quad_scenario(base: str, count: int, duration: float):
 
 
 def bench_quadrotors(base: str, counts=(1, 8, 64), duration: float = 20.0, echo: Callable[[str], None] = lambda _: None) -> dict:
-    """The cascade of ``base`` (quad-8: disturbances from 20 s) for each vehicle count; the
-    compiled loop, and for comparison the Python loop per controller period over a tenth of it."""
+    """The cascade of ``base`` (quad-8: disturbances from 20 s) for each vehicle count on the
+    compiled engine, and for comparison on the mapped engine over a tenth of it."""
     out = {}
     for count in counts:
         config = build_cascade_config(_quad_scenario(base, count, duration))
-        trace = simulate_cascade(config)
-        short = replace(config, duration=duration / 10, compiled_loop=False)
-        python = simulate_cascade(short)
+        trace = simulate_cascade(config, CompiledEngine())
+        short = replace(config, duration=duration / 10)
+        mapped = simulate_cascade(short, MappedEngine())
         out[str(count)] = {"simulated_s": duration, "wall_s": trace.wall_time_s,
                            "real_time_factor": duration / trace.wall_time_s,
-                           "real_time_factor_python_loop": short.duration / python.wall_time_s}
+                           "real_time_factor_mapped": short.duration / mapped.wall_time_s}
         echo(f"  {count} quadrotors: {duration / trace.wall_time_s:.1f}x real time "
-             f"(Python loop: {short.duration / python.wall_time_s:.1f}x)")
+             f"(mapped engine: {short.duration / mapped.wall_time_s:.1f}x)")
     return out
 
 
@@ -233,8 +234,8 @@ def bench_table(report: dict) -> str:
     parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms",
                      f"fast median ms ({threads} threads)", "fast p95 ms", "ratio", "fast 1 thread median ms",
                      "ratio 1 thread", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
-    parts.append(_table(["quadrotors", "real-time factor, compiled loop", "real-time factor, Python loop (compiled plant)"],
-                        [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_python_loop']:.1f}x"]
+    parts.append(_table(["quadrotors", "real-time factor, compiled engine", "real-time factor, mapped engine (no compiler)"],
+                        [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_mapped']:.1f}x"]
                          for n, q in report["quadrotors"].items()]))
     parts.append(_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],
                         [[n, f"{c['s_per_cycle']:.4f}", f"{c['per_robot_ms']:.3f}", f"{c['mean_neighbours']:.2f}"]

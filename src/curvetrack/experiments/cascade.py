@@ -1,105 +1,112 @@
-"""Run cascade and tracking scenarios (Sec. 5.1): settings -> plant, controller, guidance -> :class:`RunResult`."""
+"""The ``"cascade"`` and ``"tracking"`` kinds (Sec. 5.1): settings -> plant, controller, guidance ->
+the cascade loop -> metrics (with lost vehicles), figures, sweeps."""
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
-from curvetrack.controllers.backstepping import BacksteppingGains, IntegralBackstepping
+from curvetrack.controllers.backstepping import IntegralBackstepping
 from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
-from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
-from curvetrack.dynamics.quadrotor import Quadrotor, QuadrotorParams
-from curvetrack.experiments.dmpc import sample_positions
-from curvetrack.experiments.result import RunResult
-from curvetrack.fields.cascade import ModulatedField
-from curvetrack.fields.modulation import ModulationSettings
-from curvetrack.scenario.settings import CascadeScenario, TrackingScenario, QuadScenario
-from curvetrack.sim.cascade import CascadeConfig, CascadeTrace, FieldGuidance, TrajectoryGuidance, simulate_cascade
+from curvetrack.dynamics.disturbance import ForceDisturbance
+from curvetrack.dynamics.quadrotor import Quadrotor
+from curvetrack.experiments.kind import BoxPlot, Column, Experiment, configuration_name, median, number, register
+from curvetrack.fields.cascade import FieldSettings, ModulatedField
+from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
+from curvetrack.scenario.common import perturb, sample_positions
+from curvetrack.sim.cascade import CascadeConfig, CascadeTrace, FieldGuidance, LoopRates, TrajectoryGuidance, simulate_cascade
+from curvetrack.sim.engines import make_engine
 
-__all__ = ["build_cascade_config", "build_tracking_config", "run_cascade", "run_tracking", "quad_metrics"]
-
-
-def _vehicle_models(scenario: QuadScenario) -> tuple[Quadrotor, IntegralBackstepping]:
-    """The true plant (with the mismatch) and the controller (nominal parameters)."""
-    p = scenario.plant
-    nominal = QuadrotorParams(
-        mass=p.mass, arm=p.arm, thrust_coefficient=p.thrust_coefficient, drag_coefficient=p.drag_coefficient,
-        max_rotor_force=p.max_rotor_force, inertia=tuple(p.inertia), thrust_limits=tuple(p.thrust_limits),
-        torque_limits=tuple(p.torque_limits),
-    )
-    c = scenario.controller
-    gains = BacksteppingGains(
-        k1=tuple(c.k1), k2=tuple(c.k2), k_xi=tuple(c.k_xi), k3=tuple(c.k3), k4=tuple(c.k4), k5=c.k5, k6=c.k6,
-        k_psi=c.k_psi, zeta=c.zeta, varsigma=c.varsigma, robust=c.robust,
-    )
-    plant = Quadrotor(nominal.scaled(p.mass_scale, p.inertia_scale))
-    return plant, IntegralBackstepping(gains=gains, params=nominal, anti_windup=c.anti_windup)
+__all__ = ["CASCADE", "TRACKING", "CascadeExperiment", "TrackingExperiment", "build_cascade_config",
+           "build_tracking_config", "lost_times", "quad_metrics"]
 
 
-def _disturbance(scenario: QuadScenario) -> ForceDisturbance:
-    return ForceDisturbance(ForcePulse(**d.model_dump()) for d in scenario.disturbance)
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def _common(scenario: QuadScenario) -> dict:
+    """What both kinds' configurations take from the shared tables."""
+    plant, gains = scenario.plant, scenario.controller
+    return {
+        "plant": Quadrotor(plant.true),
+        "controller": IntegralBackstepping(gains=gains, params=plant.nominal),
+        "duration": scenario.duration,
+        "disturbance": ForceDisturbance(scenario.disturbance, scale=scenario.simulation.disturbance_scale),
+        "rates": LoopRates.pick(scenario.simulation),
+    }
 
 
 def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
     robots = scenario.robots
+    rng = np.random.default_rng(scenario.seed)
     if robots.positions is not None:
         positions = np.asarray(robots.positions, dtype=float)
     else:
-        positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
-                                     robots.separation)
+        positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
+    positions = perturb(rng, positions, robots.start_perturbation)
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
-    field_law = ModulatedField(
-        curve=curve,
-        settings=ModulationSettings(robots.augmented_radius, robots.range, robots.epsilon),
-        v_max=robots.v_max,
-        avoidance=robots.avoidance,
-    )
-    plant, controller = _vehicle_models(scenario)
-    rates = scenario.simulation
-    return CascadeConfig(
-        plant=plant, controller=controller,
-        guidance=FieldGuidance(field_law, len(positions), period=1.0 / rates.field_rate),
-        initial_positions=positions, initial_yaw=robots.yaw, duration=scenario.duration,
-        disturbance=_disturbance(scenario), plant_rate=rates.plant_rate, controller_rate=rates.controller_rate,
-        radius=robots.radius, curve=curve, acceleration=scenario.controller.acceleration,
-    )
+    field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots))
+    return CascadeConfig(guidance=FieldGuidance(field_law, len(positions)), initial_positions=positions,
+                         initial_yaw=robots.yaw, radius=robots.radius, curve=curve, **_common(scenario))
 
 
 def build_tracking_config(scenario: TrackingScenario) -> CascadeConfig:
-    ref = scenario.reference
-    trajectory = reference_from_expressions(ref.x, ref.y, ref.z, ref.yaw)
-    plant, controller = _vehicle_models(scenario)
-    rates = scenario.simulation
-    return CascadeConfig(
-        plant=plant, controller=controller, guidance=TrajectoryGuidance(trajectory, 1),
-        initial_positions=np.asarray([scenario.vehicle.position], dtype=float), initial_yaw=scenario.vehicle.yaw,
-        duration=scenario.duration, disturbance=_disturbance(scenario), plant_rate=rates.plant_rate,
-        controller_rate=rates.controller_rate, acceleration=scenario.controller.acceleration,
-    )
+    ref, vehicle = scenario.reference, scenario.vehicle
+    start = perturb(np.random.default_rng(scenario.seed), np.asarray([vehicle.position], dtype=float),
+                    vehicle.start_perturbation)
+    trajectory = reference_from_expressions(ref.x, ref.y, ref.z, ref.yaw, start=start[0], start_yaw=vehicle.yaw,
+                                            ramp=ref.ramp)
+    return CascadeConfig(guidance=TrajectoryGuidance(trajectory, 1), initial_positions=start, initial_yaw=vehicle.yaw,
+                         **_common(scenario))
+
+
+def lost_times(trace: CascadeTrace, lost_error: float) -> list[Optional[float]]:
+    """Per vehicle, the first sample time at which its position error exceeds ``lost_error`` [m]
+    or it is tilted past 90 degrees (body z below the horizon: R33 = cos(phi) cos(theta) < 0),
+    or the period in which its state became non-finite (the run stopped); None if never."""
+    count = trace.position.shape[1]
+    out: list[Optional[float]] = [None] * count
+    if len(trace.t):
+        error = np.linalg.norm(trace.position - trace.reference_position, axis=-1)  # (K, N)
+        upside_down = np.cos(trace.euler[..., 0]) * np.cos(trace.euler[..., 1]) < 0
+        bad = (error > lost_error) | upside_down
+        for i in np.nonzero(bad.any(axis=0))[0]:
+            out[i] = float(trace.t[np.argmax(bad[:, i])])
+    for i in trace.diverged:
+        out[i] = trace.diverged_at if out[i] is None else min(out[i], trace.diverged_at)
+    return out
 
 
 def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
     """metrics.json of a cascade or tracking run."""
-    count = trace.position.shape[1] if trace.position.size else 0
-    closest = float(np.min(trace.min_pair_distance)) if count > 1 and len(trace.min_pair_distance) else None
+    count = trace.position.shape[1] if trace.position.ndim == 3 else 0
+    lost = lost_times(trace, scenario.simulation.lost_error)
     metrics = {
         "kind": scenario.kind,
         "robots": count,
         "robust": scenario.controller.robust,
         "acceleration": scenario.controller.acceleration,
-        "collisions": len(trace.colliding_pairs),
-        "colliding_pairs": sorted([list(map(int, pair)) for pair in trace.colliding_pairs]),
-        "min_pair_distance": closest,
+        "collisions": len(trace.collision_pairs),
+        "colliding_pairs": [list(map(int, pair)) for pair in trace.collision_pairs],
+        "collision_pairs": [list(map(int, pair)) for pair in trace.collision_pairs],
+        "first_contact_s": trace.first_contact_s,
+        "min_pair_distance": trace.closest_pair_distance if count > 1 else None,
         "duration": float(trace.t[-1]) if len(trace.t) else 0.0,
         "wall_time_s": trace.wall_time_s,
         "real_time_factor": (float(trace.t[-1]) / trace.wall_time_s) if len(trace.t) and trace.wall_time_s > 0 else None,
+        "engine": trace.engine,
         "rotor_saturated_steps": [int(v) for v in trace.rotor_saturated],
         "interrupted": trace.interrupted,
         "reference_fallbacks": trace.reference_fallbacks,
         "controller_fallbacks": trace.controller_fallbacks,
         "diverged_at_s": trace.diverged_at,
+        "lost": lost,
+        "lost_vehicles": sum(1 for t in lost if t is not None),
+        "lost_error_m": scenario.simulation.lost_error,
     }
     if trace.W is not None:
         metrics["W_final"] = float(trace.W[-1])
@@ -118,30 +125,169 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
     return metrics
 
 
-def _result(trace: CascadeTrace, scenario: QuadScenario, extra: dict) -> RunResult:
-    arrays = {
-        "t": trace.t, "position": trace.position, "velocity": trace.velocity, "euler": trace.euler,
-        "reference_position": trace.reference_position, "reference_yaw": trace.reference_yaw,
-        "thrust": trace.thrust, "torque": trace.torque, "min_pair_distance": trace.min_pair_distance,
-    }
-    if trace.W is not None:
-        arrays["W"] = trace.W
-        arrays["alpha"] = trace.alpha
-    settings = scenario.model_dump(mode="json")
-    settings["resolved"] = extra
-    return RunResult(scenario=settings, metrics=quad_metrics(trace, scenario), arrays=arrays)
+def _lost_text(m: dict) -> str:
+    lost = [(i, t) for i, t in enumerate(m.get("lost", [])) if t is not None]
+    if not lost:
+        return "no vehicle lost"
+    shown = ", ".join(f"{i} at {t:g} s" for i, t in lost[:4]) + (", ..." if len(lost) > 4 else "")
+    return f"LOST {len(lost)} (error > {m['lost_error_m']:g} m or tilt > 90 deg: vehicle {shown})"
 
 
-def run_cascade(scenario: CascadeScenario, progress: Optional[Callable[[int, int], None]] = None,
-                should_stop: Optional[Callable[[], bool]] = None) -> RunResult:
-    config = build_cascade_config(scenario)
-    trace = simulate_cascade(config, progress=progress, should_stop=should_stop)
-    return _result(trace, scenario, {"initial_positions": config.initial_positions.tolist(),
-                                     "sigma": config.curve.sigma})
+class _QuadExperiment(Experiment):
+    """What the two quadrotor kinds share."""
+
+    report_columns = (
+        ("run", lambda n, s, m: n),
+        ("kind", lambda n, s, m: m["kind"]),
+        ("robots", lambda n, s, m: m["robots"]),
+        ("controller", lambda n, s, m: "robust" if m["robust"] else "nominal"),
+        ("acceleration", lambda n, s, m: m["acceleration"]),
+        ("collisions", lambda n, s, m: m["collisions"]),
+        ("min dist [m]", lambda n, s, m: _fmt(m["min_pair_distance"], ".3f")),
+        ("W(t_f)", lambda n, s, m: _fmt(m.get("W_final"), ".3g")),
+        ("RMS error [m]", lambda n, s, m: _fmt(m.get("rms_position_error_m"), ".4f")),
+        ("RMS error after transient [m]", lambda n, s, m: _fmt(m.get("rms_position_error_steady_m"), ".4f")),
+        ("rotor-saturated steps", lambda n, s, m: sum(m["rotor_saturated_steps"])),
+        ("lost", lambda n, s, m: m.get("lost_vehicles", "-")),
+        ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
+    )
+
+    def simulate(self, scenario: QuadScenario, config: CascadeConfig, progress=None, should_stop=None) -> CascadeTrace:
+        return simulate_cascade(config, make_engine(scenario.simulation.engine), progress=progress,
+                                should_stop=should_stop)
+
+    def measure(self, scenario: QuadScenario, trace: CascadeTrace) -> dict:
+        return quad_metrics(trace, scenario)
+
+    def arrays(self, trace: CascadeTrace) -> dict:
+        arrays = {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "euler": trace.euler,
+                  "reference_position": trace.reference_position, "reference_yaw": trace.reference_yaw,
+                  "thrust": trace.thrust, "torque": trace.torque, "min_pair_distance": trace.min_pair_distance}
+        if trace.W is not None:
+            arrays["W"], arrays["alpha"] = trace.W, trace.alpha
+        return arrays
+
+    def _speed(self, m: dict) -> str:
+        wall = f"loop wall time {m['wall_time_s']:.1f} s"
+        return wall + (f" ({m['real_time_factor']:.2f}x real time)" if m.get("real_time_factor") else "")
+
+    def _controller(self, m: dict) -> str:
+        text = ("robust" if m["robust"] else "nominal") + f" backstepping, acceleration {m['acceleration']}"
+        if m.get("diverged_at_s") is not None:
+            text += f"; a vehicle's state became non-finite at t = {m['diverged_at_s']:g} s and the run stopped"
+        return text
+
+    def plot(self, result, directory: Path) -> list[Path]:
+        from curvetrack.plots import plot_quad_run
+
+        return plot_quad_run(result, Path(directory))
+
+    def sweep_row(self, m: dict) -> dict:
+        first_lost = min((t for t in m["lost"] if t is not None), default=None)
+        return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"],
+                "lost_vehicles": m["lost_vehicles"], "first_lost_s": first_lost,
+                "rotor_saturated_steps": sum(m["rotor_saturated_steps"]), "wall_time_s": m["wall_time_s"]}
+
+    def _shared_summary(self, rows: list[dict]) -> dict:
+        return {"trials_with_collision": sum(1 for r in rows if r["collisions"] > 0),
+                "colliding_pairs": sum(r["collisions"] for r in rows),
+                "trials_with_lost_vehicle": sum(1 for r in rows if r["lost_vehicles"] > 0),
+                "lost_vehicles": sum(r["lost_vehicles"] for r in rows),
+                "rotor_saturated_steps_median": median(r["rotor_saturated_steps"] for r in rows)}
 
 
-def run_tracking(scenario: TrackingScenario, progress: Optional[Callable[[int, int], None]] = None,
-                 should_stop: Optional[Callable[[], bool]] = None) -> RunResult:
-    config = build_tracking_config(scenario)
-    trace = simulate_cascade(config, progress=progress, should_stop=should_stop)
-    return _result(trace, scenario, {"initial_positions": config.initial_positions.tolist()})
+class CascadeExperiment(_QuadExperiment):
+    """Quadrotors converging to and circulating a time-varying curve (Sec. 5.1.2)."""
+
+    kind = "cascade"
+    settings = CascadeScenario
+    sweep_report = (
+        ("configuration", lambda r: configuration_name(r["configuration"])),
+        ("trials with a collision", lambda r: f"{r['trials_with_collision']}/{r['trials_done']}"),
+        ("colliding pairs", lambda r: r["colliding_pairs"]),
+        ("trials with a lost vehicle", lambda r: f"{r['trials_with_lost_vehicle']}/{r['trials_done']}"),
+        ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
+        ("median rotor-saturated steps", lambda r: number(r["rotor_saturated_steps_median"], ".0f")),
+    )
+    sweep_boxes = (BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r["W_final"] for r in rows])),)
+
+    def build(self, scenario: CascadeScenario) -> CascadeConfig:
+        return build_cascade_config(scenario)
+
+    def resolved(self, scenario: CascadeScenario, config: CascadeConfig) -> dict:
+        return {"initial_positions": config.initial_positions.tolist(), "sigma": config.curve.sigma}
+
+    def summary(self, m: dict) -> str:
+        closest = _fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
+        return (f"{m['robots']} quadrotors, {m['duration']:g} s ({self._controller(m)}): collisions {m['collisions']}, "
+                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {_lost_text(m)}, {self._speed(m)}")
+
+    def trial_arrays(self, result) -> dict:
+        return {"t": result.t, "W": result.W, "min_pair_distance": result.arrays["min_pair_distance"]}
+
+    def sweep_row(self, m: dict) -> dict:
+        return {**super().sweep_row(m), "W_final": m["W_final"], "W_max": m["W_max"]}
+
+    def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
+        return {**self._shared_summary(rows), "W_final_median": median(r["W_final"] for r in rows)}
+
+    def sweep_columns(self) -> tuple[Column, ...]:
+        return (Column("collided", lambda r: r["trials_with_collision"]),
+                Column("lost", lambda r: r["trials_with_lost_vehicle"]),
+                Column("W_final med", lambda r: _fmt(r["W_final_median"], ".4g")),
+                Column("saturated med", lambda r: _fmt(r["rotor_saturated_steps_median"], ".0f")))
+
+
+class TrackingExperiment(_QuadExperiment):
+    """One quadrotor following a time-parameterised reference (Sec. 5.1.1)."""
+
+    kind = "tracking"
+    settings = TrackingScenario
+    sweep_report = (
+        ("configuration", lambda r: configuration_name(r["configuration"])),
+        ("trials with a lost vehicle", lambda r: f"{r['trials_with_lost_vehicle']}/{r['trials_done']}"),
+        ("median RMS error after the transient [m]", lambda r: number(r["rms_error_steady_median_m"], ".4f")),
+        ("the same, trials not lost [m]", lambda r: number(r["rms_error_steady_median_not_lost_m"], ".4f")),
+        ("median max error [m]", lambda r: number(r["max_error_median_m"], ".3g")),
+        ("median rotor-saturated steps", lambda r: number(r["rotor_saturated_steps_median"], ".0f")),
+    )
+    sweep_boxes = (BoxPlot("rms_error_steady", "RMS position error after the transient [m]",
+                           lambda rows, arrays: np.array([r["rms_position_error_steady_m"] for r in rows])),)
+
+    def build(self, scenario: TrackingScenario) -> CascadeConfig:
+        return build_tracking_config(scenario)
+
+    def summary(self, m: dict) -> str:
+        steady = _fmt(m["rms_position_error_steady_m"], ".4f") + (" m" if m["rms_position_error_steady_m"] is not None
+                                                                  else "")
+        return (f"tracking, {m['duration']:g} s ({self._controller(m)}): RMS position error "
+                f"{m['rms_position_error_m']:.4f} m (after {m['steady_from_s']:g} s: {steady}), max "
+                f"{m['max_position_error_m']:.3f} m, RMS yaw error {m['rms_yaw_error_rad']:.3f} rad, {_lost_text(m)}, "
+                f"{self._speed(m)}")
+
+    def trial_arrays(self, result) -> dict:
+        error = np.linalg.norm(result.position - result.arrays["reference_position"], axis=-1)
+        return {"t": result.t, "position_error": error}
+
+    def sweep_row(self, m: dict) -> dict:
+        return {**super().sweep_row(m), "rms_position_error_m": m["rms_position_error_m"],
+                "rms_position_error_steady_m": m["rms_position_error_steady_m"],
+                "max_position_error_m": m["max_position_error_m"]}
+
+    def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
+        ok = [r for r in rows if r["lost_vehicles"] == 0]
+        return {**self._shared_summary(rows),
+                "rms_error_steady_median_m": median(r["rms_position_error_steady_m"] for r in rows),
+                "rms_error_steady_median_not_lost_m": median(r["rms_position_error_steady_m"] for r in ok),
+                "max_error_median_m": median(r["max_position_error_m"] for r in rows)}
+
+    def sweep_columns(self) -> tuple[Column, ...]:
+        return (Column("lost", lambda r: r["trials_with_lost_vehicle"]),
+                Column("RMS steady med", lambda r: _fmt(r["rms_error_steady_median_m"], ".4g")),
+                Column("(not lost)", lambda r: _fmt(r["rms_error_steady_median_not_lost_m"], ".4g")),
+                Column("max err med", lambda r: _fmt(r["max_error_median_m"], ".3g")),
+                Column("saturated med", lambda r: _fmt(r["rotor_saturated_steps_median"], ".0f")))
+
+
+CASCADE = register(CascadeExperiment())
+TRACKING = register(TrackingExperiment())

@@ -1,124 +1,159 @@
-"""Run a DMPC scenario: settings -> initial positions -> simulation -> :class:`RunResult`."""
+"""The ``"dmpc"`` kind (Sec. 5.2): settings -> built blocks -> the DMPC loop -> metrics, figures, sweeps."""
 
 from __future__ import annotations
 
-from typing import Callable
+from pathlib import Path
 
 import numpy as np
 
+from curvetrack.admm.agent import AdmmSettings
 from curvetrack.curves.planar import curve_from_expression
+from curvetrack.experiments.kind import BoxPlot, Column, Experiment, configuration_name, median, number, register
 from curvetrack.experiments.metrics import dmpc_metrics
-from curvetrack.experiments.result import RunResult
-from curvetrack.mpc.backends import make_backend
+from curvetrack.fields.planar import ParameterizedFieldLaw
+from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.problem import OcpSettings
-from curvetrack.scenario.load import ScenarioError
-from curvetrack.scenario.settings import DmpcScenario
-from curvetrack.sim.dmpc import DmpcConfig, simulate_dmpc
+from curvetrack.scenario.common import sample_positions
+from curvetrack.scenario.dmpc import DmpcScenario
+from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, DmpcTrace, PlantIntegration, simulate_dmpc
 
-__all__ = ["sample_positions", "build_config", "run_dmpc"]
+__all__ = ["DMPC", "DmpcExperiment", "build_config"]
 
 
-def sample_positions(
-    rng: np.random.Generator, count: int, box: tuple[float, float, float, float], min_separation: float, attempts: int = 200
-) -> np.ndarray:
-    """``count`` points uniform in ``box`` = (xmin, xmax, ymin, ymax[, zmin, zmax]), pairwise at
-    least ``min_separation`` apart (sequential rejection sampling, seeded)."""
-    low, high = np.asarray(box[0::2], dtype=float), np.asarray(box[1::2], dtype=float)
-    dim = len(low)
-    points = np.empty((count, dim))
-    placed = 0
-    for _ in range(attempts):
-        candidates = rng.uniform(low, high, size=(max(4 * (count - placed), 16), dim))
-        for candidate in candidates:
-            if placed == 0 or np.min(np.sum((points[:placed] - candidate) ** 2, axis=1)) >= min_separation**2:
-                points[placed] = candidate
-                placed += 1
-                if placed == count:
-                    return points
-    raise ScenarioError(
-        f"robots.count: cannot place {count} robots {min_separation:g} m apart in the start box {list(box)}"
-    )
+def _fmt(value, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
 
 
 def build_config(scenario: DmpcScenario) -> DmpcConfig:
+    """The DMPC loop's blocks from validated settings."""
     robots, mpc = scenario.robots, scenario.mpc
     rng = np.random.default_rng(scenario.seed)
     if robots.positions is not None:
         positions = np.asarray(robots.positions, dtype=float)
     else:
         positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
-    avoidance = AvoidanceSettings(
-        scheme=mpc.avoidance,
-        zeta=mpc.zeta,
-        eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2,
-        eps_s=mpc.eps_s,
-        radius=robots.radius,
-        exponential_form=mpc.exponential_form,
-    )
-    ocp = OcpSettings(
-        dt=mpc.dt,
-        steps=mpc.steps,
-        eta1=mpc.eta1,
-        eta2=mpc.eta2,
-        eta3=mpc.eta3,
-        theta_d=tuple(mpc.theta_d),
-        theta_max=mpc.theta_max,
-        rho=mpc.rho,
-        avoidance=avoidance,
-        quadrature=mpc.quadrature,
-    )
+    avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
+                                       eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
+    law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
+                                convergence=mpc.convergence)
     return DmpcConfig(
-        curve=curve_from_expression(scenario.curve.text, name=scenario.curve.name),
+        plant=robots.build(law),
         initial_positions=positions,
         duration=scenario.duration,
-        dynamics=robots.dynamics,
-        kv=robots.kv,
-        convergence=mpc.convergence,
-        ocp=ocp,
-        mode=mpc.mode,
+        ocp=OcpSettings.pick(mpc, avoidance=avoidance),
+        loop=DmpcLoop.pick(mpc),
+        admm=AdmmSettings.pick(mpc),
         comm_range=robots.range,
         radius=robots.radius,
-        admm_iterations=mpc.admm_iterations,
-        apply=mpc.apply,
-        admm_reset=mpc.admm_reset,
         noise_sigma=scenario.noise.sigma,
-        integrator=scenario.simulation.integrator,
-        substeps=scenario.simulation.substeps,
+        integration=PlantIntegration.pick(scenario.simulation),
         seed=scenario.seed + 1_000_003,  # noise stream apart from the placement stream
     )
 
 
-def run_dmpc(
-    scenario: DmpcScenario,
-    progress: Callable[[int, int], None] | None = None,
-    should_stop: Callable[[], bool] | None = None,
-) -> RunResult:
-    config = build_config(scenario)
-    backend = make_backend(scenario.mpc.solver, max_iter=scenario.mpc.max_iter)
-    trace = simulate_dmpc(config, backend, progress=progress, should_stop=should_stop)
-    metrics = dmpc_metrics(trace, scenario.duration, scenario.mpc.solver, scenario.mpc.mode)
-    resolved = scenario.model_dump(mode="json")
-    resolved["resolved"] = {
-        "curve_expr": scenario.curve.text,
-        "initial_positions": config.initial_positions.tolist(),
-        "eps_e": config.ocp.avoidance.eps_e,
-        "noise_sigma_m": config.noise_sigma,
-    }
-    arrays = {
-        "t": trace.t,
-        "position": trace.position,
-        "velocity": trace.velocity,
-        "theta": trace.theta,
-        "W": trace.W,
-        "min_pair_distance": trace.min_pair_distance_t,
-        "neighbour_count": trace.neighbour_counts,
-    }
-    solves = {
-        "cycle": trace.solve_cycle,
-        "robot": trace.solve_robot,
-        "iteration": trace.solve_iteration,
-        "time_s": trace.solve_time_s,
-        "success": trace.solve_success,
-    }
-    return RunResult(scenario=resolved, metrics=metrics, arrays=arrays, solves=solves)
+class DmpcExperiment(Experiment):
+    """Parameterized (distributed) MPC of planar robots on a curve."""
+
+    kind = "dmpc"
+    settings = DmpcScenario
+    report_columns = (
+        ("run", lambda n, s, m: n),
+        ("robots", lambda n, s, m: m["robots"]),
+        ("dynamics", lambda n, s, m: s["robots"]["dynamics"]),
+        ("mode", lambda n, s, m: m["mode"]),
+        ("avoidance", lambda n, s, m: s["mpc"]["avoidance"]),
+        ("noise dB", lambda n, s, m: "-" if s["noise"]["power_db"] is None else f"{s['noise']['power_db']:g}"),
+        ("collisions", lambda n, s, m: m["collisions"]),
+        ("min dist [m]", lambda n, s, m: _fmt(m["min_pair_distance"], ".3f")),
+        ("W(t_f)", lambda n, s, m: f"{m['W_final']:.3g}"),
+        ("solves", lambda n, s, m: m["solves"]),
+        ("failures", lambda n, s, m: m["solver_failures"]),
+        ("median solve [ms]", lambda n, s, m: f"{m['solve_time_ms']['median']:.2f}"),
+        ("mean solve w/o 1st cycle [ms]", lambda n, s, m: f"{m['solve_time_ms_after_first_cycle']['mean']:.2f}"),
+        ("max solve [ms]", lambda n, s, m: f"{m['solve_time_ms']['max']:.1f}"),
+        ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
+    )
+    sweep_report = (
+        ("configuration", lambda r: configuration_name(r["configuration"])),
+        ("trials with a collision", lambda r: f"{r['trials_with_collision']}/{r['trials_done']}"),
+        ("colliding pairs", lambda r: r["colliding_pairs"]),
+        ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
+        ("median local solve [ms]", lambda r: number(r["solve_time_median_ms"], ".2f")),
+        ("solver failures", lambda r: r["solver_failures"]),
+    )
+    sweep_boxes = (
+        BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r["W_final"] for r in rows])),
+        BoxPlot("solve_time", "local solve time [ms]",
+                lambda rows, arrays: np.concatenate([a["solve_time_s"] * 1e3 for a in arrays])),
+    )
+
+    def preflight(self, scenario: DmpcScenario) -> None:
+        if scenario.mpc.solver == "fast":
+            from curvetrack.codegen import require_compiler
+
+            require_compiler()
+
+    def build(self, scenario: DmpcScenario) -> DmpcConfig:
+        return build_config(scenario)
+
+    def simulate(self, scenario: DmpcScenario, config: DmpcConfig, progress=None, should_stop=None) -> DmpcTrace:
+        return simulate_dmpc(config, backend_for(scenario.mpc), progress=progress, should_stop=should_stop)
+
+    def measure(self, scenario: DmpcScenario, trace: DmpcTrace) -> dict:
+        return dmpc_metrics(trace, scenario.duration, scenario.mpc.solver, scenario.mpc.mode)
+
+    def arrays(self, trace: DmpcTrace) -> dict:
+        return {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
+                "W": trace.W, "min_pair_distance": trace.min_pair_distance, "neighbour_count": trace.neighbour_counts}
+
+    def solves(self, trace: DmpcTrace) -> dict:
+        return {"cycle": trace.solve_cycle, "robot": trace.solve_robot, "iteration": trace.solve_iteration,
+                "time_s": trace.solve_time_s, "success": trace.solve_success}
+
+    def resolved(self, scenario: DmpcScenario, config: DmpcConfig) -> dict:
+        return {"curve_expr": scenario.curve.text, "initial_positions": config.initial_positions.tolist(),
+                "eps_e": config.ocp.avoidance.eps_e, "noise_sigma_m": config.noise_sigma}
+
+    def summary(self, m: dict) -> str:
+        median_ms = m.get("solve_time_ms", {}).get("median")
+        closest = _fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
+        solves = f"{m['solves']} solves" + (f" (median {median_ms:.2f} ms, failures {m['solver_failures']})"
+                                           if median_ms is not None else "")
+        return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): collisions {m['collisions']}, "
+                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}, "
+                f"loop wall time {m['wall_time_s']:.1f} s")
+
+    def plot(self, result, directory: Path) -> list[Path]:
+        from curvetrack.plots import plot_run
+
+        return plot_run(result, Path(directory))
+
+    def trial_arrays(self, result) -> dict:
+        return {"solve_time_s": result.solves["time_s"], "solve_success": result.solves["success"], "t": result.t,
+                "W": result.W}
+
+    def sweep_row(self, m: dict) -> dict:
+        return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"], "W_final": m["W_final"],
+                "solves": m["solves"], "solver_failures": m["solver_failures"],
+                "solve_time_median_ms": m["solve_time_ms"]["median"], "solve_time_p95_ms": m["solve_time_ms"]["p95"],
+                "wall_time_s": m["wall_time_s"]}
+
+    def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
+        times = [a["solve_time_s"] * 1e3 for a in arrays]
+        return {
+            "trials_with_collision": sum(1 for r in rows if r["collisions"] > 0),
+            "colliding_pairs": sum(r["collisions"] for r in rows),
+            "W_final_median": median(r["W_final"] for r in rows),
+            "solve_time_median_ms": float(np.median(np.concatenate(times))) if times else None,
+            "solver_failures": sum(r["solver_failures"] for r in rows),
+        }
+
+    def sweep_columns(self) -> tuple[Column, ...]:
+        return (Column("collided", lambda r: r["trials_with_collision"]),
+                Column("W_final med", lambda r: _fmt(r["W_final_median"], ".4g")),
+                Column("solve ms med", lambda r: _fmt(r["solve_time_median_ms"], ".3f")),
+                Column("failures", lambda r: r["solver_failures"]))
+
+
+DMPC = register(DmpcExperiment())

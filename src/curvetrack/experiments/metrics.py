@@ -1,4 +1,4 @@
-"""Metrics of a DMPC run, as written to ``metrics.json``."""
+"""Metrics of a run, as written to ``metrics.json``: the DMPC's, and the solve-time percentiles."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "collisions": len(trace.collision_pairs),
         "collision_pairs": [list(pair) for pair in trace.collision_pairs],
         "first_contact_s": trace.first_contact_s,
-        # null with a single robot (no pair): strict JSON has no Infinity
-        "min_pair_distance": trace.min_pair_distance if np.isfinite(trace.min_pair_distance) else None,
+        # over every integration sub-step; null with a single robot (no pair)
+        "min_pair_distance": trace.closest_pair_distance,
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
         "duration": float(trace.t[-1]) if trace.interrupted else float(duration),

@@ -12,12 +12,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RunResult", "write_json_atomic", "write_npz_atomic"]
+from curvetrack.experiments.kind import experiment_for
 
-TRAJECTORY_KEYS = ("t", "position", "velocity", "theta", "W", "min_pair_distance", "neighbour_count",
-                   # cascade and tracking runs (Sec. 5.1)
-                   "euler", "reference_position", "reference_yaw", "thrust", "torque", "alpha")
-SOLVE_KEYS = ("cycle", "robot", "iteration", "time_s", "success")
+__all__ = ["RunResult", "write_json_atomic", "write_npz_atomic"]
 
 
 def _strict(value: Any) -> Any:
@@ -49,11 +46,11 @@ def write_npz_atomic(path: Path, **arrays: np.ndarray) -> None:
 
 @dataclass
 class RunResult:
-    """One simulation run.
-
-    ``arrays`` holds ``t`` (T,), ``position`` (T, N, 2), ``velocity`` (T, N, 2), ``theta``
-    (T-1, N, 2), ``W`` (T,), ``min_pair_distance`` (T,), ``neighbour_count`` (T-1, N); ``solves`` the per-local-solve records
-    ``cycle, robot, iteration, time_s, success`` (S,); ``scenario`` the validated settings.
+    """One simulation run of any kind: ``scenario`` the validated settings (with ``resolved``),
+    ``metrics`` (metrics.json), ``arrays`` (trajectory.npz: ``t`` (T,), ``position`` (T, N, d),
+    ``min_pair_distance`` (T,) and the kind's own), ``solves`` (solves.npz, DMPC: ``cycle, robot,
+    iteration, time_s, success`` (S,)). Summary and figures are the kind's
+    (:func:`~curvetrack.experiments.kind.experiment_for`).
     """
 
     scenario: dict
@@ -79,33 +76,8 @@ class RunResult:
         return self.scenario.get("kind", "dmpc")
 
     def summary(self) -> str:
-        m = self.metrics
-        if self.kind in ("cascade", "tracking"):
-            return self._quad_summary()
-        median = m.get("solve_time_ms", {}).get("median")
-        closest = "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f} m"
-        solves = f"{m['solves']} solves" + (f" (median {median:.2f} ms, failures {m['solver_failures']})" if median is not None else "")
-        return (
-            f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): "
-            f"collisions {m['collisions']}, min pair distance {closest}, W(t_f) {m['W_final']:.4g}, "
-            f"{solves}, loop wall time {m['wall_time_s']:.1f} s"
-        )
-
-    def _quad_summary(self) -> str:
-        m = self.metrics
-        controller = ("robust" if m["robust"] else "nominal") + f" backstepping, acceleration {m['acceleration']}"
-        if m.get("diverged_at_s") is not None:
-            controller += f"; a vehicle was lost at t = {m['diverged_at_s']:g} s and the run stopped"
-        speed = f"loop wall time {m['wall_time_s']:.1f} s ({m['real_time_factor']:.2f}x real time)" if m.get(
-            "real_time_factor") else f"loop wall time {m['wall_time_s']:.1f} s"
-        if self.kind == "tracking":
-            steady = "-" if m["rms_position_error_steady_m"] is None else f"{m['rms_position_error_steady_m']:.4f} m"
-            return (f"tracking, {m['duration']:g} s ({controller}): RMS position error {m['rms_position_error_m']:.4f} m "
-                    f"(after {m['steady_from_s']:g} s: {steady}), max "
-                    f"{m['max_position_error_m']:.3f} m, RMS yaw error {m['rms_yaw_error_rad']:.3f} rad, {speed}")
-        closest = "-" if m["min_pair_distance"] is None else f"{m['min_pair_distance']:.3f} m"
-        return (f"{m['robots']} quadrotors, {m['duration']:g} s ({controller}): collisions {m['collisions']}, "
-                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {speed}")
+        """One line: what the run's kind measures."""
+        return experiment_for(self.kind).summary(self.metrics)
 
     # -- persistence -------------------------------------------------------------------------
     def save(self, directory: str | Path, plots: bool = True) -> list[Path]:
@@ -115,7 +87,7 @@ class RunResult:
         """
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        write_npz_atomic(directory / "trajectory.npz", **{k: self.arrays[k] for k in TRAJECTORY_KEYS if k in self.arrays})
+        write_npz_atomic(directory / "trajectory.npz", **self.arrays)
         if self.solves:
             write_npz_atomic(directory / "solves.npz", **self.solves)
         write_json_atomic(directory / "scenario.json", self.scenario)
@@ -140,11 +112,5 @@ class RunResult:
         return cls(scenario=scenario, metrics=metrics, arrays=arrays, solves=solves)
 
     def plot(self, directory: str | Path) -> list[Path]:
-        """Draw the run's figures into ``directory``; returns their paths."""
-        if self.kind in ("cascade", "tracking"):
-            from curvetrack.plots import plot_quad_run
-
-            return plot_quad_run(self, Path(directory))
-        from curvetrack.plots import plot_run
-
-        return plot_run(self, Path(directory))
+        """Draw the run's figures (its kind's) into ``directory``; returns their paths."""
+        return experiment_for(self.kind).plot(self, Path(directory))

@@ -1,7 +1,7 @@
-"""Monte Carlo sweeps (Figs. 5.12/5.14) on dask.distributed, resumable.
+"""Monte Carlo sweeps (Figs. 5.12/5.14, and of any scenario kind) on dask.distributed, resumable.
 
-A sweep file names a base scenario, a grid of dotted keys to cross, and one or more series
-(each with its own overrides and trial count)::
+A sweep file names a base scenario (any kind: ``dmpc``, ``cascade``, ``tracking``), a grid of
+dotted keys to cross, and one or more series (each with its own overrides and trial count)::
 
     name = "fig5-12"
     base = "../scenarios/dmpc-distributed-small.toml"   # relative to the sweep file
@@ -14,8 +14,10 @@ A sweep file names a base scenario, a grid of dotted keys to cross, and one or m
     trials = 30
     set = { "robots.dynamics" = "single" }
 
-Trial k of every configuration uses the same seed, hence the same initial positions: the
-configurations are compared on paired trials. Each finished trial is written as it completes
+Trial k of every configuration uses the same seed, hence the same initial positions (and the
+same start perturbations, ``robots.start_perturbation`` / ``vehicle.start_perturbation``): the
+configurations are compared on paired trials. What a trial keeps and how a configuration is
+tabulated is its kind's (:class:`~curvetrack.experiments.kind.Experiment`). Each finished trial is written as it completes
 (``trials/<configuration>/trial-<k>.npz`` then ``.json``, each atomically; the JSON marks it
 done), so an interrupted sweep resumes without redoing finished trials and loses none.
 """
@@ -33,8 +35,9 @@ from typing import Any, Callable, Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from curvetrack.experiments.kind import Experiment, experiment_for
 from curvetrack.experiments.result import write_json_atomic, write_npz_atomic
-from curvetrack.scenario.load import ScenarioError, apply_overrides, read_toml, validate
+from curvetrack.scenario.load import ScenarioError, apply_overrides, read_toml, set_values, validate
 
 __all__ = ["SweepSpec", "Trial", "load_sweep", "run_sweep", "run_trial"]
 
@@ -70,10 +73,11 @@ class SweepSpec:
     name: str
     grid_keys: tuple[str, ...]
     trials: tuple[Trial, ...]
+    kind: str = "dmpc"
 
-
-def _toml_literal(value: Any) -> str:
-    return json.dumps(value)  # JSON scalars and arrays are valid TOML values
+    @property
+    def experiment(self) -> Experiment:
+        return experiment_for(self.kind)
 
 
 def _slug(labels: dict) -> str:
@@ -92,44 +96,40 @@ def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | No
         key = ".".join(str(p) for p in first["loc"])
         raise ScenarioError(f"{path.name}: {key}: {first['msg'].lower()}") from None
     base = read_toml((path.parent / spec.base).resolve())
-    base = apply_overrides(base, [f"{k}={_toml_literal(v)}" for k, v in spec.set.items()])
-    base = apply_overrides(base, overrides)
+    base = apply_overrides(set_values(base, spec.set), overrides)
     grid_keys = tuple(spec.grid)
     trials: list[Trial] = []
+    kinds = set()
     for series in spec.series:
         count = min(series.trials, max_trials) if max_trials else series.trials
         for values in itertools.product(*(spec.grid[k] for k in grid_keys)):
             labels = {"series": series.label, **dict(zip(grid_keys, values))}
-            items = [f"{k}={_toml_literal(v)}" for k, v in series.set.items()]
-            items += [f"{k}={_toml_literal(v)}" for k, v in zip(grid_keys, values)]
-            table = apply_overrides(base, items)
+            table = set_values(set_values(base, series.set), dict(zip(grid_keys, values)))
             for k in range(count):
-                scenario = apply_overrides(table, [f"seed={spec.seed + k}"])
+                scenario = set_values(table, {"seed": spec.seed + k})
                 try:
-                    validate(scenario)
+                    kinds.add(validate(scenario).kind)
                 except ScenarioError as error:
                     raise ScenarioError(f"{path.name} [{_slug(labels)}]: {error}") from None
                 trials.append(Trial(_slug(labels), labels, k, scenario))
-    return SweepSpec(name=spec.name or path.stem, grid_keys=grid_keys, trials=tuple(trials))
+    if len(kinds) > 1:
+        raise ScenarioError(f"{path.name}: every trial must be of one kind (got {', '.join(sorted(kinds))})")
+    return SweepSpec(name=spec.name or path.stem, grid_keys=grid_keys, trials=tuple(trials),
+                     kind=kinds.pop() if kinds else "dmpc")
 
 
 def run_trial(scenario: dict) -> tuple[dict, dict[str, np.ndarray]]:
-    """Run one trial (in a worker process): its metrics and the arrays kept for the study."""
+    """Run one trial (in a worker process): its metrics and the arrays its kind keeps for the study."""
     import os
 
-    # Trials already fill the cores, one per worker: the fast solver's OpenMP threads would
+    # Trials already fill the cores, one per worker: the compiled kernels' OpenMP threads would
     # only contend with them (CURVETRACK_THREADS set by the user wins).
     os.environ.setdefault("CURVETRACK_THREADS", "1")
-    from curvetrack.experiments.dmpc import run_dmpc
+    from curvetrack.experiments.runner import run_scenario
 
-    result = run_dmpc(validate(scenario))
-    arrays = {
-        "solve_time_s": result.solves["time_s"],
-        "solve_success": result.solves["success"],
-        "t": result.t,
-        "W": result.W,
-    }
-    return result.metrics, arrays
+    settings = validate(scenario)
+    result = run_scenario(settings)
+    return result.metrics, experiment_for(settings.kind).trial_arrays(result)
 
 
 def _trial_paths(out: Path, trial: Trial) -> tuple[Path, Path]:
@@ -200,65 +200,56 @@ def run_sweep(
 
 
 def summarize(spec: SweepSpec, out: Path) -> str:
-    """results.csv, collisions.csv, the box plots; returns the collisions table as text."""
+    """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
+    plots; returns the configuration table as text. The columns are the kind's."""
     from curvetrack.plots import boxplot_groups
 
-    rows, times, finals = [], {}, {}
+    experiment = spec.experiment
+    rows, arrays = {}, {}
     for trial in spec.trials:
         json_path, npz_path = _trial_paths(out, trial)
         if not json_path.exists():
             continue
         record = json.loads(json_path.read_text(encoding="utf-8"))
-        m = record["metrics"]
-        rows.append({
-            "configuration": trial.configuration, **{k.split(".")[-1] if k != "series" else k: v for k, v in trial.labels.items()},
-            "trial": trial.index, "seed": record.get("seed"), "collisions": m["collisions"],
-            "min_pair_distance": m["min_pair_distance"], "W_final": m["W_final"], "solves": m["solves"],
-            "solver_failures": m["solver_failures"], "solve_time_median_ms": m["solve_time_ms"]["median"],
-            "solve_time_p95_ms": m["solve_time_ms"]["p95"], "wall_time_s": m["wall_time_s"],
-        })
+        labels = {k.split(".")[-1] if k != "series" else k: v for k, v in trial.labels.items()}
+        rows.setdefault(trial.configuration, []).append({
+            "configuration": trial.configuration, **labels, "trial": trial.index, "seed": record.get("seed"),
+            **experiment.sweep_row(record["metrics"])})
         with np.load(npz_path) as data:
-            times.setdefault(trial.configuration, []).append(data["solve_time_s"] * 1e3)
-        finals.setdefault(trial.configuration, []).append(m["W_final"])
-    if rows:
-        with open(out / "results.csv", "w", newline="", encoding="utf-8") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
-    # Collisions per configuration.
-    table = []
+            arrays.setdefault(trial.configuration, []).append({k: data[k] for k in data.files})
+    every = [row for mine in rows.values() for row in mine]
+    if every:
+        _write_csv(out / "results.csv", every)
     configurations = list(dict.fromkeys(trial.configuration for trial in spec.trials))
     expected = {c: sum(1 for t in spec.trials if t.configuration == c) for c in configurations}
-    for c in configurations:
-        mine = [r for r in rows if r["configuration"] == c]
-        table.append({
-            "configuration": c, "trials_done": len(mine), "trials": expected[c],
-            "trials_with_collision": sum(1 for r in mine if r["collisions"] > 0),
-            "colliding_pairs": sum(r["collisions"] for r in mine),
-            "W_final_median": float(np.median([r["W_final"] for r in mine])) if mine else None,
-            "solve_time_median_ms": float(np.median(np.concatenate(times[c]))) if mine else None,
-            "solver_failures": sum(r["solver_failures"] for r in mine),
-        })
-    with open(out / "collisions.csv", "w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(table[0]))
-        writer.writeheader()
-        writer.writerows(table)
-    # Box plots, one pair of figures per series (the dissertation's a/b and c/d panels).
+    table = [{"configuration": c, "trials_done": len(rows.get(c, [])), "trials": expected[c],
+              **experiment.sweep_summary(rows.get(c, []), arrays.get(c, []))} for c in configurations]
+    _write_csv(out / "collisions.csv", table)
+    write_json_atomic(out / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
+                                           "configurations": configurations})
+    # Box plots, one figure per series and measure (the dissertation's a/b and c/d panels).
     for series in dict.fromkeys(t.labels["series"] for t in spec.trials):
-        mine = [c for c in configurations if c in finals and c.startswith(f"series={series}")]
+        mine = [c for c in configurations if c in rows and c.startswith(f"series={series}")]
         if not mine:
             continue
         label = lambda c: c.replace(f"series={series}_", "").replace("_", "\n")  # noqa: E731
-        boxplot_groups([(label(c), finals[c]) for c in mine], "W(t_f)", out / f"box_W_final_{series}.png",
-                       log=True, title=f"{spec.name}: W at t_f ({series})")
-        boxplot_groups([(label(c), np.concatenate(times[c])) for c in mine], "local solve time [ms]",
-                       out / f"box_solve_time_{series}.png", log=True, title=f"{spec.name}: local solve time ({series})")
-    header = f"{'configuration':<48} {'done':>9} {'collided':>9} {'W_final med':>12} {'solve ms med':>13} {'failures':>9}"
+        for box in experiment.sweep_boxes:
+            groups = [(label(c), np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
+            boxplot_groups(groups, box.label, out / f"box_{box.name}_{series}.png", log=box.log,
+                           title=f"{spec.name}: {box.label} ({series})")
+    columns = experiment.sweep_columns()
+    header = f"{'configuration':<48} {'done':>9}" + "".join(f" {c.header:>14}" for c in columns)
     lines = [header, "-" * len(header)]
     for r in table:
-        w = f"{r['W_final_median']:.4g}" if r["W_final_median"] is not None else "-"
-        s = f"{r['solve_time_median_ms']:.3f}" if r["solve_time_median_ms"] is not None else "-"
-        lines.append(f"{r['configuration']:<48} {r['trials_done']:>4}/{r['trials']:<4} {r['trials_with_collision']:>9} "
-                     f"{w:>12} {s:>13} {r['solver_failures']:>9}")
+        lines.append(f"{r['configuration']:<48} {r['trials_done']:>4}/{r['trials']:<4}"
+                     + "".join(f" {str(c.value(r)):>14}" for c in columns))
     lines.append(f"wrote {out}/results.csv, collisions.csv, box_*.png")
     return "\n".join(lines)
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    fields = list(dict.fromkeys(key for row in rows for key in row))
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=fields)
+        writer.writeheader()
+        writer.writerows(rows)

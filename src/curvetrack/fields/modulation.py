@@ -4,7 +4,7 @@ Each robot slows the components of its field in which it yields to a neighbour: 
 to alpha1 = 0 (mu) and to alpha2 = 0 (lambda) yield to the neighbour closer to that surface,
 circulation (varrho) to the neighbour ahead along grad a1 x grad a2; the emergency stop
 (beta) halts both convergence terms and the feedforward near contact. Definition 3.7 is read
-as in SPEC.md: robot i yields to j (j is in Xi^i) when |alpha_k(xi_i)| > |alpha_k(xi_j)|,
+as docs/readings.md corrects it: robot i yields to j (j is in Xi^i) when |alpha_k(xi_i)| > |alpha_k(xi_j)|,
 resp. Lambda_ij < Lambda_ji, ties going to the smaller index (j < i).
 
 All work is over the (P,) arrays of directed neighbour pairs from a k-d tree; products over
@@ -13,26 +13,33 @@ each robot's pairs use ``np.multiply.at``; no Python loop over robots.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from pydantic import model_validator
 from scipy.spatial import cKDTree
+
+from curvetrack.params import Params, PositiveFloat
 
 __all__ = ["ModulationSettings", "Modulation", "directed_pairs", "collision_distance", "emergency_stop", "modulate"]
 
 
-@dataclass(frozen=True)
-class ModulationSettings:
+class ModulationSettings(Params):
     """``augmented_radius`` r~ [m] (Def. 3.3), ``range`` R [m], safety ``epsilon`` [m] (3.8)."""
 
-    augmented_radius: float = 0.6
-    range: float = 1.4
-    epsilon: float = 0.1
+    augmented_radius: PositiveFloat = 0.6
+    range: PositiveFloat = 1.4
+    epsilon: PositiveFloat = 0.1
 
-    def __post_init__(self):
+    @model_validator(mode="after")
+    def _consistent(self):
+        self.check_range()
+        return self
+
+    def check_range(self) -> None:
         if not self.range > 2 * self.augmented_radius + self.epsilon:
-            raise ValueError("range must exceed 2 augmented_radius + epsilon (the denominator of (3.8))")
+            raise ValueError(f"range: must exceed 2 augmented_radius + epsilon = "
+                             f"{2 * self.augmented_radius + self.epsilon:g} m (the denominator of (3.8))")
 
 
 class Modulation(NamedTuple):

@@ -17,10 +17,17 @@ import casadi as ca
 import numpy as np
 
 from curvetrack.curves.planar import Curve2D
+from curvetrack.params import Params
 
-__all__ = ["GuidanceLaw2D", "ParameterizedFieldLaw"]
+__all__ = ["GuidanceLaw2D", "LawSettings", "ParameterizedFieldLaw"]
 
 Convergence = Literal["tanh", "linear"]
+
+
+class LawSettings(Params):
+    """The law's convergence function G: ``"tanh"`` (5.6) or ``"linear"`` (-alpha, (4.13))."""
+
+    convergence: Convergence = "tanh"
 
 
 @runtime_checkable
@@ -39,7 +46,7 @@ class ParameterizedFieldLaw:
     """Law (5.6) on a planar curve."""
 
     curve: Curve2D
-    convergence: Convergence = "tanh"
+    convergence: Convergence = LawSettings().convergence
     gradient_epsilon: float = 1e-9
     _functions: dict = field(default_factory=dict, repr=False, compare=False)
 

@@ -1,10 +1,4 @@
-"""OCP solver backends behind one small interface.
-
-A backend solves a batch of instances of one :class:`~curvetrack.mpc.problem.ParametricProblem`
-(same structure, different parameters and initial guesses) and reports, per instance, the
-solution, its cost, whether it succeeded, a status string and the solve time. The simulation
-never applies a solution whose ``success`` is False or that is not finite: see
-:mod:`curvetrack.admm.agent` and :mod:`curvetrack.sim.dmpc` for the fallback.
+"""The OCP solver backends behind :class:`~curvetrack.mpc.solution.SolverBackend`, by name.
 
 ``"ipopt"`` (the dissertation's stack, CasADi + Ipopt with exact Hessians) is the reference;
 ``"fast"`` (:mod:`curvetrack.mpc.fast`) solves the same problems by projected Newton in
@@ -15,44 +9,24 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import Literal
 
 import casadi as ca
 import numpy as np
 
 from curvetrack.mpc.problem import ParametricProblem
+from curvetrack.mpc.solution import BatchSolution, SolverBackend, solve_groups
+from curvetrack.params import Int, Params
 
-__all__ = ["BatchSolution", "SolverBackend", "IpoptBackend", "make_backend", "solve_groups", "BACKENDS"]
-
-
-@dataclass(frozen=True)
-class BatchSolution:
-    """Solutions of B instances of one problem."""
-
-    theta: np.ndarray  # (B, n_theta)
-    cost: np.ndarray  # (B,)
-    success: np.ndarray  # (B,) bool; False also when the result is not finite
-    status: tuple[str, ...]  # (B,)
-    solve_time_s: np.ndarray  # (B,) wall time per instance
-    batched: bool = False  # True when solve_time_s is a batch time divided by B
-    iterations: np.ndarray | None = None  # (B,) solver iterations, where the backend reports them
+__all__ = ["BatchSolution", "SolverBackend", "SolverSettings", "IpoptBackend", "backend_for", "make_backend", "solve_groups",
+           "BACKENDS"]
 
 
-@runtime_checkable
-class SolverBackend(Protocol):
-    name: str
+class SolverSettings(Params):
+    """Which backend solves the local problems, and Ipopt's iteration limit per solve."""
 
-    def solve(self, problem: ParametricProblem, params: np.ndarray, theta0: np.ndarray) -> BatchSolution:
-        """Solve instances: params (B, n_param), initial guesses theta0 (B, n_theta)."""
-
-
-def solve_groups(backend: SolverBackend, groups: list) -> list[BatchSolution]:
-    """Solve [(problem, params, theta0), ...] of several structures: in one call when the backend
-    can (``backend.solve_groups``, e.g. the fast backend), else one ``solve`` per group."""
-    many = getattr(backend, "solve_groups", None)
-    if many is not None:
-        return many(groups)
-    return [backend.solve(problem, params, theta0) for problem, params, theta0 in groups]
+    solver: Literal["ipopt", "fast"] = "ipopt"
+    max_iter: Int(gt=0, le=100000) = 200
 
 
 _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
@@ -62,7 +36,7 @@ _IPOPT_SUCCESS = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 class IpoptBackend:
     """CasADi ``nlpsol`` with Ipopt, one solver object built per problem structure and reused."""
 
-    max_iter: int = 200
+    max_iter: int = SolverSettings().max_iter
     tol: float = 1e-8
     name: str = "ipopt"
     _solvers: dict = field(default_factory=dict, repr=False)
@@ -125,3 +99,8 @@ def make_backend(name: str, **options) -> SolverBackend:
     if name not in BACKENDS:
         raise ValueError(f"unknown solver {name!r} (known: {', '.join(BACKENDS)})")
     return BACKENDS[name](**options)
+
+
+def backend_for(settings: SolverSettings) -> SolverBackend:
+    """The backend a scenario's ``[mpc] solver, max_iter`` names."""
+    return make_backend(settings.solver, max_iter=settings.max_iter)

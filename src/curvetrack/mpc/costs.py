@@ -6,12 +6,13 @@ both), so the optimal-control problems and the metrics share one definition.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal
 
 import casadi as ca
 
-__all__ = ["AvoidanceSettings", "repulsion", "exponential_repulsion", "set_repulsion"]
+from curvetrack.params import NonNegativeFloat, Params, PositiveFloat
+
+__all__ = ["AvoidanceSettings", "RepulsionConstants", "repulsion", "exponential_repulsion", "set_repulsion"]
 
 Avoidance = Literal["exponential", "set"]
 ExponentialForm = Literal["4.23", "5.9"]
@@ -20,7 +21,7 @@ ExponentialForm = Literal["4.23", "5.9"]
 def exponential_repulsion(d2, zeta: float, eps_e: float, form: ExponentialForm = "4.23"):
     """Scheme 1. (4.23): exp(-zeta (|d|^2 - eps_e)); (5.9) prints + eps_e instead.
 
-    With eps_e = (2r)^2 the (4.23) form is 1 at contact distance 2r (SPEC.md); the (5.9) form
+    With eps_e = (2r)^2 the (4.23) form is 1 at contact distance 2r (docs/readings.md); the (5.9) form
     scales the whole term by exp(-2 zeta eps_e).
     """
     sign = -1.0 if form == "4.23" else 1.0
@@ -32,16 +33,22 @@ def set_repulsion(d2, radius_sum: float, eps_s: float):
     return ca.fmax((radius_sum + eps_s) ** 2 - d2, 0) ** 2
 
 
-@dataclass(frozen=True)
-class AvoidanceSettings:
-    """Which collision-avoidance term and its constants (defaults: Sec. 5.2)."""
+class RepulsionConstants(Params):
+    """The repulsion's constants that do not depend on the robots (defaults: Sec. 5.2):
+    ``zeta`` of (4.23), ``eps_s`` [m] of (4.29), and which printing of the exponential form."""
+
+    zeta: PositiveFloat = 10.0
+    eps_s: NonNegativeFloat = 0.2
+    exponential_form: ExponentialForm = "4.23"
+
+
+class AvoidanceSettings(RepulsionConstants):
+    """Which collision-avoidance term and its constants: ``scheme``, ``eps_e`` [m^2] (4 r^2 for
+    r = 0.3 m), the robots' ``radius`` r [m]."""
 
     scheme: Avoidance = "exponential"
-    zeta: float = 10.0
-    eps_e: float = 0.36
-    eps_s: float = 0.2
-    radius: float = 0.3
-    exponential_form: ExponentialForm = "4.23"
+    eps_e: PositiveFloat = 0.36
+    radius: PositiveFloat = 0.3
 
 
 def repulsion(d2, settings: AvoidanceSettings):

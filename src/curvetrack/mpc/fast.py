@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from curvetrack.codegen import CompileError, compile_library, default_threads
-from curvetrack.mpc.backends import BatchSolution
+from curvetrack.mpc.solution import BatchSolution
 from curvetrack.mpc.problem import ParametricProblem, pair_index
 
 __all__ = ["FastBackend", "CompileError", "STATUS"]
@@ -95,7 +95,7 @@ class _Layout:
 
 
 def _layout(problem: ParametricProblem) -> _Layout:
-    kind, _, size, settings = problem.key
+    kind, size, settings = problem.kind, problem.size, problem.settings
     d, K = problem.dynamics.state_dim, settings.steps
     horizon = settings.dt * K
     eta = np.array([settings.eta1, settings.eta2])
@@ -168,7 +168,7 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
         x0[sl, :m] = params[:, : m * d].reshape(count, m, d)
         qa[sl, :n], qb[sl, :n], qc[sl] = layout.qa, layout.qb, layout.qc
         if layout.kind == "local":  # + y (theta - z) + rho / 2 |theta - z|^2
-            rho = problem.key[3].rho
+            rho = problem.settings.rho
             y, z = params[:, m * d : m * d + n], params[:, m * d + n :]
             qb[sl, :n] += y - rho * z
             qc[sl] += -np.sum(y * z, axis=1) + rho / 2 * np.sum(z * z, axis=1)
@@ -270,7 +270,7 @@ class FastBackend:
         count, M = x0.shape[0], x0.shape[1]
         problem = problem_for(M - 1)
         library, layout = self._library(problem), self._layout(problem)
-        settings = problem.key[3]
+        settings = problem.settings
         local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
                           float(problem.ub[0])])
         ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, self.threads], dtype=np.int32)

@@ -25,42 +25,71 @@ from typing import Literal
 
 import casadi as ca
 import numpy as np
+from pydantic import model_validator
 
 from curvetrack.dynamics.planar import euler_step_sx
 from curvetrack.mpc.costs import AvoidanceSettings, repulsion
+from curvetrack.params import FiniteFloat, NonNegativeFloat, Params, PositiveFloat, whole_multiple
 
-__all__ = ["OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
+__all__ = ["OcpWeights", "OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
 
 Quadrature = Literal["left", "right"]
 
 
-@dataclass(frozen=True)
-class OcpSettings:
-    """Everything that shapes the OCP (defaults: Sec. 5.2)."""
+class OcpWeights(Params):
+    """The OCP's horizon and cost weights (defaults: Sec. 5.2): the cycle ``dt`` [s] and the
+    prediction ``horizon`` Delta [s] (a whole number of dt: K = Delta / dt Euler steps), the
+    weights eta1, eta2 (theta deviation) and eta3 (repulsion), theta_d, the bound theta_max, the
+    ADMM penalty rho, and where the horizon integral is evaluated (``quadrature``)."""
 
-    dt: float = 0.1
-    steps: int = 10
-    eta1: float = 1.0
-    eta2: float = 2.0
-    eta3: float = 50.0
-    theta_d: tuple[float, float] = (0.5, 0.5)
-    theta_max: float = 1.0
-    rho: float = 4.0
-    avoidance: AvoidanceSettings = field(default_factory=AvoidanceSettings)
+    dt: PositiveFloat = 0.1
+    horizon: PositiveFloat = 1.0
+    eta1: NonNegativeFloat = 1.0
+    eta2: NonNegativeFloat = 2.0
+    eta3: NonNegativeFloat = 50.0
+    theta_d: tuple[FiniteFloat, FiniteFloat] = (0.5, 0.5)
+    theta_max: PositiveFloat = 1.0
+    rho: PositiveFloat = 4.0
     quadrature: Quadrature = "left"
+
+    @model_validator(mode="after")
+    def _whole_steps(self):
+        if not whole_multiple(self.horizon, self.dt):
+            raise ValueError(f"horizon: {self.horizon} s is not a whole number of dt = {self.dt} s steps")
+        return self
+
+    @property
+    def steps(self) -> int:
+        """K, the Euler steps over the horizon."""
+        return int(round(self.horizon / self.dt))
+
+
+class OcpSettings(OcpWeights):
+    """Everything that shapes the OCP: the weights and the avoidance term."""
+
+    avoidance: AvoidanceSettings = AvoidanceSettings()
 
 
 @dataclass(frozen=True)
 class ParametricProblem:
-    """One NLP structure: min_theta cost(theta, p), lb <= theta <= ub; solved for many p."""
+    """One NLP structure: min_theta cost(theta, p), lb <= theta <= ub; solved for many p.
 
-    key: tuple
+    ``kind`` "local" (4.9) with ``size`` neighbours, or "central" (5.8) for ``size`` robots."""
+
+    kind: str
+    size: int
+    settings: OcpSettings | None  # None: not a problem of Ch. 4 (the ADMM example)
     theta: ca.SX
     param: ca.SX
     cost: ca.SX
     lb: np.ndarray
     ub: np.ndarray
     dynamics: object = field(default=None, compare=False, repr=False)  # the closed-loop model rolled out
+
+    @property
+    def key(self) -> tuple:
+        """What identifies the structure: (kind, dynamics, size, settings)."""
+        return (self.kind, getattr(self.dynamics, "name", None), self.size, self.settings)
 
     @property
     def n_theta(self) -> int:
@@ -121,8 +150,7 @@ def build_local_problem(dynamics, settings: OcpSettings, n_neighbours: int) -> P
     residual = theta - z
     cost += ca.dot(y, residual) + settings.rho / 2 * ca.sumsqr(residual)
     lb, ub = _bounds(m, settings.theta_max)
-    key = ("local", dynamics.name, n_neighbours, settings)
-    return ParametricProblem(key, theta, ca.vertcat(x0, y, z), cost, lb, ub, dynamics)
+    return ParametricProblem("local", n_neighbours, settings, theta, ca.vertcat(x0, y, z), cost, lb, ub, dynamics)
 
 
 def pair_index(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
@@ -155,5 +183,4 @@ def build_central_problem(dynamics, settings: OcpSettings, n_robots: int) -> Par
     for p, (i, j) in enumerate(zip(rows, cols)):
         cost += 2 * mask[p] * _pair_repulsion(paths[i], paths[j], settings)
     lb, ub = _bounds(n_robots, settings.theta_max)
-    key = ("central", dynamics.name, n_robots, settings)
-    return ParametricProblem(key, theta, ca.vertcat(x0, mask), cost, lb, ub, dynamics)
+    return ParametricProblem("central", n_robots, settings, theta, ca.vertcat(x0, mask), cost, lb, ub, dynamics)

@@ -14,17 +14,15 @@ from typing import Any, Iterable, Mapping
 
 from pydantic import BaseModel, ValidationError
 
-__all__ = ["ScenarioError", "read_toml", "apply_overrides", "parse_override", "validate", "load_scenario"]
+from curvetrack.scenario.common import ScenarioError
 
-
-class ScenarioError(ValueError):
-    """Invalid user input; ``str(error)`` is one line naming the key and the rule."""
+__all__ = ["ScenarioError", "read_toml", "apply_overrides", "set_values", "parse_override", "validate", "load_scenario"]
 
 
 def _kinds() -> dict[str, type[BaseModel]]:
-    from curvetrack.scenario.settings import CascadeScenario, DmpcScenario, TrackingScenario
+    from curvetrack.scenario.settings import SCENARIOS
 
-    return {"dmpc": DmpcScenario, "cascade": CascadeScenario, "tracking": TrackingScenario}
+    return SCENARIOS
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:
@@ -64,11 +62,11 @@ def parse_override(item: str) -> tuple[str, Any]:
     return key, value
 
 
-def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
-    """A copy of ``data`` with each ``KEY=VALUE`` applied at its dotted path."""
+def set_values(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:
+    """A copy of ``data`` with each dotted ``key: value`` set (values as they are: tables,
+    arrays of tables, scalars)."""
     result = copy.deepcopy(dict(data))
-    for item in overrides:
-        key, value = parse_override(item)
+    for key, value in values.items():
         parts = key.split(".")
         node = result
         for depth, part in enumerate(parts[:-1]):
@@ -76,7 +74,16 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[s
             if not isinstance(child, dict):
                 raise ScenarioError(f"{'.'.join(parts[: depth + 1])}: is a value, not a table")
             node = child
-        node[parts[-1]] = value
+        node[parts[-1]] = copy.deepcopy(value)
+    return result
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[str, Any]:
+    """A copy of ``data`` with each ``KEY=VALUE`` (TOML value) applied at its dotted path."""
+    result = dict(data)
+    for item in overrides:
+        key, value = parse_override(item)
+        result = set_values(result, {key: value})
     return result
 
 

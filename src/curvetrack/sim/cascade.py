@@ -1,44 +1,49 @@
 """The multi-rate cascade (Fig. 3.1): guidance at 10 Hz, backstepping at 100 Hz, plant at 1 kHz.
 
 A :class:`Guidance` turns the measured states into a reference for each vehicle: either the
-modulated vector field with the reference (3.14) refreshed at the high-level rate
+modulated vector field with the reference (3.14) refreshed at the field rate
 (:class:`FieldGuidance`) or a time-parameterised trajectory (:class:`TrajectoryGuidance`).
-The controller holds T'' and the torques for one controller period; the plant integrates
-(2.1) by RK4 with the thrust polynomial of the dynamic extension and the rotor limits applied
-at each 1 ms step. Collisions are checked on every plant step. Everything carries a vehicles
-axis; the only Python loops are over time. By default each guidance period's controller and
-plant work runs as one compiled call (:mod:`curvetrack.sim.cascade_compiled`); the loop per
-controller period below stays as its reference (``CascadeConfig.compiled_loop = False``).
+Each controller period, the controller (its own symbolic period: the law, the non-finite
+fallback, its state update) sets the thrust polynomial and the torques, and the plant (its own
+symbolic period: thrust polynomial, rotor limits, RK4 at every 1 ms step) integrates (2.1);
+:func:`vehicle_period` joins the two into one function of one vehicle, which an engine
+(:mod:`curvetrack.sim.engines`, passed in like a solver backend) runs for all vehicles over
+each field period. Collisions are checked on every plant step. The only Python loop is over
+field periods (time).
 """
 
 from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, Optional, Protocol
 
+import casadi as ca
 import numpy as np
+from pydantic import model_validator
 
 from curvetrack.codegen import CompileError
-from curvetrack.controllers.backstepping import IntegralBackstepping, ReferenceJet
+from curvetrack.controllers.backstepping import MEMORY_SIZE, REFERENCE_SIZE, IntegralBackstepping, ReferenceJet
 from curvetrack.curves.spatial import Curve3D
 from curvetrack.curves.trajectory import TimeReference
 from curvetrack.dynamics.disturbance import ForceDisturbance
-from curvetrack.dynamics.quadrotor import Quadrotor, QuadState, apply_rotor_limits, euler_from_rotation, hover_state
-from curvetrack.dynamics.quadrotor_fast import CompiledQuadrotor
+from curvetrack.dynamics.quadrotor import STATE_SIZE, Quadrotor, QuadState, euler_from_rotation, hover_state
 from curvetrack.fields.cascade import ModulatedField
-from curvetrack.sim.contacts import pair_distances, pair_distances_over
+from curvetrack.params import Params, PositiveFloat
+from curvetrack.sim.contacts import ContactLog
+from curvetrack.sim.engines import CascadeEngine, CompiledEngine, MappedEngine
+from curvetrack.sim.trace import Trace
 
-__all__ = ["Guidance", "FieldGuidance", "TrajectoryGuidance", "CascadeConfig", "CascadeTrace", "simulate_cascade",
-           "pair_distances"]
+__all__ = ["Guidance", "FieldGuidance", "TrajectoryGuidance", "LoopRates", "CascadeConfig", "CascadeTrace",
+           "vehicle_period", "simulate_cascade"]
 
 
 class Guidance(Protocol):
-    """What produces each vehicle's reference. ``period`` [s] is how often ``update`` runs
-    (``None``: never, the reference is a function of time only)."""
+    """What produces each vehicle's reference. ``refreshed``: ``update`` runs at the field rate
+    with the measured states (False: the reference is a function of time only)."""
 
-    period: Optional[float]
+    refreshed: bool
 
     def update(self, t: float, state: QuadState) -> None:
         """Refresh the reference from the measured state at time ``t``."""
@@ -51,9 +56,10 @@ class FieldGuidance:
     """(3.14): xi_r(t) = xi(t0) + u (t - t0), xi_r' = u, higher derivatives 0, psi_r = 0, with u
     the saturated, modulated field at the positions measured at the last update t0."""
 
-    def __init__(self, field_law: ModulatedField, count: int, period: float = 0.1):
+    refreshed = True
+
+    def __init__(self, field_law: ModulatedField, count: int):
         self.field = field_law
-        self.period = period
         self._origin = np.zeros((count, 3))
         self._velocity = np.zeros((count, 3))
         self._t0 = 0.0
@@ -75,8 +81,8 @@ class FieldGuidance:
         return ReferenceJet(self._origin + self._velocity * (t - self._t0), self._velocity, z3, z3, z3, z, z, z)
 
     def reference_rows(self, times: np.ndarray) -> np.ndarray:
-        """:meth:`reference` at many times as rows (K, N, 18) (see :func:`_reference_rows`)."""
-        rows = np.zeros((len(times), len(self._origin), 18))
+        """:meth:`reference` at many times as rows (K, N, 18)."""
+        rows = np.zeros((len(times), len(self._origin), REFERENCE_SIZE))
         rows[:, :, 0:3] = self._origin + self._velocity * (np.asarray(times)[:, None, None] - self._t0)
         rows[:, :, 3:6] = self._velocity
         return rows
@@ -85,7 +91,7 @@ class FieldGuidance:
 class TrajectoryGuidance:
     """The same time-parameterised reference for every vehicle (Sec. 5.1.1)."""
 
-    period = None
+    refreshed = False
 
     def __init__(self, trajectory: TimeReference, count: int = 1):
         self.trajectory = trajectory
@@ -95,62 +101,81 @@ class TrajectoryGuidance:
         return None
 
     def reference(self, t: float) -> ReferenceJet:
-        position, yaw = self.trajectory.evaluate(t)  # (5, 3), (3,): one row per derivative order
-        rows = np.broadcast_to(position[:, None, :], (5, self.count, 3))
-        angles = np.broadcast_to(yaw[:, None], (3, self.count))
-        return ReferenceJet(*rows, *angles)
+        return ReferenceJet.from_rows(self.reference_rows(np.array([t]))[0])
 
     def reference_rows(self, times: np.ndarray) -> np.ndarray:
         """:meth:`reference` at many times as rows (K, N, 18), in one call."""
         values = self.trajectory.evaluate_many(times)  # (K, 18)
-        return np.ascontiguousarray(np.broadcast_to(values[:, None, :], (len(times), self.count, 18)))
+        return np.ascontiguousarray(np.broadcast_to(values[:, None, :], (len(times), self.count, REFERENCE_SIZE)))
+
+
+def _reference_rows(guidance: Guidance, times: np.ndarray) -> np.ndarray:
+    many = getattr(guidance, "reference_rows", None)
+    if many is not None:
+        return np.array(many(times), dtype=float)
+    return np.stack([guidance.reference(t).rows() for t in times])
+
+
+class LoopRates(Params):
+    """The three loops of Fig. 3.1 [Hz] (Sec. 5.1.2): the plant (RK4), the controller, the field
+    (the guidance's refresh); each a whole multiple of the next."""
+
+    plant_rate: PositiveFloat = 1000.0
+    controller_rate: PositiveFloat = 100.0
+    field_rate: PositiveFloat = 10.0
+
+    @model_validator(mode="after")
+    def _multiples(self):
+        for fast, slow, name in ((self.plant_rate, self.controller_rate, "plant_rate"),
+                                 (self.controller_rate, self.field_rate, "controller_rate")):
+            ratio = fast / slow
+            if ratio < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
+                raise ValueError(f"{name}: {fast:g} Hz is not a whole multiple of {slow:g} Hz")
+        if self.plant_rate > 100000:
+            raise ValueError(f"plant_rate: at most 100000 Hz (got {self.plant_rate:g})")
+        return self
+
+    @property
+    def plant_steps(self) -> int:
+        """Plant steps per controller period."""
+        return int(round(self.plant_rate / self.controller_rate))
+
+    @property
+    def field_periods(self) -> int:
+        """Controller periods per field period."""
+        return int(round(self.controller_rate / self.field_rate))
 
 
 @dataclass
 class CascadeConfig:
-    """One cascade run. Rates in Hz; the plant rate must be a multiple of the controller rate,
-    and the controller rate of the guidance rate."""
+    """One cascade run: the true vehicle, its controller, the guidance, the starts."""
 
     plant: Quadrotor
     controller: IntegralBackstepping
     guidance: Guidance
     initial_positions: np.ndarray  # (N, 3) [m]
-    duration: float
+    duration: float  # s, a whole number of controller periods
     initial_yaw: np.ndarray | float = 0.0
     disturbance: ForceDisturbance = field(default_factory=ForceDisturbance)
-    plant_rate: float = 1000.0
-    controller_rate: float = 100.0
+    rates: LoopRates = LoopRates()
     radius: float = 0.3  # collision when centres are closer than 2 radius
     curve: Optional[Curve3D] = None  # for W (3.12) and alpha in the trace
-    # Where the controller's xi'' and xi''' come from: "model" (the nominal model and the measured
-    # states, b unknown: SPEC.md) or "measured" (an accelerometer, Remark 3.2).
-    acceleration: str = "model"
-    # Integrate each controller period's plant steps in one compiled call (CompiledQuadrotor);
-    # False: the NumPy plant step by step (the reference the tests hold it to).
-    compiled_plant: bool = True
-    # Run controller + plant + collision checks of a whole guidance period in one compiled call
-    # (sim/cascade_compiled.py); needs compiled_plant. False: the Python loop per controller period.
-    compiled_loop: bool = True
 
-    def steps(self) -> tuple[int, int, int]:
-        """(plant steps per controller period, controller periods per guidance period, controller periods)."""
-        per_control = int(round(self.plant_rate / self.controller_rate))
-        period = self.guidance.period
-        per_guidance = 0 if period is None else int(round(period * self.controller_rate))
-        return per_control, per_guidance, int(round(self.duration * self.controller_rate))
+    @property
+    def periods(self) -> int:
+        """Controller periods in the run."""
+        return int(round(self.duration * self.rates.controller_rate))
 
 
-@dataclass
-class CascadeTrace:
-    """Samples at the controller rate: ``t`` (K,), ``position``, ``velocity``, ``euler`` (K, N, 3),
-    ``reference_position`` (K, N, 3), ``reference_yaw`` (K, N), ``thrust`` (K, N) and ``torque``
-    (K, N, 3) applied after the rotor limits (at the sample time), ``alpha`` (K, N, 2) and ``W``
-    (K,) when a curve is given, ``min_pair_distance`` (K,) (over the plant steps since the last
-    sample); ``colliding_pairs``; ``rotor_saturated`` (N,) plant steps with a rotor at a limit."""
+@dataclass(kw_only=True)
+class CascadeTrace(Trace):
+    """Samples at the controller rate (see :class:`~curvetrack.sim.trace.Trace`), plus ``euler``
+    (K, N, 3), ``reference_position`` (K, N, 3), ``reference_yaw`` (K, N), ``thrust`` (K, N) and
+    ``torque`` (K, N, 3) applied after the rotor limits (at the sample time), ``alpha`` (K, N, 2)
+    and ``W`` (K,) when a curve is given; ``rotor_saturated`` (N,) plant steps with a rotor at a
+    limit; the fallbacks; ``diverged_at`` [s] the period in which a state became non-finite (the
+    run stopped there) and ``diverged`` the vehicles it happened to."""
 
-    t: np.ndarray
-    position: np.ndarray
-    velocity: np.ndarray
     euler: np.ndarray
     reference_position: np.ndarray
     reference_yaw: np.ndarray
@@ -158,14 +183,154 @@ class CascadeTrace:
     torque: np.ndarray
     alpha: Optional[np.ndarray]
     W: Optional[np.ndarray]
-    min_pair_distance: np.ndarray
-    colliding_pairs: set
     rotor_saturated: np.ndarray
-    wall_time_s: float
-    interrupted: bool = False
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
-    diverged_at: Optional[float] = None  # s: the period in which the state became non-finite (run stopped)
+    diverged_at: Optional[float] = None
+    diverged: tuple[int, ...] = ()
+    engine: str = ""
+
+
+def vehicle_period(controller: IntegralBackstepping, plant: Quadrotor, rates: LoopRates) -> ca.Function:
+    """One controller period of one vehicle, from the controller's and the plant's own functions:
+    vehicle_period(x (18), memory (6), ref (18), est (6), b (3 (2 steps + 1))) -> [x after the
+    period (18), memory after it (6), positions after each plant step (3 steps), steps with a
+    rotor at a limit (1), the wrench applied at its first step (4), 1 if the control fell back,
+    1 if the state stayed finite]."""
+    steps = rates.plant_steps
+    control = controller.period_function(1.0 / rates.controller_rate)
+    motion = plant.period_function(1.0 / rates.plant_rate, steps)
+    x, memory = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("mem", MEMORY_SIZE)
+    ref, est, b = ca.SX.sym("ref", REFERENCE_SIZE), ca.SX.sym("est", 6), ca.SX.sym("b", 3 * (2 * steps + 1))
+    u, memory_next, fallback = control(x, ref, memory, est)
+    x_next, positions, saturated, applied, finite = motion(x, u, b)
+    return ca.Function("vehicle_period", [x, memory, ref, est, b],
+                       [x_next, memory_next, positions, saturated, applied, fallback, finite])
+
+
+def _kernel(engine: Optional[CascadeEngine], function: ca.Function, steps: int):
+    engine = engine if engine is not None else CompiledEngine()
+    try:
+        return engine.kernel(function, steps), engine.name
+    except CompileError as error:  # no C compiler here: the same function mapped, slower
+        warnings.warn(f"{error}; running the cascade mapped (CasADi's virtual machine, no compiler)", RuntimeWarning,
+                      stacklevel=3)
+        fallback = MappedEngine()
+        return fallback.kernel(function, steps), fallback.name
+
+
+def _hold(state: QuadState) -> np.ndarray:
+    """Reference rows (N, 18) that hover where the vehicles are, keeping their yaw."""
+    rows = np.zeros((state.count, REFERENCE_SIZE))
+    rows[:, 0:3] = state.position
+    rows[:, 15] = euler_from_rotation(state.rotation)[:, 2]
+    return rows
+
+
+def simulate_cascade(
+    config: CascadeConfig,
+    engine: Optional[CascadeEngine] = None,
+    progress: Optional[Callable[[int, int], None]] = None,
+    should_stop: Optional[Callable[[], bool]] = None,
+) -> CascadeTrace:
+    """Run the cascade for ``config.duration`` s on ``engine`` (default: compiled, falling back
+    to mapped with a warning where there is no C compiler). Ctrl-C (or ``should_stop()``, seen
+    every field period) ends it early with the finished samples kept (``interrupted``)."""
+    rates = config.rates
+    steps, chunk, periods = rates.plant_steps, rates.field_periods, config.periods
+    dt_plant, dt_control = 1.0 / rates.plant_rate, 1.0 / rates.controller_rate
+    controller, guidance = config.controller, config.guidance
+    kernel, engine_name = _kernel(engine, vehicle_period(controller, config.plant, rates), steps)
+    state = hover_state(config.initial_positions, config.initial_yaw)
+    n = state.count
+    x, memory = state.pack(), controller.initial_state(n).pack()
+    contacts = ContactLog(2 * config.radius)
+    closest_since_sample = contacts.instant(state.position, 0.0)
+    saturated = np.zeros(n, dtype=np.int64)
+    chunks: list[dict] = []
+    reference_fallbacks = controller_fallbacks = 0
+    diverged_at, diverged, interrupted = None, (), False
+    last_reference = None
+    applied = np.concatenate([np.full((n, 1), controller.params.mass * controller.params.gravity), np.zeros((n, 3))],
+                             axis=1)
+    offsets = np.arange(2 * steps + 1) * (dt_plant / 2)
+    plant_steps = (np.arange(steps) + 1) * dt_plant
+    started = time.perf_counter()
+    k = 0
+    try:
+        while k < periods:
+            if should_stop is not None and should_stop():
+                interrupted = True
+                break
+            t = k * dt_control
+            if guidance.refreshed:
+                guidance.update(t, QuadState.unpack(x))
+            if progress is not None:
+                progress(k, periods)
+            count = min(chunk, periods - k)
+            times = (k + np.arange(count)) * dt_control
+            rows = _reference_rows(guidance, times)
+            finite = np.all(np.isfinite(rows), axis=(1, 2))
+            for i in np.nonzero(~finite)[0]:  # never reaches a controller: the last good one instead
+                reference_fallbacks += 1
+                rows[i] = rows[i - 1] if i else (last_reference if last_reference is not None
+                                                 else _hold(QuadState.unpack(x)))
+            last_reference = rows[-1].copy()
+            if controller.gains.acceleration == "measured":
+                # Remark 3.2: xi'' and xi''' measured/estimated, i.e. including the external force
+                # b and its rate; plant mismatch and rotor clipping stay unknown to the controller.
+                mass = controller.params.mass
+                estimates = np.column_stack([config.disturbance.at(times), config.disturbance.rate_at(times)]) / mass
+            else:
+                estimates = np.zeros((count, 6))
+            forces = config.disturbance.at((times[:, None] + offsets[None, :]).ravel()).reshape(count, -1)
+            batch = kernel.run(x, memory, rows, estimates, forces)
+            done = batch.periods
+            saturated += batch.saturated
+            controller_fallbacks += batch.fallbacks
+            closest = contacts.blocks(batch.positions, times[:done, None] + plant_steps[None, :])
+            chunks.append({"t": times[:done], "x": batch.start_states, "reference": rows[:done],
+                           "applied": batch.applied, "closest": np.concatenate([[closest_since_sample], closest[:-1]])})
+            if done:
+                closest_since_sample, applied = closest[-1], batch.applied[-1]
+            if batch.diverged:
+                diverged_at = float(times[done - 1])
+                diverged = tuple(int(i) for i in np.nonzero(~batch.finite)[0])
+                break
+            k += count
+    except KeyboardInterrupt:
+        interrupted = True
+    if not interrupted and diverged_at is None:
+        final = _reference_rows(guidance, np.array([periods * dt_control]))[0]
+        if not np.all(np.isfinite(final)) and last_reference is not None:
+            final = last_reference
+        chunks.append({"t": np.array([periods * dt_control]), "x": x[None].copy(), "reference": final[None],
+                       "applied": applied[None], "closest": np.array([closest_since_sample])})
+    wall = time.perf_counter() - started
+    if progress is not None:
+        progress(periods, periods)
+    return _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_fallbacks, controller_fallbacks,
+                  diverged_at, diverged, engine_name)
+
+
+def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_fallbacks, controller_fallbacks,
+           diverged_at, diverged, engine_name) -> CascadeTrace:
+    joined = {key: np.concatenate([c[key] for c in chunks]) for key in ("t", "x", "reference", "applied", "closest")} \
+        if chunks else {"t": np.zeros(0), "x": np.zeros((0, n, STATE_SIZE)), "reference": np.zeros((0, n, REFERENCE_SIZE)),
+                        "applied": np.zeros((0, n, 4)), "closest": np.zeros(0)}
+    xs, refs, app = joined["x"], joined["reference"], joined["applied"]
+    position = xs[..., 0:3]
+    alpha = W = None
+    if config.curve is not None and len(joined["t"]):
+        alpha, W = _alpha_and_W(config.curve, position, joined["t"])
+    return CascadeTrace(
+        t=joined["t"], position=position, velocity=xs[..., 3:6], min_pair_distance=joined["closest"],
+        collision_pairs=contacts.pairs, first_contact_s=contacts.first_contact_s, wall_time_s=wall,
+        interrupted=interrupted, euler=euler_from_rotation(xs[..., 6:15].reshape(xs.shape[:2] + (3, 3))),
+        reference_position=refs[..., 0:3], reference_yaw=refs[..., 15], thrust=app[..., 0], torque=app[..., 1:4],
+        alpha=alpha, W=W, rotor_saturated=saturated.astype(int), reference_fallbacks=reference_fallbacks,
+        controller_fallbacks=controller_fallbacks, diverged_at=diverged_at, diverged=diverged, engine=engine_name,
+    )
 
 
 def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
@@ -176,268 +341,3 @@ def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
     except (TypeError, ValueError):  # a Curve3D that takes one scalar time only
         alpha = np.stack([curve.evaluate(p, tk).alpha for p, tk in zip(position, t)])
     return alpha, np.sum(alpha**2, axis=(1, 2))
-
-
-def _reference_rows(reference: ReferenceJet) -> np.ndarray:
-    """A reference jet as the compiled controller's rows (N, 18)."""
-    return np.column_stack([reference.position, reference.velocity, reference.acceleration, reference.jerk,
-                            reference.snap, reference.yaw, reference.yaw_rate, reference.yaw_acceleration])
-
-
-def _simulate_compiled(config: CascadeConfig, progress, should_stop) -> CascadeTrace:
-    """The loop of :func:`simulate_cascade` with each guidance period's controller and plant
-    work in one compiled call (:class:`~curvetrack.sim.cascade_compiled.CompiledCascade`)."""
-    from curvetrack.sim.cascade_compiled import CompiledCascade, pack_state, unpack_state
-
-    per_control, per_guidance, periods = config.steps()
-    dt_plant, dt_control = 1.0 / config.plant_rate, 1.0 / config.controller_rate
-    plant, controller, guidance = config.plant, config.controller, config.guidance
-    state = hover_state(config.initial_positions, config.initial_yaw)
-    n = state.count
-    contact = 2 * config.radius
-    kernel = CompiledCascade(controller, plant.params, dt_plant, per_control, dt_control, contact)
-    start_memory = controller.initial_state(n)
-    memory = np.ascontiguousarray(np.column_stack([start_memory.x_xi, start_memory.x_psi, start_memory.thrust,
-                                                   start_memory.thrust_rate]))
-    x = pack_state(state)
-    colliding = np.zeros((n, n), dtype=np.uint8)
-    saturated = np.zeros(n, dtype=np.int64)
-    counters = np.zeros(2, dtype=np.int64)
-    chunks: list[dict] = []
-    closest_since_sample = pair_distances(state.position, contact)[0]
-    reference_fallbacks, diverged_at, interrupted = 0, None, False
-    last_reference = None
-    applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
-    chunk = per_guidance if per_guidance else 10
-    offsets = np.arange(2 * per_control + 1) * (dt_plant / 2)
-    started = time.perf_counter()
-    k = 0
-    try:
-        while k < periods:
-            if should_stop is not None and should_stop():
-                interrupted = True
-                break
-            t = k * dt_control
-            if per_guidance and k % per_guidance == 0:
-                guidance.update(t, unpack_state(x))
-            if progress is not None:
-                progress(k, periods)
-            count = min(chunk, periods - k)
-            times = (k + np.arange(count)) * dt_control
-            many = getattr(guidance, "reference_rows", None)
-            rows = many(times) if many is not None else np.stack([_reference_rows(guidance.reference(tk))
-                                                                  for tk in times])
-            finite = np.all(np.isfinite(rows), axis=(1, 2))
-            for i in np.nonzero(~finite)[0]:  # never reaches a controller: the last good one instead
-                reference_fallbacks += 1
-                rows[i] = rows[i - 1] if i else (last_reference if last_reference is not None
-                                                 else _reference_rows(_hold(unpack_state(x))))
-            last_reference = rows[-1].copy()
-            if config.acceleration == "measured":
-                mass = controller.params.mass
-                estimates = np.column_stack([config.disturbance.at(times), config.disturbance.rate_at(times)]) / mass
-            else:
-                estimates = np.zeros((count, 6))
-            forces = config.disturbance.at((times[:, None] + offsets[None, :]).ravel()).reshape(count, -1, 3)
-            result = kernel.run(x, memory, rows, estimates, forces, colliding, saturated, counters)
-            done = result.periods
-            closest = np.concatenate([[closest_since_sample], result.closest[:-1]])
-            chunks.append({"t": times[:done], "x": result.start_states, "reference": rows[:done],
-                           "applied": result.applied, "closest": closest[:done]})
-            closest_since_sample = result.closest[-1] if done else closest_since_sample
-            if done:
-                applied = (result.applied[-1, :, 0], result.applied[-1, :, 1:4])
-            if result.diverged:
-                diverged_at = float(times[done - 1])
-                break
-            k += count
-    except KeyboardInterrupt:
-        interrupted = True
-    state = unpack_state(x)
-    if not interrupted and diverged_at is None:
-        final = _reference_rows(guidance.reference(periods * dt_control))
-        if not np.all(np.isfinite(final)) and last_reference is not None:
-            final = last_reference
-        chunks.append({"t": np.array([periods * dt_control]), "x": x[None].copy(), "reference": final[None],
-                       "applied": np.concatenate([applied[0][:, None], applied[1]], axis=1)[None],
-                       "closest": np.array([closest_since_sample])})
-    wall = time.perf_counter() - started
-    if progress is not None:
-        progress(periods, periods)
-    joined = {key: np.concatenate([c[key] for c in chunks]) if chunks else np.zeros((0,)) for key in
-              ("t", "x", "reference", "applied", "closest")}
-    if chunks:
-        xs, refs, app = joined["x"], joined["reference"], joined["applied"]
-        position, velocity = xs[..., 0:3], xs[..., 3:6]
-        euler = euler_from_rotation(xs[..., 6:15].reshape(xs.shape[:2] + (3, 3)))
-        reference_position, reference_yaw = refs[..., 0:3], refs[..., 15]
-        thrust, torque = app[..., 0], app[..., 1:4]
-    else:
-        position = velocity = euler = reference_position = torque = np.zeros((0, n, 3))
-        reference_yaw = thrust = np.zeros((0, n))
-    alpha = W = None
-    if config.curve is not None and len(joined["t"]):
-        alpha, W = _alpha_and_W(config.curve, position, joined["t"])
-    rows, cols = np.nonzero(colliding)
-    return CascadeTrace(
-        t=joined["t"], position=position, velocity=velocity, euler=euler, reference_position=reference_position,
-        reference_yaw=reference_yaw, thrust=thrust, torque=torque, alpha=alpha, W=W,
-        min_pair_distance=joined["closest"], colliding_pairs=set(zip(rows.tolist(), cols.tolist())),
-        rotor_saturated=saturated.astype(int), wall_time_s=wall, interrupted=interrupted,
-        reference_fallbacks=reference_fallbacks, controller_fallbacks=int(counters[0]), diverged_at=diverged_at,
-    )
-
-
-def simulate_cascade(
-    config: CascadeConfig,
-    progress: Optional[Callable[[int, int], None]] = None,
-    should_stop: Optional[Callable[[], bool]] = None,
-) -> CascadeTrace:
-    """Run the cascade for ``config.duration`` s; Ctrl-C (or ``should_stop()``) ends it early with
-    the finished samples kept (``interrupted``)."""
-    if config.acceleration not in ("model", "measured"):
-        raise ValueError(f"acceleration: unknown reading {config.acceleration!r}")
-    if (config.compiled_loop and config.compiled_plant and isinstance(config.plant, Quadrotor)
-            and config.plant.orthonormalize and isinstance(config.controller, IntegralBackstepping)
-            and config.steps()[0] <= 64 and len(config.initial_positions) <= 256):
-        try:
-            return _simulate_compiled(config, progress, should_stop)
-        except CompileError as error:  # no C compiler here: the same loop in Python, slower
-            warnings.warn(f"{error}; running the cascade in Python", RuntimeWarning, stacklevel=2)
-            config = replace(config, compiled_loop=False, compiled_plant=False)
-    per_control, per_guidance, periods = config.steps()
-    dt_plant = 1.0 / config.plant_rate
-    dt_control = 1.0 / config.controller_rate
-    plant, controller, guidance = config.plant, config.controller, config.guidance
-    state = hover_state(config.initial_positions, config.initial_yaw)
-    n = state.count
-    memory = controller.initial_state(n)
-    limits = controller.params.thrust_limits
-    contact = 2 * config.radius
-
-    samples = {key: [] for key in ("t", "position", "velocity", "euler", "reference_position", "reference_yaw",
-                                   "thrust", "torque", "min_pair_distance")}
-    colliding: set = set()
-    saturated = np.zeros(n, dtype=int)
-    closest_since_sample = pair_distances(state.position, contact)[0]
-    interrupted = False
-    reference_fallbacks = controller_fallbacks = 0
-    diverged_at = None
-    last_reference = None
-    kernel = None
-    if config.compiled_plant and isinstance(plant, Quadrotor) and plant.orthonormalize:
-        try:
-            kernel = CompiledQuadrotor(plant.params, dt_plant, per_control)  # compiled once, then cached
-        except CompileError as error:
-            warnings.warn(f"{error}; stepping the plant in NumPy", RuntimeWarning, stacklevel=2)
-    started = time.perf_counter()
-    t = 0.0
-    applied = (np.full(n, controller.params.mass * controller.params.gravity), np.zeros((n, 3)))
-    if config.acceleration not in ("model", "measured"):
-        raise ValueError(f"acceleration: unknown reading {config.acceleration!r}")
-
-    def record(t_now: float, reference: ReferenceJet, thrust, torque, closest):
-        samples["t"].append(t_now)
-        samples["position"].append(state.position.copy())
-        samples["velocity"].append(state.velocity.copy())
-        samples["euler"].append(euler_from_rotation(state.rotation))
-        samples["reference_position"].append(reference.position.copy())
-        samples["reference_yaw"].append(np.asarray(reference.yaw, dtype=float).copy())
-        samples["thrust"].append(thrust.copy())
-        samples["torque"].append(torque.copy())
-        samples["min_pair_distance"].append(closest)
-
-    try:
-        for k in range(periods):
-            if should_stop is not None and should_stop():
-                interrupted = True
-                break
-            t = k * dt_control
-            if per_guidance and k % per_guidance == 0:
-                guidance.update(t, state)
-            if progress is not None and k % 10 == 0:
-                progress(k, periods)
-            reference = guidance.reference(t)
-            if not all(np.all(np.isfinite(part)) for part in reference):
-                # A non-finite reference never reaches a controller: keep the last good one.
-                reference_fallbacks += 1
-                reference = last_reference if last_reference is not None else _hold(state)
-            last_reference = reference
-            if config.acceleration == "measured":
-                # Remark 3.2: xi'' and xi''' measured/estimated, i.e. including the external force
-                # b and its rate; plant mismatch and rotor clipping stay unknown to the controller.
-                mass = controller.params.mass
-                estimate = (controller.model_acceleration(state, memory) + config.disturbance(t) / mass,
-                            controller.model_jerk(state, memory) + config.disturbance.rate(t) / mass)
-            else:
-                estimate = ()
-            output = controller.compute(state, reference, memory, *estimate)
-            if not (np.all(np.isfinite(output.torque)) and np.all(np.isfinite(output.thrust_acceleration))):
-                # Nor does a non-finite control: those vehicles get zero torque and a held thrust.
-                bad = ~(np.all(np.isfinite(output.torque), axis=1) & np.isfinite(output.thrust_acceleration))
-                controller_fallbacks += int(bad.sum())
-                output = output._replace(
-                    torque=np.where(bad[:, None], 0.0, output.torque),
-                    thrust_rate=np.where(bad, 0.0, output.thrust_rate),
-                    thrust_acceleration=np.where(bad, 0.0, output.thrust_acceleration),
-                    z1=np.where(bad[:, None], 0.0, output.z1), z4=np.where(bad, 0.0, output.z4))
-            memory_next = controller.advance(memory, output, dt_control)
-            if kernel is not None:
-                forces = config.disturbance.at(t + np.arange(2 * per_control + 1) * (dt_plant / 2))
-                period = kernel.period(state, output.thrust, output.thrust_rate, output.thrust_acceleration,
-                                       output.torque, forces)
-                saturated += period.saturated.sum(axis=0)
-                applied = (period.thrust, period.torque)
-                record(t, reference, period.thrust, period.torque, closest_since_sample)
-                state = period.state
-                closest_since_sample, pairs = pair_distances_over(period.positions, contact)
-                colliding.update(map(tuple, pairs.tolist()))
-            for j in range(0 if kernel is not None else per_control):
-                s = j * dt_plant
-                thrust = np.clip(output.thrust + output.thrust_rate * s + 0.5 * output.thrust_acceleration * s * s,
-                                 *limits)
-                thrust, torque, forces = apply_rotor_limits(thrust, output.torque, plant.params)
-                saturated += np.any((forces <= 0.0) | (forces >= plant.params.max_rotor_force), axis=1)
-                if j == 0:
-                    applied = (thrust, torque)
-                    record(t, reference, thrust, torque, closest_since_sample)
-                    closest_since_sample = np.inf
-                state = plant.step(state, thrust, torque, config.disturbance, t + s, dt_plant)
-                closest, pairs = pair_distances(state.position, contact)
-                closest_since_sample = min(closest_since_sample, closest)
-                colliding.update(map(tuple, pairs.tolist()))
-            memory = memory_next
-            if not (np.all(np.isfinite(state.position)) and np.all(np.isfinite(state.rotation))):
-                # A vehicle was lost (the physics diverged): stop, keeping every finished sample.
-                diverged_at = t
-                break
-    except KeyboardInterrupt:
-        interrupted = True
-    if not interrupted and diverged_at is None:
-        final = guidance.reference(periods * dt_control)
-        if not all(np.all(np.isfinite(part)) for part in final) and last_reference is not None:
-            final = last_reference
-        record(periods * dt_control, final, *applied, closest_since_sample)
-    wall = time.perf_counter() - started
-    if progress is not None:
-        progress(periods, periods)
-
-    arrays = {key: np.asarray(value) for key, value in samples.items()}
-    alpha = W = None
-    if config.curve is not None and len(arrays["t"]):
-        alpha, W = _alpha_and_W(config.curve, arrays["position"], arrays["t"])
-    return CascadeTrace(
-        t=arrays["t"], position=arrays["position"], velocity=arrays["velocity"], euler=arrays["euler"],
-        reference_position=arrays["reference_position"], reference_yaw=arrays["reference_yaw"],
-        thrust=arrays["thrust"], torque=arrays["torque"], alpha=alpha, W=W,
-        min_pair_distance=arrays["min_pair_distance"], colliding_pairs=colliding, rotor_saturated=saturated,
-        wall_time_s=wall, interrupted=interrupted, reference_fallbacks=reference_fallbacks,
-        controller_fallbacks=controller_fallbacks, diverged_at=diverged_at,
-    )
-
-
-def _hold(state: QuadState) -> ReferenceJet:
-    """Hover where the vehicles are, keeping their yaw."""
-    n = state.count
-    z3, z = np.zeros((n, 3)), np.zeros(n)
-    return ReferenceJet(state.position.copy(), z3, z3, z3, z3, euler_from_rotation(state.rotation)[:, 2], z, z)

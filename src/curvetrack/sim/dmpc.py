@@ -18,8 +18,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from curvetrack.admm.agent import (
-    ApplyRule,
-    ResetRule,
+    AdmmSettings,
     applied_theta,
     fuse,
     neighbour_pairs,
@@ -28,69 +27,78 @@ from curvetrack.admm.agent import (
     start_cycle,
     update_duals,
 )
-from curvetrack.curves.planar import PlanarCurve
-from curvetrack.dynamics.planar import Integrator, make_dynamics
-from curvetrack.fields.planar import Convergence, ParameterizedFieldLaw
-from curvetrack.mpc.backends import SolverBackend
+from curvetrack.dynamics.planar import ClosedLoopPlant
 from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
-from curvetrack.sim.contacts import pair_distances
+from curvetrack.mpc.solution import SolverBackend
+from curvetrack.params import Int, Params
+from curvetrack.sim.contacts import ContactLog
+from curvetrack.sim.trace import Trace
 
-__all__ = ["DmpcConfig", "DmpcTrace", "simulate_dmpc"]
+__all__ = ["DmpcLoop", "PlantIntegration", "DmpcConfig", "DmpcTrace", "simulate_dmpc"]
 
 Mode = Literal["distributed", "centralized"]
 
 
+class DmpcLoop(Params):
+    """How theta is chosen each cycle: ``"distributed"`` (Algorithm 4.1, ADMM among neighbours)
+    or ``"centralized"`` (one NLP (5.8) for all robots)."""
+
+    mode: Mode = "distributed"
+
+
+class PlantIntegration(Params):
+    """How the true plant is integrated over each MPC cycle (theta held): ``integrator`` and the
+    number of ``substeps`` (collisions are checked at every one)."""
+
+    integrator: Literal["rk4", "euler"] = "rk4"
+    substeps: Int(gt=0, le=1000) = 10
+
+
 @dataclass(frozen=True)
 class DmpcConfig:
-    """A fully resolved DMPC simulation (the scenario layer builds it)."""
+    """A DMPC simulation of built blocks (the scenario layer builds it): the closed-loop model
+    ``plant`` (its law holds the curve), the OCP, the loop's options."""
 
-    curve: PlanarCurve
+    plant: ClosedLoopPlant
     initial_positions: np.ndarray  # (N, 2), m
     duration: float = 40.0  # s
-    dynamics: str = "single"  # "single" | "double"
-    kv: float = 2.0
-    convergence: Convergence = "tanh"
-    ocp: OcpSettings = field(default_factory=OcpSettings)
-    mode: Mode = "distributed"
+    ocp: OcpSettings = OcpSettings()
+    loop: DmpcLoop = DmpcLoop()
+    admm: AdmmSettings = AdmmSettings()
     comm_range: float = 1.5  # R, m
     radius: float = 0.3  # r, m (collision: |xi_i - xi_j| < 2 r)
-    admm_iterations: int = 5
-    apply: ApplyRule = "theta_ii"
-    admm_reset: ResetRule = "zero"
     noise_sigma: float = 0.0  # m, per measured coordinate
-    integrator: Integrator = "rk4"
-    substeps: int = 10
+    integration: PlantIntegration = PlantIntegration()
     seed: int = 0
 
     @property
     def cycles(self) -> int:
         return int(round(self.duration / self.ocp.dt))
 
+    @property
+    def curve(self):
+        return self.plant.law.curve
 
-@dataclass
-class DmpcTrace:
-    """What one simulation recorded. T = cycles + 1 samples at t = k dt."""
 
-    t: np.ndarray  # (T,)
-    position: np.ndarray  # (T, N, 2) true positions
-    velocity: np.ndarray  # (T, N, 2)
-    theta: np.ndarray  # (T-1, N, 2) applied each cycle
-    W: np.ndarray  # (T,) (5.7) on the true positions
-    solve_cycle: np.ndarray  # (S,) cycle of each local solve
-    solve_robot: np.ndarray  # (S,) robot (-1: the centralized problem)
-    solve_iteration: np.ndarray  # (S,)
-    solve_time_s: np.ndarray  # (S,)
-    solve_success: np.ndarray  # (S,) bool
+@dataclass(kw_only=True)
+class DmpcTrace(Trace):
+    """What one simulation recorded (see :class:`~curvetrack.sim.trace.Trace`), T = cycles + 1
+    samples at t = k dt: ``theta`` (T-1, N, 2) applied each cycle, ``W`` (T,) (5.7) on the true
+    positions, every local solve (S,) (``solve_robot`` -1: the centralized problem),
+    ``fallbacks`` robots x cycles in which theta fell back to the last good value,
+    ``neighbour_counts`` (T-1, N)."""
+
+    theta: np.ndarray
+    W: np.ndarray
+    solve_cycle: np.ndarray
+    solve_robot: np.ndarray
+    solve_iteration: np.ndarray
+    solve_time_s: np.ndarray
+    solve_success: np.ndarray
     solve_status: list[str]
     solve_batched: bool
-    collision_pairs: list[tuple[int, int]]  # pairs ever closer than 2 r (true positions)
-    first_contact_s: dict  # "i-j" -> time of first contact
-    min_pair_distance: float
-    min_pair_distance_t: np.ndarray  # (T,) minimum over pairs at each sample
-    wall_time_s: float  # the simulation loop
-    fallbacks: int  # robots x cycles in which theta fell back to the last good value
-    neighbour_counts: np.ndarray  # (T-1, N)
-    interrupted: bool = False  # stopped by Ctrl-C: the arrays hold the finished cycles
+    fallbacks: int
+    neighbour_counts: np.ndarray
 
 
 @dataclass
@@ -140,16 +148,16 @@ def _distributed_theta(problem_for, backend, measured, previous, config: DmpcCon
     """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers."""
     n_robots = previous.shape[0]
     nb = neighbourhood(measured[:, :2], config.comm_range)
-    agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), config.ocp.rho, config.admm_reset)
+    agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(previous), config.ocp.rho, config.admm.admm_reset)
     any_success = np.zeros(n_robots, dtype=bool)
     own_z = previous
-    for iteration in range(config.admm_iterations):
+    for iteration in range(config.admm.admm_iterations):
         agents, sent_theta, sent_y, report = propose(agents, problem_for, backend)
         any_success |= report.success
         log.add(cycle, range(n_robots), iteration, report.solve_time_s, report.success, report.status, report.batched)
         own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
         agents = update_duals(agents, nb.gather(own_z))
-    theta = applied_theta(agents, own_z, config.apply, config.ocp.theta_max)
+    theta = applied_theta(agents, own_z, config.admm.apply, config.ocp.theta_max)
     # A robot none of whose solves succeeded this cycle keeps its last applied theta.
     bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
     theta[bad] = previous[bad]
@@ -165,14 +173,14 @@ def simulate_dmpc(
     """Simulate; ``progress(done, total)`` after each cycle; ``should_stop()`` checked after each
     cycle (a Ctrl-C handler can set it: Ipopt swallows SIGINT inside a solve)."""
     rng = np.random.default_rng(config.seed)
-    law = ParameterizedFieldLaw(config.curve, convergence=config.convergence)
-    dynamics = make_dynamics(config.dynamics, law, kv=config.kv)
+    dynamics = config.plant
+    law = dynamics.law
     ocp = config.ocp
     n_robots = config.initial_positions.shape[0]
     cycles = config.cycles
     dt = ocp.dt
-    h = dt / config.substeps
-    contact = 2 * config.radius
+    substeps, integrator = config.integration.substeps, config.integration.integrator
+    substep_times = (np.arange(substeps) + 1) * (dt / substeps)
 
     local_problems: dict[int, object] = {}
 
@@ -182,7 +190,7 @@ def simulate_dmpc(
             local_problems[n_neighbours] = build_local_problem(dynamics, ocp, n_neighbours)
         return local_problems[n_neighbours]
 
-    central = build_central_problem(dynamics, ocp, n_robots) if config.mode == "centralized" else None
+    central = build_central_problem(dynamics, ocp, n_robots) if config.loop.mode == "centralized" else None
 
     state = dynamics.initial_state(config.initial_positions)
     theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (n_robots, 1))  # before the first solve
@@ -193,19 +201,13 @@ def simulate_dmpc(
     counts = np.zeros((cycles, n_robots), dtype=int)
     min_distance_t = np.empty(cycles + 1)
     log = _SolveLog()
-    collisions: dict[tuple[int, int], float] = {}
+    contacts = ContactLog(2 * config.radius)
     fallbacks = 0
-
-    def check_contacts(true_positions: np.ndarray, t_now: float) -> float:
-        distance, close = pair_distances(true_positions, contact)
-        for i, j in close.tolist():
-            collisions.setdefault((min(i, j), max(i, j)), t_now)
-        return distance
 
     positions[0] = state[:, :2]
     if state.shape[1] == 4:
         velocities[0] = state[:, 2:4]
-    min_distance_t[0] = check_contacts(state[:, :2], 0.0)
+    min_distance_t[0] = contacts.instant(state[:, :2], 0.0)
 
     start = time.perf_counter()
     completed = 0
@@ -222,9 +224,9 @@ def simulate_dmpc(
             fallbacks += fell_back
             thetas[cycle] = theta
 
-            for sub, state in enumerate(dynamics.trajectory(state, theta, dt, config.substeps, config.integrator)):
-                distance = check_contacts(state[:, :2], cycle * dt + (sub + 1) * h)
-            min_distance_t[cycle + 1] = distance
+            steps = dynamics.trajectory(state, theta, dt, substeps, integrator)  # (substeps, N, d)
+            state = steps[-1]
+            min_distance_t[cycle + 1] = contacts.blocks(steps[None, :, :, :2], cycle * dt + substep_times[None])[0]
             positions[cycle + 1] = state[:, :2]
             velocities[cycle + 1] = state[:, 2:4] if state.shape[1] == 4 else law.velocity(state[:, :2], theta)
             completed = cycle + 1
@@ -239,12 +241,15 @@ def simulate_dmpc(
 
     # Drop the cycle that was under way when interrupted (nothing of it was recorded).
     log = log.before(completed)
-    min_distance_t = min_distance_t[: completed + 1]
-    finite = min_distance_t[np.isfinite(min_distance_t)]
     return DmpcTrace(
         t=np.arange(completed + 1) * dt,
         position=positions[: completed + 1],
         velocity=velocities[: completed + 1],
+        min_pair_distance=min_distance_t[: completed + 1],
+        collision_pairs=contacts.pairs,
+        first_contact_s=contacts.first_contact_s,
+        wall_time_s=wall,
+        interrupted=interrupted,
         theta=thetas[:completed],
         W=config.curve.W(positions[: completed + 1]),
         solve_cycle=np.asarray(log.cycle, dtype=int),
@@ -254,12 +259,6 @@ def simulate_dmpc(
         solve_success=np.asarray(log.success, dtype=bool),
         solve_status=list(log.status),
         solve_batched=log.batched,
-        collision_pairs=sorted(collisions),
-        first_contact_s={f"{i}-{j}": t for (i, j), t in sorted(collisions.items())},
-        min_pair_distance=float(finite.min()) if len(finite) else float("inf"),
-        min_pair_distance_t=min_distance_t,
-        wall_time_s=wall,
         fallbacks=fallbacks,
         neighbour_counts=counts[:completed],
-        interrupted=interrupted,
     )

@@ -1,0 +1,52 @@
+"""Validated parameter types: the base every block's settings derive from.
+
+Each block (a vehicle, a controller, a field, an OCP) declares its parameters once, with their
+units, defaults and rules, as a frozen :class:`Params` model beside the code that uses them.
+The scenario tables (:mod:`curvetrack.scenario`) are built from these same models, so a default
+or a rule is written in one place; a bad value is refused at construction with the field's
+name (pydantic's ``ValidationError``), and in a scenario file as one line naming the key.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+__all__ = ["Params", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
+           "Int", "whole_multiple"]
+
+# strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+StrictBool = Annotated[bool, Field(strict=True)]
+Vector3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
+PositiveVector3 = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
+
+
+def Int(**rules: Any):  # noqa: N802 - reads as a type in annotations
+    """A strict integer with pydantic ``Field`` rules (``gt``, ``le``, ...)."""
+    return Annotated[int, Field(strict=True, **rules)]
+
+
+def whole_multiple(value: float, unit: float, tolerance: float = 1e-9) -> bool:
+    """Is ``value`` a whole number of ``unit`` (up to round-off)?"""
+    ratio = value / unit
+    return abs(ratio - round(ratio)) <= tolerance * max(1.0, ratio)
+
+
+class Params(BaseModel):
+    """Frozen, validated parameters: unknown names are refused, every value has its rule."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+    def replace(self, **changes: Any):
+        """A validated copy with ``changes`` applied (``model_copy`` would skip the rules)."""
+        return type(self).model_validate({**dict(self), **changes})
+
+    @classmethod
+    def pick(cls, source: BaseModel, **changes: Any):
+        """This type built from the fields of ``source`` (a scenario table) that it declares."""
+        values = {name: getattr(source, name) for name in cls.model_fields if name in type(source).model_fields}
+        return cls.model_validate({**values, **changes})

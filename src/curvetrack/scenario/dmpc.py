@@ -1,0 +1,123 @@
+"""The ``kind = "dmpc"`` scenario (Ch. 4, Sec. 5.2): its tables, composed from the blocks' own
+parameter types (:class:`~curvetrack.mpc.problem.OcpWeights`,
+:class:`~curvetrack.mpc.costs.RepulsionConstants`, :class:`~curvetrack.admm.agent.AdmmSettings`,
+...), so that each default and rule is written once, beside the code that uses it."""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal, Optional
+
+from pydantic import Field, field_validator, model_validator
+
+from curvetrack.admm.agent import AdmmSettings
+from curvetrack.curves.library import NAMED_CURVES
+from curvetrack.dynamics.planar import PlanarDynamics
+from curvetrack.fields.planar import LawSettings
+from curvetrack.mpc.backends import SolverSettings
+from curvetrack.mpc.costs import RepulsionConstants
+from curvetrack.mpc.problem import OcpWeights
+from curvetrack.params import whole_multiple
+from curvetrack.scenario.common import FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, Table, Text, expression
+from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
+
+__all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario"]
+
+
+class CurveSettings(Table):
+    """``[curve]``: ``expr`` (alpha(x, y) as text) or ``name`` (a built-in curve)."""
+
+    expr: Optional[Text] = None
+    name: Optional[Text] = None
+
+    @field_validator("expr")
+    @classmethod
+    def _expr_is_safe(cls, value: str | None) -> str | None:
+        return value if value is None else expression(value, ("x", "y"))
+
+    @field_validator("name")
+    @classmethod
+    def _known_name(cls, value: str | None) -> str | None:
+        if value is not None and value not in NAMED_CURVES:
+            raise ValueError(f"unknown curve {value!r} (known: {', '.join(NAMED_CURVES)})")
+        return value
+
+    @model_validator(mode="after")
+    def _one_of(self):
+        if (self.expr is None) == (self.name is None):
+            raise ValueError("give exactly one of 'expr' or 'name'")
+        return self
+
+    @property
+    def text(self) -> str:
+        return self.expr if self.expr is not None else NAMED_CURVES[self.name]
+
+
+class RobotSettings(PlanarDynamics):
+    """``[robots]``: count, radius r [m], range R [m], the dynamics, and the starts."""
+
+    count: Int(gt=0, le=100000) = 12
+    radius: PositiveFloat = 0.3
+    range: PositiveFloat = 1.5
+    start_box: Optional[tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]] = (-4.0, 4.0, -4.0, 6.0)
+    min_separation: Optional[NonNegativeFloat] = None  # default: 2 radius + 0.2 m
+    positions: Optional[list[tuple[FiniteFloat, FiniteFloat]]] = None
+
+    @field_validator("start_box")
+    @classmethod
+    def _box_ordered(cls, box):
+        if box is not None and not (box[0] < box[1] and box[2] < box[3]):
+            raise ValueError("must be [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax")
+        return box
+
+    @model_validator(mode="after")
+    def _positions_match(self):
+        if self.positions is not None and len(self.positions) != self.count:
+            raise ValueError(f"positions: {len(self.positions)} given for count = {self.count}")
+        return self
+
+    @property
+    def separation(self) -> float:
+        return self.min_separation if self.min_separation is not None else 2 * self.radius + 0.2
+
+
+class MpcSettings(DmpcLoop, OcpWeights, RepulsionConstants, SolverSettings, AdmmSettings, LawSettings):
+    """``[mpc]`` (defaults: Sec. 5.2; readings of ambiguous passages: docs/readings.md): the loop's
+    mode, the OCP's weights, the repulsion, the solver, ADMM, the law's convergence function."""
+
+    avoidance: Literal["exponential", "set"] = "exponential"
+    eps_e: Optional[PositiveFloat] = None  # default 4 r^2
+
+
+class NoiseSettings(Table):
+    """``[noise]``: white Gaussian localisation noise of power ``power_db`` (variance 10^(dB/10) m^2)."""
+
+    power_db: Optional[Annotated[float, Field(strict=True, le=40, allow_inf_nan=False)]] = None
+
+    @property
+    def sigma(self) -> float:
+        return 0.0 if self.power_db is None else math.sqrt(10 ** (self.power_db / 10))
+
+
+class SimulationSettings(PlantIntegration):
+    """``[simulation]``: how the true plant is integrated between MPC cycles."""
+
+
+class DmpcScenario(Header):
+    """A ``kind = "dmpc"`` scenario file."""
+
+    kind: Literal["dmpc"] = "dmpc"
+    duration: PositiveFloat = 40.0
+    curve: CurveSettings
+    robots: RobotSettings = RobotSettings()
+    mpc: MpcSettings = MpcSettings()
+    noise: NoiseSettings = NoiseSettings()
+    simulation: SimulationSettings = SimulationSettings()
+
+    @model_validator(mode="after")
+    def _duration_whole_cycles(self):
+        if not whole_multiple(self.duration, self.mpc.dt):
+            raise ValueError(f"duration: {self.duration} s is not a whole number of dt = {self.mpc.dt} s cycles")
+        if self.robots.positions is None and self.robots.start_box is None:
+            raise ValueError("robots: give 'positions' or 'start_box'")
+        return self

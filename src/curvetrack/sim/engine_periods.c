@@ -1,0 +1,79 @@
+/* The compiled engine's driver (curvetrack sim/engines.py): run a CasADi-generated function of one
+ * vehicle and one controller period, `vehicle_period`, for K periods and N vehicles.
+ *
+ *   vehicle_period(x (nx), mem (nm), ref (nr), est (ne), b (nb))
+ *     -> x_next (nx), mem_next (nm), positions (3 steps), saturated (1), applied (na), fallback (1), finite (1)
+ *
+ * Nothing physical is written here: the law, the fallback, the controller's update and the plant
+ * are all inside vehicle_period (controllers/backstepping.py, dynamics/quadrotor.py). This only
+ * moves the arrays: x (N, nx) and mem (N, nm) advance in place; per period k the references
+ * ref (K, N, nr), est (K, ne) and b (K, nb) are shared by the vehicles where they are per period.
+ * Records: the state at each period's start rec_x (K, N, nx), the applied wrench rec_applied
+ * (K, N, na), the positions after each plant step rec_pos (K, N, steps, 3); saturated (N) step
+ * counts, counters[0] += fallbacks; finite_out (N): 0 for a vehicle whose state became non-finite.
+ * Returns the periods done: it stops after the period in which a state became non-finite, or -1
+ * if memory ran out. Vehicles are shared among OpenMP threads when there are at least two per
+ * thread. */
+#include <stdlib.h>
+#include <string.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
+#ifndef casadi_int
+#define casadi_int long long int
+#endif
+
+int vehicle_period(const double** arg, double** res, casadi_int* iw, double* w, int mem);
+int vehicle_period_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+
+int ct_run_periods(int N, int K, const int* sizes, double* x, double* mem, const double* ref, const double* est,
+                   const double* b, double* rec_x, double* rec_applied, double* rec_pos, long long* saturated,
+                   long long* counters, double* finite_out) {
+    const int nx = sizes[0], nm = sizes[1], nr = sizes[2], ne = sizes[3], nb = sizes[4], na = sizes[5];
+    const int steps = sizes[6], threads = sizes[7] >= 1 ? sizes[7] : 1;
+    casadi_int sa, sr, siw, sw;
+    vehicle_period_work(&sa, &sr, &siw, &sw);
+    siw += 1;
+    sw += 1;
+    double* w = malloc(sizeof(double) * sw * threads);
+    casadi_int* iw = malloc(sizeof(casadi_int) * siw * threads);
+    double* scratch = malloc(sizeof(double) * (size_t)(nx + nm + 3 + na) * N);
+    if (!w || !iw || !scratch) { free(w); free(iw); free(scratch); return -1; }
+    for (int i = 0; i < N; ++i) finite_out[i] = 1.0;
+    int k;
+    for (k = 0; k < K; ++k) {
+        memcpy(rec_x + (size_t)k * N * nx, x, sizeof(double) * (size_t)N * nx);
+        int lost = 0;
+        long long fallbacks = 0;
+#ifdef _OPENMP
+#pragma omp parallel for num_threads(threads) if (threads > 1 && N >= 2 * threads) reduction(| : lost) reduction(+ : fallbacks) schedule(static)
+#endif
+        for (int i = 0; i < N; ++i) {
+#ifdef _OPENMP
+            const int tid = omp_get_thread_num();
+#else
+            const int tid = 0;
+#endif
+            double* own = scratch + (size_t)i * (nx + nm + 3 + na);
+            double *x_next = own, *mem_next = own + nx, *flags = own + nx + nm, *applied = own + nx + nm + 3;
+            double* positions = rec_pos + ((size_t)k * N + i) * steps * 3;
+            const double* arg[5] = {x + (size_t)i * nx, mem + (size_t)i * nm, ref + ((size_t)k * N + i) * nr,
+                                    est + (size_t)k * ne, b + (size_t)k * nb};
+            double* res[7] = {x_next, mem_next, positions, flags, applied, flags + 1, flags + 2};
+            vehicle_period(arg, res, iw + (size_t)tid * siw, w + (size_t)tid * sw, 0);
+            memcpy(x + (size_t)i * nx, x_next, sizeof(double) * nx);
+            memcpy(mem + (size_t)i * nm, mem_next, sizeof(double) * nm);
+            memcpy(rec_applied + ((size_t)k * N + i) * na, applied, sizeof(double) * na);
+            saturated[i] += (long long)(flags[0] + 0.5);
+            fallbacks += flags[1] > 0.5;
+            if (flags[2] < 0.5) { finite_out[i] = 0.0; lost = 1; }
+        }
+        counters[0] += fallbacks;
+        if (lost) { ++k; break; }
+    }
+    free(w);
+    free(iw);
+    free(scratch);
+    return k;
+}
