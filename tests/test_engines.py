@@ -150,3 +150,17 @@ def test_one_compiled_call_runs_a_field_period_for_many_vehicles_and_threads_agr
     one, two = simulate_cascade(config, CompiledEngine(threads=1)), simulate_cascade(config, CompiledEngine(threads=2))
     np.testing.assert_array_equal(one.position, two.position)
     assert one.position.shape == (51, 64, 3)
+
+
+def test_a_missing_c_source_falls_back_to_the_mapped_engine(tmp_path, monkeypatch):
+    """An install without a C source (or an unreadable one) is a CompileError like a missing
+    compiler: the cascade warns and runs mapped, with the same result."""
+    import curvetrack.sim.engines as engines
+
+    monkeypatch.setattr(engines, "_DRIVER", tmp_path / "missing.c")
+    monkeypatch.setenv("CURVETRACK_CACHE", str(tmp_path / "cache"))
+    config = _config("scenarios/quad-4.toml", "model", duration=0.3)
+    with pytest.warns(RuntimeWarning, match="cannot read the C source"):
+        trace = simulate_cascade(config)
+    assert trace.engine == "mapped"
+    np.testing.assert_allclose(trace.position, simulate_cascade(config, MappedEngine()).position)

@@ -8,7 +8,8 @@ import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.curves.planar import curve_from_expression
-from curvetrack.experiments.kind import BoxPlot, Column, Experiment, configuration_name, median, number, register
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register
+from curvetrack.experiments.kind import trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for
@@ -19,10 +20,6 @@ from curvetrack.scenario.dmpc import DmpcScenario
 from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, DmpcTrace, PlantIntegration, simulate_dmpc
 
 __all__ = ["DMPC", "DmpcExperiment", "build_config"]
-
-
-def _fmt(value, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
 
 
 def build_config(scenario: DmpcScenario) -> DmpcConfig:
@@ -65,7 +62,7 @@ class DmpcExperiment(Experiment):
         ("avoidance", lambda n, s, m: s["mpc"]["avoidance"]),
         ("noise dB", lambda n, s, m: "-" if s["noise"]["power_db"] is None else f"{s['noise']['power_db']:g}"),
         ("collisions", lambda n, s, m: m["collisions"]),
-        ("min dist [m]", lambda n, s, m: _fmt(m["min_pair_distance"], ".3f")),
+        ("min dist [m]", lambda n, s, m: fmt(m["min_pair_distance"], ".3f")),
         ("W(t_f)", lambda n, s, m: f"{m['W_final']:.3g}"),
         ("solves", lambda n, s, m: m["solves"]),
         ("failures", lambda n, s, m: m["solver_failures"]),
@@ -75,8 +72,8 @@ class DmpcExperiment(Experiment):
         ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
     )
     sweep_report = (
-        ("configuration", lambda r: configuration_name(r["configuration"])),
-        ("trials with a collision", lambda r: f"{r['trials_with_collision']}/{r['trials_done']}"),
+        CONFIGURATION,
+        trials_with("trials_with_collision", "trials with a collision"),
         ("colliding pairs", lambda r: r["colliding_pairs"]),
         ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
         ("median local solve [ms]", lambda r: number(r["solve_time_median_ms"], ".2f")),
@@ -90,9 +87,9 @@ class DmpcExperiment(Experiment):
 
     def preflight(self, scenario: DmpcScenario) -> None:
         if scenario.mpc.solver == "fast":
-            from curvetrack.codegen import require_compiler
+            from curvetrack.mpc.fast import require_sources
 
-            require_compiler()
+            require_sources()
 
     def build(self, scenario: DmpcScenario) -> DmpcConfig:
         return build_config(scenario)
@@ -117,7 +114,7 @@ class DmpcExperiment(Experiment):
 
     def summary(self, m: dict) -> str:
         median_ms = m.get("solve_time_ms", {}).get("median")
-        closest = _fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
+        closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
         solves = f"{m['solves']} solves" + (f" (median {median_ms:.2f} ms, failures {m['solver_failures']})"
                                            if median_ms is not None else "")
         return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): collisions {m['collisions']}, "
@@ -151,8 +148,8 @@ class DmpcExperiment(Experiment):
 
     def sweep_columns(self) -> tuple[Column, ...]:
         return (Column("collided", lambda r: r["trials_with_collision"]),
-                Column("W_final med", lambda r: _fmt(r["W_final_median"], ".4g")),
-                Column("solve ms med", lambda r: _fmt(r["solve_time_median_ms"], ".3f")),
+                Column("W_final med", lambda r: fmt(r["W_final_median"], ".4g")),
+                Column("solve ms med", lambda r: fmt(r["solve_time_median_ms"], ".3f")),
                 Column("failures", lambda r: r["solver_failures"]))
 
 

@@ -31,14 +31,22 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import CompileError, compile_library, default_threads
+from curvetrack.codegen import CompileError, compile_library, default_threads, require_compiler
 from curvetrack.mpc.solution import BatchSolution
 from curvetrack.mpc.problem import ParametricProblem, pair_index
 
-__all__ = ["FastBackend", "CompileError", "STATUS"]
+__all__ = ["FastBackend", "CompileError", "STATUS", "require_sources"]
 
 STATUS = ("converged", "max_iter", "line_search_failed", "non_finite", "alloc_failed")
 _DRIVER = Path(__file__).with_name("fast_driver.c")
+
+
+def require_sources() -> None:
+    """:class:`CompileError` unless a C compiler and the driver's source are there (a run that
+    needs them is refused before anything is written)."""
+    require_compiler()
+    if not _DRIVER.is_file():
+        raise CompileError(f"cannot read the C source of the fast backend: {_DRIVER} is missing")
 
 
 def _model_functions(dynamics) -> list[ca.Function]:

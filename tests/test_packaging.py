@@ -1,0 +1,59 @@
+"""The project as users install it: a wheel (not the editable checkout) with every C source the
+compiled kernels are built from, installed into a fresh virtual environment and run from there."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(command, **options):
+    done = subprocess.run(command, capture_output=True, text=True, timeout=600, **options)
+    assert done.returncode == 0, f"{command}: {done.stdout[-2000:]}\n{done.stderr[-2000:]}"
+    return done
+
+
+def test_a_wheel_installed_in_a_fresh_venv_runs_the_compiled_kernels(tmp_path):
+    source = tmp_path / "source"  # a copy, so that the build leaves the checkout as it was
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    shutil.copytree(ROOT / "src", source / "src", ignore=shutil.ignore_patterns("*.egg-info", "__pycache__"))
+    _run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(tmp_path / "dist"),
+          str(source)])
+    (wheel,) = (tmp_path / "dist").glob("curvetrack-*.whl")
+    packed = set(zipfile.ZipFile(wheel).namelist())
+    sources = {str(p.relative_to(ROOT / "src")) for p in (ROOT / "src" / "curvetrack").rglob("*.c")}
+    assert sources and sources <= packed, sources - packed
+
+    venv = tmp_path / "venv"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)])
+    python = venv / "bin" / "python"
+    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)])
+    # The dependencies come from this environment (a plain path: its editable checkout is not seen).
+    site = _run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"]).stdout.strip()
+    Path(site, "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+
+    env = {**os.environ, "CURVETRACK_CACHE": str(tmp_path / "cache"), "MPLBACKEND": "Agg"}  # compile afresh
+    env.pop("PYTHONPATH", None)
+    where = _run([str(python), "-c", "import curvetrack; print(curvetrack.__file__)"], cwd=tmp_path, env=env)
+    assert where.stdout.strip().startswith(str(venv)), where.stdout
+    curvetrack = str(venv / "bin" / "curvetrack")
+    quad = _run([curvetrack, "run", str(ROOT / "scenarios" / "quad-4.toml"), "--set", "duration=1.0", "--no-plots",
+                 "--out", str(tmp_path / "quad")], cwd=tmp_path, env=env)
+    assert "RuntimeWarning" not in quad.stderr, quad.stderr
+    metrics = json.loads((tmp_path / "quad" / "metrics.json").read_text())
+    assert metrics["engine"] == "compiled" and metrics["duration"] == 1.0 and metrics["collisions"] == 0
+    _run([curvetrack, "run", str(ROOT / "scenarios" / "dmpc-distributed-small.toml"), "--set", "duration=1.0",
+          "--set", 'mpc.solver="fast"', "--no-plots", "--out", str(tmp_path / "dmpc")], cwd=tmp_path, env=env)
+    metrics = json.loads((tmp_path / "dmpc" / "metrics.json").read_text())
+    assert metrics["solver"] == "fast" and metrics["solves"] > 0 and metrics["solver_failures"] == 0
+    assert len(list((tmp_path / "cache").glob("*.so"))) >= 2  # both kernels built from the installed sources
