@@ -26,7 +26,8 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "require_compiler"]
+__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "require_compiler",
+           "joint_cse"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
@@ -57,6 +58,15 @@ class Mapped:
         if not isinstance(outputs, (list, tuple)):
             outputs = (outputs,)
         return tuple(np.asarray(out).T for out in outputs)
+
+
+def joint_cse(outputs: list) -> list:
+    """Common subexpressions eliminated over all ``outputs`` (SX) at once, so that what two
+    outputs share is computed once (``ca.cse`` per output would give each its own copy)."""
+    sizes = [o.numel() for o in outputs]
+    joined = ca.cse(ca.vertcat(*[ca.vec(o) for o in outputs]))
+    parts = ca.vertsplit(joined, list(np.cumsum([0, *sizes])))
+    return [ca.reshape(part, o.shape) for part, o in zip(parts, outputs)]
 
 
 def cache_dir() -> Path:

@@ -39,7 +39,7 @@ from typing import Literal, NamedTuple
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import Mapped
+from curvetrack.codegen import Mapped, joint_cse
 from curvetrack.dynamics.quadrotor import STATE_SIZE, QuadrotorParams, QuadState, all_finite
 from curvetrack.params import Params, PositiveFloat, PositiveVector3, StrictBool
 
@@ -274,7 +274,7 @@ class IntegralBackstepping:
         clipped = ca.fmin(ca.fmax(next_thrust, low), high)
         next_rate = ca.if_else((next_thrust < low) + (next_thrust > high) > 0, 0.0, next_rate)
         following = ca.vertcat(memory[0:3] + z1 * dt, memory[3] + z4 * dt, clipped, next_rate)
-        return ca.Function("control_period", [x, ref, memory, est], [ca.cse(u), ca.cse(following), 1 - finite])
+        return ca.Function("control_period", [x, ref, memory, est], joint_cse([u, following, 1 - finite]))
 
     # -- NumPy conveniences: the symbolic functions over N vehicles ------------------------------
     def initial_state(self, count: int) -> ControllerState:

@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 from pydantic import model_validator
 
-from curvetrack.codegen import Mapped
+from curvetrack.codegen import Mapped, joint_cse
 from curvetrack.params import Params, PositiveFloat, PositiveVector3
 
 __all__ = [
@@ -278,7 +278,7 @@ class Quadrotor:
             positions.append(state[0:3])
         finite = all_finite(ca.vertcat(state[0:3], state[6:15]))
         outputs = [state, ca.vertcat(*positions), saturated, applied, finite]
-        return ca.Function("quad_period", [x, u, b], [ca.cse(o) for o in outputs])
+        return ca.Function("quad_period", [x, u, b], joint_cse(outputs))
 
     @cached_property
     def _limits(self) -> Mapped:

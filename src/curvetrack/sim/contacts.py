@@ -1,23 +1,34 @@
 """Closest pair and contacts among N robots, for both simulation loops (any dimension).
 
 A contact is a pair whose centres are strictly closer than ``contact`` (2 r). The loops hand
-over the positions at every integration step of a sample interval (a block); each block's
-closest distance is the per-sample value both traces keep, and each pair's first contact time
-is logged. Exact, and linear in N at fixed density: per block, every robot's displacement from
-its last position bounds how much closer any pair can have been, so only the pairs whose lower
-bound can beat the block's best (or reach contact) are checked at every step; up to ``DENSE``
-robots the last positions' pair distances are computed at once, beyond a k-d tree finds them.
+over the positions at every integration step of one or more sample intervals (blocks); each
+block's closest distance is the per-sample value both traces keep, and each pair's first
+contact time is logged. For a few robots every pair is checked at every step. Beyond, exactly
+and in time linear in N at fixed density: every robot's distance from its last position over
+the steps (its reach) bounds how much closer any pair can have come, and one pair's distance at
+each block's end bounds every block's closest, so only the pairs whose lower bound can beat that
+(or reach contact) are checked at every step. The last positions' pair distances are computed
+at once up to ``DENSE`` robots; beyond, a k-d tree finds the pairs within the bound.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["DENSE", "ContactLog", "block_closest", "pair_distances"]
+__all__ = ["DENSE", "DIRECT", "ContactLog", "block_closest", "pair_distances"]
 
 DENSE = 64  # up to this many robots all pairs are cheaper than building a k-d tree
+DIRECT = 20000  # up to this many pair-steps per call every pair is checked at every step directly
 _MARGIN = 1e-9  # m: bounds widened by this so that round-off never drops a pair that matters
+
+
+@lru_cache(maxsize=64)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the pairs i < j of n robots."""
+    return np.triu_indices(n, 1)
 
 
 def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
@@ -26,30 +37,34 @@ def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.nda
     return float(closest[0]), pairs
 
 
-def _candidates(last: np.ndarray, reach: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pairs (rows, cols, block) that may be the block's closest or in contact at some step.
+def _distances(flat: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """|p_i - p_j| of the pairs (rows, cols) at every step: flat (T, N, d) -> (T, P)."""
+    diff = np.take(flat, rows, axis=1) - np.take(flat, cols, axis=1)
+    return np.sqrt(np.einsum("tpk,tpk->tp", diff, diff))
 
-    ``last`` (B, N, d) the positions at each block's last step, ``reach`` (B, N) how far each
-    robot was from there at any step of the block."""
-    blocks, n = last.shape[:2]
+
+def _candidates(flat: np.ndarray, ends: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (rows, cols) that may be some block's closest or in contact at some step, of
+    positions ``flat`` (T, N, d) whose blocks end at the step indices ``ends``."""
+    n = flat.shape[1]
+    last = flat[-1]
+    reach = np.sqrt(np.einsum("tnk,tnk->tn", flat - last, flat - last)).max(axis=0)  # (N,)
     if n <= DENSE:
-        rows, cols = np.triu_indices(n, 1)
-        diff = last[:, rows] - last[:, cols]
-        distance = np.sqrt(np.einsum("bpk,bpk->bp", diff, diff))
-        lower = distance - reach[:, rows] - reach[:, cols]
-        best = distance.min(axis=1, keepdims=True)
-        b, p = np.nonzero((lower <= best + _MARGIN) | (lower < contact + _MARGIN))
-        return rows[p], cols[p], b
-    found_rows, found_cols, found_blocks = [], [], []
-    for b in range(blocks):
-        tree = cKDTree(last[b])
-        nearest = tree.query(last[b], k=2)[0][:, 1].min()
-        radius = max(nearest, contact) + 2 * reach[b].max() + _MARGIN
-        pairs = tree.query_pairs(radius, output_type="ndarray")
-        found_rows.append(pairs[:, 0])
-        found_cols.append(pairs[:, 1])
-        found_blocks.append(np.full(len(pairs), b))
-    return np.concatenate(found_rows), np.concatenate(found_cols), np.concatenate(found_blocks)
+        rows, cols = _pairs(n)
+        distance = _distances(last[None], rows, cols)[0]
+        best = int(np.argmin(distance))
+        # Every block's closest is at most this pair's distance at that block's end.
+        bound = _distances(flat[ends], rows[best : best + 1], cols[best : best + 1]).max()
+        lower = distance - reach[rows] - reach[cols]
+        keep = (lower <= bound + _MARGIN) | (lower < contact + _MARGIN)
+        return rows[keep], cols[keep]
+    tree = cKDTree(last)
+    distance, neighbour = tree.query(last, k=2)
+    best = int(np.argmin(distance[:, 1]))
+    pair = (np.array([best]), np.array([neighbour[best, 1]]))
+    bound = _distances(flat[ends], *pair).max()
+    found = tree.query_pairs(max(bound, contact) + 2 * reach.max() + _MARGIN, output_type="ndarray")
+    return found[:, 0], found[:, 1]
 
 
 def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -57,27 +72,20 @@ def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np
     (inf below two robots), the pairs (P, 2) i < j closer than ``contact`` at some step, and for
     each the flat index b S + s of the first step at which it was)."""
     blocks, steps, n = positions.shape[:3]
-    closest = np.full(blocks, np.inf)
     if n < 2 or blocks == 0:
-        return closest, np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
-    last = positions[:, -1]
-    offset = positions - last[:, None]
-    reach = np.sqrt(np.einsum("bsnk,bsnk->bsn", offset, offset)).max(axis=1)  # (B, N)
-    rows, cols, b = _candidates(last, reach, contact)
-    diff = positions[b, :, rows] - positions[b, :, cols]  # (C, S, d)
-    distance = np.sqrt(np.einsum("csk,csk->cs", diff, diff))
-    np.minimum.at(closest, b, distance.min(axis=1))
+        return np.full(blocks, np.inf), np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
+    flat = positions.reshape(blocks * steps, n, -1)
+    if n * (n - 1) // 2 * blocks * steps <= DIRECT:  # few pairs: every pair at every step, at once
+        rows, cols = _pairs(n)
+    else:
+        rows, cols = _candidates(flat, np.arange(1, blocks + 1) * steps - 1, contact)
+    distance = _distances(flat, rows, cols)  # (B S, C)
     touching = distance < contact
-    hit = np.nonzero(touching.any(axis=1))[0]
-    if len(hit) == 0:
-        return closest, np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
-    first = b[hit] * steps + np.argmax(touching[hit], axis=1)
-    pairs = np.column_stack([rows[hit], cols[hit]])
-    order = np.lexsort((first, pairs[:, 1], pairs[:, 0]))  # per pair its earliest step first
-    pairs, first = pairs[order], first[order]
-    keep = np.ones(len(pairs), dtype=bool)
-    keep[1:] = np.any(pairs[1:] != pairs[:-1], axis=1)
-    return closest, pairs[keep], first[keep]
+    hit = np.nonzero(touching.any(axis=0))[0]
+    pairs = np.column_stack([rows[hit], cols[hit]]).astype(int)
+    order = np.lexsort((pairs[:, 1], pairs[:, 0]))
+    first = np.argmax(touching[:, hit], axis=0)
+    return distance.reshape(blocks, -1).min(axis=1), pairs[order], first[order]
 
 
 class ContactLog:
