@@ -9,13 +9,11 @@
 2. The yaw anti-windup: the figure-eight as shipped (limits on, pi/2 initial yaw error) with
    ``controller.anti_windup = false``.
 
-A vehicle counts as lost when its state became non-finite (``diverged_at_s``) or its position
-error exceeded 10 m.
+A vehicle counts as lost as ``metrics.json`` says (``lost``): its position error exceeded
+``simulation.lost_error`` (10 m), it tilted past 90 degrees, or its state became non-finite.
 """
 
 from __future__ import annotations
-
-import numpy as np
 
 from curvetrack.experiments.runner import run_scenario
 from curvetrack.scenario import load_scenario
@@ -28,11 +26,8 @@ UNLIMITED = ["plant.max_rotor_force=1000.0", "plant.torque_limits=[400.0, 400.0,
 def report(label: str, overrides: list[str]) -> None:
     result = run_scenario(load_scenario(FIGURE_EIGHT, overrides))
     m = result.metrics
-    error = np.linalg.norm(result.position - result.arrays["reference_position"], axis=-1)
-    lost = m["diverged_at_s"] is not None or error.max() > 10.0
-    # The first of: position error above 10 m, state no longer finite.
-    times = [float(result.t[np.argmax(error > 10.0)])] if error.max() > 10.0 else []
-    when = min(times + ([m["diverged_at_s"]] if m["diverged_at_s"] is not None else []), default=None)
+    when = m["lost"][0]
+    lost = when is not None
     steady = m["rms_position_error_steady_m"]
     print(f"{label:<58} {'LOST at %5.1f s' % when if lost else 'bounded        '}  "
           f"RMS after 10 s {'-' if lost or steady is None else f'{steady:.4f} m'}  "

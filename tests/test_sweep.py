@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from curvetrack.experiments.sweep import load_sweep, run_sweep
@@ -133,3 +134,64 @@ def test_report_tables(tmp_path):
     run.save(tmp_path / "run", plots=False)
     lines = markdown_table([tmp_path / "run"]).splitlines()
     assert len(lines) == 3 and "| run | 3 | single |" in lines[2]
+
+
+QUAD4, FIGURE_EIGHT = ROOT / "scenarios" / "quad-4.toml", ROOT / "scenarios" / "quad-figure-eight.toml"
+
+
+def test_a_cascade_sweep_perturbs_the_starts_pairs_the_trials_and_counts_lost_vehicles(tmp_path):
+    from curvetrack.experiments.cascade import build_cascade_config
+    from curvetrack.experiments.report import sweep_markdown
+    from curvetrack.scenario import validate
+
+    path = tmp_path / "quad.toml"
+    path.write_text(f'name = "quad"\nbase = "{QUAD4.as_posix()}"\nseed = 3\n'
+                    'set = { "duration" = 0.5, "robots.start_perturbation" = 0.05 }\n'
+                    '[grid]\n"plant.mass_scale" = [1.0, 1.2]\n'
+                    '[[series]]\nlabel = "robust"\ntrials = 2\n')
+    spec = load_sweep(path)
+    assert spec.kind == "cascade" and len(spec.trials) == 4
+    starts = {(t.configuration, t.index): build_cascade_config(validate(t.scenario)).initial_positions for t in spec.trials}
+    nominal = build_cascade_config(validate({**spec.trials[0].scenario, "robots": {
+        **spec.trials[0].scenario["robots"], "start_perturbation": 0.0}})).initial_positions
+    moved = np.linalg.norm(starts["series=robust_mass_scale=1.0", 0] - nominal, axis=1)
+    assert np.all((moved > 0) & (moved <= 0.05))  # within the ball
+    np.testing.assert_array_equal(starts["series=robust_mass_scale=1.0", 1], starts["series=robust_mass_scale=1.2", 1])
+    assert not np.allclose(starts["series=robust_mass_scale=1.0", 0], starts["series=robust_mass_scale=1.0", 1])
+    out = tmp_path / "out"
+    summary = run_sweep(spec, out, workers=2, echo=lambda s: None)
+    with open(out / "results.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == 4 and {"lost_vehicles", "W_final", "collisions", "first_lost_s"} <= set(rows[0])
+    with open(out / "collisions.csv") as handle:
+        table = list(csv.DictReader(handle))
+    assert [r["trials_with_lost_vehicle"] for r in table] == ["0", "0"]
+    assert (out / "box_W_final_robust.png").stat().st_size > 1000
+    assert "series=robust_mass_scale=1.2" in summary
+    report = sweep_markdown(out).splitlines()
+    assert "trials with a lost vehicle" in report[0] and len(report) == 4
+
+
+def test_a_tracking_sweep_over_disturbance_tables_and_their_scale(tmp_path):
+    """Grid values may be whole tables (here the list of pulses) as well as numbers."""
+    path = tmp_path / "track.toml"
+    pulse = '{ axis = "x", shape = "constant", amplitude = 3.0, start = 0.0, end = 10.0 }'
+    path.write_text(f'name = "track"\nbase = "{FIGURE_EIGHT.as_posix()}"\nseed = 3\nset = {{ "duration" = 1.0 }}\n'
+                    f'[grid]\n"disturbance" = [[], [{pulse}]]\n"simulation.disturbance_scale" = [1.0, 2.0]\n'
+                    '[[series]]\nlabel = "robust"\ntrials = 1\n')
+    spec = load_sweep(path)
+    assert spec.kind == "tracking" and len(spec.trials) == 4
+    out = tmp_path / "out"
+    run_sweep(spec, out, workers=1, echo=lambda s: None)
+    with open(out / "results.csv") as handle:
+        rows = {(r["disturbance"], r["disturbance_scale"]): float(r["max_position_error_m"]) for r in csv.DictReader(handle)}
+    assert len(rows) == 4 and rows["[]", "1.0"] == rows["[]", "2.0"]  # nothing to scale
+    # The start error (1.12 m) dominates the max; the push shows in the trials' error traces.
+    errors = {}
+    for trial in spec.trials:
+        with np.load(out / "trials" / trial.configuration / f"trial-{trial.index:04d}.npz") as data:
+            errors[trial.configuration] = data["position_error"][-1, 0]
+    pushed = [errors[c] for c in errors if "axis" in c]
+    assert len(pushed) == 2 and min(pushed) > max(errors[c] for c in errors if "axis" not in c)
+    assert (out / "box_rms_error_steady_robust.png").exists()
+

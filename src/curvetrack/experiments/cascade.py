@@ -13,7 +13,8 @@ from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor
-from curvetrack.experiments.kind import BoxPlot, Column, Experiment, configuration_name, median, number, register
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register
+from curvetrack.experiments.kind import trials_with
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.scenario.common import perturb, sample_positions
@@ -22,10 +23,6 @@ from curvetrack.sim.engines import make_engine
 
 __all__ = ["CASCADE", "TRACKING", "CascadeExperiment", "TrackingExperiment", "build_cascade_config",
            "build_tracking_config", "lost_times", "quad_metrics"]
-
-
-def _fmt(value, spec: str) -> str:
-    return "-" if value is None else format(value, spec)
 
 
 def _common(scenario: QuadScenario) -> dict:
@@ -143,10 +140,10 @@ class _QuadExperiment(Experiment):
         ("controller", lambda n, s, m: "robust" if m["robust"] else "nominal"),
         ("acceleration", lambda n, s, m: m["acceleration"]),
         ("collisions", lambda n, s, m: m["collisions"]),
-        ("min dist [m]", lambda n, s, m: _fmt(m["min_pair_distance"], ".3f")),
-        ("W(t_f)", lambda n, s, m: _fmt(m.get("W_final"), ".3g")),
-        ("RMS error [m]", lambda n, s, m: _fmt(m.get("rms_position_error_m"), ".4f")),
-        ("RMS error after transient [m]", lambda n, s, m: _fmt(m.get("rms_position_error_steady_m"), ".4f")),
+        ("min dist [m]", lambda n, s, m: fmt(m["min_pair_distance"], ".3f")),
+        ("W(t_f)", lambda n, s, m: fmt(m.get("W_final"), ".3g")),
+        ("RMS error [m]", lambda n, s, m: fmt(m.get("rms_position_error_m"), ".4f")),
+        ("RMS error after transient [m]", lambda n, s, m: fmt(m.get("rms_position_error_steady_m"), ".4f")),
         ("rotor-saturated steps", lambda n, s, m: sum(m["rotor_saturated_steps"])),
         ("lost", lambda n, s, m: m.get("lost_vehicles", "-")),
         ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
@@ -202,10 +199,10 @@ class CascadeExperiment(_QuadExperiment):
     kind = "cascade"
     settings = CascadeScenario
     sweep_report = (
-        ("configuration", lambda r: configuration_name(r["configuration"])),
-        ("trials with a collision", lambda r: f"{r['trials_with_collision']}/{r['trials_done']}"),
+        CONFIGURATION,
+        trials_with("trials_with_collision", "trials with a collision"),
         ("colliding pairs", lambda r: r["colliding_pairs"]),
-        ("trials with a lost vehicle", lambda r: f"{r['trials_with_lost_vehicle']}/{r['trials_done']}"),
+        trials_with("trials_with_lost_vehicle", "trials with a lost vehicle"),
         ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
         ("median rotor-saturated steps", lambda r: number(r["rotor_saturated_steps_median"], ".0f")),
     )
@@ -218,7 +215,7 @@ class CascadeExperiment(_QuadExperiment):
         return {"initial_positions": config.initial_positions.tolist(), "sigma": config.curve.sigma}
 
     def summary(self, m: dict) -> str:
-        closest = _fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
+        closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
         return (f"{m['robots']} quadrotors, {m['duration']:g} s ({self._controller(m)}): collisions {m['collisions']}, "
                 f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {_lost_text(m)}, {self._speed(m)}")
 
@@ -234,8 +231,8 @@ class CascadeExperiment(_QuadExperiment):
     def sweep_columns(self) -> tuple[Column, ...]:
         return (Column("collided", lambda r: r["trials_with_collision"]),
                 Column("lost", lambda r: r["trials_with_lost_vehicle"]),
-                Column("W_final med", lambda r: _fmt(r["W_final_median"], ".4g")),
-                Column("saturated med", lambda r: _fmt(r["rotor_saturated_steps_median"], ".0f")))
+                Column("W_final med", lambda r: fmt(r["W_final_median"], ".4g")),
+                Column("saturated med", lambda r: fmt(r["rotor_saturated_steps_median"], ".0f")))
 
 
 class TrackingExperiment(_QuadExperiment):
@@ -244,10 +241,10 @@ class TrackingExperiment(_QuadExperiment):
     kind = "tracking"
     settings = TrackingScenario
     sweep_report = (
-        ("configuration", lambda r: configuration_name(r["configuration"])),
-        ("trials with a lost vehicle", lambda r: f"{r['trials_with_lost_vehicle']}/{r['trials_done']}"),
-        ("median RMS error after the transient [m]", lambda r: number(r["rms_error_steady_median_m"], ".4f")),
-        ("the same, trials not lost [m]", lambda r: number(r["rms_error_steady_median_not_lost_m"], ".4f")),
+        CONFIGURATION,
+        trials_with("trials_with_lost_vehicle", "trials with a lost vehicle"),
+        ("median RMS error after the transient [m]", lambda r: number(r["rms_error_steady_median_m"], ".3g")),
+        ("the same, trials not lost [m]", lambda r: number(r["rms_error_steady_median_not_lost_m"], ".3g")),
         ("median max error [m]", lambda r: number(r["max_error_median_m"], ".3g")),
         ("median rotor-saturated steps", lambda r: number(r["rotor_saturated_steps_median"], ".0f")),
     )
@@ -258,7 +255,7 @@ class TrackingExperiment(_QuadExperiment):
         return build_tracking_config(scenario)
 
     def summary(self, m: dict) -> str:
-        steady = _fmt(m["rms_position_error_steady_m"], ".4f") + (" m" if m["rms_position_error_steady_m"] is not None
+        steady = fmt(m["rms_position_error_steady_m"], ".4f") + (" m" if m["rms_position_error_steady_m"] is not None
                                                                   else "")
         return (f"tracking, {m['duration']:g} s ({self._controller(m)}): RMS position error "
                 f"{m['rms_position_error_m']:.4f} m (after {m['steady_from_s']:g} s: {steady}), max "
@@ -283,10 +280,10 @@ class TrackingExperiment(_QuadExperiment):
 
     def sweep_columns(self) -> tuple[Column, ...]:
         return (Column("lost", lambda r: r["trials_with_lost_vehicle"]),
-                Column("RMS steady med", lambda r: _fmt(r["rms_error_steady_median_m"], ".4g")),
-                Column("(not lost)", lambda r: _fmt(r["rms_error_steady_median_not_lost_m"], ".4g")),
-                Column("max err med", lambda r: _fmt(r["max_error_median_m"], ".3g")),
-                Column("saturated med", lambda r: _fmt(r["rotor_saturated_steps_median"], ".0f")))
+                Column("RMS steady med", lambda r: fmt(r["rms_error_steady_median_m"], ".4g")),
+                Column("(not lost)", lambda r: fmt(r["rms_error_steady_median_not_lost_m"], ".4g")),
+                Column("max err med", lambda r: fmt(r["max_error_median_m"], ".3g")),
+                Column("saturated med", lambda r: fmt(r["rotor_saturated_steps_median"], ".0f")))
 
 
 CASCADE = register(CascadeExperiment())

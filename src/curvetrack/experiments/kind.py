@@ -17,8 +17,8 @@ from typing import Any, Callable, ClassVar, Optional
 import numpy as np
 from pydantic import BaseModel
 
-__all__ = ["Experiment", "Column", "BoxPlot", "register", "experiment_for", "kinds", "median", "number",
-           "configuration_name"]
+__all__ = ["Experiment", "Column", "BoxPlot", "register", "experiment_for", "kinds", "median", "number", "fmt",
+           "trials_with", "configuration_name", "CONFIGURATION"]
 
 Progress = Optional[Callable[[int, int], None]]
 Stop = Optional[Callable[[], bool]]
@@ -52,6 +52,19 @@ def configuration_name(configuration: str) -> str:
 def number(text, spec: str) -> str:
     """A CSV cell (text, maybe empty) formatted as a number, "-" when empty."""
     return format(float(text), spec) if text not in ("", None) else "-"
+
+
+def fmt(value, spec: str) -> str:
+    """A value formatted, "-" for None."""
+    return "-" if value is None else format(value, spec)
+
+
+def trials_with(key: str, header: str) -> tuple[str, Callable[[dict], str]]:
+    """A sweep report column "k/n": the configuration's trials counted in ``key`` of its trials done."""
+    return header, lambda row: f"{row[key]}/{row['trials_done']}"
+
+
+CONFIGURATION = ("configuration", lambda row: configuration_name(row["configuration"]))
 
 
 def median(values) -> Optional[float]:
