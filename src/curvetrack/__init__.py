@@ -1,15 +1,19 @@
 """curvetrack: multi-robot curve tracking with collision avoidance.
 
-The blocks, in import order (each imports only those before it; `RunResult.plot` calls :mod:`curvetrack.plots` lazily):
+The blocks, in import order (each imports only those before it; :mod:`curvetrack.plots` draws
+what a run holds, imports only the curves, and the scenario kinds call it for their figures):
 
-- :mod:`curvetrack.curves`      implicit curves alpha(x, y) = 0 from safe user text
-- :mod:`curvetrack.fields`      the parameterized vector-field law (5.6)
-- :mod:`curvetrack.dynamics`    single (4.10) and double (5.12) integrators closed by the law
+- :mod:`curvetrack.params`      the validated parameter type of every block's settings
+- :mod:`curvetrack.codegen`     how symbolic blocks are evaluated: mapped, or compiled C
+- :mod:`curvetrack.curves`      implicit curves alpha(x, y) = 0 and alpha1 = alpha2 = 0 in 3-D, references xi_r(t)
+- :mod:`curvetrack.fields`      the parameterized law (5.6); the modulated 3-D field (3.5)-(3.15)
+- :mod:`curvetrack.dynamics`    single (4.10) and double (5.12) integrators; the quadrotor (2.1); disturbances
+- :mod:`curvetrack.controllers` the robust integral backstepping of Sec. 3.3
 - :mod:`curvetrack.mpc`         costs (4.23)/(4.29), local and central OCPs, solver backends
 - :mod:`curvetrack.admm`        the ADMM agent of Algorithm 4.1, the example of Sec. 2.6.1
-- :mod:`curvetrack.sim`         the DMPC closed loop
+- :mod:`curvetrack.sim`         the DMPC loop; the cascade's loop and its engines
 - :mod:`curvetrack.scenario`    TOML scenarios -> validated settings
-- :mod:`curvetrack.experiments` runs, metrics, results, sweeps
+- :mod:`curvetrack.experiments` the scenario kinds, runs, metrics, results, sweeps, the bench
 - :mod:`curvetrack.plots`, :mod:`curvetrack.cli`
 
 Quick use::
