@@ -16,7 +16,12 @@ from curvetrack.curves import named_curve
 from curvetrack.dynamics import make_dynamics
 from curvetrack.experiments.dmpc import sample_positions
 from curvetrack.fields import ParameterizedFieldLaw
-from curvetrack.mpc import IpoptBackend, OcpSettings, build_central_problem, build_local_problem
+from curvetrack.mpc import (
+    IpoptBackend,
+    OcpSettings,
+    build_central_problem,
+    build_local_problem,
+)
 
 
 def measure(build, params, n_theta, repeats=20):

@@ -3,15 +3,30 @@
 import numpy as np
 import pytest
 
-from curvetrack.controllers.backstepping import GAINS_5_1, GAINS_5_4, IntegralBackstepping, ReferenceJet
+from curvetrack.controllers.backstepping import (
+    GAINS_5_1,
+    GAINS_5_4,
+    IntegralBackstepping,
+    ReferenceJet,
+)
 from curvetrack.curves.expr import ExpressionError
 from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import FIGURE_EIGHT, reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.quadrotor import Quadrotor, QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
-from curvetrack.fields.modulation import ModulationSettings, collision_distance, emergency_stop, modulate
-from curvetrack.fields.spatial import competitive_projection, feedforward, field_terms, saturate
+from curvetrack.fields.modulation import (
+    ModulationSettings,
+    collision_distance,
+    emergency_stop,
+    modulate,
+)
+from curvetrack.fields.spatial import (
+    competitive_projection,
+    feedforward,
+    field_terms,
+    saturate,
+)
 from curvetrack.sim.cascade import CascadeConfig, FieldGuidance, simulate_cascade
 
 # Sec. 5.1.2, first curve (5.2)-(5.3).

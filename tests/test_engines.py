@@ -10,9 +10,18 @@ import numpy_quadrotor
 import pytest
 
 from curvetrack.codegen import Mapped
-from curvetrack.controllers.backstepping import GAINS_5_4, ControllerState, IntegralBackstepping, ReferenceJet
+from curvetrack.controllers.backstepping import (
+    GAINS_5_4,
+    ControllerState,
+    IntegralBackstepping,
+    ReferenceJet,
+)
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
-from curvetrack.dynamics.quadrotor import QuadrotorParams, hover_state, rotation_from_euler
+from curvetrack.dynamics.quadrotor import (
+    QuadrotorParams,
+    hover_state,
+    rotation_from_euler,
+)
 from curvetrack.experiments.cascade import build_cascade_config, build_tracking_config
 from curvetrack.scenario.load import load_scenario
 from curvetrack.sim.cascade import simulate_cascade

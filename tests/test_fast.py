@@ -19,7 +19,11 @@ from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import IpoptBackend, make_backend
 from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.fast import FastBackend
-from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem
+from curvetrack.mpc.problem import (
+    OcpSettings,
+    build_central_problem,
+    build_local_problem,
+)
 from curvetrack.scenario.load import load_scenario
 from curvetrack.sim.cascade import simulate_cascade
 from curvetrack.sim.dmpc import simulate_dmpc

@@ -5,13 +5,25 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from curvetrack.admm.agent import fuse, neighbourhood, propose, start_cycle, update_duals
+from curvetrack.admm.agent import (
+    fuse,
+    neighbourhood,
+    propose,
+    start_cycle,
+    update_duals,
+)
 from curvetrack.curves import named_curve
 from curvetrack.dynamics import make_dynamics
 from curvetrack.fields import ParameterizedFieldLaw
-from curvetrack.mpc import AvoidanceSettings, IpoptBackend, OcpSettings, build_central_problem, build_local_problem
-from curvetrack.mpc.solution import BatchSolution
+from curvetrack.mpc import (
+    AvoidanceSettings,
+    IpoptBackend,
+    OcpSettings,
+    build_central_problem,
+    build_local_problem,
+)
 from curvetrack.mpc.costs import exponential_repulsion, set_repulsion
+from curvetrack.mpc.solution import BatchSolution
 
 
 def _dynamics(kind):

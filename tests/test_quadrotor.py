@@ -157,7 +157,8 @@ def test_a_plant_period_equals_the_numpy_plant_with_the_limits_exercised():
     thrust, rate, acceleration = rng.uniform(5, 60, n), rng.normal(0, 50, n), rng.normal(0, 500, n)
     torque = rng.normal(0, 1, (n, 3)) * np.array([1, 1, 0.1])
     thrust[:3], rate[:3], acceleration[:3], torque[:3] = 22.0, 0.0, 0.0, 0.01  # three inside the limits
-    disturbance = ForceDisturbance([ForcePulse("x", "sin", 4.0, 1.0, 0.0, 1.0), ForcePulse("z", "constant", 2.0, 0.0, 0.0, 0.3)])
+    disturbance = ForceDisturbance([ForcePulse("x", "sin", 4.0, 1.0, 0.0, 1.0),
+                                    ForcePulse("z", "constant", 2.0, 0.0, 0.0, 0.3)])
     reference, positions, saturated, first = numpy_quadrotor.period(params, state.copy(), thrust, rate, acceleration,
                                                                     torque, disturbance, t, dt, 10)
     period = plant.period(state, thrust, rate, acceleration, torque, disturbance.at(t + np.arange(21) * dt / 2), dt, 10)
@@ -175,7 +176,8 @@ def test_parameters_are_validated_where_they_are_declared():
         QuadrotorParams(mass=-1.0)
     with pytest.raises(ValidationError, match="thrust_limits"):
         QuadrotorParams(thrust_limits=(48.0, 1.0))
-    assert PARAMS.scaled(1.2, 1.5).mass == pytest.approx(2.688) and PARAMS.scaled(1.2, 1.5).inertia[2] == pytest.approx(0.09225)
+    heavier = PARAMS.scaled(1.2, 1.5)
+    assert heavier.mass == pytest.approx(2.688) and heavier.inertia[2] == pytest.approx(0.09225)
 
 
 def test_disturbance_pulses_follow_the_tables():

@@ -176,7 +176,8 @@ def test_a_tracking_sweep_over_disturbance_tables_and_their_scale(tmp_path):
     """Grid values may be whole tables (here the list of pulses) as well as numbers."""
     path = tmp_path / "track.toml"
     pulse = '{ axis = "x", shape = "constant", amplitude = 3.0, start = 0.0, end = 10.0 }'
-    path.write_text(f'name = "track"\nbase = "{FIGURE_EIGHT.as_posix()}"\nseed = 3\nset = {{ "duration" = 1.0 }}\n'
+    path.write_text(f'name = "track"\nbase = "{FIGURE_EIGHT.as_posix()}"\nseed = 3\n'
+                    'set = { "duration" = 1.0, "simulation.transient" = 0.5 }\n'
                     f'[grid]\n"disturbance" = [[], [{pulse}]]\n"simulation.disturbance_scale" = [1.0, 2.0]\n'
                     '[[series]]\nlabel = "robust"\ntrials = 1\n')
     spec = load_sweep(path)

@@ -26,7 +26,12 @@ Quick use::
     result.save("runs/mine")
 """
 
-from curvetrack.curves import ExpressionError, PlanarCurve, curve_from_expression, named_curve
+from curvetrack.curves import (
+    ExpressionError,
+    PlanarCurve,
+    curve_from_expression,
+    named_curve,
+)
 from curvetrack.fields import ParameterizedFieldLaw
 from curvetrack.scenario import ScenarioError, load_scenario
 

@@ -40,7 +40,12 @@ import casadi as ca
 import numpy as np
 
 from curvetrack.codegen import Mapped, joint_cse
-from curvetrack.dynamics.quadrotor import STATE_SIZE, QuadrotorParams, QuadState, all_finite
+from curvetrack.dynamics.quadrotor import (
+    STATE_SIZE,
+    QuadrotorParams,
+    QuadState,
+    all_finite,
+)
 from curvetrack.params import Params, PositiveFloat, PositiveVector3, StrictBool
 
 __all__ = ["GAINS_5_1", "GAINS_5_4", "BacksteppingGains", "ReferenceJet", "ControllerState", "ControlOutput",

@@ -29,16 +29,16 @@ from typing import Callable
 
 import numpy as np
 
+from curvetrack.admm.agent import local_groups
 from curvetrack.curves.library import quartic
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.experiments.dmpc import build_config
-from curvetrack.admm.agent import local_groups
 from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario, validate
 from curvetrack.sim.cascade import simulate_cascade
-from curvetrack.sim.engines import CompiledEngine, MappedEngine
 from curvetrack.sim.dmpc import simulate_dmpc
+from curvetrack.sim.engines import CompiledEngine, MappedEngine
 
 __all__ = ["RecordingBackend", "bench_solvers", "bench_quadrotors", "bench_dmpc_scaling", "run_bench", "machine"]
 

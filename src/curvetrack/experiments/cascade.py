@@ -13,12 +13,28 @@ from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor
-from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register
-from curvetrack.experiments.kind import trials_with
+from curvetrack.experiments.kind import (
+    CONFIGURATION,
+    BoxPlot,
+    Column,
+    Experiment,
+    fmt,
+    median,
+    number,
+    register,
+    trials_with,
+)
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.scenario.common import perturb, sample_positions
-from curvetrack.sim.cascade import CascadeConfig, CascadeTrace, FieldGuidance, LoopRates, TrajectoryGuidance, simulate_cascade
+from curvetrack.sim.cascade import (
+    CascadeConfig,
+    CascadeTrace,
+    FieldGuidance,
+    LoopRates,
+    TrajectoryGuidance,
+    simulate_cascade,
+)
 from curvetrack.sim.engines import make_engine
 
 __all__ = ["CASCADE", "TRACKING", "CascadeExperiment", "TrackingExperiment", "build_cascade_config",
@@ -248,8 +264,11 @@ class TrackingExperiment(_QuadExperiment):
         ("median max error [m]", lambda r: number(r["max_error_median_m"], ".3g")),
         ("median rotor-saturated steps", lambda r: number(r["rotor_saturated_steps_median"], ".0f")),
     )
+    # A lost vehicle's error measures nothing but how far it fell: the box shows the others.
     sweep_boxes = (BoxPlot("rms_error_steady", "RMS position error after the transient [m]",
-                           lambda rows, arrays: np.array([r["rms_position_error_steady_m"] for r in rows])),)
+                           lambda rows, arrays: np.array([r["rms_position_error_steady_m"] for r in rows
+                                                          if r["lost_vehicles"] == 0], dtype=float),
+                           note="trials not lost"),)
 
     def build(self, scenario: TrackingScenario) -> CascadeConfig:
         return build_tracking_config(scenario)

@@ -8,8 +8,17 @@ import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.curves.planar import curve_from_expression
-from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register
-from curvetrack.experiments.kind import trials_with
+from curvetrack.experiments.kind import (
+    CONFIGURATION,
+    BoxPlot,
+    Column,
+    Experiment,
+    fmt,
+    median,
+    number,
+    register,
+    trials_with,
+)
 from curvetrack.experiments.metrics import dmpc_metrics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for
@@ -17,7 +26,13 @@ from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.problem import OcpSettings
 from curvetrack.scenario.common import sample_positions
 from curvetrack.scenario.dmpc import DmpcScenario
-from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, DmpcTrace, PlantIntegration, simulate_dmpc
+from curvetrack.sim.dmpc import (
+    DmpcConfig,
+    DmpcLoop,
+    DmpcTrace,
+    PlantIntegration,
+    simulate_dmpc,
+)
 
 __all__ = ["DMPC", "DmpcExperiment", "build_config"]
 

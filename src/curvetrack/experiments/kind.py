@@ -41,6 +41,7 @@ class BoxPlot:
     label: str
     collect: Callable[[list[dict], list[dict]], np.ndarray]
     log: bool = True
+    note: str = ""  # added to the title
 
 
 def configuration_name(configuration: str) -> str:

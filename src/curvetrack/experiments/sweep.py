@@ -37,7 +37,13 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from curvetrack.experiments.kind import Experiment, experiment_for
 from curvetrack.experiments.result import write_json_atomic, write_npz_atomic
-from curvetrack.scenario.load import ScenarioError, apply_overrides, read_toml, set_values, validate
+from curvetrack.scenario.load import (
+    ScenarioError,
+    apply_overrides,
+    read_toml,
+    set_values,
+    validate,
+)
 
 __all__ = ["SweepSpec", "Trial", "load_sweep", "run_sweep", "run_trial"]
 
@@ -235,8 +241,11 @@ def summarize(spec: SweepSpec, out: Path) -> str:
         label = lambda c: c.replace(f"series={series}_", "").replace("_", "\n")  # noqa: E731
         for box in experiment.sweep_boxes:
             groups = [(label(c), np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
-            boxplot_groups(groups, box.label, out / f"box_{box.name}_{series}.png", log=box.log,
-                           title=f"{spec.name}: {box.label} ({series})")
+            groups = [(name, values[np.isfinite(values)]) for name, values in groups]
+            if any(len(values) for _, values in groups):
+                boxplot_groups([(name, values) for name, values in groups if len(values)], box.label,
+                               out / f"box_{box.name}_{series}.png", log=box.log,
+                               title=f"{spec.name} ({', '.join(filter(None, (series, box.note)))})")
     columns = experiment.sweep_columns()
     header = f"{'configuration':<48} {'done':>9}" + "".join(f" {c.header:>14}" for c in columns)
     lines = [header, "-" * len(header)]

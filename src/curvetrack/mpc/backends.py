@@ -87,7 +87,9 @@ class IpoptBackend:
 
 
 def _fast(**options) -> SolverBackend:
-    from curvetrack.mpc.fast import FastBackend  # compiles C on first use; import only when asked
+    from curvetrack.mpc.fast import (
+        FastBackend,  # compiles C on first use; import only when asked
+    )
 
     return FastBackend(**options)
 

@@ -31,9 +31,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import CompileError, compile_library, default_threads, require_compiler
-from curvetrack.mpc.solution import BatchSolution
+from curvetrack.codegen import (
+    CompileError,
+    compile_library,
+    default_threads,
+    require_compiler,
+)
 from curvetrack.mpc.problem import ParametricProblem, pair_index
+from curvetrack.mpc.solution import BatchSolution
 
 __all__ = ["FastBackend", "CompileError", "STATUS", "require_sources"]
 

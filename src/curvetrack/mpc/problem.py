@@ -29,7 +29,13 @@ from pydantic import model_validator
 
 from curvetrack.dynamics.planar import euler_step_sx
 from curvetrack.mpc.costs import AvoidanceSettings, repulsion
-from curvetrack.params import FiniteFloat, NonNegativeFloat, Params, PositiveFloat, whole_multiple
+from curvetrack.params import (
+    FiniteFloat,
+    NonNegativeFloat,
+    Params,
+    PositiveFloat,
+    whole_multiple,
+)
 
 __all__ = ["OcpWeights", "OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
 

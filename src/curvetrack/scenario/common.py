@@ -8,7 +8,14 @@ import numpy as np
 from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
-from curvetrack.params import FiniteFloat, Int, NonNegativeFloat, Params, PositiveFloat, StrictBool
+from curvetrack.params import (
+    FiniteFloat,
+    Int,
+    NonNegativeFloat,
+    Params,
+    PositiveFloat,
+    StrictBool,
+)
 
 __all__ = ["Table", "Header", "Text", "expression", "sample_positions", "perturb", "ScenarioError",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]

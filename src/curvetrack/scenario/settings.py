@@ -26,7 +26,14 @@ from curvetrack.scenario.cascade import (
     TrackingScenario,
     VehicleSettings,
 )
-from curvetrack.scenario.dmpc import CurveSettings, DmpcScenario, MpcSettings, NoiseSettings, RobotSettings, SimulationSettings
+from curvetrack.scenario.dmpc import (
+    CurveSettings,
+    DmpcScenario,
+    MpcSettings,
+    NoiseSettings,
+    RobotSettings,
+    SimulationSettings,
+)
 
 __all__ = [
     "SCENARIOS",

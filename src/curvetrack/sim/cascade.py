@@ -24,11 +24,22 @@ import numpy as np
 from pydantic import model_validator
 
 from curvetrack.codegen import CompileError
-from curvetrack.controllers.backstepping import MEMORY_SIZE, REFERENCE_SIZE, IntegralBackstepping, ReferenceJet
+from curvetrack.controllers.backstepping import (
+    MEMORY_SIZE,
+    REFERENCE_SIZE,
+    IntegralBackstepping,
+    ReferenceJet,
+)
 from curvetrack.curves.spatial import Curve3D
 from curvetrack.curves.trajectory import TimeReference
 from curvetrack.dynamics.disturbance import ForceDisturbance
-from curvetrack.dynamics.quadrotor import STATE_SIZE, Quadrotor, QuadState, euler_from_rotation, hover_state
+from curvetrack.dynamics.quadrotor import (
+    STATE_SIZE,
+    Quadrotor,
+    QuadState,
+    euler_from_rotation,
+    hover_state,
+)
 from curvetrack.fields.cascade import ModulatedField
 from curvetrack.params import Params, PositiveFloat
 from curvetrack.sim.contacts import ContactLog

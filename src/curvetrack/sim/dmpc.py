@@ -28,7 +28,12 @@ from curvetrack.admm.agent import (
     update_duals,
 )
 from curvetrack.dynamics.planar import ClosedLoopPlant
-from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
+from curvetrack.mpc.problem import (
+    OcpSettings,
+    build_central_problem,
+    build_local_problem,
+    pair_mask,
+)
 from curvetrack.mpc.solution import SolverBackend
 from curvetrack.params import Int, Params
 from curvetrack.sim.contacts import ContactLog
