@@ -20,7 +20,7 @@ from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
 
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
-           "plot_quad_run", "curve_points_3d"]
+           "plot_cascade_run", "plot_tracking_run", "curve_points_3d"]
 
 
 class RunResult(Protocol):
@@ -33,7 +33,6 @@ class RunResult(Protocol):
     t: np.ndarray
     position: np.ndarray
     W: np.ndarray
-    kind: str
 
 
 def _save(fig, path: Path) -> Path:
@@ -156,24 +155,12 @@ def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, flo
     return [np.column_stack([seg, curve.height(seg, t)]) for seg in segments if len(seg) > 1]
 
 
-def _quad_trajectories(result: RunResult, path: Path) -> Path:
-    """3-D trajectories (Figs. 5.1, 5.6a/c/e): the curve at t = 0 and t_f, or the reference."""
+def _quad_trajectories(result: RunResult, path: Path, draw_target, title: str) -> Path:
+    """3-D trajectories (Figs. 5.1, 5.6a/c/e) over what ``draw_target(ax)`` draws (the curve, the reference)."""
     position = result.position
     fig = plt.figure(figsize=(7.0, 6.0))
     ax = fig.add_subplot(projection="3d")
-    m = result.metrics
-    if result.kind == "cascade":
-        curve = space_curve_from_expressions(result.scenario["curve"]["alpha1"], result.scenario["curve"]["alpha2"])
-        flat = position.reshape(-1, 3)
-        lo, hi = flat.min(axis=0) - 1.0, flat.max(axis=0) + 1.0
-        for t, style, label in ((result.t[0], ":", "curve at t = 0"), (result.t[-1], "-", "curve at t_f")):
-            for k, line in enumerate(curve_points_3d(curve, float(t), (lo[0], hi[0], lo[1], hi[1]))):
-                ax.plot(line[:, 0], line[:, 1], line[:, 2], "k" + style, lw=1.4, label=label if k == 0 else None)
-        title = f"{m['robots']} quadrotors: collisions {m['collisions']}, W(t_f) = {m['W_final']:.3g}"
-    else:
-        ref = result.arrays["reference_position"][:, 0]
-        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
-        title = f"tracking ({'robust' if m['robust'] else 'nominal'}): RMS error {m['rms_position_error_m']:.3f} m"
+    draw_target(ax)
     colors = plt.cm.tab10(np.linspace(0, 1, 10))
     for i in range(position.shape[1]):
         c = colors[i % 10]
@@ -186,6 +173,28 @@ def _quad_trajectories(result: RunResult, path: Path) -> Path:
     ax.set_title(title, fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     return _save(fig, path)
+
+
+def _curve_at_both_ends(result: RunResult):
+    """Draws Gamma at t = 0 (dotted) and t_f (solid) around the vehicles."""
+
+    def draw(ax):
+        curve = space_curve_from_expressions(result.scenario["curve"]["alpha1"], result.scenario["curve"]["alpha2"])
+        flat = result.position.reshape(-1, 3)
+        lo, hi = flat.min(axis=0) - 1.0, flat.max(axis=0) + 1.0
+        for t, style, label in ((result.t[0], ":", "curve at t = 0"), (result.t[-1], "-", "curve at t_f")):
+            for k, line in enumerate(curve_points_3d(curve, float(t), (lo[0], hi[0], lo[1], hi[1]))):
+                ax.plot(line[:, 0], line[:, 1], line[:, 2], "k" + style, lw=1.4, label=label if k == 0 else None)
+
+    return draw
+
+
+def _reference(result: RunResult):
+    def draw(ax):
+        ref = result.arrays["reference_position"][:, 0]
+        ax.plot(ref[:, 0], ref[:, 1], ref[:, 2], "k--", lw=1.2, label="reference")
+
+    return draw
 
 
 def _quad_W(result: RunResult, path: Path) -> Path:
@@ -258,17 +267,22 @@ def _quad_inputs(result: RunResult, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_quad_run(result: RunResult, directory: Path) -> list[Path]:
-    """Figures of a cascade run (trajectories_3d.png, W.png, inputs.png) or a tracking run
-    (trajectories_3d.png, states.png, tracking_error.png, inputs.png)."""
-    paths = [_quad_trajectories(result, directory / "trajectories_3d.png")]
-    if result.kind == "cascade":
-        paths.append(_quad_W(result, directory / "W.png"))
-    else:
-        paths.append(_quad_states(result, directory / "states.png"))
-        paths.append(_quad_errors(result, directory / "tracking_error.png"))
-    paths.append(_quad_inputs(result, directory / "inputs.png"))
-    return paths
+def plot_cascade_run(result: RunResult, directory: Path) -> list[Path]:
+    """Figures of a cascade run: trajectories_3d.png (the curve at t = 0 and t_f), W.png, inputs.png."""
+    m = result.metrics
+    title = f"{m['robots']} quadrotors: collisions {m['collisions']}, W(t_f) = {m['W_final']:.3g}"
+    return [_quad_trajectories(result, directory / "trajectories_3d.png", _curve_at_both_ends(result), title),
+            _quad_W(result, directory / "W.png"), _quad_inputs(result, directory / "inputs.png")]
+
+
+def plot_tracking_run(result: RunResult, directory: Path) -> list[Path]:
+    """Figures of a tracking run: trajectories_3d.png (with the reference), states.png,
+    tracking_error.png, inputs.png."""
+    m = result.metrics
+    title = f"tracking ({'robust' if m['robust'] else 'nominal'}): RMS error {m['rms_position_error_m']:.3f} m"
+    return [_quad_trajectories(result, directory / "trajectories_3d.png", _reference(result), title),
+            _quad_states(result, directory / "states.png"), _quad_errors(result, directory / "tracking_error.png"),
+            _quad_inputs(result, directory / "inputs.png")]
 
 
 def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: Path, log: bool = False, title: str = "") -> Path:

@@ -38,7 +38,7 @@ from curvetrack.sim.cascade import (
 from curvetrack.sim.engines import make_engine
 
 __all__ = ["CASCADE", "TRACKING", "CascadeExperiment", "TrackingExperiment", "build_cascade_config",
-           "build_tracking_config", "lost_times", "quad_metrics"]
+           "build_tracking_config", "lost_times", "quad_metrics", "tracking_metrics"]
 
 
 def _common(scenario: QuadScenario) -> dict:
@@ -95,7 +95,7 @@ def lost_times(trace: CascadeTrace, lost_error: float) -> list[Optional[float]]:
 
 
 def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
-    """metrics.json of a cascade or tracking run."""
+    """metrics.json of a cascade or tracking run (what they share)."""
     count = trace.position.shape[1] if trace.position.ndim == 3 else 0
     lost = lost_times(trace, scenario.simulation.lost_error)
     metrics = {
@@ -124,18 +124,25 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
     if trace.W is not None:
         metrics["W_final"] = float(trace.W[-1])
         metrics["W_max"] = float(np.max(trace.W))
-    error = trace.position - trace.reference_position
-    if scenario.kind == "tracking" and len(trace.t):
-        norm = np.linalg.norm(error, axis=-1)
-        steady = trace.t >= scenario.simulation.transient
-        metrics["rms_position_error_m"] = float(np.sqrt(np.mean(norm**2)))
-        metrics["max_position_error_m"] = float(np.max(norm))
-        metrics["rms_position_error_axis_m"] = [float(v) for v in np.sqrt(np.mean(error**2, axis=(0, 1)))]
-        metrics["rms_position_error_steady_m"] = float(np.sqrt(np.mean(norm[steady] ** 2))) if steady.any() else None
-        metrics["steady_from_s"] = scenario.simulation.transient
-        yaw_error = np.angle(np.exp(1j * (trace.euler[..., 2] - trace.reference_yaw)))
-        metrics["rms_yaw_error_rad"] = float(np.sqrt(np.mean(yaw_error**2)))
     return metrics
+
+
+def tracking_metrics(trace: CascadeTrace, transient: float) -> dict:
+    """The errors of a tracking run: against the reference, whole run and after ``transient`` [s]."""
+    if not len(trace.t):
+        return {}
+    error = trace.position - trace.reference_position
+    norm = np.linalg.norm(error, axis=-1)
+    steady = trace.t >= transient
+    yaw_error = np.angle(np.exp(1j * (trace.euler[..., 2] - trace.reference_yaw)))
+    return {
+        "rms_position_error_m": float(np.sqrt(np.mean(norm**2))),
+        "max_position_error_m": float(np.max(norm)),
+        "rms_position_error_axis_m": [float(v) for v in np.sqrt(np.mean(error**2, axis=(0, 1)))],
+        "rms_position_error_steady_m": float(np.sqrt(np.mean(norm[steady] ** 2))) if steady.any() else None,
+        "steady_from_s": transient,
+        "rms_yaw_error_rad": float(np.sqrt(np.mean(yaw_error**2))),
+    }
 
 
 def _lost_text(m: dict) -> str:
@@ -190,11 +197,6 @@ class _QuadExperiment(Experiment):
             text += f"; a vehicle's state became non-finite at t = {m['diverged_at_s']:g} s and the run stopped"
         return text
 
-    def plot(self, result, directory: Path) -> list[Path]:
-        from curvetrack.plots import plot_quad_run
-
-        return plot_quad_run(result, Path(directory))
-
     def sweep_row(self, m: dict) -> dict:
         first_lost = min((t for t in m["lost"] if t is not None), default=None)
         return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"],
@@ -234,6 +236,11 @@ class CascadeExperiment(_QuadExperiment):
         closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
         return (f"{m['robots']} quadrotors, {m['duration']:g} s ({self._controller(m)}): collisions {m['collisions']}, "
                 f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {_lost_text(m)}, {self._speed(m)}")
+
+    def plot(self, result, directory: Path) -> list[Path]:
+        from curvetrack.plots import plot_cascade_run
+
+        return plot_cascade_run(result, Path(directory))
 
     def trial_arrays(self, result) -> dict:
         return {"t": result.t, "W": result.W, "min_pair_distance": result.arrays["min_pair_distance"]}
@@ -280,6 +287,14 @@ class TrackingExperiment(_QuadExperiment):
                 f"{m['rms_position_error_m']:.4f} m (after {m['steady_from_s']:g} s: {steady}), max "
                 f"{m['max_position_error_m']:.3f} m, RMS yaw error {m['rms_yaw_error_rad']:.3f} rad, {_lost_text(m)}, "
                 f"{self._speed(m)}")
+
+    def measure(self, scenario: TrackingScenario, trace: CascadeTrace) -> dict:
+        return {**quad_metrics(trace, scenario), **tracking_metrics(trace, scenario.simulation.transient)}
+
+    def plot(self, result, directory: Path) -> list[Path]:
+        from curvetrack.plots import plot_tracking_run
+
+        return plot_tracking_run(result, Path(directory))
 
     def trial_arrays(self, result) -> dict:
         error = np.linalg.norm(result.position - result.arrays["reference_position"], axis=-1)

@@ -17,9 +17,10 @@ dotted keys to cross, and one or more series (each with its own overrides and tr
 Trial k of every configuration uses the same seed, hence the same initial positions (and the
 same start perturbations, ``robots.start_perturbation`` / ``vehicle.start_perturbation``): the
 configurations are compared on paired trials. What a trial keeps and how a configuration is
-tabulated is its kind's (:class:`~curvetrack.experiments.kind.Experiment`). Each finished trial is written as it completes
-(``trials/<configuration>/trial-<k>.npz`` then ``.json``, each atomically; the JSON marks it
-done), so an interrupted sweep resumes without redoing finished trials and loses none.
+tabulated is its kind's (:class:`~curvetrack.experiments.kind.Experiment`). Each finished trial
+is written as it completes (``trials/<configuration>/trial-<k>.npz`` then ``.json``, each
+atomically; the JSON marks it done), so an interrupted sweep resumes without redoing finished
+trials and loses none.
 """
 
 from __future__ import annotations
