@@ -3,7 +3,6 @@ the cascade loop -> metrics (with lost vehicles), figures, sweeps."""
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
@@ -13,17 +12,8 @@ from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor
-from curvetrack.experiments.kind import (
-    CONFIGURATION,
-    BoxPlot,
-    Column,
-    Experiment,
-    fmt,
-    median,
-    number,
-    register,
-    trials_with,
-)
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
+from curvetrack.experiments.kind import register, trials_with
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.scenario.common import perturb, sample_positions
@@ -216,6 +206,7 @@ class CascadeExperiment(_QuadExperiment):
 
     kind = "cascade"
     settings = CascadeScenario
+    figures = "plot_cascade_run"
     sweep_report = (
         CONFIGURATION,
         trials_with("trials_with_collision", "trials with a collision"),
@@ -236,11 +227,6 @@ class CascadeExperiment(_QuadExperiment):
         closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
         return (f"{m['robots']} quadrotors, {m['duration']:g} s ({self._controller(m)}): collisions {m['collisions']}, "
                 f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {_lost_text(m)}, {self._speed(m)}")
-
-    def plot(self, result, directory: Path) -> list[Path]:
-        from curvetrack.plots import plot_cascade_run
-
-        return plot_cascade_run(result, Path(directory))
 
     def trial_arrays(self, result) -> dict:
         return {"t": result.t, "W": result.W, "min_pair_distance": result.arrays["min_pair_distance"]}
@@ -263,6 +249,7 @@ class TrackingExperiment(_QuadExperiment):
 
     kind = "tracking"
     settings = TrackingScenario
+    figures = "plot_tracking_run"
     sweep_report = (
         CONFIGURATION,
         trials_with("trials_with_lost_vehicle", "trials with a lost vehicle"),
@@ -290,11 +277,6 @@ class TrackingExperiment(_QuadExperiment):
 
     def measure(self, scenario: TrackingScenario, trace: CascadeTrace) -> dict:
         return {**quad_metrics(trace, scenario), **tracking_metrics(trace, scenario.simulation.transient)}
-
-    def plot(self, result, directory: Path) -> list[Path]:
-        from curvetrack.plots import plot_tracking_run
-
-        return plot_tracking_run(result, Path(directory))
 
     def trial_arrays(self, result) -> dict:
         error = np.linalg.norm(result.position - result.arrays["reference_position"], axis=-1)

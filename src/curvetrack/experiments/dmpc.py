@@ -2,23 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.curves.planar import curve_from_expression
-from curvetrack.experiments.kind import (
-    CONFIGURATION,
-    BoxPlot,
-    Column,
-    Experiment,
-    fmt,
-    median,
-    number,
-    register,
-    trials_with,
-)
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
+from curvetrack.experiments.kind import register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for
@@ -69,6 +58,7 @@ class DmpcExperiment(Experiment):
 
     kind = "dmpc"
     settings = DmpcScenario
+    figures = "plot_run"
     report_columns = (
         ("run", lambda n, s, m: n),
         ("robots", lambda n, s, m: m["robots"]),
@@ -135,11 +125,6 @@ class DmpcExperiment(Experiment):
         return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): collisions {m['collisions']}, "
                 f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}, "
                 f"loop wall time {m['wall_time_s']:.1f} s")
-
-    def plot(self, result, directory: Path) -> list[Path]:
-        from curvetrack.plots import plot_run
-
-        return plot_run(result, Path(directory))
 
     def trial_arrays(self, result) -> dict:
         return {"solve_time_s": result.solves["time_s"], "solve_success": result.solves["success"], "t": result.t,

@@ -118,9 +118,15 @@ class Experiment:
         """One line for the terminal."""
         raise NotImplementedError
 
+    # The function of curvetrack.plots that draws a run of this kind (imported when first needed:
+    # matplotlib is slow to load and a run without figures never needs it).
+    figures: ClassVar[str] = ""
+
     def plot(self, result, directory: Path) -> list[Path]:
         """Draw the run's figures into ``directory``; returns their paths."""
-        raise NotImplementedError
+        from curvetrack import plots
+
+        return getattr(plots, self.figures)(result, Path(directory))
 
     # -- sweeps -----------------------------------------------------------------------------------
     def trial_arrays(self, result) -> dict[str, np.ndarray]:

@@ -18,16 +18,7 @@ from curvetrack.dynamics.disturbance import ForcePulse
 from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import whole_multiple
-from curvetrack.scenario.common import (
-    FiniteFloat,
-    Header,
-    Int,
-    NonNegativeFloat,
-    PositiveFloat,
-    Table,
-    Text,
-    expression,
-)
+from curvetrack.scenario.common import FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, Table, Text, expression
 from curvetrack.sim.cascade import LoopRates
 
 __all__ = ["SpaceCurveSettings", "QuadRobotSettings", "ControllerSettings", "PlantSettings", "DisturbanceSettings",

@@ -18,16 +18,7 @@ from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import whole_multiple
-from curvetrack.scenario.common import (
-    FiniteFloat,
-    Header,
-    Int,
-    NonNegativeFloat,
-    PositiveFloat,
-    Table,
-    Text,
-    expression,
-)
+from curvetrack.scenario.common import FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, Table, Text, expression
 from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario"]
