@@ -173,17 +173,17 @@ def demo(
 
 @app.command()
 def sweep(
-    sweep_file: Path = typer.Argument(..., help="Sweep file (TOML), e.g. sweeps/fig5-12.toml."),
+    sweep_file: Path = typer.Argument(..., help="Sweep file (TOML), e.g. sweeps/fig5-12.toml or sweeps/quad-figure-eight-starts.toml."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory [default: runs/<sweep name>]."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of an existing dask scheduler."),
     workers: int = typer.Option(2, "--workers", min=1, help="Worker processes of the local cluster."),
     set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE in every trial's scenario; repeatable."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Cap the trials per configuration."),
 ) -> None:
-    """Monte Carlo study on dask.distributed; resumable: finished trials are kept and skipped.
+    """Monte Carlo study of any scenario kind (DMPC, cascade, tracking) on dask.distributed; resumable: finished trials are kept and skipped.
 
-    Exit status 1 if a trial failed (it is not stored, so the next run retries it).
-    """
+    Writes results.csv (a row per trial), collisions.csv (a row per configuration: collisions, and lost vehicles for quadrotors) and box plots. Exit status 1 if a trial failed (it is not stored, so the next run retries it).
+    """  # noqa: E501 - one line per paragraph, as the help prints it
     from curvetrack.experiments.sweep import load_sweep, run_sweep
 
     try:
