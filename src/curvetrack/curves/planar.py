@@ -13,6 +13,7 @@ from typing import Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from curvetrack.codegen import Mapped
 from curvetrack.curves.expr import Expression, parse
 
 __all__ = ["Curve2D", "PlanarCurve", "curve_from_expression"]
@@ -34,12 +35,10 @@ class Curve2D(Protocol):
         """Exact gradient of alpha at ``points`` (..., 2) -> (..., 2)."""
 
 
-def _mapped(function: ca.Function, points: np.ndarray) -> np.ndarray:
-    """Evaluate a CasADi function of one column ``(2,)`` on ``points`` (..., 2), row by row."""
+def _rows(mapped: Mapped, points: np.ndarray) -> np.ndarray:
+    """A function of one point ``(2,)`` on ``points`` (..., 2): (M, m), one row per point."""
     points = np.asarray(points, dtype=float)
-    flat = points.reshape(-1, points.shape[-1])
-    out = function.map(flat.shape[0])(flat.T)
-    return np.asarray(out).T
+    return mapped(points.reshape(-1, points.shape[-1]))[0]
 
 
 @dataclass(frozen=True)
@@ -57,25 +56,25 @@ class PlanarCurve:
     def alpha_sx(self, xy: ca.SX) -> ca.SX:
         return self.expression.to_casadi({"x": xy[0], "y": xy[1]})
 
-    def _function(self, which: str) -> ca.Function:
-        """alpha, its gradient and its Hessian as CasADi functions, built together once."""
+    def _function(self, which: str) -> Mapped:
+        """alpha, its gradient and its Hessian as CasADi functions (mapped over points), built together once."""
         if not self._functions:
             xy = ca.SX.sym("xy", 2)
             alpha = self.alpha_sx(xy)
             hessian, gradient = ca.hessian(alpha, xy)
             for name, out in (("alpha", alpha), ("gradient", gradient), ("hessian", ca.reshape(hessian, 4, 1))):
-                self._functions[name] = ca.Function(name, [xy], [out])
+                self._functions[name] = Mapped(ca.Function(name, [xy], [out]))
         return self._functions[which]
 
     def alpha(self, points: np.ndarray) -> np.ndarray:
-        return _mapped(self._function("alpha"), points)[..., 0].reshape(np.shape(points)[:-1])
+        return _rows(self._function("alpha"), points)[..., 0].reshape(np.shape(points)[:-1])
 
     def gradient(self, points: np.ndarray) -> np.ndarray:
-        return _mapped(self._function("gradient"), points).reshape(np.shape(points))
+        return _rows(self._function("gradient"), points).reshape(np.shape(points))
 
     def hessian(self, points: np.ndarray) -> np.ndarray:
         """Exact Hessian of alpha, (..., 2) -> (..., 2, 2)."""
-        return _mapped(self._function("hessian"), points).reshape(np.shape(points)[:-1] + (2, 2))
+        return _rows(self._function("hessian"), points).reshape(np.shape(points)[:-1] + (2, 2))
 
     def W(self, points: np.ndarray) -> np.ndarray:
         """The convergence function (5.7): sum over robots of alpha^2; points (..., N, 2)."""

@@ -14,6 +14,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from curvetrack.codegen import Mapped
 from curvetrack.curves.expr import Expression, ExpressionError, parse
 
 __all__ = ["Curve3D", "SurfaceValues", "SpaceCurve", "space_curve_from_expressions"]
@@ -51,17 +52,16 @@ class SpaceCurve:
     alpha2: Expression
     sigma: float
     _function: ca.Function = field(repr=False, compare=False)
-    _mapped: dict = field(default_factory=dict, repr=False, compare=False)
+    _mapped: dict = field(default_factory=dict, repr=False, compare=False)  # "function": Mapped
 
     def evaluate(self, points: np.ndarray, t) -> SurfaceValues:
         """At ``points`` (N, 3) and time ``t`` (scalar, or (N,): one time per point)."""
         points = np.asarray(points, dtype=float).reshape(-1, 3)
         n = points.shape[0]
-        if n not in self._mapped:
-            self._mapped[n] = self._function.map(n)
-        times = np.broadcast_to(np.asarray(t, dtype=float), (n,)).reshape(1, n)
-        values = self._mapped[n](points.T, times)
-        out = np.asarray(values).T  # (N, 10): alpha (2), gradient rows (6), dalpha_dt (2)
+        if "function" not in self._mapped:
+            self._mapped["function"] = Mapped(self._function)
+        times = np.broadcast_to(np.asarray(t, dtype=float), (n,)).reshape(n, 1)
+        (out,) = self._mapped["function"](points, times)  # (N, 10): alpha (2), gradient rows (6), dalpha_dt (2)
         return SurfaceValues(out[:, 0:2], out[:, 2:8].reshape(n, 2, 3), out[:, 8:10])
 
     def alpha(self, points: np.ndarray, t: float) -> np.ndarray:

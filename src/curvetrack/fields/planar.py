@@ -16,6 +16,7 @@ from typing import Literal, Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from curvetrack.codegen import Mapped
 from curvetrack.curves.planar import Curve2D
 from curvetrack.params import Params
 
@@ -56,7 +57,7 @@ class ParameterizedFieldLaw:
         Differentiation needs purely symbolic arguments; callers pass any SX expression to
         these functions, which CasADi inlines.
         """
-        if not self._functions:
+        if "kappa" not in self._functions:
             xy, theta = ca.SX.sym("xy", 2), ca.SX.sym("theta", 2)
             alpha = self.curve.alpha_sx(xy)
             grad = ca.gradient(alpha, xy)
@@ -83,10 +84,10 @@ class ParameterizedFieldLaw:
     def _evaluate(self, which: str, positions: np.ndarray, theta: np.ndarray) -> np.ndarray:
         positions = np.asarray(positions, dtype=float)
         theta = np.broadcast_to(np.asarray(theta, dtype=float), positions.shape)
-        flat_p = positions.reshape(-1, 2)
-        flat_t = theta.reshape(-1, 2)
-        out = self._symbolic()[which].map(flat_p.shape[0])(flat_p.T, flat_t.T)
-        return np.asarray(out).T
+        mapped = self._functions.get(f"mapped {which}")
+        if mapped is None:
+            mapped = self._functions[f"mapped {which}"] = Mapped(self._symbolic()[which])
+        return mapped(positions.reshape(-1, 2), theta.reshape(-1, 2))[0]
 
     def velocity(self, positions: np.ndarray, theta: np.ndarray) -> np.ndarray:
         """kappa for positions (..., 2) and parameters broadcastable to them -> (..., 2)."""

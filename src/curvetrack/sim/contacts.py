@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["DENSE", "DIRECT", "ContactLog", "block_closest", "pair_distances"]
+__all__ = ["DENSE", "DIRECT", "ContactLog", "block_closest"]
 
 DENSE = 64  # up to this many robots all pairs are cheaper than building a k-d tree
 DIRECT = 20000  # up to this many pair-steps per call every pair is checked at every step directly
@@ -29,12 +29,6 @@ _MARGIN = 1e-9  # m: bounds widened by this so that round-off never drops a pair
 def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of the pairs i < j of n robots."""
     return np.triu_indices(n, 1)
-
-
-def pair_distances(positions: np.ndarray, contact: float) -> tuple[float, np.ndarray]:
-    """(smallest centre distance, the pairs (P, 2) i < j closer than ``contact``) among N points (N, d)."""
-    closest, pairs, _ = block_closest(np.asarray(positions, dtype=float)[None, None], contact)
-    return float(closest[0]), pairs
 
 
 def _distances(flat: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
