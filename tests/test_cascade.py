@@ -279,9 +279,10 @@ def test_a_non_finite_reference_never_reaches_the_controller():
 
 
 def test_a_lost_vehicle_stops_the_run_and_keeps_the_finished_samples():
-    """An absurd force (1e308 N from t = 1 s) makes the state overflow; the run stops in that
-    period with every finished sample kept and the time reported."""
-    blast = ForceDisturbance([ForcePulse("z", "constant", 1e308, 0.0, 1.0, 100.0)])
+    """An absurd force (1e308 N from t = 1 s: the largest pulse a scenario accepts, 1e9 N, scaled
+    by 1e299) makes the state overflow; the run stops in that period with every finished sample
+    kept and the time reported."""
+    blast = ForceDisturbance([ForcePulse("z", "constant", 1e9, 0.0, 1.0, 100.0)], scale=1e299)
     config = CascadeConfig(
         plant=Quadrotor(PARAMS), controller=IntegralBackstepping(GAINS_5_1, PARAMS),
         guidance=HoldPoint([0.0, 0.0, 1.0]), initial_positions=np.array([[0.0, 0.0, 1.0]]), duration=5.0,

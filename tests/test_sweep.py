@@ -116,7 +116,7 @@ def test_a_failing_trial_is_reported_and_left_for_the_next_run(tmp_path):
     summary = run_sweep(spec, tmp_path / "out", workers=1, echo=lambda s: None, failures=failures)
     assert len(failures) == 2
     assert summary.count("FAILED (will be retried on the next run)") == 2
-    assert "cannot place 40 robots" in summary
+    assert "40 robots 0.8 m apart cannot fit" in summary
     assert not list((tmp_path / "out").glob("trials/*/*.json"))
 
 
@@ -190,7 +190,8 @@ def test_a_tracking_sweep_over_disturbance_tables_and_their_scale(tmp_path):
     # The start error (1.12 m) dominates the max; the push shows in the trials' error traces.
     errors = {}
     for trial in spec.trials:
-        with np.load(out / "trials" / trial.configuration / f"trial-{trial.index:04d}.npz") as data:
+        (stored,) = (out / "trials" / trial.configuration).glob(f"trial-{trial.index:04d}-*.npz")
+        with np.load(stored) as data:
             errors[trial.configuration] = data["position_error"][-1, 0]
     pushed = [errors[c] for c in errors if "axis" in c]
     assert len(pushed) == 2 and min(pushed) > max(errors[c] for c in errors if "axis" not in c)

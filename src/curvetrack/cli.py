@@ -77,14 +77,22 @@ class _Progress:
         return False
 
 
-class _StopOnInterrupt:
-    """First Ctrl-C: finish the current MPC cycle, then stop and save; second: stop at once.
+class _Interrupts:
+    """Ctrl-C (SIGINT) during a run, by phase:
 
-    A flag, not an exception, because Ipopt swallows an exception raised inside a solve.
+    - preparing (the build, and a DMPC's first cycle): stop at once; nothing is written;
+    - running (from the first progress report): every Ctrl-C asks the loop to stop; it checks
+      after each ADMM iteration (DMPC) or field period (quadrotors), within a second in
+      practice, and what was finished is saved;
+    - saving: remembered, never raised, so that every file is completed; then exit 130.
+
+    A flag rather than an exception while running, because Ipopt swallows an exception raised
+    inside a solve and CasADi turns one raised inside a conversion into a SystemError.
     """
 
     def __init__(self):
         self.requested = False
+        self.running = False
         self._previous = None
 
     def __enter__(self):
@@ -96,12 +104,24 @@ class _StopOnInterrupt:
         return self
 
     def _handle(self, signum, frame):
-        import signal
-
-        if self.requested:
-            signal.signal(signal.SIGINT, self._previous or signal.default_int_handler)
-            raise KeyboardInterrupt
+        first = not self.requested
         self.requested = True
+        if not self.running:
+            raise KeyboardInterrupt
+        if first:
+            typer.echo("curvetrack: stopping after the current step; the finished part is saved", err=True)
+
+    def progress(self, report):
+        """Wrap a progress callback: the first report starts the running phase."""
+
+        def call(done: int, total: int) -> None:
+            self.running = True
+            report(done, total)
+
+        return call
+
+    def saving(self) -> None:
+        self.running = True  # from here a Ctrl-C is only remembered
 
     def __call__(self) -> bool:
         return self.requested
@@ -114,37 +134,86 @@ class _StopOnInterrupt:
         return False
 
 
-def _run_scenario(scenario, out: Path, plots: bool, label: str):
-    from curvetrack.experiments.kind import experiment_for
-    from curvetrack.experiments.runner import run_scenario
+def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optional[float], Optional[float]]:
+    from curvetrack.experiments.budget import parse_size
 
-    experiment_for(scenario.kind).preflight(scenario)  # e.g. the fast solver without a compiler: before anything is written
-    with _Progress(label) as progress, _StopOnInterrupt() as stop:
-        out.mkdir(parents=True, exist_ok=True)  # after validation; from here Ctrl-C saves what is done
-        result = run_scenario(scenario, progress=progress, should_stop=stop)
-    result.save(out, plots=plots)
+    memory = None
+    if max_memory is not None:
+        try:
+            memory = parse_size(max_memory)
+        except ValueError as error:
+            _fail(f"--max-memory: {error}")
+    if max_time is not None and not max_time > 0:
+        _fail("--max-time: must be positive (seconds)")
+    return memory, max_time
+
+
+def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None):
+    """Refuse what cannot run (before anything is written), run, save; exit 130 if interrupted."""
+    from curvetrack.experiments.runner import prepare_scenario, run_scenario
+    from curvetrack.storage import OutputDirectory
+
+    with _Interrupts() as interrupts:
+        try:
+            config = prepare_scenario(scenario, max_memory, max_time)
+            with OutputDirectory(out) as directory, _Progress(label) as progress:
+                result = run_scenario(scenario, progress=interrupts.progress(progress), should_stop=interrupts,
+                                      config=config)
+                if result.metrics.get("interrupted") and not result.metrics.get("duration"):
+                    raise KeyboardInterrupt  # stopped before the first cycle: nothing worth saving
+                interrupts.saving()
+                result.save(directory.path, plots=plots)
+                directory.keep()
+        except KeyboardInterrupt:
+            typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
+            raise typer.Exit(code=130) from None
+        except SystemError:
+            if not interrupts.requested:
+                raise
+            typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
+            raise typer.Exit(code=130) from None
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
+    if interrupts.requested:  # Ctrl-C while saving, after the last cycle: the run is complete and saved
+        raise typer.Exit(code=130)
     return result
+
+
+_USER_ERRORS = (ScenarioError, CompileError)
+
+
+def _user_errors():
+    from curvetrack.experiments.budget import BudgetError
+    from curvetrack.experiments.result import RunDirectoryError
+    from curvetrack.storage import OutputError
+
+    return (*_USER_ERRORS, BudgetError, RunDirectoryError, OutputError)
+
+
+MAX_MEMORY_HELP = "Refuse a run estimated to need more memory, e.g. 8G [default: 3/4 of the memory available]."
+MAX_TIME_HELP = "Refuse a run estimated (roughly) to take longer, in seconds [default: no limit]."
 
 
 @app.command()
 def run(
     scenario: Path = typer.Argument(..., help="Scenario file (TOML), e.g. scenarios/dmpc-distributed-small.toml or scenarios/quad-4.toml."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory [default: runs/<scenario name>]."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output directory.", show_default="runs/<scenario name>"),
     set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE (dotted key, TOML value); repeatable."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
+    max_memory: Optional[str] = typer.Option(None, "--max-memory", help=MAX_MEMORY_HELP),
+    max_time: Optional[float] = typer.Option(None, "--max-time", help=MAX_TIME_HELP),
 ) -> None:
     """Run one scenario; write metrics.json, trajectory.npz and the plots into --out."""
     from curvetrack.scenario.load import load_scenario
 
+    memory, seconds = _limits(max_memory, max_time)
+    out_dir = Path("runs") / scenario.stem if out is None else out
     try:
         settings = load_scenario(scenario, set_)
-        out_dir = out or Path("runs") / scenario.stem
-        result = _run_scenario(settings, out_dir, plots, scenario.stem)
-    except (ScenarioError, CompileError) as error:
+        result = _run_scenario(settings, out_dir, plots, scenario.stem, memory, seconds)
+    except _user_errors() as error:
         _fail(str(error))
     if quiet:
         typer.echo(str(out_dir))
@@ -155,7 +224,7 @@ def run(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(DEMO_OUT, "--out", "-o", help="Output directory."),
+    out: str = typer.Option(str(DEMO_OUT), "--out", "-o", help="Output directory."),
 ) -> None:
     """The 12-robot distributed DMPC on the small quartic curve (Sec. 5.2), 40 s."""
     from curvetrack.curves.library import NAMED_CURVES
@@ -166,7 +235,10 @@ def demo(
         {"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0, "curve": {"expr": NAMED_CURVES["quartic-small"]}}
     )
     typer.echo("curvetrack demo: 12 robots, distributed MPC (ADMM, 5 iterations), small quartic curve, 40 s")
-    result = _run_scenario(settings, out, True, "demo")
+    try:
+        result = _run_scenario(settings, out, True, "demo")
+    except _user_errors() as error:
+        _fail(str(error))
     typer.echo(result.summary())
     typer.echo(f"wrote {out}/: metrics.json, trajectory.npz, trajectories.png, W.png, solve_time.png, theta.png")
 
@@ -174,27 +246,42 @@ def demo(
 @app.command()
 def sweep(
     sweep_file: Path = typer.Argument(..., help="Sweep file (TOML), e.g. sweeps/fig5-12.toml or sweeps/quad-figure-eight-starts.toml."),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output directory [default: runs/<sweep name>]."),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of an existing dask scheduler."),
-    workers: int = typer.Option(2, "--workers", min=1, help="Worker processes of the local cluster."),
-    set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE in every trial's scenario; repeatable."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output directory.", show_default="runs/<sweep name>"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a running dask scheduler, e.g. tcp://127.0.0.1:8786 (checked before the sweep starts)."),
+    workers: int = typer.Option(2, "--workers", min=1, max=1024, help="Worker processes of the local cluster."),
+    set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE in every trial's scenario (not a key of the grid); repeatable."),
     trials: Optional[int] = typer.Option(None, "--trials", min=1, help="Cap the trials per configuration."),
+    max_memory: Optional[str] = typer.Option(None, "--max-memory", help="Refuse a trial estimated to need more memory, e.g. 8G [default: 3/4 of the memory available, shared by the workers]."),
+    max_time: Optional[float] = typer.Option(None, "--max-time", help="Refuse a trial estimated (roughly) to take longer, in seconds [default: no limit]."),
 ) -> None:
     """Monte Carlo study of any scenario kind (DMPC, cascade, tracking) on dask.distributed; resumable: finished trials are kept and skipped.
 
-    Writes results.csv (a row per trial), collisions.csv (a row per configuration: collisions, and lost vehicles for quadrotors) and box plots. Exit status 1 if a trial failed (it is not stored, so the next run retries it).
+    A trial is identified by all its settings: a changed --set or sweep file runs new trials beside the old ones (which are kept, not reported). Writes results.csv (a row per trial), collisions.csv (a row per configuration: collisions, and lost vehicles for quadrotors) and box plots. Ctrl-C stops the sweep, keeps every finished trial and exits with 130. Exit status 1 if a trial failed (it is not stored, so the next run retries it).
     """  # noqa: E501 - one line per paragraph, as the help prints it
-    from curvetrack.experiments.sweep import load_sweep, run_sweep
+    from curvetrack.experiments.budget import default_max_memory
+    from curvetrack.experiments.sweep import check_scheduler, load_sweep, run_sweep
+    from curvetrack.storage import prepare_output
 
+    memory, seconds = _limits(max_memory, max_time)
+    if memory is None and scheduler is None:
+        memory = default_max_memory() / workers
+    out_dir = Path("runs") / sweep_file.stem if out is None else out
     try:
-        spec = load_sweep(sweep_file, overrides=set_, max_trials=trials)
-    except ScenarioError as error:
+        spec = load_sweep(sweep_file, overrides=set_, max_trials=trials, max_memory=memory, max_time=seconds)
+        if scheduler is not None:
+            check_scheduler(scheduler)
+        out_dir, _ = prepare_output(out_dir)
+    except _user_errors() as error:
         _fail(str(error))
-    out_dir = out or Path("runs") / sweep_file.stem
     failures: list[str] = []
-    with _Progress(f"sweep {sweep_file.stem}") as progress:
-        summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=typer.echo,
-                            failures=failures)
+    try:
+        with _Progress(f"sweep {sweep_file.stem}") as progress:
+            summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=typer.echo,
+                                failures=failures)
+    except KeyboardInterrupt:
+        typer.echo(f"curvetrack: sweep interrupted; every finished trial is kept in {out_dir}/ (run it again to resume)",
+                   err=True)
+        raise typer.Exit(code=130) from None
     typer.echo(summary)
     if failures:
         raise typer.Exit(code=1)
@@ -202,15 +289,20 @@ def sweep(
 
 @app.command()
 def plot(
-    run_dir: Path = typer.Argument(..., help="A run's output directory (with metrics.json, trajectory.npz)."),
+    run_dir: Path = typer.Argument(..., help="A run's output directory (with metrics.json, trajectory.npz, scenario.json)."),
 ) -> None:
     """Redraw the figures of a saved run and print its summary."""
     from curvetrack.experiments.result import RunResult
 
-    if not (run_dir / "metrics.json").exists() or not (run_dir / "trajectory.npz").exists():
-        _fail(f"{run_dir}: not a run directory (no metrics.json / trajectory.npz)")
-    result = RunResult.load(run_dir)
-    paths = result.plot(run_dir)
+    try:
+        result = RunResult.load(run_dir)
+        paths = result.plot(run_dir)
+    except _user_errors() as error:
+        _fail(str(error))
+    except (KeyError, IndexError, TypeError, ValueError) as error:  # consistent shapes, inconsistent content
+        _fail(f"{run_dir}: damaged run ({type(error).__name__}: {error})")
+    except OSError as error:
+        _fail(f"{run_dir}: cannot write the figures ({error.strerror or error})")
     typer.echo(result.summary())
     typer.echo("redrew " + ", ".join(str(p) for p in paths))
 
@@ -268,8 +360,47 @@ def example_admm(
         typer.echo(f"figure: {figure}")
 
 
-def main() -> None:
-    app()
+def one_line_usage_error(error: BaseException) -> Optional[str]:
+    """A malformed command line (click's usage errors) as one line, None for anything else; the
+    bare ``curvetrack`` prints the help instead."""
+    from typer._click import exceptions as click_errors
+
+    if isinstance(error, click_errors.NoArgsIsHelpError):
+        typer.echo(error.ctx.get_help() if error.ctx is not None else "curvetrack --help")
+        sys.exit(0)
+    if isinstance(error, click_errors.ClickException):
+        message = " ".join(error.format_message().split())
+        command = getattr(getattr(error, "ctx", None), "command_path", None)
+        return f"{message} (see '{command} --help')" if command else message
+    return None
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    """The console entry point: every refusal is one line on stderr and exit status 2, also a
+    malformed command line (click's usage errors); an unexpected error is one line and exit 1
+    (``CURVETRACK_DEBUG=1`` shows its traceback)."""
+    import os
+
+    try:
+        code = app(args=argv, standalone_mode=False)
+    except KeyboardInterrupt:
+        typer.echo("curvetrack: interrupted", err=True)
+        sys.exit(130)
+    except Exception as error:  # noqa: BLE001 - the last resort: never a traceback for a user
+        message = one_line_usage_error(error)
+        if message is not None:
+            typer.echo(f"curvetrack: error: {message}", err=True)
+            sys.exit(2)
+        if os.environ.get("CURVETRACK_DEBUG"):
+            raise
+        if isinstance(error, _user_errors()):
+            typer.echo(f"curvetrack: error: {error}", err=True)
+            sys.exit(2)
+        first = (str(error).strip().splitlines() or [""])[0]
+        typer.echo(f"curvetrack: internal error: {type(error).__name__}: {first} "
+                   "(please report it; CURVETRACK_DEBUG=1 shows the traceback)", err=True)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -14,12 +14,15 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field
 
 __all__ = ["Params", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
-           "Int", "whole_multiple"]
+           "Int", "whole_multiple", "MAX_MAGNITUDE"]
 
 # strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
-PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
-NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+# No quantity of these systems needs a magnitude beyond MAX_MAGNITUDE; larger ones (1e308)
+# overflow in the squares and exponentials of the fields and costs, so they are refused.
+MAX_MAGNITUDE = 1e9
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(strict=True, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 StrictBool = Annotated[bool, Field(strict=True)]
 Vector3 = tuple[FiniteFloat, FiniteFloat, FiniteFloat]
 PositiveVector3 = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
@@ -33,6 +36,8 @@ def Int(**rules: Any):  # noqa: N802 - reads as a type in annotations
 def whole_multiple(value: float, unit: float, tolerance: float = 1e-9) -> bool:
     """Is ``value`` a whole number of ``unit`` (up to round-off)?"""
     ratio = value / unit
+    if not abs(ratio) < 1e15:  # also inf, nan: beyond any whole count of steps we run
+        return False
     return abs(ratio - round(ratio)) <= tolerance * max(1.0, ratio)
 
 

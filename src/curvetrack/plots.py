@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
+from curvetrack.storage import atomic_path  # noqa: E402
 
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
            "plot_cascade_run", "plot_tracking_run", "curve_points_3d"]
@@ -36,9 +37,14 @@ class RunResult(Protocol):
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Write the figure atomically (a reader never sees half a PNG) and close it."""
+    path = Path(path)
+    try:
+        fig.tight_layout()
+        with atomic_path(path) as temporary:
+            fig.savefig(temporary, dpi=110, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path
 
 

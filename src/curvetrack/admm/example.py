@@ -19,6 +19,7 @@ import numpy as np
 from curvetrack.admm.agent import consensus_mean
 from curvetrack.mpc.backends import SolverBackend, make_backend
 from curvetrack.mpc.problem import ParametricProblem
+from curvetrack.storage import atomic_path
 
 __all__ = ["AdmmExampleResult", "run_admm_example", "TRUE_OPTIMUM"]
 
@@ -99,5 +100,6 @@ def plot_admm_example(result: AdmmExampleResult, path) -> None:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=3)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as temporary:
+        fig.savefig(temporary, dpi=110, format="png")
     plt.close(fig)

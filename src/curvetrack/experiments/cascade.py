@@ -12,11 +12,13 @@ from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor
+from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
 from curvetrack.experiments.kind import register, trials_with
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
-from curvetrack.scenario.common import perturb, sample_positions
+from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
+from curvetrack.scenario.common import ScenarioError, perturb, sample_positions
 from curvetrack.sim.cascade import (
     CascadeConfig,
     CascadeTrace,
@@ -52,9 +54,37 @@ def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
         positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
     positions = perturb(rng, positions, robots.start_perturbation)
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
+    check_space_curve(curve, positions, robots.start_box)
     field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots))
     return CascadeConfig(guidance=FieldGuidance(field_law, len(positions)), initial_positions=positions,
                          initial_yaw=robots.yaw, radius=robots.radius, curve=curve, **_common(scenario))
+
+
+def check_space_curve(curve, positions: np.ndarray, box=None) -> None:
+    """Refuse (:class:`ScenarioError`, ``curve.alpha1``) a curve the vehicles cannot be guided to:
+    alpha1 constant in x, y; the surfaces, gradients or time derivatives not finite at a start
+    (t = 0); or alpha1 with no zero near the starts at t = 0 (the curve is empty there)."""
+    if _constant_in_xy(curve):
+        raise ScenarioError("curve.alpha1: alpha1 is constant in x and y (its zero set is no cylinder)")
+    values = curve.evaluate(positions, 0.0)
+    vehicle = first_non_finite(values.alpha, values.gradient, values.dalpha_dt)
+    if vehicle is not None:
+        where = ", ".join(f"{v:g}" for v in positions[vehicle])
+        raise ScenarioError(f"curve.alpha1: the surfaces or their derivatives are not finite at vehicle {vehicle}'s "
+                            f"start ({where}) at t = 0")
+    region = search_region(positions[:, :2], None if box is None else box[:4])
+    problem = zero_set_problem(lambda xy: curve.evaluate(np.column_stack([xy, np.zeros(len(xy))]), 0.0).alpha[:, 0],
+                               region)
+    if problem:
+        raise ScenarioError(f"curve.alpha1: alpha1 at t = 0 {problem}")
+
+
+def _constant_in_xy(curve) -> bool:
+    import casadi as ca
+
+    x, y, z, t = (ca.SX.sym(n) for n in "xyzt")
+    alpha1 = curve.alpha1.to_casadi({"x": x, "y": y, "z": z, "t": t})
+    return not ca.depends_on(alpha1, ca.vertcat(x, y))
 
 
 def build_tracking_config(scenario: TrackingScenario) -> CascadeConfig:
@@ -99,6 +129,7 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
         "first_contact_s": trace.first_contact_s,
         "min_pair_distance": trace.closest_pair_distance if count > 1 else None,
         "duration": float(trace.t[-1]) if len(trace.t) else 0.0,
+        "duration_requested": float(scenario.duration),
         "wall_time_s": trace.wall_time_s,
         "real_time_factor": (float(trace.t[-1]) / trace.wall_time_s) if len(trace.t) and trace.wall_time_s > 0 else None,
         "engine": trace.engine,
@@ -106,6 +137,7 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
         "interrupted": trace.interrupted,
         "reference_fallbacks": trace.reference_fallbacks,
         "controller_fallbacks": trace.controller_fallbacks,
+        "field_fallbacks": trace.field_fallbacks,
         "diverged_at_s": trace.diverged_at,
         "lost": lost,
         "lost_vehicles": sum(1 for t in lost if t is not None),
@@ -114,6 +146,8 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
     if trace.W is not None:
         metrics["W_final"] = float(trace.W[-1])
         metrics["W_max"] = float(np.max(trace.W))
+        # vehicles left out of W(t_f): their alpha is not finite there (lost, or surfaces undefined)
+        metrics["W_excluded_final"] = int(np.count_nonzero(~np.all(np.isfinite(trace.alpha[-1] ** 2), axis=-1)))
     return metrics
 
 
@@ -162,6 +196,18 @@ class _QuadExperiment(Experiment):
         ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
     )
 
+    def estimate(self, scenario) -> Budget:
+        """Memory: every controller-rate sample of every vehicle (state, reference, wrench, ...);
+        time: the plant steps at the engine's typical cost plus the field updates (docs/limits.md)."""
+        rates = scenario.simulation
+        vehicles = getattr(getattr(scenario, "robots", None), "count", 1)
+        samples = scenario.duration * rates.controller_rate + 1
+        memory = 2.5e8 + 900.0 * samples * vehicles
+        step = 1e-6 if rates.engine == "compiled" else 1e-5
+        seconds = scenario.duration * (vehicles * rates.plant_rate * step + rates.field_rate * (5e-4 + 2e-5 * vehicles))
+        keys = "duration, robots.count" if vehicles > 1 else "duration, simulation.controller_rate"
+        return Budget(memory, seconds, keys, "duration, robots.count, simulation.plant_rate")
+
     def simulate(self, scenario: QuadScenario, config: CascadeConfig, progress=None, should_stop=None) -> CascadeTrace:
         return simulate_cascade(config, make_engine(scenario.simulation.engine), progress=progress,
                                 should_stop=should_stop)
@@ -207,6 +253,7 @@ class CascadeExperiment(_QuadExperiment):
     kind = "cascade"
     settings = CascadeScenario
     figures = "plot_cascade_run"
+    saved_arrays = ("t", "position", "min_pair_distance", "thrust", "torque", "W")
     sweep_report = (
         CONFIGURATION,
         trials_with("trials_with_collision", "trials with a collision"),
@@ -250,6 +297,8 @@ class TrackingExperiment(_QuadExperiment):
     kind = "tracking"
     settings = TrackingScenario
     figures = "plot_tracking_run"
+    saved_arrays = ("t", "position", "min_pair_distance", "thrust", "torque", "reference_position", "reference_yaw",
+                    "euler")
     sweep_report = (
         CONFIGURATION,
         trials_with("trials_with_lost_vehicle", "trials with a lost vehicle"),

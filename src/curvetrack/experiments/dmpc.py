@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
+from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
 from curvetrack.curves.planar import curve_from_expression
+from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
 from curvetrack.experiments.kind import register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
@@ -13,7 +16,7 @@ from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.problem import OcpSettings
-from curvetrack.scenario.common import sample_positions
+from curvetrack.scenario.common import ScenarioError, sample_positions
 from curvetrack.scenario.dmpc import DmpcScenario
 from curvetrack.sim.dmpc import (
     DmpcConfig,
@@ -23,7 +26,22 @@ from curvetrack.sim.dmpc import (
     simulate_dmpc,
 )
 
-__all__ = ["DMPC", "DmpcExperiment", "build_config"]
+__all__ = ["DMPC", "DmpcExperiment", "build_config", "check_curve"]
+
+
+def check_curve(curve, positions: np.ndarray, box=None) -> None:
+    """Refuse (:class:`ScenarioError`, ``curve.expr``) a curve the robots cannot be guided to:
+    alpha constant, alpha or its gradient not finite at a start, or no zero set near the starts."""
+    xy = ca.SX.sym("xy", 2)
+    if not ca.depends_on(curve.alpha_sx(xy), xy):
+        raise ScenarioError("curve.expr: alpha is constant (it must depend on x or y)")
+    robot = first_non_finite(curve.alpha(positions), curve.gradient(positions))
+    if robot is not None:
+        where = ", ".join(f"{v:g}" for v in positions[robot])
+        raise ScenarioError(f"curve.expr: alpha or its gradient is not finite at robot {robot}'s start ({where})")
+    problem = zero_set_problem(curve.alpha, search_region(positions, box))
+    if problem:
+        raise ScenarioError(f"curve.expr: alpha {problem}")
 
 
 def build_config(scenario: DmpcScenario) -> DmpcConfig:
@@ -36,8 +54,9 @@ def build_config(scenario: DmpcScenario) -> DmpcConfig:
         positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
     avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
                                        eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
-    law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
-                                convergence=mpc.convergence)
+    curve = curve_from_expression(scenario.curve.text, name=scenario.curve.name)
+    check_curve(curve, positions, robots.start_box)
+    law = ParameterizedFieldLaw(curve, convergence=mpc.convergence)
     return DmpcConfig(
         plant=robots.build(law),
         initial_positions=positions,
@@ -59,6 +78,7 @@ class DmpcExperiment(Experiment):
     kind = "dmpc"
     settings = DmpcScenario
     figures = "plot_run"
+    saved_arrays = ("t", "position", "min_pair_distance", "theta", "W")
     report_columns = (
         ("run", lambda n, s, m: n),
         ("robots", lambda n, s, m: m["robots"]),
@@ -95,6 +115,29 @@ class DmpcExperiment(Experiment):
             from curvetrack.mpc.fast import require_sources
 
             require_sources()
+
+    def estimate(self, scenario: DmpcScenario) -> Budget:
+        """Memory: the recorded states (T x N), the solve log (a record per local solve) and the
+        built problems (the centralized one grows with the robot pairs); time: the solves at the
+        backend's typical cost (docs/limits.md)."""
+        robots, mpc = scenario.robots, scenario.mpc
+        n, steps = robots.count, mpc.steps
+        cycles = int(round(scenario.duration / mpc.dt))
+        central = mpc.mode == "centralized"
+        per_cycle = 1 if central else n * mpc.admm_iterations
+        # neighbours a robot can have: those that fit in its range disc 2r apart
+        neighbours = min(n - 1, int(0.91 * ((robots.range + robots.radius) / robots.radius) ** 2))
+        pairs = n * (n - 1) / 2
+        recorded = 160.0 * (cycles + 1) * n  # positions, velocities, theta, counts; kept, returned, saved
+        log = 200.0 * cycles * per_cycle
+        problems = 3e4 * pairs * steps if central else 2e5 * steps * (neighbours + 1)
+        memory = 2.5e8 + recorded + log + problems
+        keys = max((recorded, "duration, robots.count"), (log, "duration, robots.count, mpc.admm_iterations"),
+                   (problems, "robots.count, mpc.horizon (centralized)" if central else "mpc.horizon"))[1]
+        solve = (3e-3 if mpc.solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
+        build = 1.3e-3 * pairs * steps if central else (0.05 if mpc.solver == "ipopt" else 1.0) * min(neighbours + 1, 10)
+        seconds = build + cycles * (per_cycle * solve + 1e-3 + 2e-6 * n * scenario.simulation.substeps)
+        return Budget(memory, seconds, keys, "duration, robots.count, mpc.horizon")
 
     def build(self, scenario: DmpcScenario) -> DmpcConfig:
         return build_config(scenario)

@@ -90,6 +90,13 @@ class Experiment:
     def preflight(self, scenario) -> None:
         """Refuse before anything is written what cannot run here (raise ``CompileError``)."""
 
+    def estimate(self, scenario):
+        """Peak memory and wall time the run will need, from the settings alone
+        (:class:`~curvetrack.experiments.budget.Budget`); checked before anything is built."""
+        from curvetrack.experiments.budget import Budget
+
+        return Budget(0.0, 0.0, "scenario", "scenario")
+
     def build(self, scenario):
         """The simulation's configuration (built blocks) from validated settings."""
         raise NotImplementedError
@@ -117,6 +124,31 @@ class Experiment:
     def summary(self, metrics: dict) -> str:
         """One line for the terminal."""
         raise NotImplementedError
+
+    # The arrays of trajectory.npz its figures read, each with its leading (samples) axis.
+    saved_arrays: ClassVar[tuple[str, ...]] = ("t", "position", "min_pair_distance")
+
+    def check_saved(self, result) -> Optional[str]:
+        """What is wrong with a loaded run (a damaged or foreign directory), None if nothing:
+        the arrays the figures read are there, numeric and of consistent shapes, and the
+        summary can be formed from metrics.json."""
+        arrays = result.arrays
+        missing = [key for key in self.saved_arrays if key not in arrays]
+        if missing:
+            return f"trajectory.npz: damaged (no {', '.join(missing)})"
+        t, position = arrays["t"], arrays["position"]
+        if t.ndim != 1 or len(t) == 0 or position.ndim != 3 or position.shape[0] != len(t) or position.shape[2] not in (2, 3):
+            return f"trajectory.npz: damaged (t {t.shape} and position {position.shape} do not match)"
+        if not np.all(np.isfinite(t)):
+            return "trajectory.npz: damaged (non-finite times)"
+        for key in self.saved_arrays:
+            if arrays[key].ndim == 0 or arrays[key].shape[0] not in (len(t), len(t) - 1):
+                return f"trajectory.npz: damaged ({key} has {arrays[key].shape[0] if arrays[key].ndim else 0} samples, t {len(t)})"
+        try:
+            self.summary(result.metrics)
+        except (KeyError, TypeError, ValueError, AttributeError) as error:
+            return f"metrics.json: damaged ({type(error).__name__}: {error})"
+        return None
 
     # The function of curvetrack.plots that draws a run of this kind (imported when first needed:
     # matplotlib is slow to load and a run without figures never needs it).

@@ -26,6 +26,7 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
     failures = int(np.count_nonzero(~trace.solve_success))
     # The first cycle's solve is cold (no warm start); the dissertation reports averages without it.
     warm = trace.solve_cycle > 0
+    simulated = float(trace.t[-1])
     return {
         "collisions": len(trace.collision_pairs),
         "collision_pairs": [list(pair) for pair in trace.collision_pairs],
@@ -34,7 +35,7 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "min_pair_distance": trace.closest_pair_distance,
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
-        "duration": float(trace.t[-1]) if trace.interrupted else float(duration),
+        "duration": simulated if trace.interrupted else float(duration),
         "duration_requested": float(duration),
         "interrupted": bool(trace.interrupted),
         "cycles": int(len(trace.t) - 1),
@@ -42,10 +43,12 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "mode": mode,
         "solver": solver,
         "wall_time_s": float(trace.wall_time_s),
-        "real_time_factor": float(duration / trace.wall_time_s) if trace.wall_time_s > 0 else None,
+        "real_time_factor": simulated / float(trace.wall_time_s) if trace.wall_time_s > 0 else None,
         "solves": int(len(trace.solve_time_s)),
         "solver_failures": failures,
         "fallbacks": int(trace.fallbacks),
+        # robots x cycles held in place because the field was not finite on their way
+        "field_fallbacks": int(trace.field_fallbacks),
         "solve_time_ms": percentiles_ms(trace.solve_time_s),
         "solve_time_ms_after_first_cycle": percentiles_ms(trace.solve_time_s[warm]),
         "solve_time_is_batch_average": bool(trace.solve_batched),

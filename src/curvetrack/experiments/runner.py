@@ -4,18 +4,31 @@ from __future__ import annotations
 
 from typing import Callable, Optional
 
+from curvetrack.experiments.budget import check_budget
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.result import RunResult
 
-__all__ = ["run_scenario"]
+__all__ = ["prepare_scenario", "run_scenario"]
+
+
+def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Optional[float] = None):
+    """Everything that can refuse a run, before it starts: the kind's preflight (e.g. the fast
+    solver without a compiler), the memory and time estimate against the limits
+    (:func:`~curvetrack.experiments.budget.check_budget`), and the build (which checks the
+    curve at the resolved starts). Returns the built configuration for :func:`run_scenario`."""
+    experiment = experiment_for(getattr(settings, "kind", None))
+    experiment.preflight(settings)
+    check_budget(experiment.estimate(settings), max_memory, max_time)
+    return experiment.build(settings)
 
 
 def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None,
-                 should_stop: Optional[Callable[[], bool]] = None) -> RunResult:
+                 should_stop: Optional[Callable[[], bool]] = None, config=None) -> RunResult:
     """Run a scenario of any registered kind (``dmpc``, ``cascade``, ``tracking``): build its
-    blocks, simulate, measure."""
+    blocks (unless ``config`` is the built configuration), simulate, measure."""
     experiment = experiment_for(getattr(settings, "kind", None))
-    config = experiment.build(settings)
+    if config is None:
+        config = experiment.build(settings)
     trace = experiment.simulate(settings, config, progress=progress, should_stop=should_stop)
     scenario = settings.model_dump(mode="json")
     scenario["resolved"] = experiment.resolved(settings, config)

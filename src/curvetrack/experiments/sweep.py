@@ -18,14 +18,16 @@ Trial k of every configuration uses the same seed, hence the same initial positi
 same start perturbations, ``robots.start_perturbation`` / ``vehicle.start_perturbation``): the
 configurations are compared on paired trials. What a trial keeps and how a configuration is
 tabulated is its kind's (:class:`~curvetrack.experiments.kind.Experiment`). Each finished trial
-is written as it completes (``trials/<configuration>/trial-<k>.npz`` then ``.json``, each
-atomically; the JSON marks it done), so an interrupted sweep resumes without redoing finished
-trials and loses none.
+is written as it completes (``trials/<configuration>/trial-<k>-<digest>.npz`` then ``.json``,
+each atomically; the JSON marks it done), so an interrupted sweep resumes without redoing
+finished trials and loses none. The digest is of every validated setting of the trial: a sweep
+run again with another ``--set`` (or an edited sweep or scenario file) runs new trials and
+reports only those; the old ones stay on disk.
 """
 
 from __future__ import annotations
 
-import csv
+import hashlib
 import itertools
 import json
 import re
@@ -36,17 +38,19 @@ from typing import Any, Callable, Optional
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from curvetrack.experiments.budget import BudgetError, check_budget
 from curvetrack.experiments.kind import Experiment, experiment_for
-from curvetrack.experiments.result import write_json_atomic, write_npz_atomic
 from curvetrack.scenario.load import (
     ScenarioError,
     apply_overrides,
+    parse_override,
     read_toml,
     set_values,
     validate,
 )
+from curvetrack.storage import write_csv_atomic, write_json_atomic, write_npz_atomic
 
-__all__ = ["SweepSpec", "Trial", "load_sweep", "run_sweep", "run_trial"]
+__all__ = ["SweepSpec", "Trial", "load_sweep", "run_sweep", "run_trial", "check_scheduler"]
 
 
 class _Series(BaseModel):
@@ -73,6 +77,7 @@ class Trial:
     labels: dict  # series and grid values
     index: int
     scenario: dict  # raw (validated) scenario table
+    digest: str = ""  # of every validated setting: a changed setting is a new trial
 
 
 @dataclass(frozen=True)
@@ -92,8 +97,18 @@ def _slug(labels: dict) -> str:
     return re.sub(r"[^A-Za-z0-9_.=\-]+", "_", "_".join(parts))
 
 
-def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | None = None) -> SweepSpec:
-    """Read and validate a sweep file and every scenario it implies; raises ScenarioError."""
+def _digest(settings) -> str:
+    """Of every validated setting of a trial (defaults included), so that a trial stored under
+    other settings is never taken for this one."""
+    text = json.dumps(settings.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | None = None,
+               max_memory: float | None = None, max_time: float | None = None) -> SweepSpec:
+    """Read and validate a sweep file and every scenario it implies, each trial's memory and
+    time estimate against the limits (:func:`~curvetrack.experiments.budget.check_budget`);
+    raises ScenarioError (or BudgetError)."""
     path = Path(path)
     raw = read_toml(path)
     try:
@@ -103,8 +118,12 @@ def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | No
         key = ".".join(str(p) for p in first["loc"])
         raise ScenarioError(f"{path.name}: {key}: {first['msg'].lower()}") from None
     base = read_toml((path.parent / spec.base).resolve())
-    base = apply_overrides(set_values(base, spec.set), overrides)
     grid_keys = tuple(spec.grid)
+    for item in overrides:
+        key, _ = parse_override(item)
+        if key in grid_keys:
+            raise ScenarioError(f"--set {key}: is a key of this sweep's grid ({path.name}); change the grid instead")
+    base = apply_overrides(set_values(base, spec.set), overrides)
     trials: list[Trial] = []
     kinds = set()
     for series in spec.series:
@@ -115,10 +134,14 @@ def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | No
             for k in range(count):
                 scenario = set_values(table, {"seed": spec.seed + k})
                 try:
-                    kinds.add(validate(scenario).kind)
-                except ScenarioError as error:
+                    settings = validate(scenario)
+                    if k == 0:  # the trials of a configuration differ only in their seed
+                        experiment = experiment_for(settings.kind)
+                        check_budget(experiment.estimate(settings), max_memory, max_time)
+                except (ScenarioError, BudgetError) as error:
                     raise ScenarioError(f"{path.name} [{_slug(labels)}]: {error}") from None
-                trials.append(Trial(_slug(labels), labels, k, scenario))
+                kinds.add(settings.kind)
+                trials.append(Trial(_slug(labels), labels, k, scenario, _digest(settings)))
     if len(kinds) > 1:
         raise ScenarioError(f"{path.name}: every trial must be of one kind (got {', '.join(sorted(kinds))})")
     return SweepSpec(name=spec.name or path.stem, grid_keys=grid_keys, trials=tuple(trials),
@@ -141,7 +164,29 @@ def run_trial(scenario: dict) -> tuple[dict, dict[str, np.ndarray]]:
 
 def _trial_paths(out: Path, trial: Trial) -> tuple[Path, Path]:
     folder = out / "trials" / trial.configuration
-    return folder / f"trial-{trial.index:04d}.json", folder / f"trial-{trial.index:04d}.npz"
+    stem = f"trial-{trial.index:04d}-{trial.digest}" if trial.digest else f"trial-{trial.index:04d}"
+    return folder / f"{stem}.json", folder / f"{stem}.npz"
+
+
+def check_scheduler(address: str, timeout: float = 3.0) -> None:
+    """Refuse (ScenarioError, one line) a ``--scheduler`` that is malformed or where nothing
+    listens, within ``timeout`` seconds, before any work."""
+    import socket
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        port = parts.port
+    except ValueError:
+        port = None
+    if parts.scheme not in ("tcp", "tls") or not parts.hostname or port is None:
+        raise ScenarioError(f"--scheduler {address}: expected tcp://HOST:PORT (e.g. tcp://127.0.0.1:8786)")
+    try:
+        with socket.create_connection((parts.hostname, port), timeout=timeout):
+            pass
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise ScenarioError(f"--scheduler {address}: no scheduler answers there ({reason})") from None
 
 
 def _store(out: Path, trial: Trial, metrics: dict, arrays: dict) -> None:
@@ -149,7 +194,8 @@ def _store(out: Path, trial: Trial, metrics: dict, arrays: dict) -> None:
     json_path.parent.mkdir(parents=True, exist_ok=True)
     write_npz_atomic(npz_path, **arrays)
     write_json_atomic(json_path, {"configuration": trial.configuration, "labels": trial.labels, "trial": trial.index,
-                                  "seed": trial.scenario.get("seed"), "metrics": metrics})
+                                  "seed": trial.scenario.get("seed"), "settings_digest": trial.digest,
+                                  "metrics": metrics})
 
 
 def run_sweep(
@@ -173,37 +219,78 @@ def run_sweep(
     echo(f"sweep {spec.name}: {len(spec.trials)} trials, {done} already stored, {len(pending)} to run -> {out}/")
     failures = [] if failures is None else failures
     if pending:
-        from distributed import Client, LocalCluster, as_completed
-
-        cluster = None
-        if scheduler is None:
-            # ":0": any free port for the scheduler's HTTP endpoint (8787 may be taken by another cluster).
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
-        client = Client(scheduler if scheduler is not None else cluster)
-        try:
-            futures = {client.submit(run_trial, trial.scenario, pure=False, key=f"trial-{trial.configuration}-{trial.index}"): trial
-                       for trial in pending}
-            if progress:
-                progress(done, len(spec.trials))
-            for future in as_completed(futures):
-                trial = futures[future]
-                try:
-                    metrics, arrays = future.result()
-                except Exception as error:  # noqa: BLE001 - one trial's failure must not stop the sweep
-                    failures.append(f"{trial.configuration} trial {trial.index}: {type(error).__name__}: {error}")
-                else:
-                    _store(out, trial, metrics, arrays)
-                done += 1
-                if progress:
-                    progress(done, len(spec.trials))
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        done = _run_pending(spec, pending, out, scheduler, workers, progress, failures, done)
     summary = summarize(spec, out)
     for line in failures:
         summary += f"\nFAILED (will be retried on the next run): {line}"
     return summary
+
+
+def _start_cluster(workers: int):
+    """A local cluster whose worker processes ignore SIGINT (they inherit the ignored signal):
+    Ctrl-C reaches only this process, which stops the sweep in order, instead of every worker
+    printing its own traceback."""
+    import signal
+
+    from distributed import LocalCluster
+
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        # ":0": any free port for the scheduler's HTTP endpoint (8787 may be taken by another cluster).
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run_pending(spec, pending, out, scheduler, workers, progress, failures, done) -> int:
+    """Submit the pending trials, store each as it finishes; Ctrl-C (KeyboardInterrupt) stops
+    the cluster quietly and propagates, every finished trial already stored."""
+    import logging
+
+    from distributed import Client, as_completed
+
+    cluster = _start_cluster(workers) if scheduler is None else None
+    try:
+        client = Client(scheduler if scheduler is not None else cluster, timeout=10)
+    except (OSError, TimeoutError) as error:
+        if cluster is not None:
+            cluster.close()
+        raise ScenarioError(f"--scheduler {scheduler}: cannot connect ({type(error).__name__})") from None
+    interrupted = False
+    try:
+        futures = {client.submit(run_trial, trial.scenario, pure=False,
+                                 key=f"trial-{trial.configuration}-{trial.index}-{trial.digest}"): trial
+                   for trial in pending}
+        if progress:
+            progress(done, len(spec.trials))
+        for future in as_completed(futures):
+            trial = futures[future]
+            try:
+                metrics, arrays = future.result()
+            except Exception as error:  # noqa: BLE001 - one trial's failure must not stop the sweep
+                failures.append(f"{trial.configuration} trial {trial.index}: {type(error).__name__}: {error}")
+            else:
+                _store(out, trial, metrics, arrays)
+            done += 1
+            if progress:
+                progress(done, len(spec.trials))
+    except KeyboardInterrupt:
+        interrupted = True
+        raise
+    finally:
+        quiet = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
+        levels = [logger.level for logger in quiet]
+        if interrupted:  # the cluster's shutdown complaints about cancelled trials are expected
+            for logger in quiet:
+                logger.setLevel(logging.CRITICAL + 1)
+        try:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        finally:
+            for logger, level in zip(quiet, levels):
+                logger.setLevel(level)
+    return done
 
 
 def summarize(spec: SweepSpec, out: Path) -> str:
@@ -226,12 +313,12 @@ def summarize(spec: SweepSpec, out: Path) -> str:
             arrays.setdefault(trial.configuration, []).append({k: data[k] for k in data.files})
     every = [row for mine in rows.values() for row in mine]
     if every:
-        _write_csv(out / "results.csv", every)
+        write_csv_atomic(out / "results.csv", every)
     configurations = list(dict.fromkeys(trial.configuration for trial in spec.trials))
     expected = {c: sum(1 for t in spec.trials if t.configuration == c) for c in configurations}
     table = [{"configuration": c, "trials_done": len(rows.get(c, [])), "trials": expected[c],
               **experiment.sweep_summary(rows.get(c, []), arrays.get(c, []))} for c in configurations]
-    _write_csv(out / "collisions.csv", table)
+    write_csv_atomic(out / "collisions.csv", table)
     write_json_atomic(out / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
                                            "configurations": configurations})
     # Box plots, one figure per series and measure (the dissertation's a/b and c/d panels).
@@ -255,11 +342,3 @@ def summarize(spec: SweepSpec, out: Path) -> str:
                      + "".join(f" {str(c.value(r)):>14}" for c in columns))
     lines.append(f"wrote {out}/results.csv, collisions.csv, box_*.png")
     return "\n".join(lines)
-
-
-def _write_csv(path: Path, rows: list[dict]) -> None:
-    fields = list(dict.fromkeys(key for row in rows for key in row))
-    with open(path, "w", newline="", encoding="utf-8") as handle:
-        writer = csv.DictWriter(handle, fieldnames=fields)
-        writer.writeheader()
-        writer.writerows(rows)

@@ -40,6 +40,7 @@ from curvetrack.params import (
 __all__ = ["OcpWeights", "OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
 
 Quadrature = Literal["left", "right"]
+MAX_STEPS = 100  # Euler steps over the horizon (docs/limits.md)
 
 
 class OcpWeights(Params):
@@ -62,6 +63,11 @@ class OcpWeights(Params):
     def _whole_steps(self):
         if not whole_multiple(self.horizon, self.dt):
             raise ValueError(f"horizon: {self.horizon} s is not a whole number of dt = {self.dt} s steps")
+        if self.steps > MAX_STEPS:
+            raise ValueError(f"horizon: {self.horizon:g} s is {self.steps} steps of dt = {self.dt:g} s; at most "
+                             f"{MAX_STEPS} (the NLP grows with every step)")
+        if max(abs(v) for v in self.theta_d) > self.theta_max:
+            raise ValueError(f"theta_d: {list(self.theta_d)} lies outside the bound theta_max = {self.theta_max:g}")
         return self
 
     @property

@@ -18,7 +18,17 @@ from curvetrack.dynamics.disturbance import ForcePulse
 from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import whole_multiple
-from curvetrack.scenario.common import FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, Table, Text, expression
+from curvetrack.scenario.common import (
+    FiniteFloat,
+    Header,
+    Int,
+    NonNegativeFloat,
+    PositiveFloat,
+    Table,
+    Text,
+    expression,
+    starts_in_contact,
+)
 from curvetrack.sim.cascade import LoopRates
 
 __all__ = ["SpaceCurveSettings", "QuadRobotSettings", "ControllerSettings", "PlantSettings", "DisturbanceSettings",
@@ -37,6 +47,11 @@ class SpaceCurveSettings(Table):
 
     alpha1: Text
     alpha2: Text
+
+    @field_validator("alpha1", "alpha2")
+    @classmethod
+    def _safe(cls, text: str) -> str:
+        return expression(text, ("x", "y", "z", "t"))
 
     @model_validator(mode="after")
     def _valid_surfaces(self):
@@ -85,6 +100,13 @@ class QuadRobotSettings(FieldSettings):
         self.check_range()
         if self.augmented_radius <= self.radius:
             raise ValueError("augmented_radius: must exceed radius (Definition 3.3)")
+        if self.min_separation is not None and self.min_separation < 2 * self.radius:
+            raise ValueError(f"min_separation: must be at least 2 radius = {2 * self.radius:g} m (vehicles would "
+                             "start in collision)")
+        if self.positions is not None:
+            problem = starts_in_contact(self.positions, self.radius)
+            if problem:
+                raise ValueError(problem)
         return self
 
     @property

@@ -18,7 +18,17 @@ from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import whole_multiple
-from curvetrack.scenario.common import FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, Table, Text, expression
+from curvetrack.scenario.common import (
+    FiniteFloat,
+    Header,
+    Int,
+    NonNegativeFloat,
+    PositiveFloat,
+    Table,
+    Text,
+    expression,
+    starts_in_contact,
+)
 from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario"]
@@ -74,6 +84,16 @@ class RobotSettings(PlanarDynamics):
     def _positions_match(self):
         if self.positions is not None and len(self.positions) != self.count:
             raise ValueError(f"positions: {len(self.positions)} given for count = {self.count}")
+        if not self.range > 2 * self.radius:
+            raise ValueError(f"range: must exceed 2 radius = {2 * self.radius:g} m (robots would touch before "
+                             "they are neighbours)")
+        if self.min_separation is not None and self.min_separation < 2 * self.radius:
+            raise ValueError(f"min_separation: must be at least 2 radius = {2 * self.radius:g} m (robots would "
+                             "start in collision)")
+        if self.positions is not None:
+            problem = starts_in_contact(self.positions, self.radius)
+            if problem:
+                raise ValueError(problem)
         return self
 
     @property
@@ -92,7 +112,7 @@ class MpcSettings(DmpcLoop, OcpWeights, RepulsionConstants, SolverSettings, Admm
 class NoiseSettings(Table):
     """``[noise]``: white Gaussian localisation noise of power ``power_db`` (variance 10^(dB/10) m^2)."""
 
-    power_db: Optional[Annotated[float, Field(strict=True, le=40, allow_inf_nan=False)]] = None
+    power_db: Optional[Annotated[float, Field(strict=True, ge=-300, le=40, allow_inf_nan=False)]] = None
 
     @property
     def sigma(self) -> float:
@@ -101,6 +121,9 @@ class NoiseSettings(Table):
 
 class SimulationSettings(PlantIntegration):
     """``[simulation]``: how the true plant is integrated between MPC cycles."""
+
+
+MAX_EXPONENT = 300.0  # e^300 = 2e130: the repulsion and its derivatives stay finite at contact
 
 
 class DmpcScenario(Header):
@@ -116,8 +139,14 @@ class DmpcScenario(Header):
 
     @model_validator(mode="after")
     def _duration_whole_cycles(self):
+        if self.duration < self.mpc.dt * (1 - 1e-9):
+            raise ValueError(f"duration: {self.duration:g} s is shorter than one cycle (mpc.dt = {self.mpc.dt:g} s)")
         if not whole_multiple(self.duration, self.mpc.dt):
             raise ValueError(f"duration: {self.duration} s is not a whole number of dt = {self.mpc.dt} s cycles")
         if self.robots.positions is None and self.robots.start_box is None:
             raise ValueError("robots: give 'positions' or 'start_box'")
+        eps_e = self.mpc.eps_e if self.mpc.eps_e is not None else 4 * self.robots.radius**2
+        if self.mpc.avoidance == "exponential" and self.mpc.exponential_form == "4.23" and self.mpc.zeta * eps_e > MAX_EXPONENT:
+            raise ValueError(f"mpc.zeta: zeta * eps_e = {self.mpc.zeta * eps_e:.3g} exceeds {MAX_EXPONENT:g}: the "
+                             "repulsion exp(zeta (eps_e - |d|^2)) overflows near contact")
         return self

@@ -96,9 +96,11 @@ def _format(error: ValidationError) -> str:
         if message.startswith(prefix):
             message = message[len(prefix) :]
     # Validators spanning several fields start their message with the field they blame.
-    match = re.match(r"^([A-Za-z_]+): (.*)$", message)
-    if match:
-        loc.append(match.group(1))
+    # (dotted from a scenario-level validator: "mpc.zeta: ..."; the expression parser's own
+    # "refused: ..." names no field)
+    match = re.match(r"^([A-Za-z_][A-Za-z0-9_]*(?:\.[A-Za-z_][A-Za-z0-9_]*)*): (.*)$", message)
+    if match and match.group(1) != "refused":
+        loc.extend(match.group(1).split("."))
         message = match.group(2)
     if first["type"] == "extra_forbidden":
         message = "unknown key"

@@ -75,14 +75,16 @@ class FieldGuidance:
         self._velocity = np.zeros((count, 3))
         self._t0 = 0.0
         self.last = None  # the last FieldCommand, for logging
+        self.fallbacks = 0  # vehicle-updates whose command was not finite (it hovered instead)
         self._zeros3, self._zeros = np.zeros((count, 3)), np.zeros(count)
 
     def update(self, t: float, state: QuadState) -> None:
         command = self.field.command(state.position, t)
         velocity = command.velocity
         finite = np.all(np.isfinite(velocity), axis=1)
-        # A non-finite command never reaches a vehicle: it hovers where it is for this cycle.
+        # A non-finite command never reaches a vehicle: it hovers where it is for this cycle, counted.
         self._velocity = np.where(finite[:, None], velocity, 0.0)
+        self.fallbacks += int(np.count_nonzero(~finite))
         self._origin = state.position.copy()
         self._t0 = t
         self.last = command
@@ -197,6 +199,7 @@ class CascadeTrace(Trace):
     rotor_saturated: np.ndarray
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
+    field_fallbacks: int = 0  # vehicle-updates whose field command was not finite (hovered instead)
     diverged_at: Optional[float] = None
     diverged: tuple[int, ...] = ()
     engine: str = ""
@@ -341,6 +344,7 @@ def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_
         reference_position=refs[..., 0:3], reference_yaw=refs[..., 15], thrust=app[..., 0], torque=app[..., 1:4],
         alpha=alpha, W=W, rotor_saturated=saturated.astype(int), reference_fallbacks=reference_fallbacks,
         controller_fallbacks=controller_fallbacks, diverged_at=diverged_at, diverged=diverged, engine=engine_name,
+        field_fallbacks=int(getattr(config.guidance, "fallbacks", 0)),
     )
 
 
@@ -351,4 +355,7 @@ def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
         alpha = curve.evaluate(position.reshape(-1, 3), np.repeat(t, n)).alpha.reshape(count, n, 2)
     except (TypeError, ValueError):  # a Curve3D that takes one scalar time only
         alpha = np.stack([curve.evaluate(p, tk).alpha for p, tk in zip(position, t)])
-    return alpha, np.sum(alpha**2, axis=(1, 2))
+    squares = alpha**2
+    # A vehicle whose alpha is not finite (lost far away, or where the surfaces are undefined)
+    # is left out of W rather than making it NaN; W_excluded counts them per sample.
+    return alpha, np.sum(np.where(np.isfinite(squares), squares, 0.0), axis=(1, 2))

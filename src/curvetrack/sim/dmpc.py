@@ -91,6 +91,7 @@ class DmpcTrace(Trace):
     samples at t = k dt: ``theta`` (T-1, N, 2) applied each cycle, ``W`` (T,) (5.7) on the true
     positions, every local solve (S,) (``solve_robot`` -1: the centralized problem),
     ``fallbacks`` robots x cycles in which theta fell back to the last good value,
+    ``field_fallbacks`` robots x cycles held in place because the field was not finite on their way,
     ``neighbour_counts`` (T-1, N)."""
 
     theta: np.ndarray
@@ -104,6 +105,7 @@ class DmpcTrace(Trace):
     solve_batched: bool
     fallbacks: int
     neighbour_counts: np.ndarray
+    field_fallbacks: int = 0
 
 
 @dataclass
@@ -149,7 +151,12 @@ def _centralized_theta(central, backend, measured, previous, config: DmpcConfig,
     return theta, counts, 0
 
 
-def _distributed_theta(problem_for, backend, measured, previous, config: DmpcConfig, log: _SolveLog, cycle: int):
+class _Stopped(Exception):
+    """Raised between ADMM iterations when a stop was requested: the cycle is dropped."""
+
+
+def _distributed_theta(problem_for, backend, measured, previous, config: DmpcConfig, log: _SolveLog, cycle: int,
+                       should_stop=None):
     """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers."""
     n_robots = previous.shape[0]
     nb = neighbourhood(measured[:, :2], config.comm_range)
@@ -162,6 +169,8 @@ def _distributed_theta(problem_for, backend, measured, previous, config: DmpcCon
         log.add(cycle, range(n_robots), iteration, report.solve_time_s, report.success, report.status, report.batched)
         own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
         agents = update_duals(agents, nb.gather(own_z))
+        if should_stop is not None and should_stop():
+            raise _Stopped
     theta = applied_theta(agents, own_z, config.admm.apply, config.ocp.theta_max)
     # A robot none of whose solves succeeded this cycle keeps its last applied theta.
     bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
@@ -176,7 +185,8 @@ def simulate_dmpc(
     should_stop: Callable[[], bool] | None = None,
 ) -> DmpcTrace:
     """Simulate; ``progress(done, total)`` after each cycle; ``should_stop()`` checked after each
-    cycle (a Ctrl-C handler can set it: Ipopt swallows SIGINT inside a solve)."""
+    cycle and each ADMM iteration (a Ctrl-C handler can set it: Ipopt swallows SIGINT inside a
+    solve); a cycle stopped part-way is dropped."""
     rng = np.random.default_rng(config.seed)
     dynamics = config.plant
     law = dynamics.law
@@ -207,7 +217,7 @@ def simulate_dmpc(
     min_distance_t = np.empty(cycles + 1)
     log = _SolveLog()
     contacts = ContactLog(2 * config.radius)
-    fallbacks = 0
+    fallbacks = field_fallbacks = 0
 
     positions[0] = state[:, :2]
     if state.shape[1] == 4:
@@ -225,22 +235,34 @@ def simulate_dmpc(
             if central is not None:
                 theta, counts[cycle], fell_back = _centralized_theta(central, backend, measured, theta, config, log, cycle)
             else:
-                theta, counts[cycle], fell_back = _distributed_theta(problem_for, backend, measured, theta, config, log, cycle)
+                theta, counts[cycle], fell_back = _distributed_theta(problem_for, backend, measured, theta, config, log,
+                                                                     cycle, should_stop)
             fallbacks += fell_back
             thetas[cycle] = theta
 
             steps = dynamics.trajectory(state, theta, dt, substeps, integrator)  # (substeps, N, d)
+            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else law.velocity(steps[-1, :, :2], theta)
+            # Where the field is not finite (alpha undefined there: log(x) at x <= 0, ...), a robot
+            # is held where it was for the cycle, counted; no NaN reaches a state or W.
+            held = ~(np.all(np.isfinite(steps), axis=(0, 2)) & np.all(np.isfinite(velocity), axis=1)
+                     & np.isfinite(config.curve.alpha(steps[-1, :, :2])))
+            if held.any():
+                steps[:, held] = state[held]
+                velocity[held] = 0.0
+                if state.shape[1] == 4:
+                    steps[:, held, 2:4] = 0.0
+                field_fallbacks += int(held.sum())
             state = steps[-1]
             min_distance_t[cycle + 1] = contacts.blocks(steps[None, :, :, :2], cycle * dt + substep_times[None])[0]
             positions[cycle + 1] = state[:, :2]
-            velocities[cycle + 1] = state[:, 2:4] if state.shape[1] == 4 else law.velocity(state[:, :2], theta)
+            velocities[cycle + 1] = velocity
             completed = cycle + 1
             if progress is not None:
                 progress(completed, cycles)
             if should_stop is not None and should_stop():
                 interrupted = completed < cycles
                 break
-    except KeyboardInterrupt:  # Ctrl-C from Python: keep what was finished, the caller saves it
+    except (KeyboardInterrupt, _Stopped):  # Ctrl-C: keep what was finished, the caller saves it
         interrupted = True
     wall = time.perf_counter() - start
 
@@ -265,5 +287,6 @@ def simulate_dmpc(
         solve_status=list(log.status),
         solve_batched=log.batched,
         fallbacks=fallbacks,
+        field_fallbacks=field_fallbacks,
         neighbour_counts=counts[:completed],
     )
