@@ -80,7 +80,9 @@ class _Progress:
 class _Interrupts:
     """Ctrl-C (SIGINT) during a run, by phase:
 
-    - preparing (the build, and a DMPC's first cycle): stop at once; nothing is written;
+    - preparing (the estimate, the build, a DMPC's first cycle): nothing is on disk yet, so
+      SIGINT keeps its default action and ends the process at once, also inside a long
+      native call (a CasADi or Ipopt build) that Python could not interrupt;
     - running (from the first progress report): every Ctrl-C asks the loop to stop; it checks
       after each ADMM iteration (DMPC) or field period (quadrotors), within a second in
       practice, and what was finished is saved;
@@ -94,34 +96,41 @@ class _Interrupts:
         self.requested = False
         self.running = False
         self._previous = None
+        self._installed = False
 
     def __enter__(self):
         import signal
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            self._previous = signal.signal(signal.SIGINT, signal.SIG_DFL)
+            self._installed = True
         return self
 
     def _handle(self, signum, frame):
-        first = not self.requested
-        self.requested = True
-        if not self.running:
-            raise KeyboardInterrupt
-        if first:
+        if not self.requested:
             typer.echo("curvetrack: stopping after the current step; the finished part is saved", err=True)
+        self.requested = True
+
+    def _arm(self) -> None:
+        if not self.running:
+            self.running = True
+            if self._installed:
+                import signal
+
+                signal.signal(signal.SIGINT, self._handle)
 
     def progress(self, report):
         """Wrap a progress callback: the first report starts the running phase."""
 
         def call(done: int, total: int) -> None:
-            self.running = True
+            self._arm()
             report(done, total)
 
         return call
 
     def saving(self) -> None:
-        self.running = True  # from here a Ctrl-C is only remembered
+        self._arm()  # from here a Ctrl-C is only remembered
 
     def __call__(self) -> bool:
         return self.requested
@@ -129,8 +138,8 @@ class _Interrupts:
     def __exit__(self, *exc):
         import signal
 
-        if self._previous is not None:
-            signal.signal(signal.SIGINT, self._previous)
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.default_int_handler)
         return False
 
 
@@ -153,25 +162,17 @@ def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_t
     from curvetrack.experiments.runner import prepare_scenario, run_scenario
     from curvetrack.storage import OutputDirectory
 
+    directory = OutputDirectory(out)  # checked now, created when there is something to save
     with _Interrupts() as interrupts:
-        try:
-            config = prepare_scenario(scenario, max_memory, max_time)
-            with OutputDirectory(out) as directory, _Progress(label) as progress:
-                result = run_scenario(scenario, progress=interrupts.progress(progress), should_stop=interrupts,
-                                      config=config)
-                if result.metrics.get("interrupted") and not result.metrics.get("duration"):
-                    raise KeyboardInterrupt  # stopped before the first cycle: nothing worth saving
-                interrupts.saving()
-                result.save(directory.path, plots=plots)
-                directory.keep()
-        except KeyboardInterrupt:
+        config = prepare_scenario(scenario, max_memory, max_time)
+        with _Progress(label) as progress:
+            result = run_scenario(scenario, progress=interrupts.progress(progress), should_stop=interrupts,
+                                  config=config)
+        interrupts.saving()
+        if result.metrics.get("interrupted") and not result.metrics.get("duration"):
             typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
-            raise typer.Exit(code=130) from None
-        except SystemError:
-            if not interrupts.requested:
-                raise
-            typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
-            raise typer.Exit(code=130) from None
+            raise typer.Exit(code=130)
+        result.save(directory.create(), plots=plots)
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
@@ -311,6 +312,7 @@ def plot(
 def bench(
     as_json: bool = typer.Option(False, "--json", help="Print the full report as JSON instead of tables."),
     quick: bool = typer.Option(False, "--quick", help="A seconds-long smoke run with the same shape (figures meaningless)."),
+    contention: bool = typer.Option(False, "--contention", help="Instead: the 12-robot fast DMPC, a 1000-robot cycle and quad-8 with 0, 1 and 3 competing busy processes (started and stopped here), default threads vs one thread, and their ratio (about 2 minutes)."),
     out: Optional[Path] = typer.Option(None, "--out", "-o", help="Also write the report to this JSON file."),
 ) -> None:
     """Speed, measured side by side in one run: every backend on the recorded local problems of
@@ -318,20 +320,38 @@ def bench(
     cascade's real-time factor for 1, 8 and 64 vehicles; DMPC time per cycle for 12, 100 and
     1000 robots. Takes about 1.5 minutes (Ipopt solves 24 000 recorded problems). Run from the repository
     root (it reads scenarios/)."""
-    from curvetrack.experiments.bench import bench_table, run_bench
+    from curvetrack.experiments.bench import bench_table, machine, run_bench
+    from curvetrack.experiments.contention import contention_table, run_contention
 
     for needed in ("scenarios/dmpc-distributed-small.toml", "scenarios/quad-8.toml"):
         if not Path(needed).exists():
             _fail(f"{needed} not found: run curvetrack bench from the repository root")
-    echo = (lambda _: None) if as_json else (lambda line: typer.echo(line, err=True))
-    report = run_bench(quick=quick, echo=echo)
     if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(json.dumps(report, indent=2), encoding="utf-8")
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            _fail(f"--out {out}: cannot create its directory ({error.strerror or error})")
+        if out.is_dir():
+            _fail(f"--out {out}: is a directory (give a file name)")
+    echo = (lambda _: None) if as_json else (lambda line: typer.echo(line, err=True))
+    if contention:
+        report = {"machine": machine(), "quick": quick, "contention": run_contention(quick=quick, echo=echo)}
+    else:
+        report = run_bench(quick=quick, echo=echo)
+    if out is not None:
+        from curvetrack.storage import write_json_atomic
+
+        write_json_atomic(out, report)
     if as_json:
         typer.echo(json.dumps(report, indent=2))
         return
     info = report["machine"]
+    if contention:
+        typer.echo(f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; "
+                   f"default threads {report['contention']['default_threads_idle']} (one below the batch sizes "
+                   "where a second pays)")
+        typer.echo(contention_table(report["contention"]))
+        return
     typer.echo(f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}"
                f"; bench took {report['bench_wall_s']:.0f} s")
     typer.echo(bench_table(report))

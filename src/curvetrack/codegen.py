@@ -26,8 +26,14 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "require_compiler",
-           "joint_cse"]
+__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "threads_fixed",
+           "threads_for", "PARALLEL_MIN_AGENTS", "PARALLEL_MIN_VEHICLES", "require_compiler", "joint_cse"]
+
+# OpenMP threads that wait for work sleep instead of spinning: a spinning thread takes the core
+# that a descheduled sibling needs, and on a busy machine every parallel region then waits a
+# whole scheduler time slice (measured: 3-5x slower than one thread with two busy processes).
+# Set before the kernels load libgomp, which reads it once; a user's own setting wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
@@ -75,12 +81,38 @@ def cache_dir() -> Path:
     return Path(root) if root else Path.home() / ".cache" / "curvetrack" / "kernels"
 
 
-def default_threads() -> int:
-    """OpenMP threads for the compiled kernels: $CURVETRACK_THREADS, else min(2, cores)."""
+def threads_fixed() -> bool:
+    """Whether the user fixed the thread count ($CURVETRACK_THREADS): then it is used as given."""
     value = os.environ.get("CURVETRACK_THREADS")
-    if value is not None and value.strip().isdigit() and int(value) > 0:
-        return int(value)
-    return max(1, min(2, os.cpu_count() or 1))
+    return value is not None and value.strip().isdigit() and int(value) > 0
+
+
+def default_threads() -> int:
+    """OpenMP threads for the compiled kernels at most: $CURVETRACK_THREADS, else min(2, usable
+    cores); a small call uses one (:func:`threads_for`)."""
+    if threads_fixed():
+        return int(os.environ["CURVETRACK_THREADS"])
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(2, cores))
+
+
+# The smallest calls for which a second OpenMP thread pays, measured on an idle 2-core machine
+# with passive waiting (docs/limits.md, "Threads"): the fast DMPC backend's agents per call
+# (2 threads: 1.08x the one-thread time at 12 agents, 0.86x at 50, 0.61x at 100) and the
+# cascade's vehicles per call (one parallel region per controller period: 2.35x at 8 vehicles,
+# 1.04x at 64, 1.01x at 128). Below them a call runs on one thread, which a busy machine cannot
+# slow down by making one thread wait for a descheduled sibling.
+PARALLEL_MIN_AGENTS = 64
+PARALLEL_MIN_VEHICLES = 256
+
+
+def threads_for(threads: int, work: int, minimum: int) -> int:
+    """The threads for a call of ``work`` items: ``threads`` from ``minimum`` items on, else one;
+    exactly ``threads`` when the user fixed them ($CURVETRACK_THREADS)."""
+    return threads if threads_fixed() or work >= minimum else 1
 
 
 def require_compiler() -> str:

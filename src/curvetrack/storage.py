@@ -9,8 +9,8 @@ like any file the user's shell would create.
 
 :func:`prepare_output` checks an output directory before a run starts (an empty path, a
 file, a path under a file, a directory that cannot be written: refused with one line), and
-:class:`OutputDirectory` removes the directory again if the run is refused or stopped before
-it wrote anything, so that a refusal leaves nothing behind.
+:class:`OutputDirectory` creates it only when there is something to save, so that a refusal,
+or a run stopped before its first step, leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import json
 import math
 import os
 import secrets
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Iterator
@@ -109,70 +110,54 @@ def remove_stale_temporaries(directory: str | Path, older_than_s: float = STALE_
     return removed
 
 
-def prepare_output(text: str | Path, key: str = "--out") -> tuple[Path, Path | None]:
-    """Check (and create) an output directory before any work; returns it and the topmost
-    directory this call created (None: it existed). :class:`OutputError` for an empty path, an existing non-directory, a path under a
-    file, or a directory in which a file cannot be created and renamed."""
+def prepare_output(text: str | Path, key: str = "--out", create: bool = True) -> tuple[Path, Path | None]:
+    """Check an output directory before any work (and create it unless ``create`` is False);
+    returns it and the topmost directory that does not exist yet (None: it exists).
+    :class:`OutputError` for an empty path, an existing non-directory, a path under a file, or
+    a place where a file (or the directory) cannot be created."""
     if str(text).strip() == "":
         raise OutputError(f"{key}: empty path (give a directory, e.g. runs/mine)")
     path = Path(text)
     if path.exists() and not path.is_dir():
         raise OutputError(f"{key} {path}: exists and is not a directory")
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise OutputError(f"{key} {path}: {parent} is not a directory")
-            break
-    created = next((p for p in [*reversed(path.parents), path] if not p.exists()), None)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
+    missing = next((p for p in [*reversed(path.parents), path] if not p.exists()), None)
+    existing = path if missing is None else missing.parent
+    if not existing.is_dir():
+        raise OutputError(f"{key} {path}: {existing} is not a directory")
+    try:  # a probe of what the run will do there: create a directory, or a file and rename it
+        if missing is None:
+            probe = existing / f"{TEMP_PREFIX}probe.{secrets.token_hex(4)}.tmp"
+            probe.write_bytes(b"curvetrack")
+            os.replace(probe, probe.with_suffix(".tmp2"))
+            probe.with_suffix(".tmp2").unlink()
+        else:
+            os.rmdir(tempfile.mkdtemp(prefix=TEMP_PREFIX, suffix=".tmp", dir=existing))
     except OSError as error:
-        raise OutputError(f"{key} {path}: cannot create the directory ({error.strerror or error})") from None
-    probe = path / f"{TEMP_PREFIX}probe.{secrets.token_hex(4)}.tmp"
-    try:
-        probe.write_bytes(b"curvetrack")
-        os.replace(probe, probe.with_suffix(".tmp2"))
-        probe.with_suffix(".tmp2").unlink()
-    except OSError as error:
-        with contextlib.suppress(OSError):
-            probe.unlink()
-        if created is not None:
-            _remove_if_empty(path, created)
+        for leftover in existing.glob(f"{TEMP_PREFIX}probe.*"):
+            with contextlib.suppress(OSError):
+                leftover.unlink()
         raise OutputError(f"{key} {path}: cannot write there ({error.strerror or error})") from None
-    return path, created
-
-
-def _remove_if_empty(path: Path, top: Path) -> None:
-    """Remove ``path`` and its parents up to ``top`` (those created with it), while empty."""
-    for directory in [path, *path.parents]:
+    if create and missing is not None:
         try:
-            directory.rmdir()
-        except OSError:
-            return
-        if directory == top:
-            return
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise OutputError(f"{key} {path}: cannot create the directory ({error.strerror or error})") from None
+    return path, missing
 
 
 class OutputDirectory:
-    """An output directory for one run: checked and created on entry; removed on exit if the
-    block raised before :meth:`keep` was called and the directory is still empty."""
+    """An output directory for one run, checked on entry but created only by :meth:`create`
+    (when there is something to save), so that a run refused or stopped before that leaves
+    nothing on disk."""
 
     def __init__(self, text: str | Path, key: str = "--out"):
-        self.text, self.key = text, key
-        self.path: Path | None = None
-        self.created: Path | None = None
-        self._keep = False
+        self.path, self.missing = prepare_output(text, key, create=False)
 
-    def __enter__(self) -> "OutputDirectory":
-        self.path, self.created = prepare_output(self.text, self.key)
+    def create(self) -> Path:
+        """Create the directory (if needed), remove stale temporaries of a killed writer."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise OutputError(f"--out {self.path}: cannot create the directory ({error.strerror or error})") from None
         remove_stale_temporaries(self.path)
-        return self
-
-    def keep(self) -> None:
-        self._keep = True
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is not None and not self._keep and self.created is not None and self.path is not None:
-            remove_stale_temporaries(self.path, older_than_s=-1.0)
-            _remove_if_empty(self.path, self.created)
-        return False
+        return self.path

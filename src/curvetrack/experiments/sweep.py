@@ -230,6 +230,7 @@ def _start_cluster(workers: int):
     """A local cluster whose worker processes ignore SIGINT (they inherit the ignored signal):
     Ctrl-C reaches only this process, which stops the sweep in order, instead of every worker
     printing its own traceback."""
+    import logging
     import signal
 
     from distributed import LocalCluster
@@ -237,7 +238,9 @@ def _start_cluster(workers: int):
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         # ":0": any free port for the scheduler's HTTP endpoint (8787 may be taken by another cluster).
-        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+        # silence_logs: the workers' own warnings (a cancelled trial on Ctrl-C) stay out of the terminal
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.ERROR)
     finally:
         signal.signal(signal.SIGINT, previous)
 

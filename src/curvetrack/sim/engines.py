@@ -23,7 +23,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import Mapped, compile_library, default_threads
+from curvetrack.codegen import PARALLEL_MIN_VEHICLES, Mapped, compile_library, default_threads, threads_for
 
 __all__ = ["PeriodBatch", "CascadeKernel", "CascadeEngine", "CompiledEngine", "MappedEngine", "ENGINES", "make_engine"]
 
@@ -118,7 +118,8 @@ class _CompiledKernel:
         forces = np.ascontiguousarray(forces, dtype=float)
         if references.shape[1:] != (count, nr) or estimates.shape != (periods, ne) or forces.shape != (periods, nb):
             raise ValueError("run: references (K, N, nr), estimates (K, ne) and forces (K, nb) expected")
-        sizes = np.array([nx, nm, nr, ne, nb, na, self.steps, self.threads], dtype=np.int32)
+        threads = threads_for(self.threads, count, PARALLEL_MIN_VEHICLES)
+        sizes = np.array([nx, nm, nr, ne, nb, na, self.steps, threads], dtype=np.int32)
         start, applied = np.empty((periods, count, nx)), np.empty((periods, count, na))
         positions = np.empty((periods, count, self.steps, 3))
         saturated, counters, finite = np.zeros(count, dtype=np.int64), np.zeros(1, dtype=np.int64), np.ones(count)
@@ -135,7 +136,8 @@ class _CompiledKernel:
 class CompiledEngine:
     """vehicle_period as generated C, compiled once per model and cached, K periods per call.
 
-    ``threads``: OpenMP threads sharing the vehicles ($CURVETRACK_THREADS, else min(2, cores))."""
+    ``threads``: OpenMP threads sharing the vehicles at most ($CURVETRACK_THREADS, else min(2,
+    cores)); fewer than :data:`~curvetrack.codegen.PARALLEL_MIN_VEHICLES` vehicles run on one."""
 
     threads: int = field(default_factory=default_threads)
     name: str = "compiled"
