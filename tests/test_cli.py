@@ -50,10 +50,14 @@ def test_every_scenario_runs_a_few_cycles_headless(path, tmp_path):
 
 
 def test_demo_is_the_distributed_small_scenario():
+    """The same settings but the solver: the file names the reference, Ipopt; the demo takes the
+    default, "auto" ("fast" where a C compiler is present)."""
     from_file = load_scenario(SMALL)
     demo = DmpcScenario.model_validate({"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0,
                                         "curve": {"expr": NAMED_CURVES["quartic-small"]}})
-    assert demo.model_dump(exclude={"name", "description"}) == from_file.model_dump(exclude={"name", "description"})
+    assert from_file.mpc.solver == "ipopt" and demo.mpc.solver == "auto"
+    exclude = {"name": True, "description": True, "mpc": {"solver"}}
+    assert demo.model_dump(exclude=exclude) == from_file.model_dump(exclude=exclude)
 
 
 def test_set_overrides_reach_the_run(tmp_path):
@@ -149,9 +153,7 @@ def test_ctrl_c_saves_the_finished_cycles(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", SMALL, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while not out.exists() and time.monotonic() < deadline:  # the handler is installed by then
-        time.sleep(0.1)
+    assert "curvetrack: running" in proc.stderr.readline()  # the first cycle is done, the handler installed
     time.sleep(3)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)

@@ -128,10 +128,10 @@ def test_ctrl_c_on_a_cascade_saves_the_finished_samples(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", FOUR, "--out", str(out), "--no-plots",
                              "--set", "duration=3600.0"],  # the compiled loop does 60 s in under a second
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
-    deadline = time.monotonic() + 120
-    while not out.exists() and time.monotonic() < deadline:
-        time.sleep(0.1)
+    assert "curvetrack: running" in proc.stderr.readline()  # the loop runs, the handler is installed
     time.sleep(2)
+    os.killpg(proc.pid, signal.SIGINT)
+    time.sleep(0.4)  # a second Ctrl-C while the first stop is being saved costs nothing (it threw the run away)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err

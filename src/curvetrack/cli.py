@@ -92,9 +92,10 @@ class _Interrupts:
     inside a solve and CasADi turns one raised inside a conversion into a SystemError.
     """
 
-    def __init__(self):
+    def __init__(self, announce: bool = True):
         self.requested = False
         self.running = False
+        self.announce = announce
         self._previous = None
         self._installed = False
 
@@ -112,9 +113,12 @@ class _Interrupts:
             typer.echo("curvetrack: stopping after the current step; the finished part is saved", err=True)
         self.requested = True
 
-    def _arm(self) -> None:
+    def _arm(self, saving: bool = False) -> None:
         if not self.running:
             self.running = True
+            if self.announce and not saving:
+                typer.echo("curvetrack: running; Ctrl-C stops after the current step and saves what is finished",
+                           err=True)
             if self._installed:
                 import signal
 
@@ -130,7 +134,7 @@ class _Interrupts:
         return call
 
     def saving(self) -> None:
-        self._arm()  # from here a Ctrl-C is only remembered
+        self._arm(saving=True)  # from here a Ctrl-C is only remembered
 
     def __call__(self) -> bool:
         return self.requested
@@ -157,14 +161,15 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
     return memory, max_time
 
 
-def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None):
+def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None, quiet: bool = False):
     """Refuse what cannot run (before anything is written), run, save; exit 130 if interrupted."""
     from curvetrack.experiments.runner import prepare_scenario, run_scenario
     from curvetrack.storage import OutputDirectory
 
     directory = OutputDirectory(out)  # checked now, created when there is something to save
-    with _Interrupts() as interrupts:
-        config = prepare_scenario(scenario, max_memory, max_time)
+    with _Interrupts(announce=not quiet) as interrupts:
+        config = prepare_scenario(scenario, max_memory, max_time,
+                                  warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
         with _Progress(label) as progress:
             result = run_scenario(scenario, progress=interrupts.progress(progress), should_stop=interrupts,
                                   config=config)
@@ -213,7 +218,7 @@ def run(
     out_dir = Path("runs") / scenario.stem if out is None else out
     try:
         settings = load_scenario(scenario, set_)
-        result = _run_scenario(settings, out_dir, plots, scenario.stem, memory, seconds)
+        result = _run_scenario(settings, out_dir, plots, scenario.stem, memory, seconds, quiet)
     except _user_errors() as error:
         _fail(str(error))
     if quiet:

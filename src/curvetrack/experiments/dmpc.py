@@ -13,7 +13,7 @@ from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experime
 from curvetrack.experiments.kind import register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
 from curvetrack.fields.planar import ParameterizedFieldLaw
-from curvetrack.mpc.backends import backend_for
+from curvetrack.mpc.backends import backend_for, resolve_solver
 from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.problem import OcpSettings
 from curvetrack.scenario.common import ScenarioError, sample_positions
@@ -110,11 +110,13 @@ class DmpcExperiment(Experiment):
                 lambda rows, arrays: np.concatenate([a["solve_time_s"] * 1e3 for a in arrays])),
     )
 
-    def preflight(self, scenario: DmpcScenario) -> None:
+    def preflight(self, scenario: DmpcScenario) -> list[str]:
         if scenario.mpc.solver == "fast":
             from curvetrack.mpc.fast import require_sources
 
             require_sources()
+        warning = resolve_solver(scenario.mpc.solver)[1]
+        return [warning] if warning else []
 
     def estimate(self, scenario: DmpcScenario) -> Budget:
         """Memory: the recorded states (T x N), the solve log (a record per local solve) and the
@@ -134,8 +136,9 @@ class DmpcExperiment(Experiment):
         memory = 2.5e8 + recorded + log + problems
         keys = max((recorded, "duration, robots.count"), (log, "duration, robots.count, mpc.admm_iterations"),
                    (problems, "robots.count, mpc.horizon (centralized)" if central else "mpc.horizon"))[1]
-        solve = (3e-3 if mpc.solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
-        build = 1.3e-3 * pairs * steps if central else (0.05 if mpc.solver == "ipopt" else 1.0) * min(neighbours + 1, 10)
+        solver = resolve_solver(mpc.solver)[0]
+        solve = (3e-3 if solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
+        build = 1.3e-3 * pairs * steps if central else (0.05 if solver == "ipopt" else 1.0) * min(neighbours + 1, 10)
         seconds = build + cycles * (per_cycle * solve + 1e-3 + 2e-6 * n * scenario.simulation.substeps)
         return Budget(memory, seconds, keys, "duration, robots.count, mpc.horizon")
 
@@ -146,7 +149,9 @@ class DmpcExperiment(Experiment):
         return simulate_dmpc(config, backend_for(scenario.mpc), progress=progress, should_stop=should_stop)
 
     def measure(self, scenario: DmpcScenario, trace: DmpcTrace) -> dict:
-        return dmpc_metrics(trace, scenario.duration, scenario.mpc.solver, scenario.mpc.mode)
+        metrics = dmpc_metrics(trace, scenario.duration, resolve_solver(scenario.mpc.solver)[0], scenario.mpc.mode)
+        metrics["solver_requested"] = scenario.mpc.solver
+        return metrics
 
     def arrays(self, trace: DmpcTrace) -> dict:
         return {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
@@ -165,7 +170,8 @@ class DmpcExperiment(Experiment):
         closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
         solves = f"{m['solves']} solves" + (f" (median {median_ms:.2f} ms, failures {m['solver_failures']})"
                                            if median_ms is not None else "")
-        return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {m['solver']}): collisions {m['collisions']}, "
+        solver = m["solver"] + (" [auto]" if m.get("solver_requested") == "auto" else "")
+        return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {solver}): collisions {m['collisions']}, "
                 f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}, "
                 f"loop wall time {m['wall_time_s']:.1f} s")
 

@@ -87,8 +87,10 @@ class Experiment:
     sweep_boxes: ClassVar[tuple[BoxPlot, ...]] = ()
 
     # -- a run ------------------------------------------------------------------------------------
-    def preflight(self, scenario) -> None:
-        """Refuse before anything is written what cannot run here (raise ``CompileError``)."""
+    def preflight(self, scenario) -> list[str]:
+        """Refuse before anything is written what cannot run here (raise ``CompileError``);
+        returns warnings to show (one line each), e.g. a fallback to a slower solver."""
+        return []
 
     def estimate(self, scenario):
         """Peak memory and wall time the run will need, from the settings alone

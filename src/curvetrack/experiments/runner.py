@@ -11,13 +11,16 @@ from curvetrack.experiments.result import RunResult
 __all__ = ["prepare_scenario", "run_scenario"]
 
 
-def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Optional[float] = None):
+def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Optional[float] = None,
+                     warn: Callable[[str], None] = lambda _: None):
     """Everything that can refuse a run, before it starts: the kind's preflight (e.g. the fast
     solver without a compiler), the memory and time estimate against the limits
     (:func:`~curvetrack.experiments.budget.check_budget`), and the build (which checks the
-    curve at the resolved starts). Returns the built configuration for :func:`run_scenario`."""
+    curve at the resolved starts). Returns the built configuration for :func:`run_scenario`;
+    ``warn`` gets the preflight's warnings (a fallback to a slower solver)."""
     experiment = experiment_for(getattr(settings, "kind", None))
-    experiment.preflight(settings)
+    for warning in experiment.preflight(settings) or ():
+        warn(warning)
     check_budget(experiment.estimate(settings), max_memory, max_time)
     return experiment.build(settings)
 

@@ -19,13 +19,16 @@ from curvetrack.mpc.solution import BatchSolution, SolverBackend, solve_groups
 from curvetrack.params import Int, Params
 
 __all__ = ["BatchSolution", "SolverBackend", "SolverSettings", "IpoptBackend", "backend_for", "make_backend", "solve_groups",
-           "BACKENDS"]
+           "BACKENDS", "resolve_solver"]
 
 
 class SolverSettings(Params):
-    """Which backend solves the local problems, and Ipopt's iteration limit per solve."""
+    """Which backend solves the local problems, and Ipopt's iteration limit per solve.
 
-    solver: Literal["ipopt", "fast"] = "ipopt"
+    ``"auto"`` (the default): ``"fast"`` where a C compiler is present, else ``"ipopt"`` (with
+    one warning line); the dissertation's scenario files name ``"ipopt"``, the reference."""
+
+    solver: Literal["auto", "ipopt", "fast"] = "auto"
     max_iter: Int(gt=0, le=100000) = 200
 
 
@@ -103,6 +106,20 @@ def make_backend(name: str, **options) -> SolverBackend:
     return BACKENDS[name](**options)
 
 
+def resolve_solver(name: str) -> tuple[str, str | None]:
+    """The backend ``name`` stands for, and why if it is not the one asked for: ``"auto"`` is
+    ``"fast"`` where its C compiler and sources are present, else ``"ipopt"``."""
+    if name != "auto":
+        return name, None
+    from curvetrack.mpc.fast import CompileError, require_sources
+
+    try:
+        require_sources()
+    except CompileError as error:
+        return "ipopt", f"solver \"auto\": using Ipopt, slower than \"fast\", which is unavailable here ({error})"
+    return "fast", None
+
+
 def backend_for(settings: SolverSettings) -> SolverBackend:
-    """The backend a scenario's ``[mpc] solver, max_iter`` names."""
-    return make_backend(settings.solver, max_iter=settings.max_iter)
+    """The backend a scenario's ``[mpc] solver, max_iter`` names (``"auto"`` resolved)."""
+    return make_backend(resolve_solver(settings.solver)[0], max_iter=settings.max_iter)
