@@ -78,13 +78,17 @@ def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
         assert finished, "no trial finished in time"
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C
         try:
-            proc.wait(timeout=60)
+            _, err = proc.communicate(timeout=60)
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+            _, err = proc.communicate()
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    # one line, no traceback from the workers or the cluster (it printed 46 lines)
+    assert proc.returncode == 130, err
+    assert err.decode().strip().splitlines() == [
+        f"curvetrack: sweep interrupted; every finished trial is kept in {out}/ (run it again to resume)"]
     finished = sorted(out.glob("trials/*/*.json"))
     assert 1 <= len(finished) < 6, "the interruption came too late to test resuming"
     stamps = {p: p.stat().st_mtime_ns for p in finished}

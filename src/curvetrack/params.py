@@ -11,16 +11,35 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 __all__ = ["Params", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
-           "Int", "whole_multiple", "MAX_MAGNITUDE"]
+           "Int", "whole_multiple", "MAX_MAGNITUDE", "MIN_POSITIVE", "Length"]
 
 # strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
 # No quantity of these systems needs a magnitude beyond MAX_MAGNITUDE; larger ones (1e308)
 # overflow in the squares and exponentials of the fields and costs, so they are refused.
 MAX_MAGNITUDE = 1e9
-PositiveFloat = Annotated[float, Field(strict=True, gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
+# and no positive quantity needs less than MIN_POSITIVE (the smallest here: the rotor drag
+# coefficient, 1.7e-7); smaller ones (1e-311) underflow to 0 in the squares.
+MIN_POSITIVE = 1e-12
+
+
+def _not_tiny(value: float) -> float:
+    if value < MIN_POSITIVE:
+        raise ValueError(f"must be at least {MIN_POSITIVE:g} (got {value:g}; smaller values underflow)")
+    return value
+
+
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False),
+                          AfterValidator(_not_tiny)]
+# A size of a robot [m]: at least a micrometre, so that its square (r^2, 4 r^2) stays normal.
+Length = Annotated[float, Field(strict=True, gt=0, le=MAX_MAGNITUDE, allow_inf_nan=False),
+                   AfterValidator(lambda v: v if v >= 1e-6 else _too_small_length(v))]
+
+
+def _too_small_length(value: float) -> float:
+    raise ValueError(f"must be at least 1e-06 m (got {value:g})")
 NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(strict=True, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE, allow_inf_nan=False)]
 StrictBool = Annotated[bool, Field(strict=True)]

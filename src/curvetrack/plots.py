@@ -122,12 +122,20 @@ def plot_theta(result: RunResult, path: Path) -> Path:
     """Applied parameters theta_1, theta_2 of every robot (Fig. 5.16b)."""
     theta = result.arrays["theta"]
     t = result.t[:-1]
-    fig, axes = plt.subplots(2, 1, figsize=(6.4, 4.8), sharex=True)
+    count = theta.shape[1]
+    bound = float(result.scenario.get("mpc", {}).get("theta_max", 1.0))
+    fig, axes = plt.subplots(2, 1, figsize=(7.4, 4.8), sharex=True)
+    colors = plt.cm.tab20(np.linspace(0, 1, max(count, 2)))  # the colours of trajectories.png
     for k, ax in enumerate(axes):
-        ax.plot(t, theta[:, :, k], lw=0.7)
+        for i in range(count):
+            ax.plot(t, theta[:, i, k], lw=0.7, color=colors[i % len(colors)], label=f"robot {i}")
         ax.set_ylabel(f"theta_{k + 1}")
-        ax.set_ylim(-1.1, 1.1)
+        ax.set_ylim(-1.1 * bound, 1.1 * bound)
         ax.grid(alpha=0.3)
+    if count <= 20:
+        axes[0].legend(fontsize=6, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    else:
+        axes[0].set_title(f"{count} robots (colours as in trajectories.png)", fontsize=9)
     axes[-1].set_xlabel("t [s]")
     return _save(fig, path)
 
@@ -177,7 +185,8 @@ def _quad_trajectories(result: RunResult, path: Path, draw_target, title: str) -
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_title(title, fontsize=10)
-    ax.legend(loc="upper left", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # the curve may lie outside a far-flung view
+        ax.legend(loc="upper left", fontsize=8)
     return _save(fig, path)
 
 

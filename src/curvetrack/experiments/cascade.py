@@ -202,7 +202,7 @@ class _QuadExperiment(Experiment):
         rates = scenario.simulation
         vehicles = getattr(getattr(scenario, "robots", None), "count", 1)
         samples = scenario.duration * rates.controller_rate + 1
-        memory = 2.5e8 + 900.0 * samples * vehicles
+        memory = 2.5e8 + 1400.0 * samples * vehicles  # measured: quad-8, 3000 s: 3.5 GB peak
         step = 1e-6 if rates.engine == "compiled" else 1e-5
         seconds = scenario.duration * (vehicles * rates.plant_rate * step + rates.field_rate * (5e-4 + 2e-5 * vehicles))
         keys = "duration, robots.count" if vehicles > 1 else "duration, simulation.controller_rate"

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 from typing import Callable, Optional
 
+from pydantic import ValidationError
+
 from curvetrack.experiments.budget import check_budget
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.result import RunResult
+from curvetrack.scenario.common import ScenarioError
 
 __all__ = ["prepare_scenario", "run_scenario"]
 
@@ -22,7 +25,12 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
     for warning in experiment.preflight(settings) or ():
         warn(warning)
     check_budget(experiment.estimate(settings), max_memory, max_time)
-    return experiment.build(settings)
+    try:
+        return experiment.build(settings)
+    except ValidationError as error:  # a block's own rule on a value derived from the settings
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"]) or error.title
+        raise ScenarioError(f"scenario: the derived setting {error.title}.{where}: {first['msg'].lower()}") from None
 
 
 def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None,

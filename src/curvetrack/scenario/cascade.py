@@ -17,7 +17,7 @@ from curvetrack.curves.expr import ExpressionError
 from curvetrack.dynamics.disturbance import ForcePulse
 from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
-from curvetrack.params import whole_multiple
+from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
     FiniteFloat,
     Header,
@@ -71,7 +71,7 @@ class QuadRobotSettings(FieldSettings):
     of that radius (0: none), for studies of how sensitive a run is to where it starts."""
 
     count: Int(gt=0, le=10000) = 4
-    radius: PositiveFloat = 0.3
+    radius: Length = 0.3
     positions: Optional[list[tuple[FiniteFloat, FiniteFloat, FiniteFloat]]] = None
     start_box: Optional[tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]] = None
     min_separation: Optional[NonNegativeFloat] = None  # default: 2 radius + 0.2 m
@@ -156,6 +156,9 @@ class QuadScenario(Header):
 
     @model_validator(mode="after")
     def _whole_periods(self):
+        if self.duration < (1 - 1e-9) / self.simulation.controller_rate:
+            raise ValueError(f"duration: {self.duration:g} s is shorter than one controller period "
+                             f"(1 / simulation.controller_rate = {1 / self.simulation.controller_rate:g} s)")
         if not whole_multiple(self.duration, 1.0 / self.simulation.controller_rate):
             raise ValueError(f"duration: {self.duration:g} s is not a whole number of controller periods")
         return self

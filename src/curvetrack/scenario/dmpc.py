@@ -17,7 +17,7 @@ from curvetrack.fields.planar import LawSettings
 from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
-from curvetrack.params import whole_multiple
+from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
     FiniteFloat,
     Header,
@@ -67,7 +67,7 @@ class RobotSettings(PlanarDynamics):
     """``[robots]``: count, radius r [m], range R [m], the dynamics, and the starts."""
 
     count: Int(gt=0, le=100000) = 12
-    radius: PositiveFloat = 0.3
+    radius: Length = 0.3
     range: PositiveFloat = 1.5
     start_box: Optional[tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]] = (-4.0, 4.0, -4.0, 6.0)
     min_separation: Optional[NonNegativeFloat] = None  # default: 2 radius + 0.2 m

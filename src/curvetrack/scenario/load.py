@@ -122,7 +122,7 @@ def validate(data: Mapping[str, Any]) -> BaseModel:
     """Validate a scenario table by its ``kind``; raises :class:`ScenarioError`."""
     kind = data.get("kind", "dmpc")
     kinds = _kinds()
-    if kind not in kinds:
+    if not isinstance(kind, str) or kind not in kinds:
         raise ScenarioError(f"kind: unknown value {kind!r}; expected one of {', '.join(sorted(kinds))}")
     try:
         return kinds[kind].model_validate(dict(data))
