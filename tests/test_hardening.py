@@ -316,22 +316,28 @@ def test_the_estimate_grows_with_what_drives_it():
     assert 2e8 < small.memory_bytes < 1e9 and 1 < small.seconds < 300  # Ipopt, 40 s: measured 61 s
     assert budget(SMALL, "duration=4000.0").memory_bytes > 2.5 * small.memory_bytes
     assert budget(SMALL, 'mpc.solver="fast"').seconds < small.seconds / 10
-    central = budget(str(ROOT / "scenarios" / "dmpc-centralized-si-exp.toml"), "robots.count=100", "robots.start_box=[-20, 20, -20, 20]")
+    central = budget(str(ROOT / "scenarios" / "dmpc-centralized-si-exp.toml"), "robots.count=100",
+                     "robots.start_box=[-20, 20, -20, 20]")
     assert 0.7e9 < central.memory_bytes < 4e9  # measured: 1.5 GB peak
     quad = budget(FOUR)
     assert quad.memory_bytes < 1e9 and budget(FOUR, "duration=36000.0").memory_bytes > 5 * quad.memory_bytes
 
 
-def test_threads_one_below_the_batch_size_where_a_second_pays_and_passive_waiting(monkeypatch):
+def test_threads_follow_the_cores_other_processes_leave_free(monkeypatch):
+    """Idle: as many threads as asked; with two busy processes on the cores: one; the user's
+    $CURVETRACK_THREADS is used as given."""
     from curvetrack import codegen
+    from curvetrack.experiments.contention import busy_processes
 
-    assert os.environ["OMP_WAIT_POLICY"] in ("PASSIVE", os.environ.get("OMP_WAIT_POLICY"))
     monkeypatch.delenv("CURVETRACK_THREADS", raising=False)
-    assert codegen.threads_for(2, 12, codegen.PARALLEL_MIN_AGENTS) == 1
-    assert codegen.threads_for(2, 1000, codegen.PARALLEL_MIN_AGENTS) == 2
-    assert codegen.threads_for(2, 8, codegen.PARALLEL_MIN_VEHICLES) == 1
-    monkeypatch.setenv("CURVETRACK_THREADS", "2")  # the user's choice is used as given
-    assert codegen.threads_for(2, 8, codegen.PARALLEL_MIN_VEHICLES) == 2
+    assert codegen.threads_for(1) == 1
+    cores = codegen.FreeCores(interval=0.3, first=0.3)
+    with busy_processes(cores.cores, limit_s=30):
+        time.sleep(0.4)
+        busy = cores.free()
+    assert busy < 0.75, f"{busy:.2f} cores free with every core busy"
+    monkeypatch.setenv("CURVETRACK_THREADS", "2")
+    assert codegen.threads_for(2) == 2
 
 
 def test_busy_processes_are_started_and_ended_by_pid():

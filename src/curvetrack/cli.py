@@ -353,8 +353,8 @@ def bench(
     info = report["machine"]
     if contention:
         typer.echo(f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; "
-                   f"default threads {report['contention']['default_threads_idle']} (one below the batch sizes "
-                   "where a second pays)")
+                   f"default: up to {report['contention']['default_threads_idle']} threads, as many as other processes "
+                   "leave cores free")
         typer.echo(contention_table(report["contention"]))
         return
     typer.echo(f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}"

@@ -21,21 +21,17 @@ import os
 import shutil
 import subprocess
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "threads_fixed",
-           "threads_for", "PARALLEL_MIN_AGENTS", "PARALLEL_MIN_VEHICLES", "require_compiler", "joint_cse"]
-
-# OpenMP threads that wait for work sleep instead of spinning: a spinning thread takes the core
-# that a descheduled sibling needs, and on a busy machine every parallel region then waits a
-# whole scheduler time slice (measured: 3-5x slower than one thread with two busy processes).
-# Set before the kernels load libgomp, which reads it once; a user's own setting wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+           "threads_for", "FreeCores", "require_compiler", "joint_cse"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
+
 
 
 class CompileError(RuntimeError):
@@ -89,30 +85,82 @@ def threads_fixed() -> bool:
 
 def default_threads() -> int:
     """OpenMP threads for the compiled kernels at most: $CURVETRACK_THREADS, else min(2, usable
-    cores); a small call uses one (:func:`threads_for`)."""
+    cores); a call uses no more than the cores other processes leave free (:func:`threads_for`)."""
     if threads_fixed():
         return int(os.environ["CURVETRACK_THREADS"])
+    return max(1, min(2, _usable_cores()))
+
+
+class FreeCores:
+    """How many cores other processes leave free, from the machine's CPU time (/proc/stat)
+    minus this process's own (``os.times``), over the last ``interval`` seconds or more.
+
+    A parallel region of the compiled kernels waits for its slowest thread; on a machine whose
+    other processes take the cores, a thread of ours is descheduled for a whole time slice and
+    every region waits for it (measured: 3-5x slower than one thread with one to three busy
+    processes on two cores). The kernels therefore ask, per call, for as many threads as there
+    are cores free, at least one (:func:`threads_for`). Re-read at most every ``interval``
+    seconds (the first time after ``first``), so a change of load is followed within a fraction
+    of a second; where /proc/stat
+    cannot be read, every core counts as free."""
+
+    def __init__(self, interval: float = 0.1, first: float = 0.03):
+        self.interval = interval
+        self.cores = _usable_cores()
+        self._last = self._sample()
+        self._wait = first  # the first reading comes sooner (3 ticks of 10 ms per core)
+        self._free = 1.0  # until then: one thread, the safe choice
+
+    @staticmethod
+    def _sample():
+        try:
+            with open("/proc/stat", encoding="ascii") as handle:
+                fields = [int(v) for v in handle.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        own = os.times()
+        return time.monotonic(), sum(fields[:8]), idle, own.user + own.system
+
+    def free(self) -> float:
+        """Cores' worth of CPU not used by other processes lately."""
+        now = time.monotonic()
+        if self._last is None:
+            return float(self.cores)
+        if now - self._last[0] >= self._wait:
+            self._wait = self.interval
+            sample = self._sample()
+            if sample is None:
+                return float(self.cores)
+            wall = sample[0] - self._last[0]
+            busy = (sample[1] - self._last[1] - (sample[2] - self._last[2])) / _TICKS  # all processes, s
+            others = max(0.0, busy - (sample[3] - self._last[3])) / wall
+            self._free = max(0.0, self.cores - others)
+            self._last = sample
+        return self._free
+
+
+_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+_FREE: FreeCores | None = None
+
+
+def _usable_cores() -> int:
     try:
-        cores = len(os.sched_getaffinity(0))
+        return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return max(1, min(2, cores))
+        return os.cpu_count() or 1
 
 
-# The smallest calls for which a second OpenMP thread pays, measured on an idle 2-core machine
-# with passive waiting (docs/limits.md, "Threads"): the fast DMPC backend's agents per call
-# (2 threads: 1.08x the one-thread time at 12 agents, 0.86x at 50, 0.61x at 100) and the
-# cascade's vehicles per call (one parallel region per controller period: 2.35x at 8 vehicles,
-# 1.04x at 64, 1.01x at 128). Below them a call runs on one thread, which a busy machine cannot
-# slow down by making one thread wait for a descheduled sibling.
-PARALLEL_MIN_AGENTS = 64
-PARALLEL_MIN_VEHICLES = 256
-
-
-def threads_for(threads: int, work: int, minimum: int) -> int:
-    """The threads for a call of ``work`` items: ``threads`` from ``minimum`` items on, else one;
-    exactly ``threads`` when the user fixed them ($CURVETRACK_THREADS)."""
-    return threads if threads_fixed() or work >= minimum else 1
+def threads_for(threads: int) -> int:
+    """The threads for the next call of a compiled kernel: ``threads`` at most, no more than the
+    cores other processes leave free (:class:`FreeCores`; at least one); exactly ``threads`` when
+    the user fixed them ($CURVETRACK_THREADS)."""
+    global _FREE
+    if threads <= 1 or threads_fixed():
+        return threads
+    if _FREE is None:
+        _FREE = FreeCores()
+    return max(1, min(threads, int(_FREE.free() + 0.25)))
 
 
 def require_compiler() -> str:

@@ -232,7 +232,8 @@ def bench_table(report: dict) -> str:
     ]
     threads = next(iter(report["solvers"].values()))["fast"]["threads"] if report["solvers"] else 1
     parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms",
-                     f"fast median ms ({threads} threads)", "fast p95 ms", "ratio", "fast 1 thread median ms",
+                     f"fast median ms (up to {threads} threads, as many as cores are free)",
+                     "fast p95 ms", "ratio", "fast 1 thread median ms",
                      "ratio 1 thread", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
     parts.append(_table(["quadrotors", "real-time factor, compiled engine", "real-time factor, mapped engine (no compiler)"],
                         [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_mapped']:.1f}x"]

@@ -8,16 +8,15 @@ from typing import Optional
 import numpy as np
 
 from curvetrack.controllers.backstepping import IntegralBackstepping
+from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
 from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import Quadrotor
 from curvetrack.experiments.budget import Budget
-from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
-from curvetrack.experiments.kind import register, trials_with
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
-from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
 from curvetrack.scenario.common import ScenarioError, perturb, sample_positions
 from curvetrack.sim.cascade import (
     CascadeConfig,

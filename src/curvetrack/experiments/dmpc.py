@@ -9,8 +9,7 @@ from curvetrack.admm.agent import AdmmSettings
 from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
 from curvetrack.curves.planar import curve_from_expression
 from curvetrack.experiments.budget import Budget
-from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number
-from curvetrack.experiments.kind import register, trials_with
+from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for, resolve_solver

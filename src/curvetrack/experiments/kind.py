@@ -145,7 +145,8 @@ class Experiment:
             return "trajectory.npz: damaged (non-finite times)"
         for key in self.saved_arrays:
             if arrays[key].ndim == 0 or arrays[key].shape[0] not in (len(t), len(t) - 1):
-                return f"trajectory.npz: damaged ({key} has {arrays[key].shape[0] if arrays[key].ndim else 0} samples, t {len(t)})"
+                samples = arrays[key].shape[0] if arrays[key].ndim else 0
+                return f"trajectory.npz: damaged ({key} has {samples} samples, t {len(t)})"
         try:
             self.summary(result.metrics)
         except (KeyError, TypeError, ValueError, AttributeError) as error:

@@ -32,7 +32,6 @@ import casadi as ca
 import numpy as np
 
 from curvetrack.codegen import (
-    PARALLEL_MIN_AGENTS,
     CompileError,
     compile_library,
     default_threads,
@@ -216,8 +215,8 @@ class FastBackend:
     tol: float = 1e-10
     step_tol: float = 1e-6
     # OpenMP threads sharing a call's agents at most: $CURVETRACK_THREADS, else min(2, cores) (the
-    # bench reports one and the default side by side); a call of fewer than
-    # codegen.PARALLEL_MIN_AGENTS agents runs on one; sweeps set 1 (their workers fill the cores).
+    # bench reports one and the default side by side), per call no more than the cores other
+    # processes leave free (codegen.threads_for); sweeps set 1 (their workers fill the cores).
     threads: int = field(default_factory=lambda: default_threads())
     name: str = "fast"
     _libraries: dict = field(default_factory=dict, repr=False)
@@ -259,7 +258,7 @@ class FastBackend:
             subset = [groups[i] for i in members]
             library = self._library(subset[0][0])
             start = time.perf_counter()
-            threads = threads_for(self.threads, sum(len(g[1]) for g in subset), PARALLEL_MIN_AGENTS)
+            threads = threads_for(self.threads)
             pack = _pack(subset, [self._layout(g[0]) for g in subset], self.tol, self.step_tol, self.max_iter,
                          threads)
             total = pack.qc.shape[0]
@@ -290,7 +289,7 @@ class FastBackend:
         settings = problem.settings
         local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
                           float(problem.ub[0])])
-        threads = threads_for(self.threads, count, PARALLEL_MIN_AGENTS)
+        threads = threads_for(self.threads)
         ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, threads], dtype=np.int32)
         opts = np.array([*layout.opts, self.tol, self.step_tol])
         mb = (np.asarray(counts) + 1).astype(np.int32)

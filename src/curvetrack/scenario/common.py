@@ -17,7 +17,8 @@ from curvetrack.params import (
     StrictBool,
 )
 
-__all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb", "ScenarioError",
+__all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
+           "ScenarioError",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]
 
 Text = Annotated[str, Field(strict=True, max_length=10000)]

@@ -23,7 +23,7 @@ from typing import Protocol
 import casadi as ca
 import numpy as np
 
-from curvetrack.codegen import PARALLEL_MIN_VEHICLES, Mapped, compile_library, default_threads, threads_for
+from curvetrack.codegen import Mapped, compile_library, default_threads, threads_for
 
 __all__ = ["PeriodBatch", "CascadeKernel", "CascadeEngine", "CompiledEngine", "MappedEngine", "ENGINES", "make_engine"]
 
@@ -118,7 +118,7 @@ class _CompiledKernel:
         forces = np.ascontiguousarray(forces, dtype=float)
         if references.shape[1:] != (count, nr) or estimates.shape != (periods, ne) or forces.shape != (periods, nb):
             raise ValueError("run: references (K, N, nr), estimates (K, ne) and forces (K, nb) expected")
-        threads = threads_for(self.threads, count, PARALLEL_MIN_VEHICLES)
+        threads = threads_for(self.threads)
         sizes = np.array([nx, nm, nr, ne, nb, na, self.steps, threads], dtype=np.int32)
         start, applied = np.empty((periods, count, nx)), np.empty((periods, count, na))
         positions = np.empty((periods, count, self.steps, 3))
@@ -137,7 +137,8 @@ class CompiledEngine:
     """vehicle_period as generated C, compiled once per model and cached, K periods per call.
 
     ``threads``: OpenMP threads sharing the vehicles at most ($CURVETRACK_THREADS, else min(2,
-    cores)); fewer than :data:`~curvetrack.codegen.PARALLEL_MIN_VEHICLES` vehicles run on one."""
+    cores)), no more per call than the cores other processes leave free
+    (:func:`~curvetrack.codegen.threads_for`)."""
 
     threads: int = field(default_factory=default_threads)
     name: str = "compiled"
