@@ -452,3 +452,20 @@ def test_random_scenario_edits_run_or_are_refused_in_one_line(kind, tmp_path, ca
             assert metrics["duration"] > 0 or metrics.get("diverged_at_s") is not None, metrics
 
     check()
+
+
+def test_a_cascade_field_that_becomes_non_finite_is_counted_and_w_stays_finite():
+    """The cascade's version: alpha1 undefined for x < -1 on the vehicles' way round the curve;
+    a vehicle there hovers (its command was not finite), counted in field_fallbacks, and W
+    leaves out what it cannot evaluate (W_excluded_final) instead of becoming NaN."""
+    from curvetrack.experiments.runner import prepare_scenario, run_scenario
+    from curvetrack.scenario.load import load_scenario
+
+    settings = load_scenario(FOUR, ['curve.alpha1="x**2 + y**2 - 4 + 1e-9*log(x + 1)**2"', "duration=40.0",
+                                    "robots.positions=[[2.5, 0.5, 1.0], [0.5, 2.5, 0.5], [0.5, -2.5, 1.5], [2.0, -1.5, 0.5]]"])
+    result = run_scenario(settings, config=prepare_scenario(settings))
+    metrics = result.metrics
+    assert metrics["field_fallbacks"] > 0
+    assert np.all(np.isfinite(result.arrays["W"])) and np.isfinite(metrics["W_final"])
+    assert metrics["W_excluded_final"] >= 0
+    json.dumps(metrics, allow_nan=False)

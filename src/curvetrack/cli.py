@@ -372,8 +372,13 @@ def example_admm(
     """The three-agent ADMM example of Sec. 2.6.1 (2.35)-(2.37), Figs. 2.7/2.8."""
     from curvetrack.admm.example import plot_admm_example, run_admm_example
 
+    from curvetrack.storage import OutputError, prepare_output
+
+    try:
+        prepare_output(out)
+    except OutputError as error:
+        _fail(str(error))
     result = run_admm_example(rho=rho, iterations=iterations)
-    out.mkdir(parents=True, exist_ok=True)
     figure = out / f"admm-rho{rho:g}.png"
     plot_admm_example(result, figure)
     if as_json:
