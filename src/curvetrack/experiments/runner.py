@@ -35,11 +35,12 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
 
 def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None,
                  should_stop: Optional[Callable[[], bool]] = None, config=None) -> RunResult:
-    """Run a scenario of any registered kind (``dmpc``, ``cascade``, ``tracking``): build its
-    blocks (unless ``config`` is the built configuration), simulate, measure."""
+    """Run a scenario of any registered kind (``dmpc``, ``cascade``, ``tracking``): check and
+    build it (:func:`prepare_scenario`, with the default limits) unless ``config`` is its built
+    configuration, simulate, measure."""
     experiment = experiment_for(getattr(settings, "kind", None))
     if config is None:
-        config = experiment.build(settings)
+        config = prepare_scenario(settings)
     trace = experiment.simulate(settings, config, progress=progress, should_stop=should_stop)
     scenario = settings.model_dump(mode="json")
     scenario["resolved"] = experiment.resolved(settings, config)
