@@ -238,9 +238,10 @@ def _start_cluster(workers: int):
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         # ":0": any free port for the scheduler's HTTP endpoint (8787 may be taken by another cluster).
-        # silence_logs: the workers' own warnings (a cancelled trial on Ctrl-C) stay out of the terminal
+        # silence_logs: the workers' own log (a cancelled trial on Ctrl-C, a heartbeat that meets the
+        # closing scheduler) stays out of the terminal; a trial's failure comes back as its exception
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            silence_logs=logging.ERROR)
+                            silence_logs=logging.CRITICAL)
     finally:
         signal.signal(signal.SIGINT, previous)
 
@@ -259,7 +260,6 @@ def _run_pending(spec, pending, out, scheduler, workers, progress, failures, don
         if cluster is not None:
             cluster.close()
         raise ScenarioError(f"--scheduler {scheduler}: cannot connect ({type(error).__name__})") from None
-    interrupted = False
     try:
         futures = {client.submit(run_trial, trial.scenario, pure=False,
                                  key=f"trial-{trial.configuration}-{trial.index}-{trial.digest}"): trial
@@ -277,15 +277,13 @@ def _run_pending(spec, pending, out, scheduler, workers, progress, failures, don
             done += 1
             if progress:
                 progress(done, len(spec.trials))
-    except KeyboardInterrupt:
-        interrupted = True
-        raise
     finally:
+        # The cluster's complaints while it shuts down (cancelled trials after a Ctrl-C, a worker's
+        # heartbeat meeting the closed scheduler) are expected and say nothing about the trials.
         quiet = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
         levels = [logger.level for logger in quiet]
-        if interrupted:  # the cluster's shutdown complaints about cancelled trials are expected
-            for logger in quiet:
-                logger.setLevel(logging.CRITICAL + 1)
+        for logger in quiet:
+            logger.setLevel(logging.CRITICAL + 1)
         try:
             client.close()
             if cluster is not None:
