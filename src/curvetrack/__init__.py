@@ -38,6 +38,7 @@ from curvetrack.scenario import ScenarioError, load_scenario
 __version__ = "0.1.0"
 
 __all__ = [
+    "DmpcController",
     "ExpressionError",
     "ParameterizedFieldLaw",
     "PlanarCurve",
@@ -62,4 +63,8 @@ def __getattr__(name):
         from curvetrack.experiments.result import RunResult
 
         return RunResult
+    if name == "DmpcController":
+        from curvetrack.admm.controller import DmpcController
+
+        return DmpcController
     raise AttributeError(name)

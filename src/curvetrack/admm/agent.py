@@ -32,6 +32,8 @@ __all__ = [
     "AgentBatch",
     "SolveReport",
     "neighbourhood",
+    "neighbourhood_from_pairs",
+    "neighbour_pairs",
     "start_cycle",
     "local_groups",
     "propose",
@@ -101,14 +103,18 @@ def neighbour_pairs(positions: np.ndarray, comm_range: float) -> tuple[np.ndarra
 
 def neighbourhood(positions: np.ndarray, comm_range: float) -> Neighbourhood:
     """Neighbour sets Theta_i = {j != i : D_ij <= R} at ``positions`` (N, 2)."""
-    n = positions.shape[0]
     rows, cols = neighbour_pairs(positions, comm_range)
-    src = np.concatenate([rows, cols])
-    dst = np.concatenate([cols, rows])
+    return neighbourhood_from_pairs(positions.shape[0], rows, cols)
+
+
+def neighbourhood_from_pairs(n: int, rows: np.ndarray, cols: np.ndarray) -> Neighbourhood:
+    """The slot layout of ``n`` robots' neighbour sets from the unordered pairs (rows < cols)."""
+    src = np.concatenate([rows, cols]).astype(int)
+    dst = np.concatenate([cols, rows]).astype(int)
     order = np.lexsort((dst, src))
     src, dst = src[order], dst[order]
     counts = np.bincount(src, minlength=n)
-    width = 1 + (counts.max() if n else 0)
+    width = 1 + (counts.max() if n and len(src) else 0)
     slots = -np.ones((n, width), dtype=int)
     slots[:, 0] = np.arange(n)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])

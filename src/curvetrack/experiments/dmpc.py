@@ -68,6 +68,8 @@ def build_config(scenario: DmpcScenario) -> DmpcConfig:
         noise_sigma=scenario.noise.sigma,
         integration=PlantIntegration.pick(scenario.simulation),
         seed=scenario.seed + 1_000_003,  # noise stream apart from the placement stream
+        max_neighbours=mpc.max_neighbours,
+        time_budget=mpc.time_budget,
     )
 
 

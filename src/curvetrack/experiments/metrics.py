@@ -53,4 +53,9 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "solve_time_ms_after_first_cycle": percentiles_ms(trace.solve_time_s[warm]),
         "solve_time_is_batch_average": bool(trace.solve_batched),
         "solver_statuses": {status: trace.solve_status.count(status) for status in sorted(set(trace.solve_status))},
+        # wall time of whole controller cycles (DmpcController.step), the first one included
+        "cycle_time_ms": {key: value for key, value in percentiles_ms(trace.cycle_time_s).items() if key != "mean"},
+        "budget_stops": int(trace.budget_stops),
+        "neighbours_truncated": int(trace.neighbours_truncated),
+        "build_time_s": float(trace.build_time_s),
     }

@@ -41,6 +41,7 @@ class IpoptBackend:
 
     max_iter: int = SolverSettings().max_iter
     tol: float = 1e-8
+    max_wall_time: float | None = None  # s per solve (Ipopt's own limit; a time budget sets it)
     name: str = "ipopt"
     _solvers: dict = field(default_factory=dict, repr=False)
 
@@ -56,9 +57,15 @@ class IpoptBackend:
                 "print_time": False,
                 "error_on_fail": False,
             }
+            if self.max_wall_time is not None:
+                options["ipopt.max_wall_time"] = float(self.max_wall_time)
             entry = (problem, ca.nlpsol("local", "ipopt", nlp, options))
             self._solvers[id(problem)] = entry
         return entry[1]
+
+    def prepare(self, problem: ParametricProblem) -> None:
+        """Create the problem's solver now, outside any cycle."""
+        self._solver(problem)
 
     def solve(self, problem, params, theta0):
         solver = self._solver(problem)

@@ -11,6 +11,7 @@ from typing import Annotated, Literal, Optional
 from pydantic import Field, field_validator, model_validator
 
 from curvetrack.admm.agent import AdmmSettings
+from curvetrack.admm.controller import ControllerLimits
 from curvetrack.curves.library import NAMED_CURVES
 from curvetrack.dynamics.planar import PlanarDynamics
 from curvetrack.fields.planar import LawSettings
@@ -101,9 +102,11 @@ class RobotSettings(PlanarDynamics):
         return self.min_separation if self.min_separation is not None else 2 * self.radius + 0.2
 
 
-class MpcSettings(DmpcLoop, OcpWeights, RepulsionConstants, SolverSettings, AdmmSettings, LawSettings):
+class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, SolverSettings, AdmmSettings,
+                  LawSettings):
     """``[mpc]`` (defaults: Sec. 5.2; readings of ambiguous passages: docs/readings.md): the loop's
-    mode, the OCP's weights, the repulsion, the solver, ADMM, the law's convergence function."""
+    mode, the controller's limits (``max_neighbours``, ``time_budget``), the OCP's weights, the
+    repulsion, the solver, ADMM, the law's convergence function."""
 
     avoidance: Literal["exponential", "set"] = "exponential"
     eps_e: Optional[PositiveFloat] = None  # default 4 r^2

@@ -1,0 +1,278 @@
+"""The parameterized (distributed) MPC as a controller any robot loop can call.
+
+:class:`DmpcController` does one MPC cycle for measured states — centralized (5.8), one NLP for
+all robots, or distributed (Algorithm 4.1), ADMM among neighbours — and keeps what persists
+between cycles: the last applied theta, the built problems, the solve log. Between cycles the
+law is evaluated at any rate (:meth:`DmpcController.velocity`, :meth:`DmpcController.command`).
+The simulator (:func:`curvetrack.sim.dmpc.simulate_dmpc`) uses it: one implementation of the
+cycle.
+
+Every local problem, for every neighbour count up to ``max_neighbours``, is built (or loaded
+from the compiled cache) when the controller is made, so no cycle builds anything; a robot with
+more neighbours keeps the nearest ones (a pair is kept when each is among the other's
+``max_neighbours`` nearest, so the sets stay symmetric, as ADMM needs), counted. A
+``time_budget`` [s] ends ADMM early: an iteration is not started when the cycle's elapsed time
+plus its longest iteration so far would pass the budget (the reading of "stops after the
+iteration that crosses it" that keeps a cycle within its period; the first iteration always
+runs); the apply rule acts on the last completed iteration (counted in ``budget_stops``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Literal, Optional
+
+import numpy as np
+
+from curvetrack.admm.agent import (
+    AdmmSettings,
+    Neighbourhood,
+    applied_theta,
+    fuse,
+    neighbour_pairs,
+    neighbourhood_from_pairs,
+    propose,
+    start_cycle,
+    update_duals,
+)
+from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
+from curvetrack.mpc.solution import SolverBackend
+from curvetrack.params import Int, Params, PositiveFloat
+
+__all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "SolveLog", "MAX_NEIGHBOURS", "default_max_neighbours",
+           "limited_neighbourhood", "Stopped"]
+
+Mode = Literal["distributed", "centralized"]
+MAX_NEIGHBOURS = 10  # the cap of the default: local problems built up front, one per count 0..cap
+
+
+class DmpcLoop(Params):
+    """How theta is chosen each cycle: ``"distributed"`` (Algorithm 4.1, ADMM among neighbours)
+    or ``"centralized"`` (one NLP (5.8) for all robots)."""
+
+    mode: Mode = "distributed"
+
+
+class ControllerLimits(Params):
+    """``max_neighbours``: the local problems built up front, one per neighbour count 0..it
+    (default: :func:`default_max_neighbours`); a robot with more neighbours keeps the nearest.
+    ``time_budget`` [s per cycle]: ADMM does not start an iteration predicted (by the cycle's
+    longest so far) to end past it (default: none)."""
+
+    max_neighbours: Optional[Int(ge=1, le=100)] = None
+    time_budget: Optional[PositiveFloat] = None
+
+
+def default_max_neighbours(count: int) -> int:
+    """What the robot count allows (count - 1), at most :data:`MAX_NEIGHBOURS`."""
+    return max(0, min(count - 1, MAX_NEIGHBOURS))
+
+
+class Stopped(Exception):
+    """Raised between ADMM iterations when a stop was requested: the cycle is dropped."""
+
+
+@dataclass
+class SolveLog:
+    """Every solve of a run, appended per ADMM iteration (or per central solve)."""
+
+    cycle: list = field(default_factory=list)
+    robot: list = field(default_factory=list)
+    iteration: list = field(default_factory=list)
+    time: list = field(default_factory=list)
+    success: list = field(default_factory=list)
+    status: list = field(default_factory=list)
+    batched: bool = False
+
+    def add(self, cycle: int, robots, iteration: int, times, success, status, batched: bool) -> None:
+        count = len(robots)
+        self.cycle.extend([cycle] * count)
+        self.robot.extend(robots)
+        self.iteration.extend([iteration] * count)
+        self.time.extend(np.asarray(times, dtype=float).tolist())
+        self.success.extend(np.asarray(success, dtype=bool).tolist())
+        self.status.extend(status)
+        self.batched = self.batched or batched
+
+    def before(self, cycles: int) -> "SolveLog":
+        keep = [c < cycles for c in self.cycle]
+        pick = lambda values: [v for v, ok in zip(values, keep) if ok]  # noqa: E731
+        return SolveLog(pick(self.cycle), pick(self.robot), pick(self.iteration), pick(self.time),
+                        pick(self.success), pick(self.status), self.batched)
+
+
+def limited_neighbourhood(positions: np.ndarray, comm_range: float, limit: int) -> tuple[Neighbourhood, np.ndarray]:
+    """Neighbour sets Theta_i = {j != i : D_ij <= R} with at most ``limit`` members each: a pair
+    is kept when each robot is among the other's ``limit`` nearest (symmetric sets). Returns
+    the neighbourhood and, per robot, whether it lost a neighbour to the limit."""
+    n = positions.shape[0]
+    rows, cols = neighbour_pairs(positions, comm_range)
+    truncated = np.zeros(n, dtype=bool)
+    if len(rows):
+        pairs = len(rows)
+        src, dst = np.concatenate([rows, cols]), np.concatenate([cols, rows])  # edge k and k + pairs: one pair
+        distance = np.linalg.norm(positions[src] - positions[dst], axis=1)
+        order = np.lexsort((dst, distance, src))  # per robot, nearest first (ties by index)
+        starts = np.searchsorted(src[order], np.arange(n))
+        rank = np.empty(len(src), dtype=int)
+        rank[order] = np.arange(len(src)) - starts[src[order]]
+        within = rank < limit
+        keep = within[:pairs] & within[pairs:]
+        truncated = np.bincount(np.concatenate([rows[~keep], cols[~keep]]), minlength=n) > 0
+        rows, cols = rows[keep], cols[keep]
+    return neighbourhood_from_pairs(n, rows, cols), truncated
+
+
+class DmpcController:
+    """One MPC cycle at a time for ``count`` robots of a closed-loop model ``plant`` (its law
+    holds the curve): :meth:`step` on measured states returns the theta (N, 2) to apply.
+
+    ``backend`` solves the problems (default: ``"auto"``, the fast one where a C compiler is
+    present); ``max_neighbours`` (default :func:`default_max_neighbours`) the local problems
+    built up front; ``time_budget`` [s per cycle] ends ADMM before an iteration that would
+    cross it. The controller keeps ``theta`` (the last applied), ``log`` (every solve), ``cycle``,
+    ``cycle_times_s``, ``budget_stops``, ``fallbacks`` (robots x cycles that kept their last
+    theta because no solve succeeded) and ``truncated`` (robot-cycles that lost a neighbour to
+    ``max_neighbours``)."""
+
+    def __init__(self, plant, count: int, ocp: OcpSettings = OcpSettings(), loop: DmpcLoop = DmpcLoop(),
+                 admm: AdmmSettings = AdmmSettings(), comm_range: float = 1.5, backend: Optional[SolverBackend] = None,
+                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None):
+        from curvetrack.mpc.backends import make_backend, resolve_solver
+
+        self.plant, self.law, self.count = plant, plant.law, int(count)
+        self.ocp, self.loop, self.admm, self.comm_range = ocp, loop, admm, float(comm_range)
+        self.backend = backend if backend is not None else make_backend(resolve_solver("auto")[0])
+        self.max_neighbours = default_max_neighbours(count) if max_neighbours is None else int(max_neighbours)
+        self.time_budget = time_budget
+        self.theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (self.count, 1))  # before the first solve
+        self.log = SolveLog()
+        self.cycle = 0
+        self.cycle_times_s: list[float] = []
+        self.budget_stops = self.fallbacks = self.truncated = 0
+        self.last_counts = np.zeros(self.count, dtype=int)
+        prepare = getattr(self.backend, "prepare", None)
+        if loop.mode == "centralized":
+            self.central = build_central_problem(plant, ocp, self.count)
+            if time_budget is not None and getattr(self.backend, "max_wall_time", False) is None:
+                self.backend.max_wall_time = time_budget  # the one solve of a cycle gets the budget
+            self.local_problems: dict[int, object] = {}
+            problems = [self.central]
+        else:
+            self.central = None
+            self.local_problems = {n: build_local_problem(plant, ocp, n) for n in range(self.max_neighbours + 1)}
+            problems = list(self.local_problems.values())
+        if prepare is not None:  # compile or create the solvers now, not in a cycle
+            for problem in problems:
+                prepare(problem)
+        self._command = None
+
+    @classmethod
+    def from_scenario(cls, scenario, backend: Optional[SolverBackend] = None) -> "DmpcController":
+        """From a validated ``kind = "dmpc"`` scenario (its curve, ``[robots]`` and ``[mpc]``)."""
+        from curvetrack.admm.agent import AdmmSettings as Admm
+        from curvetrack.curves.planar import curve_from_expression
+        from curvetrack.fields.planar import ParameterizedFieldLaw
+        from curvetrack.mpc.backends import backend_for
+        from curvetrack.mpc.costs import AvoidanceSettings
+
+        robots, mpc = scenario.robots, scenario.mpc
+        law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
+                                    convergence=mpc.convergence)
+        avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
+                                           eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
+        return cls(robots.build(law), robots.count, ocp=OcpSettings.pick(mpc, avoidance=avoidance),
+                   loop=DmpcLoop.pick(mpc), admm=Admm.pick(mpc), comm_range=robots.range,
+                   backend=backend if backend is not None else backend_for(mpc),
+                   max_neighbours=getattr(mpc, "max_neighbours", None), time_budget=getattr(mpc, "time_budget", None))
+
+    # -- between cycles -------------------------------------------------------------------------
+    def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:
+        """The law's velocity kappa (N, 2) at ``positions`` (single integrators: the command)."""
+        return self.law.velocity(positions, self.theta if theta is None else theta)
+
+    def command(self, positions: np.ndarray, velocities: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:
+        """Double integrators (5.12): the acceleration (N, 2) J(kappa) v - k_v (v - kappa)."""
+        if self.plant.state_dim != 4:
+            raise ValueError("command() is for double integrators; single integrators take velocity()")
+        if self._command is None:
+            import casadi as ca
+
+            from curvetrack.codegen import Mapped
+
+            state, theta_sx = ca.SX.sym("x", 4), ca.SX.sym("theta", 2)
+            self._command = Mapped(ca.Function("command", [state, theta_sx], [self.plant.f_sx(state, theta_sx)[2:4]]))
+        states = np.concatenate([np.asarray(positions, float), np.asarray(velocities, float)], axis=1)
+        return self._command(states, self.theta if theta is None else np.asarray(theta, float))[0]
+
+    # -- one cycle -------------------------------------------------------------------------------
+    def step(self, positions: np.ndarray, velocities: Optional[np.ndarray] = None,
+             should_stop: Optional[Callable[[], bool]] = None) -> np.ndarray:
+        """One MPC cycle on measured ``positions`` (N, 2) (and ``velocities`` for double
+        integrators, default zero): the theta (N, 2) to apply until the next cycle. A robot none
+        of whose solves succeeded keeps its last theta. ``should_stop()`` is checked between
+        ADMM iterations (:class:`Stopped` is raised and nothing of the cycle is kept)."""
+        started = time.perf_counter()
+        positions = np.asarray(positions, dtype=float)
+        measured = positions if self.plant.state_dim == 2 else np.concatenate(
+            [positions, np.zeros_like(positions) if velocities is None else np.asarray(velocities, float)], axis=1)
+        log_size = len(self.log.cycle)
+        try:
+            if self.central is not None:
+                theta, counts, fell_back = self._centralized(measured)
+            else:
+                theta, counts, fell_back = self._distributed(measured, started, should_stop)
+        except Stopped:
+            self._truncate_log(log_size)
+            raise
+        self.fallbacks += fell_back
+        self.theta, self.last_counts = theta, counts
+        self.cycle += 1
+        self.cycle_times_s.append(time.perf_counter() - started)
+        return theta.copy()
+
+    def _truncate_log(self, size: int) -> None:
+        for name in ("cycle", "robot", "iteration", "time", "success", "status"):
+            del getattr(self.log, name)[size:]
+
+    def _centralized(self, measured):
+        """One solve of (5.8) for everyone; on failure everyone keeps the last theta."""
+        n = self.count
+        rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
+        counts = np.bincount(np.concatenate([rows, cols]), minlength=n)
+        params = np.concatenate([measured.ravel(), pair_mask(n, rows, cols)])[None]
+        result = self.backend.solve(self.central, params, self.theta.reshape(1, -1))
+        self.log.add(self.cycle, [-1], 0, result.solve_time_s, result.success, result.status, result.batched)
+        if not result.success[0]:
+            return self.theta.copy(), counts, n
+        theta = np.clip(result.theta[0].reshape(n, 2), -self.ocp.theta_max, self.ocp.theta_max)
+        return theta, counts, 0
+
+    def _distributed(self, measured, started: float, should_stop):
+        """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers."""
+        n = self.count
+        nb, truncated = limited_neighbourhood(measured[:, :2], self.comm_range, self.max_neighbours)
+        self.truncated += int(truncated.sum())
+        agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(self.theta), self.ocp.rho, self.admm.admm_reset)
+        any_success = np.zeros(n, dtype=bool)
+        own_z = self.theta
+        longest = 0.0  # the longest ADMM iteration of this cycle so far, s
+        for iteration in range(self.admm.admm_iterations):
+            began = time.perf_counter()
+            if iteration and self.time_budget is not None and began - started + longest > self.time_budget:
+                self.budget_stops += 1  # the next iteration would end past the budget
+                break
+            agents, sent_theta, sent_y, report = propose(agents, self.local_problems.__getitem__, self.backend)
+            any_success |= report.success
+            self.log.add(self.cycle, range(n), iteration, report.solve_time_s, report.success, report.status,
+                         report.batched)
+            own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
+            agents = update_duals(agents, nb.gather(own_z))
+            if should_stop is not None and should_stop():
+                raise Stopped
+            longest = max(longest, time.perf_counter() - began)
+        theta = applied_theta(agents, own_z, self.admm.apply, self.ocp.theta_max)
+        bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
+        theta[bad] = self.theta[bad]
+        return theta, nb.counts, int(bad.sum())

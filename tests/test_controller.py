@@ -1,0 +1,131 @@
+"""DmpcController: the MPC cycle as a part any robot loop can call (one implementation, the one
+simulate_dmpc uses), with every problem built up front, a neighbour limit and a time budget."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import curvetrack as ct
+from curvetrack.admm.agent import neighbourhood
+from curvetrack.admm.controller import DmpcController, limited_neighbourhood
+from curvetrack.experiments.dmpc import build_config
+from curvetrack.mpc.backends import backend_for
+from curvetrack.scenario.load import load_scenario
+from curvetrack.sim.dmpc import simulate_dmpc
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = str(ROOT / "scenarios" / "dmpc-distributed-small.toml")
+
+
+@pytest.mark.parametrize("mode, avoidance, dynamics", [
+    ("distributed", "exponential", "single"), ("distributed", "set", "single"), ("distributed", "set", "double"),
+    ("centralized", "exponential", "single"), ("centralized", "set", "single"),
+])
+def test_a_user_loop_calling_step_gives_the_simulators_theta(mode, avoidance, dynamics):
+    """The same scenario, no noise: a loop of the user's own (the plant integrated exactly as the
+    simulator does) calling step() applies the simulator's theta at every cycle, to round-off."""
+    sets = [f'mpc.mode="{mode}"', f'mpc.avoidance="{avoidance}"', f'robots.dynamics="{dynamics}"', "duration=1.5",
+            'mpc.solver="fast"', "robots.count=6"]
+    scenario = load_scenario(SMALL, sets)
+    config = build_config(scenario)
+    trace = simulate_dmpc(config, backend_for(scenario.mpc))
+
+    controller = ct.DmpcController.from_scenario(scenario)
+    controller_initial = config.initial_positions
+    plant = controller.plant
+    state = plant.initial_state(controller_initial)
+    applied = []
+    for _ in range(config.cycles):
+        theta = controller.step(state[:, :2], state[:, 2:4] if state.shape[1] == 4 else None)
+        applied.append(theta)
+        state = plant.trajectory(state, theta, config.ocp.dt, config.integration.substeps, config.integration.integrator)[-1]
+    np.testing.assert_allclose(np.array(applied), trace.theta, atol=1e-12, rtol=0)
+    assert controller.cycle == config.cycles
+
+
+def test_every_problem_is_built_when_the_controller_is_made(monkeypatch):
+    from curvetrack.admm import controller as module
+
+    scenario = load_scenario(SMALL, ['mpc.solver="fast"', "duration=3.0", "mpc.max_neighbours=4"])
+    made = DmpcController.from_scenario(scenario)
+    assert sorted(made.local_problems) == [0, 1, 2, 3, 4]
+    calls = []
+    monkeypatch.setattr(module, "build_local_problem", lambda *a, **k: calls.append(a))
+    config = build_config(scenario)
+    simulate_dmpc(config, made.backend, controller=made)
+    assert calls == [], "a cycle built a problem"
+
+
+def test_a_robot_with_more_neighbours_than_the_limit_keeps_the_nearest():
+    positions = np.array([[0.0, 0.0], [0.5, 0.0], [0.0, 0.7], [-0.9, 0.0], [0.0, -1.1], [5.0, 5.0]])
+    nb, truncated = limited_neighbourhood(positions, 1.5, 2)
+    assert set(nb.slots[0, 1:1 + nb.counts[0]]) == {1, 2}  # the two nearest of robot 0
+    assert truncated[0] and not truncated[5]
+    assert nb.counts.max() <= 2
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 10**6), count=st.integers(1, 40), limit=st.integers(1, 6))
+def test_limited_neighbourhoods_are_symmetric_bounded_and_whole_when_the_limit_allows(seed, count, limit):
+    positions = np.random.default_rng(seed).uniform(-3, 3, size=(count, 2))
+    nb, truncated = limited_neighbourhood(positions, 1.5, limit)
+    assert nb.counts.max(initial=0) <= limit
+    edges = {(i, int(j)) for i in range(count) for j in nb.slots[i, 1:1 + nb.counts[i]]}
+    assert edges == {(j, i) for i, j in edges}  # symmetric, as ADMM needs
+    for i in range(count):  # the reverse slots route a message back to its sender's slot
+        for s in range(1, 1 + nb.counts[i]):
+            j = nb.slots[i, s]
+            assert nb.slots[j, nb.reverse[i, s]] == i
+    full = neighbourhood(positions, 1.5)
+    if full.counts.max(initial=0) <= limit:
+        np.testing.assert_array_equal(nb.slots, full.slots)
+        assert not truncated.any()
+    else:
+        assert truncated.any()
+
+
+def test_a_time_budget_ends_admm_early_and_is_counted():
+    scenario = load_scenario(SMALL, ['mpc.solver="fast"', "duration=1.0", "mpc.time_budget=1e-9"])
+    controller = DmpcController.from_scenario(scenario)
+    config = build_config(scenario)
+    trace = simulate_dmpc(config, controller.backend, controller=controller)
+    assert trace.budget_stops == config.cycles
+    assert set(trace.solve_iteration.tolist()) == {0}  # only the first iteration of every cycle ran
+    from dataclasses import replace
+
+    unlimited = simulate_dmpc(replace(config, time_budget=None), controller.backend)
+    assert set(unlimited.solve_iteration.tolist()) == set(range(scenario.mpc.admm_iterations))
+
+
+def test_command_is_the_double_integrators_acceleration_and_velocity_the_law():
+    scenario = load_scenario(SMALL, ['robots.dynamics="double"', 'mpc.solver="fast"', "robots.count=4"])
+    controller = DmpcController.from_scenario(scenario)
+    rng = np.random.default_rng(3)
+    positions, velocities = rng.uniform(-3, 3, (4, 2)), rng.normal(size=(4, 2))
+    theta = rng.uniform(-1, 1, (4, 2))
+    kappa = controller.law.velocity(positions, theta)
+    jac = controller.law.jacobian(positions, theta)
+    expected = np.einsum("nij,nj->ni", jac, velocities) - scenario.robots.kv * (velocities - kappa)
+    np.testing.assert_allclose(controller.command(positions, velocities, theta), expected, atol=1e-12)
+    np.testing.assert_allclose(controller.velocity(positions, theta), kappa)
+    single = DmpcController.from_scenario(load_scenario(SMALL, ['mpc.solver="fast"']))
+    with pytest.raises(ValueError, match="double"):
+        single.command(positions, velocities)
+
+
+@pytest.mark.parametrize("item, key", [("mpc.max_neighbours=0", "mpc.max_neighbours"),
+                                       ("mpc.time_budget=0", "mpc.time_budget"),
+                                       ("mpc.time_budget=-1.0", "mpc.time_budget")])
+def test_the_new_keys_are_validated(item, key, tmp_path):
+    from typer.testing import CliRunner
+
+    from curvetrack.cli import app
+
+    result = CliRunner().invoke(app, ["run", SMALL, "--set", item, "--out", str(tmp_path / "o")])
+    assert result.exit_code == 2 and key in result.output
+    assert not (tmp_path / "o").exists()
