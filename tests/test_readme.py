@@ -26,3 +26,7 @@ def test_readme_examples_run(tmp_path, monkeypatch):
     assert float(outputs[0].strip()) < 1e-3  # the steered robots are on the curve
     assert (tmp_path / "runs" / "mine" / "metrics.json").exists()
     assert (tmp_path / "runs" / "mine" / "trajectories.png").exists()
+    # the user's own loop steered by DmpcController: on its way to the curve, without contact
+    (loop,) = [out for out in outputs if "closest pair" in out]
+    closest = float(re.search(r"closest pair ([0-9.]+) m", loop).group(1))
+    assert closest > 0.6 and "400 cycles" in loop
