@@ -120,7 +120,9 @@ def test_command_is_the_double_integrators_acceleration_and_velocity_the_law():
 
 @pytest.mark.parametrize("item, key", [("mpc.max_neighbours=0", "mpc.max_neighbours"),
                                        ("mpc.time_budget=0", "mpc.time_budget"),
-                                       ("mpc.time_budget=-1.0", "mpc.time_budget")])
+                                       ("mpc.time_budget=-1.0", "mpc.time_budget"),
+                                       ("scale.length=0", "scale.length"), ("scale.speed=-1.0", "scale.speed"),
+                                       ("scale.bogus=1.0", "scale.bogus")])
 def test_the_new_keys_are_validated(item, key, tmp_path):
     from typer.testing import CliRunner
 
@@ -129,3 +131,29 @@ def test_the_new_keys_are_validated(item, key, tmp_path):
     result = CliRunner().invoke(app, ["run", SMALL, "--set", item, "--out", str(tmp_path / "o")])
     assert result.exit_code == 2 and key in result.output
     assert not (tmp_path / "o").exists()
+
+
+def test_scaled_units_give_the_same_trajectories_in_scaled_units():
+    """[scale] length 1/3, speed 0.14 (T = L / S): the small curve written in the new units
+    (alpha(x / L, y / L)), every other default rescaled: positions / L and theta / S at the same
+    cycles equal the unscaled run's to solver tolerance."""
+    from curvetrack.curves.library import NAMED_CURVES
+    from curvetrack.experiments.runner import run_scenario
+    from curvetrack.scenario.settings import DmpcScenario
+
+    length, speed = 1 / 3, 0.14
+    time_unit = length / speed
+    expr = NAMED_CURVES["quartic-small"]
+    base = {"kind": "dmpc", "seed": 1, "curve": {"expr": expr}, "mpc": {"solver": "fast"}}
+    plain = DmpcScenario.model_validate({**base, "duration": 8.0})
+    scaled = DmpcScenario.model_validate({**base, "duration": 8.0 * time_unit,
+                                          "curve": {"expr": expr.replace("x", "(3*x)").replace("y", "(3*y)")},
+                                          "scale": {"length": length, "speed": speed}})
+    assert scaled.mpc.dt == pytest.approx(0.1 * time_unit) and scaled.robots.radius == pytest.approx(0.1)
+    a, b = run_scenario(plain), run_scenario(scaled)
+    assert a.position.shape == b.position.shape
+    np.testing.assert_allclose(b.position / length, a.position, atol=1e-5)
+    np.testing.assert_allclose(b.arrays["theta"] / speed, a.arrays["theta"], atol=1e-5)
+    assert a.metrics["collisions"] == b.metrics["collisions"]
+    explicit = DmpcScenario.model_validate({**base, "robots": {"radius": 0.25}, "scale": {"length": 0.5}})
+    assert explicit.robots.radius == 0.25 and explicit.robots.range == pytest.approx(0.75)  # explicit keys win

@@ -32,7 +32,8 @@ from curvetrack.scenario.common import (
 )
 from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
 
-__all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario"]
+__all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
+           "ScaleSettings", "SCALED", "apply_scale"]
 
 
 class CurveSettings(Table):
@@ -126,6 +127,77 @@ class SimulationSettings(PlantIntegration):
     """``[simulation]``: how the true plant is integrated between MPC cycles."""
 
 
+class ScaleSettings(Table):
+    """``[scale]``: the robots' length [m] and speed [m/s] units relative to Sec. 5.2's (1, 1).
+    Every default of Sec. 5.2 that has a unit is rescaled consistently (time scales as
+    length / speed); a key the file gives explicitly keeps its value (see :data:`SCALED`)."""
+
+    length: PositiveFloat = 1.0
+    speed: PositiveFloat = 1.0
+
+
+# What each default scales by, from L (length), S (speed) and T = L / S (time), so that the
+# optimal theta of every problem is the unscaled one times S (the costs stay equal): the
+# deviation term is horizon * eta * dtheta^2, the repulsion dt * eta3 * (e^(...) or L^4 ...),
+# the ADMM term rho / 2 |theta - z|^2 (docs/limits.md has the table).
+SCALED = {
+    ("duration",): lambda L, S, T, scheme: T,
+    ("robots", "radius"): lambda L, S, T, scheme: L,
+    ("robots", "range"): lambda L, S, T, scheme: L,
+    ("robots", "start_box"): lambda L, S, T, scheme: L,
+    ("robots", "kv"): lambda L, S, T, scheme: 1 / T,
+    ("mpc", "dt"): lambda L, S, T, scheme: T,
+    ("mpc", "horizon"): lambda L, S, T, scheme: T,
+    ("mpc", "theta_d"): lambda L, S, T, scheme: S,
+    ("mpc", "theta_max"): lambda L, S, T, scheme: S,
+    ("mpc", "eta1"): lambda L, S, T, scheme: 1 / (T * S**2),
+    ("mpc", "eta2"): lambda L, S, T, scheme: 1 / (T * S**2),
+    ("mpc", "eta3"): lambda L, S, T, scheme: 1 / T if scheme == "exponential" else 1 / (T * L**4),
+    ("mpc", "rho"): lambda L, S, T, scheme: 1 / S**2,
+    ("mpc", "zeta"): lambda L, S, T, scheme: 1 / L**2,
+    ("mpc", "eps_s"): lambda L, S, T, scheme: L,
+}
+
+
+def _defaults() -> dict:
+    """Sec. 5.2's defaults of the scaled keys (eps_e = 4 r^2 and min_separation = 2 r + 0.2 m
+    follow the scaled radius; the 0.2 m is scaled too)."""
+    tables = {"robots": RobotSettings, "mpc": MpcSettings}
+    out = {("duration",): DmpcScenario.model_fields["duration"].default}
+    for path in SCALED:
+        if len(path) == 2:
+            out[path] = tables[path[0]].model_fields[path[1]].default
+    return out
+
+
+def apply_scale(data: dict) -> dict:
+    """A scenario table with ``[scale]`` applied to every scaled key it does not give."""
+    scale = data.get("scale")
+    if not isinstance(scale, dict) or not scale:
+        return data
+    length, speed = scale.get("length", 1.0), scale.get("speed", 1.0)
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e9 for v in (length, speed)):
+        return data  # the [scale] table's own validation names the key
+    data = {key: (dict(value) if isinstance(value, dict) else value) for key, value in data.items()}
+    mpc = data.setdefault("mpc", {})
+    robots = data.setdefault("robots", {})
+    if not isinstance(mpc, dict) or not isinstance(robots, dict):
+        return data
+    scheme = mpc.get("avoidance", "exponential")
+    time_unit = length / speed
+    for path, default in _defaults().items():
+        table = data if len(path) == 1 else data[path[0]]
+        if path[-1] in table or default is None:
+            continue
+        factor = SCALED[path](length, speed, time_unit, scheme)
+        table[path[-1]] = [v * factor for v in default] if isinstance(default, tuple) else default * factor
+    if "min_separation" not in robots:
+        radius = robots.get("radius", RobotSettings.model_fields["radius"].default)
+        if isinstance(radius, (int, float)):
+            robots["min_separation"] = 2 * radius + 0.2 * length
+    return data
+
+
 MAX_EXPONENT = 300.0  # e^300 = 2e130: the repulsion and its derivatives stay finite at contact
 
 
@@ -139,6 +211,12 @@ class DmpcScenario(Header):
     mpc: MpcSettings = MpcSettings()
     noise: NoiseSettings = NoiseSettings()
     simulation: SimulationSettings = SimulationSettings()
+    scale: ScaleSettings = ScaleSettings()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _scaled_defaults(cls, data):
+        return apply_scale(data) if isinstance(data, dict) else data
 
     @model_validator(mode="after")
     def _duration_whole_cycles(self):
