@@ -40,7 +40,7 @@ from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_loc
 from curvetrack.mpc.solution import SolverBackend
 from curvetrack.params import Int, Params, PositiveFloat
 
-__all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "SolveLog", "MAX_NEIGHBOURS", "default_max_neighbours",
+__all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "scenario_blocks", "SolveLog", "MAX_NEIGHBOURS", "default_max_neighbours",
            "limited_neighbourhood", "Stopped"]
 
 Mode = Literal["distributed", "centralized"]
@@ -124,6 +124,25 @@ def limited_neighbourhood(positions: np.ndarray, comm_range: float, limit: int) 
     return neighbourhood_from_pairs(n, rows, cols), truncated
 
 
+def scenario_blocks(scenario) -> dict:
+    """The controller's blocks from a validated ``kind = "dmpc"`` scenario (duck-typed: its
+    ``curve``, ``robots`` and ``mpc`` tables): the closed-loop ``plant`` (its law on the curve),
+    ``ocp``, ``loop``, ``admm``, ``comm_range``, ``max_neighbours``, ``time_budget``. The
+    simulator's configuration is built from the same (experiments/dmpc.py)."""
+    from curvetrack.curves.planar import curve_from_expression
+    from curvetrack.fields.planar import ParameterizedFieldLaw
+    from curvetrack.mpc.costs import AvoidanceSettings
+
+    robots, mpc = scenario.robots, scenario.mpc
+    law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
+                                convergence=mpc.convergence)
+    avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
+                                       eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
+    return {"plant": robots.build(law), "ocp": OcpSettings.pick(mpc, avoidance=avoidance), "loop": DmpcLoop.pick(mpc),
+            "admm": AdmmSettings.pick(mpc), "comm_range": robots.range, "max_neighbours": mpc.max_neighbours,
+            "time_budget": mpc.time_budget}
+
+
 class DmpcController:
     """One MPC cycle at a time for ``count`` robots of a closed-loop model ``plant`` (its law
     holds the curve): :meth:`step` on measured states returns the theta (N, 2) to apply.
@@ -171,21 +190,10 @@ class DmpcController:
     @classmethod
     def from_scenario(cls, scenario, backend: Optional[SolverBackend] = None) -> "DmpcController":
         """From a validated ``kind = "dmpc"`` scenario (its curve, ``[robots]`` and ``[mpc]``)."""
-        from curvetrack.admm.agent import AdmmSettings as Admm
-        from curvetrack.curves.planar import curve_from_expression
-        from curvetrack.fields.planar import ParameterizedFieldLaw
         from curvetrack.mpc.backends import backend_for
-        from curvetrack.mpc.costs import AvoidanceSettings
 
-        robots, mpc = scenario.robots, scenario.mpc
-        law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
-                                    convergence=mpc.convergence)
-        avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
-                                           eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
-        return cls(robots.build(law), robots.count, ocp=OcpSettings.pick(mpc, avoidance=avoidance),
-                   loop=DmpcLoop.pick(mpc), admm=Admm.pick(mpc), comm_range=robots.range,
-                   backend=backend if backend is not None else backend_for(mpc),
-                   max_neighbours=getattr(mpc, "max_neighbours", None), time_budget=getattr(mpc, "time_budget", None))
+        return cls(count=scenario.robots.count, backend=backend if backend is not None else backend_for(scenario.mpc),
+                   **scenario_blocks(scenario))
 
     # -- between cycles -------------------------------------------------------------------------
     def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:

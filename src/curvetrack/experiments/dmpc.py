@@ -5,21 +5,16 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from curvetrack.admm.agent import AdmmSettings
+from curvetrack.admm.controller import scenario_blocks
 from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
-from curvetrack.curves.planar import curve_from_expression
 from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
-from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import backend_for, resolve_solver
-from curvetrack.mpc.costs import AvoidanceSettings
-from curvetrack.mpc.problem import OcpSettings
 from curvetrack.scenario.common import ScenarioError, sample_positions
 from curvetrack.scenario.dmpc import DmpcScenario
 from curvetrack.sim.dmpc import (
     DmpcConfig,
-    DmpcLoop,
     DmpcTrace,
     PlantIntegration,
     simulate_dmpc,
@@ -44,32 +39,24 @@ def check_curve(curve, positions: np.ndarray, box=None) -> None:
 
 
 def build_config(scenario: DmpcScenario) -> DmpcConfig:
-    """The DMPC loop's blocks from validated settings."""
-    robots, mpc = scenario.robots, scenario.mpc
-    rng = np.random.default_rng(scenario.seed)
+    """The DMPC loop's blocks from validated settings (the controller's from
+    :func:`~curvetrack.admm.controller.scenario_blocks`, as ``DmpcController.from_scenario``)."""
+    robots = scenario.robots
     if robots.positions is not None:
         positions = np.asarray(robots.positions, dtype=float)
     else:
-        positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
-    avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
-                                       eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
-    curve = curve_from_expression(scenario.curve.text, name=scenario.curve.name)
-    check_curve(curve, positions, robots.start_box)
-    law = ParameterizedFieldLaw(curve, convergence=mpc.convergence)
+        positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
+                                     robots.separation)
+    blocks = scenario_blocks(scenario)
+    check_curve(blocks["plant"].law.curve, positions, robots.start_box)
     return DmpcConfig(
-        plant=robots.build(law),
         initial_positions=positions,
         duration=scenario.duration,
-        ocp=OcpSettings.pick(mpc, avoidance=avoidance),
-        loop=DmpcLoop.pick(mpc),
-        admm=AdmmSettings.pick(mpc),
-        comm_range=robots.range,
         radius=robots.radius,
         noise_sigma=scenario.noise.sigma,
         integration=PlantIntegration.pick(scenario.simulation),
         seed=scenario.seed + 1_000_003,  # noise stream apart from the placement stream
-        max_neighbours=mpc.max_neighbours,
-        time_budget=mpc.time_budget,
+        **blocks,
     )
 
 
