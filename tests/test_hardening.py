@@ -90,12 +90,17 @@ def test_a_bad_run_is_refused_in_one_line_and_writes_nothing(argv, key, tmp_path
 
 
 @pytest.mark.parametrize("where", ["", "file", "file/sub", "/dev/null", "/proc/self"])
-def test_an_unusable_output_directory_is_refused_before_the_run(where, tmp_path, capsys):
+def test_an_unusable_output_directory_is_refused_before_the_run(where, tmp_path, capsys, monkeypatch):
+    from curvetrack.experiments import runner
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("the run started before --out was checked")
+
+    monkeypatch.setattr(runner, "prepare_scenario", no_run)
+    monkeypatch.setattr(runner, "run_scenario", no_run)
     (tmp_path / "file").write_text("not a directory")
     out = where if where in ("", "/dev/null", "/proc/self") else str(tmp_path / where)
-    started = time.perf_counter()
     line = refused(["run", SMALL, "--out", out], capsys, "--out")
-    assert time.perf_counter() - started < 30, "found out only after the simulation"
     assert ("empty path" in line) if where == "" else (out in line)
     assert (tmp_path / "file").read_text() == "not a directory"
 
@@ -222,7 +227,7 @@ def write_sweep(tmp_path: Path) -> Path:
 def test_a_bad_sweep_is_refused_in_one_line(argv, key, tmp_path, capsys):
     started = time.perf_counter()
     refused(["sweep", str(write_sweep(tmp_path)), "--out", str(tmp_path / "out"), *argv], capsys, key)
-    assert time.perf_counter() - started < 25  # a dead scheduler once took 30 s, then a traceback
+    assert time.perf_counter() - started < 25  # a bound on a hang: a dead scheduler took 30 s, then a traceback
     assert not (tmp_path / "out").exists()
 
 

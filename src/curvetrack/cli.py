@@ -164,9 +164,9 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
 def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None, quiet: bool = False):
     """Refuse what cannot run (before anything is written), run, save; exit 130 if interrupted."""
     from curvetrack.experiments.runner import prepare_scenario, run_scenario
-    from curvetrack.storage import OutputDirectory
+    from curvetrack.storage import prepare_output
 
-    directory = OutputDirectory(out)  # checked now, created when there is something to save
+    directory = prepare_output(out, create=False)  # checked now; save() creates it
     with _Interrupts(announce=not quiet) as interrupts:
         config = prepare_scenario(scenario, max_memory, max_time,
                                   warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
@@ -177,7 +177,7 @@ def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_t
         if result.metrics.get("interrupted") and not result.metrics.get("duration"):
             typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
             raise typer.Exit(code=130)
-        result.save(directory.create(), plots=plots)
+        result.save(directory, plots=plots)
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
@@ -186,15 +186,12 @@ def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_t
     return result
 
 
-_USER_ERRORS = (ScenarioError, CompileError)
-
-
 def _user_errors():
     from curvetrack.experiments.budget import BudgetError
     from curvetrack.experiments.result import RunDirectoryError
     from curvetrack.storage import OutputError
 
-    return (*_USER_ERRORS, BudgetError, RunDirectoryError, OutputError)
+    return (ScenarioError, CompileError, BudgetError, RunDirectoryError, OutputError)
 
 
 MAX_MEMORY_HELP = "Refuse a run estimated to need more memory, e.g. 8G [default: 3/4 of the memory available]."
@@ -276,7 +273,7 @@ def sweep(
         spec = load_sweep(sweep_file, overrides=set_, max_trials=trials, max_memory=memory, max_time=seconds)
         if scheduler is not None:
             check_scheduler(scheduler)
-        out_dir, _ = prepare_output(out_dir)
+        out_dir = prepare_output(out_dir)
     except _user_errors() as error:
         _fail(str(error))
     failures: list[str] = []
@@ -371,7 +368,6 @@ def example_admm(
 ) -> None:
     """The three-agent ADMM example of Sec. 2.6.1 (2.35)-(2.37), Figs. 2.7/2.8."""
     from curvetrack.admm.example import plot_admm_example, run_admm_example
-
     from curvetrack.storage import OutputError, prepare_output
 
     try:

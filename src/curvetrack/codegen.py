@@ -33,7 +33,6 @@ __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_th
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 
 
-
 class CompileError(RuntimeError):
     """The C compiler is missing or failed, or a source or the cache could not be used."""
 
@@ -101,8 +100,7 @@ class FreeCores:
     processes on two cores). The kernels therefore ask, per call, for as many threads as there
     are cores free, at least one (:func:`threads_for`). Re-read at most every ``interval``
     seconds (the first time after ``first``), so a change of load is followed within a fraction
-    of a second; where /proc/stat
-    cannot be read, every core counts as free."""
+    of a second; where /proc/stat cannot be read, every core counts as free."""
 
     def __init__(self, interval: float = 0.1, first: float = 0.03):
         self.interval = interval

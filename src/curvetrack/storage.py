@@ -8,9 +8,8 @@ removes it (:func:`remove_stale_temporaries`). Files get the usual ``0666 & ~uma
 like any file the user's shell would create.
 
 :func:`prepare_output` checks an output directory before a run starts (an empty path, a
-file, a path under a file, a directory that cannot be written: refused with one line), and
-:class:`OutputDirectory` creates it only when there is something to save, so that a refusal,
-or a run stopped before its first step, leaves nothing behind.
+file, a path under a file, a directory that cannot be written: refused with one line), with
+or without creating it.
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ from typing import Any, Iterator
 import numpy as np
 
 __all__ = ["TEMP_PREFIX", "atomic_path", "write_json_atomic", "write_npz_atomic", "write_csv_atomic",
-           "remove_stale_temporaries", "prepare_output", "OutputError", "OutputDirectory", "strict_json"]
+           "remove_stale_temporaries", "prepare_output", "OutputError", "strict_json"]
 
 TEMP_PREFIX = ".curvetrack-"
 STALE_AFTER_S = 10.0  # an older temporary file of ours belongs to a writer that died
@@ -110,10 +109,10 @@ def remove_stale_temporaries(directory: str | Path, older_than_s: float = STALE_
     return removed
 
 
-def prepare_output(text: str | Path, key: str = "--out", create: bool = True) -> tuple[Path, Path | None]:
-    """Check an output directory before any work (and create it unless ``create`` is False);
-    returns it and the topmost directory that does not exist yet (None: it exists).
-    :class:`OutputError` for an empty path, an existing non-directory, a path under a file, or
+def prepare_output(text: str | Path, key: str = "--out", create: bool = True) -> Path:
+    """Check an output directory before any work (and create it unless ``create`` is False: a
+    run's :meth:`RunResult.save` creates it when there is something to save, so a refusal, or
+    a run stopped before its first step, leaves nothing behind). :class:`OutputError` for an empty path, an existing non-directory, a path under a file, or
     a place where a file (or the directory) cannot be created."""
     if str(text).strip() == "":
         raise OutputError(f"{key}: empty path (give a directory, e.g. runs/mine)")
@@ -142,22 +141,5 @@ def prepare_output(text: str | Path, key: str = "--out", create: bool = True) ->
             path.mkdir(parents=True, exist_ok=True)
         except OSError as error:
             raise OutputError(f"{key} {path}: cannot create the directory ({error.strerror or error})") from None
-    return path, missing
+    return path
 
-
-class OutputDirectory:
-    """An output directory for one run, checked on entry but created only by :meth:`create`
-    (when there is something to save), so that a run refused or stopped before that leaves
-    nothing on disk."""
-
-    def __init__(self, text: str | Path, key: str = "--out"):
-        self.path, self.missing = prepare_output(text, key, create=False)
-
-    def create(self) -> Path:
-        """Create the directory (if needed), remove stale temporaries of a killed writer."""
-        try:
-            self.path.mkdir(parents=True, exist_ok=True)
-        except OSError as error:
-            raise OutputError(f"--out {self.path}: cannot create the directory ({error.strerror or error})") from None
-        remove_stale_temporaries(self.path)
-        return self.path
