@@ -78,10 +78,21 @@ class Neighbourhood:
     def route(self, outgoing: np.ndarray) -> np.ndarray:
         """Deliver per-slot messages: out[i, s] written by i about slots[i, s] arrives at
         ``slots[i, s]`` in slot ``reverse[i, s]``. outgoing (N, M, ...) -> incoming (N, M, ...)."""
+        return self.deliver(outgoing)[0]
+
+    def deliver(self, outgoing: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`route` for the messages that arrived (``delivered`` (N, M) in the writer's layout,
+        default all) and are used (``reverse`` >= 0): (incoming, arrived (N, M) in the reader's)."""
+        usable = self.mask & (self.reverse >= 0)
+        if delivered is not None:
+            usable = usable & delivered
         incoming = np.zeros_like(outgoing)
-        rows, cols = np.nonzero(self.mask)
-        incoming[self.slots[rows, cols], self.reverse[rows, cols]] = outgoing[rows, cols]
-        return incoming
+        arrived = np.zeros(self.mask.shape, dtype=bool)
+        rows, cols = np.nonzero(usable)
+        to, slot = self.slots[rows, cols], self.reverse[rows, cols]
+        incoming[to, slot] = outgoing[rows, cols]
+        arrived[to, slot] = True
+        return incoming, arrived
 
     def gather(self, per_agent: np.ndarray) -> np.ndarray:
         """Broadcast one value per agent to the slots that name it: (N, ...) -> (N, M, ...)."""
@@ -139,6 +150,7 @@ class AgentBatch:
     y: np.ndarray  # (B, M, 2) multipliers y_ij
     z: np.ndarray  # (B, M, 2) consensus values z_j as last received
     rho: float
+    fixed: np.ndarray | None = None  # (B, M) bool: slots held at theta = 0 (neighbours presumed dead)
 
     @property
     def mask(self) -> np.ndarray:
@@ -165,26 +177,37 @@ def start_cycle(
     received_theta: np.ndarray,
     rho: float,
     reset: ResetRule = "zero",
+    fixed: np.ndarray | None = None,
 ) -> AgentBatch:
     """Lines 5-8: y = 0, z = 0 (``reset="previous"``: z = the theta each neighbour applied
     last), iterate warm-started at the theta each robot applied last.
 
     ``received_states`` (B, M, d) and ``received_theta`` (B, M, 2) are the (x_jj(t0), theta_jj)
-    messages of line 8, slot-aligned (padding rows are ignored).
+    messages of line 8, slot-aligned (padding rows are ignored). ``fixed`` (B, M) marks the slots
+    of neighbours presumed dead: a fixed obstacle at the state given (its velocity zeroed),
+    theta held at 0 (the law's velocity is zero there), outside the consensus.
     """
     mask = (slots >= 0)[..., None]
     theta = np.where(mask, received_theta, 0.0)
+    states = np.where(mask, received_states, 0.0)
+    if fixed is not None:
+        fixed = fixed & (slots >= 0)
+        theta = np.where(fixed[..., None], 0.0, theta)
+        states = states.copy()
+        states[..., 2:][fixed] = 0.0  # a double integrator at rest
+        fixed = fixed if fixed.any() else None
     zeros = np.zeros_like(theta)
     z = theta.copy() if reset == "previous" else zeros
-    return AgentBatch(slots=slots, x0=np.where(mask, received_states, 0.0), theta=theta, y=zeros, z=z, rho=rho)
+    return AgentBatch(slots=slots, x0=states, theta=theta, y=zeros, z=z, rho=rho, fixed=fixed)
 
 
 ProblemFor = Callable[[int], ParametricProblem]
 
 
-def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor) -> tuple[list, list]:
-    """Agents grouped by neighbour count: ([(problem, params (B_n, n_param), theta0 (B_n, 2m)), ...],
-    [member indices, ...]) with ``params = [x0, y, z]`` of slots 0..n (the local problem's layout)."""
+def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor, fixed=None) -> tuple[list, list]:
+    """Agents grouped by neighbour count: ([(problem, params (B_n, n_param), theta0 (B_n, 2m)[, bounds]), ...],
+    [member indices, ...]) with ``params = [x0, y, z]`` of slots 0..n (the local problem's layout);
+    with ``fixed`` (B, M), each group carries per-agent bounds (lb = ub = 0 at fixed slots)."""
     groups, members_of = [], []
     for n in np.unique(counts):
         members = np.nonzero(counts == n)[0]
@@ -194,7 +217,12 @@ def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor) -> tuple[list
              z[members, :m].reshape(len(members), -1)],
             axis=1,
         )
-        groups.append((problem_for(int(n)), params, theta[members, :m].reshape(len(members), -1)))
+        problem = problem_for(int(n))
+        group = (problem, params, theta[members, :m].reshape(len(members), -1))
+        if fixed is not None:
+            held = np.repeat(fixed[members, :m], 2, axis=1)
+            group += ((np.where(held, 0.0, problem.lb), np.where(held, 0.0, problem.ub)),)
+        groups.append(group)
         members_of.append(members)
     return groups, members_of
 
@@ -217,10 +245,12 @@ def propose(
     batched = False
     vectorised = getattr(backend, "solve_agents", None)
     if vectorised is not None:  # all agents, padded to the widest neighbourhood, in one call
-        whole = vectorised(problem_for, agents.x0, agents.y, agents.z, agents.theta, agents.counts)
+        extra = {} if agents.fixed is None else {"fixed": agents.fixed}
+        whole = vectorised(problem_for, agents.x0, agents.y, agents.z, agents.theta, agents.counts, **extra)
         members_and_results = [(np.arange(batch), whole)]
     else:
-        groups, members_of = local_groups(agents.x0, agents.y, agents.z, agents.theta, agents.counts, problem_for)
+        groups, members_of = local_groups(agents.x0, agents.y, agents.z, agents.theta, agents.counts, problem_for,
+                                          agents.fixed)
         members_and_results = list(zip(members_of, solve_groups(backend, groups)))
     for members, result in members_and_results:
         m = result.theta.shape[1] // 2
@@ -242,16 +272,35 @@ def consensus_mean(values: np.ndarray, multipliers: np.ndarray, mask: np.ndarray
     return total / np.sum(weights, axis=1)
 
 
-def fuse(agents: AgentBatch, received_theta: np.ndarray, received_y: np.ndarray) -> np.ndarray:
-    """Line 12: z_i from the proposals (theta_ji, y_ji) received about oneself -> (B, 2)."""
-    return consensus_mean(received_theta, received_y, agents.mask, agents.rho)
+def fuse(agents: AgentBatch, received_theta: np.ndarray, received_y: np.ndarray,
+         valid: np.ndarray | None = None) -> np.ndarray:
+    """Line 12: z_i from the proposals (theta_ji, y_ji) received about oneself -> (B, 2); with
+    ``valid`` (B, M), only those slots (and always its own, slot 0) enter the mean."""
+    mask = agents.mask if valid is None else agents.mask & valid
+    mask = mask.copy()
+    mask[:, 0] = True
+    return consensus_mean(received_theta, received_y, mask, agents.rho)
 
 
-def update_duals(agents: AgentBatch, received_z: np.ndarray) -> AgentBatch:
-    """Line 14: y_ij += rho (theta_ij - z_j), keeping z_j for the next solve."""
-    mask = agents.mask[..., None]
-    z = np.where(mask, received_z, 0.0)
-    y = np.where(mask, agents.y + agents.rho * (agents.theta - z), 0.0)
+def update_duals(agents: AgentBatch, received_z: np.ndarray, arrived: np.ndarray | None = None,
+                 on_loss: str = "stale") -> AgentBatch:
+    """Line 14: y_ij += rho (theta_ij - z_j), keeping z_j for the next solve. With ``arrived``
+    (B, M) (which z_j came; its own z_i always does), a missing z_j is replaced by the one held
+    (``on_loss="stale"``) or that slot's y and z are left as they are (``"drop"``). Fixed slots
+    (neighbours presumed dead) keep y = z = 0."""
+    mask = agents.mask
+    if agents.fixed is not None:
+        mask = mask & ~agents.fixed
+    if arrived is None:
+        z = np.where(mask[..., None], received_z, 0.0)
+        y = np.where(mask[..., None], agents.y + agents.rho * (agents.theta - z), 0.0)
+        return replace(agents, y=y, z=z)
+    came = arrived.copy()
+    came[:, 0] = True
+    came &= mask
+    z = np.where(came[..., None], received_z, np.where(mask[..., None], agents.z, 0.0))
+    moves = mask if on_loss == "stale" else came
+    y = np.where(moves[..., None], agents.y + agents.rho * (agents.theta - z), np.where(mask[..., None], agents.y, 0.0))
     return replace(agents, y=y, z=z)
 
 

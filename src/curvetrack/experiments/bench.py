@@ -57,15 +57,15 @@ class RecordingBackend:
     def name(self) -> str:
         return self.inner.name
 
-    def solve(self, problem, params, theta0):  # not an ADMM iteration (a central problem): not recorded
-        return self.inner.solve(problem, params, theta0)
+    def solve(self, problem, params, theta0, bounds=None):  # not an ADMM iteration (a central problem): not recorded
+        return self.inner.solve(problem, params, theta0, bounds)
 
-    def solve_agents(self, problem_for, x0, y, z, theta0, counts):
+    def solve_agents(self, problem_for, x0, y, z, theta0, counts, fixed=None):
         arrays = tuple(np.array(a) for a in (x0, y, z, theta0, counts))
         groups, _ = local_groups(*arrays[:4], arrays[4], problem_for)
         self.calls.append(groups)
         self.agent_calls.append((problem_for, arrays))
-        return self.inner.solve_agents(problem_for, *arrays)
+        return self.inner.solve_agents(problem_for, *arrays, fixed=fixed)
 
 
 SOLVER_CASES = {  # label -> scenario overrides of dmpc-distributed-small

@@ -67,7 +67,8 @@ class IpoptBackend:
         """Create the problem's solver now, outside any cycle."""
         self._solver(problem)
 
-    def solve(self, problem, params, theta0):
+    def solve(self, problem, params, theta0, bounds=None):
+        """``bounds``: optional per-instance (lb, ub), each (B, n_theta); default the problem's."""
         solver = self._solver(problem)
         params = np.atleast_2d(np.asarray(params, dtype=float))
         theta0 = np.atleast_2d(np.asarray(theta0, dtype=float))
@@ -78,13 +79,15 @@ class IpoptBackend:
         status: list[str] = []
         times = np.empty(count)
         iterations = np.full(count, -1)
+        lower, upper = (np.broadcast_to(problem.lb, theta0.shape), np.broadcast_to(problem.ub, theta0.shape)) \
+            if bounds is None else (np.atleast_2d(bounds[0]), np.atleast_2d(bounds[1]))
         for b in range(count):
             start = time.perf_counter()
             try:
-                out = solver(x0=theta0[b], p=params[b], lbx=problem.lb, ubx=problem.ub)
+                out = solver(x0=np.clip(theta0[b], lower[b], upper[b]), p=params[b], lbx=lower[b], ubx=upper[b])
                 stats = solver.stats()
                 iterations[b] = stats.get("iter_count", -1)
-                theta[b] = np.clip(np.asarray(out["x"]).ravel(), problem.lb, problem.ub)  # Ipopt relaxes bounds by ~1e-8
+                theta[b] = np.clip(np.asarray(out["x"]).ravel(), lower[b], upper[b])  # Ipopt relaxes bounds by ~1e-8
                 cost[b] = float(out["f"])
                 state = str(stats.get("return_status", "unknown"))
             except RuntimeError as error:  # an evaluation error inside CasADi/Ipopt

@@ -79,7 +79,7 @@ def _model_functions(dynamics) -> list[ca.Function]:
     return [ca.Function("ct_f", [x, theta], [f]), ca.Function("ct_fderiv", [x, theta], [flat])]
 
 
-_ARGS = {"ct_solve": 17, "ct_cost": 14, "ct_solve_local": 13}
+_ARGS = {"ct_solve": 17, "ct_cost": 14, "ct_solve_local": 14}
 
 
 def _load(path: Path) -> ctypes.CDLL:
@@ -167,7 +167,7 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
     first = layouts[0]
     M = max(layout.m for layout in layouts)
     P = max(max(len(layout.pairs) for layout in layouts), 1)
-    counts = [np.atleast_2d(params).shape[0] for _, params, _ in groups]
+    counts = [np.atleast_2d(group[1]).shape[0] for group in groups]
     total = sum(counts)
     d = first.d
     x0 = np.zeros((total, M, d))
@@ -176,7 +176,9 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
     qc, mb = np.zeros(total), np.zeros(total, dtype=np.int32)
     pairs, pw = np.zeros((total, P, 2), dtype=np.int32), np.zeros((total, P))
     rows, at = [], 0
-    for (problem, params, start), layout, count in zip(groups, layouts, counts):
+    for group, layout, count in zip(groups, layouts, counts):
+        problem, params, start = group[:3]
+        bounds = group[3] if len(group) > 3 else None
         params = np.atleast_2d(np.asarray(params, dtype=float))
         m, n, sl = layout.m, 2 * layout.m, slice(at, at + count)
         x0[sl, :m] = params[:, : m * d].reshape(count, m, d)
@@ -190,7 +192,7 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
         else:
             pw[sl, : len(layout.pairs)] = layout.weight * params[:, m * d :]
         pairs[sl, : len(layout.pairs)] = layout.pairs
-        lb[sl, :n], ub[sl, :n] = problem.lb, problem.ub
+        lb[sl, :n], ub[sl, :n] = (problem.lb, problem.ub) if bounds is None else bounds
         theta0[sl, :n] = np.atleast_2d(start)
         mb[sl] = m
         rows.append(sl)
@@ -243,14 +245,15 @@ class FastBackend:
         """Build (or load) the compiled model now, outside any timed region."""
         self._library(problem)
 
-    def solve(self, problem, params, theta0):
-        return self.solve_groups([(problem, params, theta0)])[0]
+    def solve(self, problem, params, theta0, bounds=None):
+        return self.solve_groups([(problem, params, theta0, bounds)])[0]
 
     def solve_groups(self, groups: list) -> list[BatchSolution]:
-        """Solve [(problem, params (B_g, n_param), theta0 (B_g, n_theta)), ...]; one C call per
-        compiled model and cost form. Every instance's time is the call's time over its size."""
+        """Solve [(problem, params (B_g, n_param), theta0 (B_g, n_theta)[, (lb, ub)]), ...]; one C call
+        per compiled model and cost form. Every instance's time is the call's time over its size."""
         calls: dict = {}
-        for index, (problem, _, _) in enumerate(groups):
+        for index, group in enumerate(groups):
+            problem = group[0]
             layout = self._layout(problem)
             calls.setdefault((id(self._library(problem)), layout.ints, layout.opts, layout.kind), []).append(index)
         out: list = [None] * len(groups)
@@ -278,10 +281,11 @@ class FastBackend:
                 out[index] = BatchSolution(sol, val, (code == 0) & finite, names, np.full(len(val), per_solve), True, its)
         return out
 
-    def solve_agents(self, problem_for, x0, y, z, theta0, counts) -> BatchSolution:
+    def solve_agents(self, problem_for, x0, y, z, theta0, counts, fixed=None) -> BatchSolution:
         """All ADMM agents of one iteration in one call, without grouping: slot-aligned x0 (B, M, d),
         y, z, theta0 (B, M, 2) and neighbour counts (B,) (slots past counts[b] are padding).
-        Agent b solves ``problem_for(counts[b])``; returns theta as (B, 2M) (padding untouched)."""
+        Agent b solves ``problem_for(counts[b])``; returns theta as (B, 2M) (padding untouched).
+        ``fixed`` (B, M) bool: slots whose theta is held at 0 (lb = ub = 0: a fixed obstacle)."""
         start = time.perf_counter()
         count, M = x0.shape[0], x0.shape[1]
         problem = problem_for(M - 1)
@@ -293,11 +297,12 @@ class FastBackend:
         ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, threads], dtype=np.int32)
         opts = np.array([*layout.opts, self.tol, self.step_tol])
         mb = (np.asarray(counts) + 1).astype(np.int32)
+        held = np.zeros((count, M), dtype=np.int32) if fixed is None else np.ascontiguousarray(fixed, dtype=np.int32)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, y, z, theta0)]
         theta = np.zeros((count, 2 * M))
         cost = np.empty(count)
         status, iterations = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
-        library.ct_solve_local(count, *(a.ctypes.data for a in (ints, opts, local, mb, *arrays, theta, cost, status,
+        library.ct_solve_local(count, *(a.ctypes.data for a in (ints, opts, local, mb, held, *arrays, theta, cost, status,
                                                                 iterations)))
         finite = np.all(np.isfinite(theta), axis=1) & np.isfinite(cost)
         names = tuple(STATUS[c] if ok else f"{STATUS[c]} (non-finite)" for c, ok in zip(status.tolist(), finite))

@@ -381,10 +381,11 @@ int ct_solve(int B, const int* ints, const double* opts, const int* mb, const do
 /* The local problems (4.9) of B ADMM agents, straight from their slot arrays: agent b has
  * mb[b] = 1 + its neighbour count robots; x0 (B, M, d), y, z, theta0 (B, M, 2) slot-aligned.
  * local: [qa0, qb0 (of slot 0's theta deviation, 2 each), qc0, rho, pair weight, theta_max].
+ * fixed (B, M): 1 where a slot's theta is held at 0 (a neighbour presumed dead: a fixed obstacle).
  * Builds F = deviation + sum_s w phi + y (theta - z) + rho/2 |theta - z|^2 per agent and solves. */
-int ct_solve_local(int B, const int* ints, const double* opts, const double* local, const int* mb, const double* x0,
-                   const double* y, const double* z, const double* theta0, double* theta, double* cost, int* status,
-                   int* iterations) {
+int ct_solve_local(int B, const int* ints, const double* opts, const double* local, const int* mb, const int* fixed,
+                   const double* x0, const double* y, const double* z, const double* theta0, double* theta,
+                   double* cost, int* status, int* iterations) {
     const int M = ints[0], max_iter = ints[7], threads = ints[8] > 0 ? ints[8] : 1;
     const size_t N = 2 * (size_t)M;
     const int P = M > 1 ? M - 1 : 1;
@@ -416,8 +417,9 @@ int ct_solve_local(int B, const int* ints, const double* opts, const double* loc
                 qa[v] = rho / 2 + (v < 2 ? local[v] : 0.0);
                 qb[v] = yb[v] - rho * zb[v] + (v < 2 ? local[2 + v] : 0.0);
                 qc += -yb[v] * zb[v] + rho / 2 * zb[v] * zb[v];
-                lb[v] = -bound;
-                ub[v] = bound;
+                const int held = fixed[(size_t)b * M + v / 2];
+                lb[v] = held ? 0.0 : -bound;
+                ub[v] = held ? 0.0 : bound;
             }
             for (int s = 0; s < P; ++s) pw[s] = s + 1 < mb[b] ? weight : 0.0;
             c.m = mb[b];

@@ -37,14 +37,16 @@ class BatchSolution:
 class SolverBackend(Protocol):
     name: str
 
-    def solve(self, problem: ParametricProblem, params: np.ndarray, theta0: np.ndarray) -> BatchSolution:
-        """Solve instances: params (B, n_param), initial guesses theta0 (B, n_theta)."""
+    def solve(self, problem: ParametricProblem, params: np.ndarray, theta0: np.ndarray, bounds=None) -> BatchSolution:
+        """Solve instances: params (B, n_param), initial guesses theta0 (B, n_theta); ``bounds``
+        optionally (lb, ub), each (B, n_theta), in place of the problem's own."""
 
 
 def solve_groups(backend: SolverBackend, groups: list) -> list[BatchSolution]:
-    """Solve [(problem, params, theta0), ...] of several structures: in one call when the backend
-    can (``backend.solve_groups``, e.g. the fast backend), else one ``solve`` per group."""
+    """Solve [(problem, params, theta0[, bounds]), ...] of several structures: in one call when the
+    backend can (``backend.solve_groups``, e.g. the fast backend), else one ``solve`` per group."""
     many = getattr(backend, "solve_groups", None)
     if many is not None:
         return many(groups)
-    return [backend.solve(problem, params, theta0) for problem, params, theta0 in groups]
+    return [backend.solve(*group) if len(group) == 3 or group[3] is None else backend.solve(*group[:3], bounds=group[3])
+            for group in groups]
