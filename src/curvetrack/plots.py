@@ -306,7 +306,7 @@ def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: 
     labels = [label for label, _ in groups]
     data = [np.asarray(values, dtype=float) for _, values in groups]
     ax.boxplot(data, tick_labels=labels, showfliers=True)
-    if log:
+    if log and any(np.any(values > 0) for values in data):  # a log axis needs a positive value
         ax.set_yscale("log")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

@@ -157,7 +157,7 @@ class DmpcController:
 
     def __init__(self, plant, count: int, ocp: OcpSettings = OcpSettings(), loop: DmpcLoop = DmpcLoop(),
                  admm: AdmmSettings = AdmmSettings(), comm_range: float = 1.5, backend: Optional[SolverBackend] = None,
-                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None):
+                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None):
         from curvetrack.mpc.backends import make_backend, resolve_solver
 
         self.plant, self.law, self.count = plant, plant.law, int(count)
@@ -165,6 +165,9 @@ class DmpcController:
         self.backend = backend if backend is not None else make_backend(resolve_solver("auto")[0])
         self.max_neighbours = default_max_neighbours(count) if max_neighbours is None else int(max_neighbours)
         self.time_budget = time_budget
+        self.network = network  # a SimulatedNetwork (admm.network), or None: every message arrives
+        if network is not None and loop.mode == "centralized":
+            raise ValueError("network: the communication model applies to the distributed mode")
         self.theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (self.count, 1))  # before the first solve
         self.log = SolveLog()
         self.cycle = 0
@@ -189,10 +192,15 @@ class DmpcController:
 
     @classmethod
     def from_scenario(cls, scenario, backend: Optional[SolverBackend] = None) -> "DmpcController":
-        """From a validated ``kind = "dmpc"`` scenario (its curve, ``[robots]`` and ``[mpc]``)."""
+        """From a validated ``kind = "dmpc"`` scenario (its curve, ``[robots]`` and ``[mpc]``; its
+        ``[network]`` and ``[[fault]]``, when given, as a :class:`~curvetrack.admm.network.SimulatedNetwork`:
+        the agents' side of a fault — a crashed or stuck robot's body is the caller's to stop)."""
+        from curvetrack.admm.network import network_for
         from curvetrack.mpc.backends import backend_for
 
-        return cls(count=scenario.robots.count, backend=backend if backend is not None else backend_for(scenario.mpc),
+        count, mpc = scenario.robots.count, scenario.mpc
+        network = network_for(scenario.network, scenario.fault, count, mpc.dt, mpc.admm_iterations, scenario.seed)
+        return cls(count=count, backend=backend if backend is not None else backend_for(mpc), network=network,
                    **scenario_blocks(scenario))
 
     # -- between cycles -------------------------------------------------------------------------
@@ -257,12 +265,44 @@ class DmpcController:
         theta = np.clip(result.theta[0].reshape(n, 2), -self.ocp.theta_max, self.ocp.theta_max)
         return theta, counts, 0
 
+    def _predicted(self, x0: np.ndarray, theta: np.ndarray, age: np.ndarray) -> np.ndarray:
+        """Slot states received ``age`` cycles ago, advanced age dt by the closed-loop model under
+        the theta that came with them (RK4, one step per cycle; a fixed batch size, so one mapped
+        function serves every cycle). Where the field is not finite, the state stays as received."""
+        n, m, d = x0.shape
+        rows = n * (self.max_neighbours + 1)
+        states, thetas, ages = np.zeros((rows, d)), np.zeros((rows, 2)), np.zeros(rows, dtype=int)
+        states[: n * m], thetas[: n * m], ages[: n * m] = x0.reshape(-1, d), theta.reshape(-1, 2), age.reshape(-1)
+        for step in range(1, int(ages.max()) + 1):
+            moving = ages >= step
+            advanced = self.plant.trajectory(states, thetas, self.ocp.dt, 1, "rk4")[0]
+            ok = moving & np.all(np.isfinite(advanced), axis=1)
+            states[ok] = advanced[ok]
+        return states[: n * m].reshape(n, m, d)
+
     def _distributed(self, measured, started: float, should_stop):
-        """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers."""
+        """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers
+        (through :attr:`network` when there is one: lost messages, presumed-dead neighbours)."""
         n = self.count
-        nb, truncated = limited_neighbourhood(measured[:, :2], self.comm_range, self.max_neighbours)
+        links, truncated = limited_neighbourhood(measured[:, :2], self.comm_range, self.max_neighbours)
         self.truncated += int(truncated.sum())
-        agents = start_cycle(nb.slots, nb.gather(measured), nb.gather(self.theta), self.ocp.rho, self.admm.admm_reset)
+        net = self.network
+        if net is None:
+            nb, fixed, computing = links, None, np.ones(n, dtype=bool)
+            x0, theta0 = links.gather(measured), links.gather(self.theta)
+        else:
+            view = net.begin(self.cycle * self.ocp.dt, links, measured, self.theta)
+            nb, fixed, computing, x0, theta0 = view.nb, view.fixed, view.computing, view.x0, view.theta0
+            if net.settings.stale_states == "predict" and view.age.any():
+                x0 = self._predicted(x0, theta0, view.age)
+            partner = view.partner
+            hears_z = partner & (nb.reverse >= 0)  # z_j comes from j when i is j's partner too
+            hears_z &= computing[np.where(nb.mask, nb.slots, 0)]
+            stale = net.settings.on_loss == "stale"
+            last_theta = np.zeros(x0.shape[:2] + (2,))  # proposals received this cycle, reader's layout
+            last_y, has_last = np.zeros_like(last_theta), np.zeros(nb.mask.shape, dtype=bool)
+        agents = start_cycle(nb.slots, x0, theta0, self.ocp.rho, self.admm.admm_reset, fixed)
+        robots = np.nonzero(computing)[0]
         any_success = np.zeros(n, dtype=bool)
         own_z = self.theta
         longest = 0.0  # the longest ADMM iteration of this cycle so far, s
@@ -273,14 +313,30 @@ class DmpcController:
                 break
             agents, sent_theta, sent_y, report = propose(agents, self.local_problems.__getitem__, self.backend)
             any_success |= report.success
-            self.log.add(self.cycle, range(n), iteration, report.solve_time_s, report.success, report.status,
-                         report.batched)
-            own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
-            agents = update_duals(agents, nb.gather(own_z))
+            self.log.add(self.cycle, robots.tolist(), iteration, report.solve_time_s[robots], report.success[robots],
+                         [report.status[r] for r in robots], report.batched)
+            if net is None:
+                own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
+                agents = update_duals(agents, nb.gather(own_z))
+            else:
+                delivered = net.transmit_slots(nb, partner)  # proposals i -> j
+                delivered[:, 0] = True  # its own, to itself
+                incoming_theta, arrived = nb.deliver(sent_theta, delivered)
+                incoming_y = nb.deliver(sent_y, delivered)[0]
+                if stale:
+                    last_theta = np.where(arrived[..., None], incoming_theta, last_theta)
+                    last_y = np.where(arrived[..., None], incoming_y, last_y)
+                    has_last |= arrived
+                    incoming_theta, incoming_y, arrived = last_theta, last_y, has_last
+                own_z = fuse(agents, incoming_theta, incoming_y, arrived)
+                came = net.transmit_slots(nb, hears_z, towards=False)  # z_j -> i
+                agents = update_duals(agents, nb.gather(own_z), came, net.settings.on_loss)
             if should_stop is not None and should_stop():
                 raise Stopped
             longest = max(longest, time.perf_counter() - began)
+        if net is not None:
+            net.end()
         theta = applied_theta(agents, own_z, self.admm.apply, self.ocp.theta_max)
-        bad = ~any_success | ~np.all(np.isfinite(theta), axis=1)
-        theta[bad] = self.theta[bad]
+        bad = (~any_success | ~np.all(np.isfinite(theta), axis=1)) & computing
+        theta[bad | ~computing] = self.theta[bad | ~computing]  # a crashed agent applies nothing new
         return theta, nb.counts, int(bad.sum())

@@ -56,8 +56,20 @@ def build_config(scenario: DmpcScenario) -> DmpcConfig:
         noise_sigma=scenario.noise.sigma,
         integration=PlantIntegration.pick(scenario.simulation),
         seed=scenario.seed + 1_000_003,  # noise stream apart from the placement stream
+        network=scenario.network,
+        faults=tuple(scenario.fault),
+        network_seed=scenario.seed,
         **blocks,
     )
+
+
+def _share(part, whole) -> str:
+    """part / whole as a percentage (values from a results row: numbers or their text), "-" if none."""
+    try:
+        part, whole = float(part), float(whole)
+    except (TypeError, ValueError):
+        return "-"
+    return f"{part / whole:.1%}" if whole > 0 else "-"
 
 
 class DmpcExperiment(Experiment):
@@ -91,9 +103,12 @@ class DmpcExperiment(Experiment):
         ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
         ("median local solve [ms]", lambda r: number(r["solve_time_median_ms"], ".2f")),
         ("solver failures", lambda r: r["solver_failures"]),
+        ("messages lost", lambda r: _share(r.get("messages_lost"), r.get("messages_sent"))),
     )
     sweep_boxes = (
         BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r["W_final"] for r in rows])),
+        BoxPlot("collisions", "colliding pairs per trial", lambda rows, arrays: np.array([r["collisions"] for r in rows]),
+                log=False),
         BoxPlot("solve_time", "local solve time [ms]",
                 lambda rows, arrays: np.concatenate([a["solve_time_s"] * 1e3 for a in arrays])),
     )
@@ -122,9 +137,14 @@ class DmpcExperiment(Experiment):
         recorded = 160.0 * (cycles + 1) * n
         log = 200.0 * cycles * per_cycle
         problems = 3e4 * pairs * steps if central else 2e5 * steps * (neighbours + 1)
-        memory = 2.5e8 + recorded + log + problems
+        # the network model's per-pair bookkeeping (N x N states, thetas, counters and temporaries)
+        # and its lost-message record (T-1, N)
+        lossy = bool(scenario.fault) or not scenario.network.perfect
+        network = (250.0 * n * n + 16.0 * cycles * n) if lossy and not central else 0.0
+        memory = 2.5e8 + recorded + log + problems + network
         keys = max((recorded, "duration, robots.count"), (log, "duration, robots.count, mpc.admm_iterations"),
-                   (problems, "robots.count, mpc.horizon (centralized)" if central else "mpc.horizon"))[1]
+                   (problems, "robots.count, mpc.horizon (centralized)" if central else "mpc.horizon"),
+                   (network, "robots.count, network"))[1]
         solver = resolve_solver(mpc.solver)[0]
         solve = (3e-3 if solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
         build = 1.3e-3 * pairs * steps if central else (0.05 if solver == "ipopt" else 0.3) * min(neighbours + 1, 10)
@@ -144,7 +164,8 @@ class DmpcExperiment(Experiment):
 
     def arrays(self, trace: DmpcTrace) -> dict:
         return {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
-                "W": trace.W, "min_pair_distance": trace.min_pair_distance, "neighbour_count": trace.neighbour_counts}
+                "W": trace.W, "min_pair_distance": trace.min_pair_distance, "neighbour_count": trace.neighbour_counts,
+                "messages_lost": trace.messages_lost}
 
     def solves(self, trace: DmpcTrace) -> dict:
         return {"cycle": trace.solve_cycle, "robot": trace.solve_robot, "iteration": trace.solve_iteration,
@@ -172,7 +193,8 @@ class DmpcExperiment(Experiment):
         return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"], "W_final": m["W_final"],
                 "solves": m["solves"], "solver_failures": m["solver_failures"],
                 "solve_time_median_ms": m["solve_time_ms"]["median"], "solve_time_p95_ms": m["solve_time_ms"]["p95"],
-                "wall_time_s": m["wall_time_s"]}
+                "wall_time_s": m["wall_time_s"], "messages_sent": m.get("messages_sent", 0),
+                "messages_lost": m.get("messages_lost", 0)}
 
     def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
         times = [a["solve_time_s"] * 1e3 for a in arrays]
@@ -182,6 +204,8 @@ class DmpcExperiment(Experiment):
             "W_final_median": median(r["W_final"] for r in rows),
             "solve_time_median_ms": float(np.median(np.concatenate(times))) if times else None,
             "solver_failures": sum(r["solver_failures"] for r in rows),
+            "messages_sent": sum(r.get("messages_sent", 0) for r in rows),
+            "messages_lost": sum(r.get("messages_lost", 0) for r in rows),
         }
 
     def sweep_columns(self) -> tuple[Column, ...]:

@@ -58,4 +58,9 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "budget_stops": int(trace.budget_stops),
         "neighbours_truncated": int(trace.neighbours_truncated),
         "build_time_s": float(trace.build_time_s),
+        # the communication model (docs/network.md): messages sent, and those lost (dropped or late)
+        "messages_sent": int(trace.messages_sent),
+        "messages_lost": int(trace.messages_lost.sum()),
+        # per robot: when a neighbour first presumed it dead [s], null if none did
+        "presumed_dead": [None if not np.isfinite(t) else float(t) for t in trace.presumed_dead],
     }

@@ -12,6 +12,7 @@ from pydantic import Field, field_validator, model_validator
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.admm.controller import ControllerLimits
+from curvetrack.admm.network import Fault, NetworkSettings
 from curvetrack.curves.library import NAMED_CURVES
 from curvetrack.dynamics.planar import PlanarDynamics
 from curvetrack.fields.planar import LawSettings
@@ -33,7 +34,8 @@ from curvetrack.scenario.common import (
 from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
-           "ScaleSettings", "SCALED", "apply_scale"]
+           "ScaleSettings", "SCALED", "apply_scale",
+           "NetworkTable"]
 
 
 class CurveSettings(Table):
@@ -127,6 +129,11 @@ class SimulationSettings(PlantIntegration):
     """``[simulation]``: how the true plant is integrated between MPC cycles."""
 
 
+class NetworkTable(NetworkSettings):
+    """``[network]``: lost, late and stale messages and presumed-dead neighbours (distributed
+    mode; the reading of each key: :mod:`curvetrack.admm.network`, docs/network.md)."""
+
+
 class ScaleSettings(Table):
     """``[scale]``: the robots' length [m] and speed [m/s] units relative to Sec. 5.2's (1, 1).
     Every default of Sec. 5.2 that has a unit is rescaled consistently (time scales as
@@ -212,6 +219,8 @@ class DmpcScenario(Header):
     noise: NoiseSettings = NoiseSettings()
     simulation: SimulationSettings = SimulationSettings()
     scale: ScaleSettings = ScaleSettings()
+    network: NetworkTable = NetworkTable()
+    fault: list[Fault] = []  # [[fault]] robot, at, kind
 
     @model_validator(mode="before")
     @classmethod
@@ -226,6 +235,15 @@ class DmpcScenario(Header):
             raise ValueError(f"duration: {self.duration} s is not a whole number of dt = {self.mpc.dt} s cycles")
         if self.robots.positions is None and self.robots.start_box is None:
             raise ValueError("robots: give 'positions' or 'start_box'")
+        for k, fault in enumerate(self.fault):
+            if fault.robot >= self.robots.count:
+                raise ValueError(f"fault.robot: item {k}: robot {fault.robot} does not exist (robots 0.."
+                                 f"{self.robots.count - 1})")
+            if fault.at >= self.duration:
+                raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
+        if self.mpc.mode == "centralized" and (self.fault or not self.network.perfect):
+            raise ValueError("network: lost messages and faults are modelled in mpc.mode = \"distributed\" only (the "
+                             "centralized problem has no messages)")
         eps_e = self.mpc.eps_e if self.mpc.eps_e is not None else 4 * self.robots.radius**2
         if self.mpc.avoidance == "exponential" and self.mpc.exponential_form == "4.23" and self.mpc.zeta * eps_e > MAX_EXPONENT:
             raise ValueError(f"mpc.zeta: zeta * eps_e = {self.mpc.zeta * eps_e:.3g} exceeds {MAX_EXPONENT:g}: the "

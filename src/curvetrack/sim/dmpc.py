@@ -20,6 +20,7 @@ import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.admm.controller import DmpcController, DmpcLoop, Stopped
+from curvetrack.admm.network import Fault, FaultSchedule, NetworkSettings, network_for
 from curvetrack.dynamics.planar import ClosedLoopPlant
 from curvetrack.mpc.problem import OcpSettings
 from curvetrack.mpc.solution import SolverBackend
@@ -56,6 +57,10 @@ class DmpcConfig:
     seed: int = 0
     max_neighbours: Optional[int] = None  # local problems built up front (default: DmpcController's)
     time_budget: Optional[float] = None  # s per cycle for ADMM (None: no budget)
+    network: Optional[NetworkSettings] = None  # the communication model (None: every message arrives)
+    faults: tuple[Fault, ...] = ()
+    network_seed: int = 0  # the network's stream when network.seed is not given
+
 
     @property
     def cycles(self) -> int:
@@ -91,13 +96,20 @@ class DmpcTrace(Trace):
     budget_stops: int = 0  # cycles whose ADMM stopped at the time budget
     neighbours_truncated: int = 0  # robot-cycles that lost a neighbour to max_neighbours
     build_time_s: float = 0.0  # building (or loading) the problems, before the loop
+    messages_sent: int = 0  # over the network model (0 without one)
+    messages_lost: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # (T-1, N) by sender
+    presumed_dead: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) s, first presumed dead (nan: never)
 
 
 def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcController:
-    """The controller of a simulation's configuration (its problems built now)."""
-    return DmpcController(config.plant, config.initial_positions.shape[0], ocp=config.ocp, loop=config.loop,
+    """The controller of a simulation's configuration (its problems built now), with the
+    simulated network when the configuration has a communication model or faults."""
+    count = config.initial_positions.shape[0]
+    network = network_for(config.network, config.faults, count, config.ocp.dt, config.admm.admm_iterations,
+                          config.network_seed)
+    return DmpcController(config.plant, count, ocp=config.ocp, loop=config.loop,
                           admm=config.admm, comm_range=config.comm_range, backend=backend,
-                          max_neighbours=config.max_neighbours, time_budget=config.time_budget)
+                          max_neighbours=config.max_neighbours, time_budget=config.time_budget, network=network)
 
 
 def simulate_dmpc(
@@ -133,6 +145,9 @@ def simulate_dmpc(
     contacts = ContactLog(2 * config.radius)
     field_fallbacks = 0
     fallbacks_before = controller.fallbacks
+    faults = FaultSchedule(config.faults, n_robots)
+    network = controller.network
+    lost_before = len(network.lost_per_cycle) if network is not None else 0
 
     positions[0] = state[:, :2]
     if state.shape[1] == 4:
@@ -165,6 +180,12 @@ def simulate_dmpc(
                 if state.shape[1] == 4:
                     steps[:, held, 2:4] = 0.0
                 field_fallbacks += int(held.sum())
+            stopped = faults.stopped(cycle * dt)  # crashed or stuck: the body stays where it is
+            if stopped.any():
+                steps[:, stopped] = state[stopped]
+                velocity[stopped] = 0.0
+                if state.shape[1] == 4:
+                    steps[:, stopped, 2:4] = 0.0
             state = steps[-1]
             min_distance_t[cycle + 1] = contacts.blocks(steps[None, :, :, :2], cycle * dt + substep_times[None])[0]
             positions[cycle + 1] = state[:, :2]
@@ -209,4 +230,15 @@ def simulate_dmpc(
         budget_stops=controller.budget_stops,
         neighbours_truncated=controller.truncated,
         build_time_s=build_time,
+        **_network_record(network, lost_before, completed, n_robots),
     )
+
+
+def _network_record(network, lost_before: int, completed: int, n_robots: int) -> dict:
+    """The network's counts over this run's completed cycles (a stopped cycle's are dropped)."""
+    if network is None:
+        return {"messages_lost": np.zeros((completed, n_robots), dtype=int), "presumed_dead": np.full(n_robots, np.nan)}
+    lost = network.lost_per_cycle[lost_before:lost_before + completed]
+    return {"messages_sent": int(sum(network.sent_per_cycle[lost_before:lost_before + completed])),
+            "messages_lost": np.array(lost, dtype=int).reshape(completed, n_robots),
+            "presumed_dead": network.presumed_dead_at.copy()}

@@ -1,0 +1,269 @@
+"""Imperfect communication and failing robots for the distributed MPC (beyond Sec. 4.2's
+assumption of perfect, synchronous messages).
+
+The messages of one MPC cycle of Algorithm 4.1 are the state broadcast (line 8: x_jj(t0),
+theta_jj to each neighbour), then per ADMM iteration the proposals (theta_ij, y_ij, i to j) and
+the consensus values (z_j, j to i). :class:`SimulatedNetwork` decides, message by message,
+whether each arrives:
+
+- ``loss``: each message is dropped with this probability, independently (seeded);
+- ``delay`` and ``jitter`` [s]: a message's latency is uniform in [delay - jitter, delay +
+  jitter] (clipped at 0; the reading of Linux netem's ``delay D J``); the rounds are
+  synchronous, so a message later than ``round_deadline`` counts as lost (default: the cycle
+  dt shared by its 2 n_max + 1 rounds);
+- ``on_loss``: what the receiver does without a message — ``"stale"``: use the last value
+  received from that neighbour in this cycle (a proposal: none yet this cycle -> as "drop"; a
+  z_j: the one it holds, as reset at the cycle start) — or ``"drop"``: leave that neighbour out
+  of the fusion z_i = mean(...) and out of that dual update (y_ij and z_j unchanged);
+- ``timeout``: after this many whole cycles in which nothing arrived from a neighbour within
+  range, it is presumed dead: a fixed obstacle at its last known state (velocity zeroed),
+  theta held at 0 (the law's velocity vanishes), outside the consensus, until a message from
+  it arrives again;
+- ``positions``: where a robot's knowledge of its neighbours' states comes from: "messages"
+  (the state broadcasts: a lost one leaves the last received, a neighbour not heard from since
+  it came within range is not in the problem) or "sensed" (measured by the robot itself each cycle, e.g. on-board
+  ranging: exact, while theta_jj still comes by message);
+- ``stale_states``: a state received k cycles ago is "predict"-ed forward k dt by the
+  neighbour's closed-loop model under the theta_jj of the same message (what the MPC would
+  predict for it), or "hold" (used as received).
+
+Links are the simulator's truth: a message can pass between robots within range R (of their
+true positions, with the ``max_neighbours`` limit); which of them a robot treats as neighbours
+is its own knowledge (above), so neighbour sets may be one-sided — a message to a robot that
+does not count the sender as a neighbour is received (it shows the sender alive) but not used.
+
+Faults (:class:`Fault`) take effect at the first cycle that starts at or after ``at``:
+``"crash"`` (the agent stops computing and sending; its robot stops where it is), ``"silent"``
+(it computes and sends, nothing it sends arrives), ``"stuck"`` (its robot stops moving; its agent
+keeps computing and talking). The bookkeeping is per ordered pair of robots (dense N x N), which
+is what a simulator of tens to hundreds of robots needs; a robot's own process (one row) keeps
+one row of it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal, Optional, Sequence
+
+import numpy as np
+from pydantic import Field
+
+from curvetrack.admm.agent import Neighbourhood
+from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
+
+__all__ = ["NetworkSettings", "Fault", "FaultSchedule", "SimulatedNetwork", "CycleView", "directed_neighbourhood",
+           "LossRule", "FAULT_KINDS", "network_for"]
+
+LossRule = Literal["stale", "drop"]
+FaultKind = Literal["crash", "silent", "stuck"]
+FAULT_KINDS = ("crash", "silent", "stuck")
+
+
+class NetworkSettings(Params):
+    """``[network]``: the communication model (see the module docstring for each key)."""
+
+    loss: Annotated[float, Field(strict=True, ge=0.0, le=1.0, allow_inf_nan=False)] = 0.0
+    delay: NonNegativeFloat = 0.0
+    jitter: NonNegativeFloat = 0.0
+    round_deadline: Optional[PositiveFloat] = None  # s; default dt / (2 admm_iterations + 1)
+    on_loss: LossRule = "stale"
+    timeout: Int(ge=1, le=1000) = 3
+    seed: Optional[Int(ge=0)] = None  # default: from the scenario's seed
+    positions: Literal["messages", "sensed"] = "messages"
+    stale_states: Literal["predict", "hold"] = "predict"
+
+    @property
+    def perfect(self) -> bool:
+        """No message is ever lost (and nothing is presumed dead without a fault)."""
+        return self.loss == 0.0 and self.delay + self.jitter == 0.0
+
+
+class Fault(Params):
+    """``[[fault]]``: robot ``robot`` (0-based) fails at time ``at`` [s] in the way ``kind``."""
+
+    robot: Int(ge=0)
+    at: NonNegativeFloat
+    kind: FaultKind
+
+
+class FaultSchedule:
+    """Which robots are failed, and how, at a time."""
+
+    def __init__(self, faults: Sequence[Fault], count: int):
+        self.faults, self.count = tuple(faults), int(count)
+        for fault in self.faults:
+            if fault.robot >= count:
+                raise ValueError(f"fault.robot: {fault.robot} does not exist ({count} robots: 0..{count - 1})")
+
+    def active(self, kind: str, t: float) -> np.ndarray:
+        """(N,) bool: robots with a fault of ``kind`` that has begun by ``t`` (to round-off)."""
+        out = np.zeros(self.count, dtype=bool)
+        for fault in self.faults:
+            if fault.kind == kind and fault.at <= t + 1e-9:
+                out[fault.robot] = True
+        return out
+
+    def stopped(self, t: float) -> np.ndarray:
+        """Robots whose body does not move at ``t``: crashed or stuck."""
+        return self.active("crash", t) | self.active("stuck", t)
+
+
+def directed_neighbourhood(members: np.ndarray, partners: np.ndarray) -> Neighbourhood:
+    """Slot layout of one-sided neighbour sets: ``members[i, j]`` — j is in i's problem;
+    ``partners[i, j]`` — and i exchanges ADMM messages with it (a member not presumed dead).
+    ``reverse[i, s]`` is i's slot in the list of j = slots[i, s] when i is a partner of j,
+    else -1 (a message i sends there is not used)."""
+    n = members.shape[0]
+    members = members & ~np.eye(n, dtype=bool)
+    counts = members.sum(axis=1)
+    width = 1 + (int(counts.max()) if n else 0)
+    position = np.cumsum(members, axis=1)  # slot of j in i's list (1-based) where members[i, j]
+    slots = -np.ones((n, width), dtype=int)
+    slots[:, 0] = np.arange(n)
+    rows, cols = np.nonzero(members)
+    slots[rows, position[rows, cols]] = cols
+    reverse = -np.ones_like(slots)
+    reverse[:, 0] = 0
+    both = partners[cols, rows] & members[cols, rows]
+    reverse[rows[both], position[rows, cols][both]] = position[cols[both], rows[both]]
+    return Neighbourhood(slots=slots, reverse=reverse, counts=counts)
+
+
+@dataclass(frozen=True)
+class CycleView:
+    """What the agents know at the start of a cycle: their neighbour sets ``nb`` (one-sided),
+    the ``fixed`` slots (presumed dead), slot-aligned states ``x0`` and warm starts ``theta0``,
+    and which agents compute (``computing``: not crashed)."""
+
+    nb: Neighbourhood
+    fixed: np.ndarray  # (N, M) bool
+    x0: np.ndarray  # (N, M, d)
+    theta0: np.ndarray  # (N, M, 2)
+    computing: np.ndarray  # (N,) bool
+    age: np.ndarray  # (N, M) int: cycles since the state in x0 was received (0: this cycle)
+
+    @property
+    def partner(self) -> np.ndarray:
+        """(N, M): slots an agent sends ADMM messages to (its neighbours not presumed dead)."""
+        out = self.nb.mask & ~self.fixed
+        out[:, 0] = False
+        return out & self.computing[:, None]
+
+
+class SimulatedNetwork:
+    """The message-level model of one run (module docstring): call :meth:`begin` at each cycle,
+    :meth:`transmit` for each batch of messages, :meth:`end` after the cycle."""
+
+    def __init__(self, settings: NetworkSettings, count: int, dt: float, iterations: int, faults: Sequence[Fault] = (),
+                 seed: int = 0):
+        self.settings, self.count, self.dt = settings, int(count), float(dt)
+        self.faults = FaultSchedule(faults, count)
+        self.deadline = settings.round_deadline if settings.round_deadline is not None else dt / (2 * iterations + 1)
+        self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7])
+        n = self.count
+        self.known = np.zeros((n, n), dtype=bool)  # i holds a state of j
+        self.held_state: Optional[np.ndarray] = None  # (N, N, d)
+        self.held_theta = np.zeros((n, n, 2))
+        self.held_cycle = np.zeros((n, n), dtype=np.int64)  # the cycle the held state was received in
+        self._cycle = 0
+        self.silence = np.zeros((n, n), dtype=int)  # whole cycles within range without a message from j
+        self.heard = np.zeros((n, n), dtype=bool)  # this cycle: something from j arrived at i
+        self.presumed_dead_at = np.full(n, np.nan)  # first time any neighbour presumed the robot dead
+        self.sent = np.zeros(n, dtype=np.int64)
+        self.lost = np.zeros(n, dtype=np.int64)
+        self.lost_per_cycle: list[np.ndarray] = []
+        self.sent_per_cycle: list[int] = []
+        self._sent_at_begin = 0
+        self._lost_now = np.zeros(n, dtype=np.int64)
+        self._silent = np.zeros(n, dtype=bool)
+        self._links = np.zeros((n, n), dtype=bool)
+
+    # -- one batch of messages -------------------------------------------------------------------
+    def transmit(self, sender: np.ndarray, receiver: np.ndarray) -> np.ndarray:
+        """Messages sender[k] -> receiver[k]: (K,) bool, which arrived (and in time)."""
+        sender, receiver = np.asarray(sender, dtype=int), np.asarray(receiver, dtype=int)
+        k = len(sender)
+        if k == 0:
+            return np.zeros(0, dtype=bool)
+        s = self.settings
+        arrived = ~self._silent[sender]
+        if s.loss > 0:
+            arrived &= self.rng.random(k) >= s.loss
+        if s.delay > 0 or s.jitter > 0:
+            latency = np.maximum(s.delay + s.jitter * self.rng.uniform(-1.0, 1.0, k), 0.0)
+            arrived &= latency <= self.deadline
+        self.sent += np.bincount(sender, minlength=self.count)
+        self._lost_now += np.bincount(sender[~arrived], minlength=self.count)
+        self.heard[receiver[arrived], sender[arrived]] = True
+        return arrived
+
+    def transmit_slots(self, nb: Neighbourhood, writes: np.ndarray, towards: bool = True) -> np.ndarray:
+        """Per-slot messages: ``towards`` — agent i writes to slots[i, s] where ``writes[i, s]``;
+        else agent i receives from slots[i, s]. (N, M) bool: which arrived."""
+        rows, cols = np.nonzero(writes)
+        other = nb.slots[rows, cols]
+        ok = self.transmit(rows, other) if towards else self.transmit(other, rows)
+        out = np.zeros(writes.shape, dtype=bool)
+        out[rows[ok], cols[ok]] = True
+        return out
+
+    # -- a cycle ---------------------------------------------------------------------------------
+    def begin(self, t: float, links: Neighbourhood, measured: np.ndarray, theta: np.ndarray) -> CycleView:
+        """The state broadcast over ``links`` (true range), then each robot's neighbour set."""
+        n, d = self.count, measured.shape[1]
+        if self.held_state is None:
+            self.held_state = np.zeros((n, n, d))
+        crashed = self.faults.active("crash", t)
+        self._silent = self.faults.active("silent", t)
+        self.heard[:] = False
+        self._sent_at_begin = int(self.sent.sum())
+        self._lost_now = np.zeros(n, dtype=np.int64)
+        link = np.zeros((n, n), dtype=bool)
+        rows, cols = np.nonzero(links.mask[:, 1:])
+        link[rows, links.slots[rows, cols + 1]] = True
+        self._links = link
+        self.known &= link  # a robot out of range is forgotten: its state must come again
+        # line 8: every robot that computes broadcasts (x_jj, theta_jj) to the robots in range
+        receiver, sender = np.nonzero(link & ~crashed[None, :])
+        arrived = self.transmit(sender, receiver)
+        got_r, got_s = receiver[arrived], sender[arrived]
+        self.held_theta[got_r, got_s] = theta[got_s]
+        cycle = self._cycle = int(round(t / self.dt))
+        if self.settings.positions == "sensed":
+            got_r, got_s = np.nonzero(link)
+        self.held_state[got_r, got_s] = measured[got_s]
+        self.held_cycle[got_r, got_s] = cycle
+        self.known[got_r, got_s] = True
+        silence = np.where(self.heard, 0, self.silence)
+        dead = link & self.known & (silence >= self.settings.timeout) & ~crashed[:, None]
+        newly = dead.any(axis=0) & np.isnan(self.presumed_dead_at)
+        self.presumed_dead_at[newly] = t
+        members = link & self.known & ~crashed[:, None]
+        nb = directed_neighbourhood(members, members & ~dead)
+        valid = nb.mask
+        other = np.where(valid, nb.slots, 0)
+        me = np.arange(n)[:, None]
+        x0 = np.where(valid[..., None], self.held_state[me, other], 0.0)
+        theta0 = np.where(valid[..., None], self.held_theta[me, other], 0.0)
+        x0[:, 0], theta0[:, 0] = measured, theta  # its own state and theta
+        fixed = valid & dead[me, other]
+        fixed[:, 0] = False
+        age = np.where(valid & ~fixed, cycle - self.held_cycle[me, other], 0)
+        age[:, 0] = 0
+        return CycleView(nb, fixed, x0, theta0, ~crashed, age)
+
+    def end(self) -> None:
+        """After the cycle: silence per pair within range, and the cycle's lost messages."""
+        self.silence = np.where(self._links, np.where(self.heard, 0, self.silence + 1), 0)
+        self.lost += self._lost_now
+        self.lost_per_cycle.append(self._lost_now.copy())
+        self.sent_per_cycle.append(int(self.sent.sum()) - self._sent_at_begin)
+
+
+def network_for(settings: Optional[NetworkSettings], faults: Sequence[Fault], count: int, dt: float, iterations: int,
+                seed: int = 0) -> Optional[SimulatedNetwork]:
+    """The simulated network of a run, or None when every message arrives and nothing fails (the
+    perfect path: no per-pair bookkeeping, the same theta as a network that loses nothing)."""
+    if not faults and (settings is None or settings.perfect):
+        return None
+    return SimulatedNetwork(settings or NetworkSettings(), count, dt, iterations, faults, seed)
