@@ -295,3 +295,14 @@ def test_a_user_loop_with_the_scenarios_network_gives_the_simulators_theta():
         state = after
     np.testing.assert_allclose(np.array(applied), trace.theta, atol=1e-12, rtol=0)
     assert controller.network.sent.sum() == trace.messages_sent
+
+
+def test_a_delay_past_the_round_deadline_is_warned_about_and_loses_everything():
+    from curvetrack.experiments.dmpc import DMPC
+
+    scenario = load_scenario(SMALL, ['mpc.solver="fast"', "network.delay=0.05", "duration=1.0"])
+    warnings = DMPC.preflight(scenario)
+    assert any(w.startswith("network.delay:") for w in warnings)
+    _, trace = run(['mpc.solver="fast"', "network.delay=0.05", "duration=1.0"])
+    assert trace.messages_sent > 0 and trace.messages_lost.sum() == trace.messages_sent
+    assert not DMPC.preflight(load_scenario(SMALL, ['mpc.solver="fast"', "network.delay=0.005"]))

@@ -119,7 +119,13 @@ class DmpcExperiment(Experiment):
 
             require_sources()
         warning = resolve_solver(scenario.mpc.solver)[1]
-        return [warning] if warning else []
+        warnings = [warning] if warning else []
+        network, mpc = scenario.network, scenario.mpc
+        deadline = network.round_deadline if network.round_deadline is not None else mpc.dt / (2 * mpc.admm_iterations + 1)
+        if network.delay - network.jitter > deadline:
+            warnings.append(f"network.delay: every message is later than the round deadline ({deadline:g} s): all are "
+                            "lost")
+        return warnings
 
     def estimate(self, scenario: DmpcScenario) -> Budget:
         """Memory: the recorded states (T x N), the solve log (a record per local solve) and the
@@ -181,8 +187,12 @@ class DmpcExperiment(Experiment):
         solves = f"{m['solves']} solves" + (f" (median {median_ms:.2f} ms, failures {m['solver_failures']})"
                                            if median_ms is not None else "")
         solver = m["solver"] + (" [auto]" if m.get("solver_requested") == "auto" else "")
+        network = ""
+        if m.get("messages_sent"):
+            dead = sum(1 for t in m.get("presumed_dead", []) if t is not None)
+            network = f", messages lost {_share(m['messages_lost'], m['messages_sent'])}, presumed dead {dead}"
         return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {solver}): collisions {m['collisions']}, "
-                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}, "
+                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}{network}, "
                 f"loop wall time {m['wall_time_s']:.1f} s")
 
     def trial_arrays(self, result) -> dict:
