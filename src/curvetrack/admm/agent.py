@@ -34,6 +34,7 @@ __all__ = [
     "neighbourhood",
     "neighbourhood_from_pairs",
     "neighbour_pairs",
+    "limited_neighbourhood",
     "start_cycle",
     "local_groups",
     "propose",
@@ -138,6 +139,28 @@ def neighbourhood_from_pairs(n: int, rows: np.ndarray, cols: np.ndarray) -> Neig
     reverse[:, 0] = 0
     reverse[src, position_in_list] = position_in_list[partner]
     return Neighbourhood(slots=slots, reverse=reverse, counts=counts)
+
+
+def limited_neighbourhood(positions: np.ndarray, comm_range: float, limit: int) -> tuple[Neighbourhood, np.ndarray]:
+    """Neighbour sets Theta_i = {j != i : D_ij <= R} with at most ``limit`` members each: a pair
+    is kept when each robot is among the other's ``limit`` nearest (symmetric sets). Returns
+    the neighbourhood and, per robot, whether it lost a neighbour to the limit."""
+    n = positions.shape[0]
+    rows, cols = neighbour_pairs(positions, comm_range)
+    truncated = np.zeros(n, dtype=bool)
+    if len(rows):
+        pairs = len(rows)
+        src, dst = np.concatenate([rows, cols]), np.concatenate([cols, rows])  # edge k and k + pairs: one pair
+        distance = np.linalg.norm(positions[src] - positions[dst], axis=1)
+        order = np.lexsort((dst, distance, src))  # per robot, nearest first (ties by index)
+        starts = np.searchsorted(src[order], np.arange(n))
+        rank = np.empty(len(src), dtype=int)
+        rank[order] = np.arange(len(src)) - starts[src[order]]
+        within = rank < limit
+        keep = within[:pairs] & within[pairs:]
+        truncated = np.bincount(np.concatenate([rows[~keep], cols[~keep]]), minlength=n) > 0
+        rows, cols = rows[keep], cols[keep]
+    return neighbourhood_from_pairs(n, rows, cols), truncated
 
 
 @dataclass(frozen=True)

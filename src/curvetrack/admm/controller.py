@@ -27,15 +27,15 @@ import numpy as np
 
 from curvetrack.admm.agent import (
     AdmmSettings,
-    Neighbourhood,
     applied_theta,
     fuse,
+    limited_neighbourhood,
     neighbour_pairs,
-    neighbourhood_from_pairs,
     propose,
     start_cycle,
     update_duals,
 )
+from curvetrack.admm.network import PerfectLinks
 from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
 from curvetrack.mpc.solution import SolverBackend
 from curvetrack.params import Int, Params, PositiveFloat
@@ -102,28 +102,6 @@ class SolveLog:
                         pick(self.success), pick(self.status), self.batched)
 
 
-def limited_neighbourhood(positions: np.ndarray, comm_range: float, limit: int) -> tuple[Neighbourhood, np.ndarray]:
-    """Neighbour sets Theta_i = {j != i : D_ij <= R} with at most ``limit`` members each: a pair
-    is kept when each robot is among the other's ``limit`` nearest (symmetric sets). Returns
-    the neighbourhood and, per robot, whether it lost a neighbour to the limit."""
-    n = positions.shape[0]
-    rows, cols = neighbour_pairs(positions, comm_range)
-    truncated = np.zeros(n, dtype=bool)
-    if len(rows):
-        pairs = len(rows)
-        src, dst = np.concatenate([rows, cols]), np.concatenate([cols, rows])  # edge k and k + pairs: one pair
-        distance = np.linalg.norm(positions[src] - positions[dst], axis=1)
-        order = np.lexsort((dst, distance, src))  # per robot, nearest first (ties by index)
-        starts = np.searchsorted(src[order], np.arange(n))
-        rank = np.empty(len(src), dtype=int)
-        rank[order] = np.arange(len(src)) - starts[src[order]]
-        within = rank < limit
-        keep = within[:pairs] & within[pairs:]
-        truncated = np.bincount(np.concatenate([rows[~keep], cols[~keep]]), minlength=n) > 0
-        rows, cols = rows[keep], cols[keep]
-    return neighbourhood_from_pairs(n, rows, cols), truncated
-
-
 def scenario_blocks(scenario) -> dict:
     """The controller's blocks from a validated ``kind = "dmpc"`` scenario (duck-typed: its
     ``curve``, ``robots`` and ``mpc`` tables): the closed-loop ``plant`` (its law on the curve),
@@ -157,7 +135,7 @@ class DmpcController:
 
     def __init__(self, plant, count: int, ocp: OcpSettings = OcpSettings(), loop: DmpcLoop = DmpcLoop(),
                  admm: AdmmSettings = AdmmSettings(), comm_range: float = 1.5, backend: Optional[SolverBackend] = None,
-                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None):
+                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None, links=None):
         from curvetrack.mpc.backends import make_backend, resolve_solver
 
         self.plant, self.law, self.count = plant, plant.law, int(count)
@@ -168,12 +146,14 @@ class DmpcController:
         self.network = network  # a SimulatedNetwork (admm.network), or None: every message arrives
         if network is not None and loop.mode == "centralized":
             raise ValueError("network: the communication model applies to the distributed mode")
-        self.theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (self.count, 1))  # before the first solve
+        self.links = links if links is not None else (network if network is not None else PerfectLinks())
+        rows = self.count if self.links.rows is None else len(self.links.rows)
+        self.theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (rows, 1))  # before the first solve
         self.log = SolveLog()
         self.cycle = 0
         self.cycle_times_s: list[float] = []
         self.budget_stops = self.fallbacks = self.truncated = 0
-        self.last_counts = np.zeros(self.count, dtype=int)
+        self.last_counts = np.zeros(rows, dtype=int)
         prepare = getattr(self.backend, "prepare", None)
         if loop.mode == "centralized":
             self.central = build_central_problem(plant, ocp, self.count)
@@ -281,29 +261,23 @@ class DmpcController:
         return states[: n * m].reshape(n, m, d)
 
     def _distributed(self, measured, started: float, should_stop):
-        """Algorithm 4.1, lines 5-17, all agents at once; messages routed by array gathers
-        (through :attr:`network` when there is one: lost messages, presumed-dead neighbours)."""
-        n = self.count
-        links, truncated = limited_neighbourhood(measured[:, :2], self.comm_range, self.max_neighbours)
-        self.truncated += int(truncated.sum())
-        net = self.network
-        if net is None:
-            nb, fixed, computing = links, None, np.ones(n, dtype=bool)
-            x0, theta0 = links.gather(measured), links.gather(self.theta)
-        else:
-            view = net.begin(self.cycle * self.ocp.dt, links, measured, self.theta)
-            nb, fixed, computing, x0, theta0 = view.nb, view.fixed, view.computing, view.x0, view.theta0
-            if net.settings.stale_states == "predict" and view.age.any():
-                x0 = self._predicted(x0, theta0, view.age)
-            partner = view.partner
-            hears_z = partner & (nb.reverse >= 0)  # z_j comes from j when i is j's partner too
-            hears_z &= computing[np.where(nb.mask, nb.slots, 0)]
-            stale = net.settings.on_loss == "stale"
-            last_theta = np.zeros(x0.shape[:2] + (2,))  # proposals received this cycle, reader's layout
-            last_y, has_last = np.zeros_like(last_theta), np.zeros(nb.mask.shape, dtype=bool)
-        agents = start_cycle(nb.slots, x0, theta0, self.ocp.rho, self.admm.admm_reset, fixed)
+        """Algorithm 4.1, lines 5-17, for the agents of :attr:`links` (all robots in process; one
+        robot in its own process): the same steps whatever carries the messages."""
+        links = self.links
+        view = links.begin(self.cycle, measured, self.theta, self.comm_range, self.max_neighbours)
+        self.truncated += int(view.truncated.sum())
+        x0 = view.x0
+        if links.stale_states == "predict" and view.age.any():
+            x0 = self._predicted(x0, view.theta0, view.age)
+        agents = start_cycle(view.nb.slots, x0, view.theta0, self.ocp.rho, self.admm.admm_reset, view.fixed)
+        computing = view.computing
         robots = np.nonzero(computing)[0]
-        any_success = np.zeros(n, dtype=bool)
+        names = robots if links.rows is None else np.asarray(links.rows)[robots]
+        stale = links.on_loss == "stale"
+        if stale:  # proposals received this cycle, reader's layout
+            last_theta, last_y = np.zeros(view.theta0.shape), np.zeros(view.theta0.shape)
+            has_last = np.zeros(view.nb.mask.shape, dtype=bool)
+        any_success = np.zeros(len(computing), dtype=bool)
         own_z = self.theta
         longest = 0.0  # the longest ADMM iteration of this cycle so far, s
         for iteration in range(self.admm.admm_iterations):
@@ -313,30 +287,22 @@ class DmpcController:
                 break
             agents, sent_theta, sent_y, report = propose(agents, self.local_problems.__getitem__, self.backend)
             any_success |= report.success
-            self.log.add(self.cycle, robots.tolist(), iteration, report.solve_time_s[robots], report.success[robots],
+            self.log.add(self.cycle, names.tolist(), iteration, report.solve_time_s[robots], report.success[robots],
                          [report.status[r] for r in robots], report.batched)
-            if net is None:
-                own_z = fuse(agents, nb.route(sent_theta), nb.route(sent_y))
-                agents = update_duals(agents, nb.gather(own_z))
-            else:
-                delivered = net.transmit_slots(nb, partner)  # proposals i -> j
-                delivered[:, 0] = True  # its own, to itself
-                incoming_theta, arrived = nb.deliver(sent_theta, delivered)
-                incoming_y = nb.deliver(sent_y, delivered)[0]
-                if stale:
-                    last_theta = np.where(arrived[..., None], incoming_theta, last_theta)
-                    last_y = np.where(arrived[..., None], incoming_y, last_y)
-                    has_last |= arrived
-                    incoming_theta, incoming_y, arrived = last_theta, last_y, has_last
-                own_z = fuse(agents, incoming_theta, incoming_y, arrived)
-                came = net.transmit_slots(nb, hears_z, towards=False)  # z_j -> i
-                agents = update_duals(agents, nb.gather(own_z), came, net.settings.on_loss)
+            incoming_theta, incoming_y, arrived = links.proposals(view, sent_theta, sent_y, iteration)
+            if stale and arrived is not None:
+                last_theta = np.where(arrived[..., None], incoming_theta, last_theta)
+                last_y = np.where(arrived[..., None], incoming_y, last_y)
+                has_last |= arrived
+                incoming_theta, incoming_y, arrived = last_theta, last_y, has_last
+            own_z = fuse(agents, incoming_theta, incoming_y, arrived)
+            received_z, came = links.consensus(view, own_z, iteration)
+            agents = update_duals(agents, received_z, came, links.on_loss or "stale")
             if should_stop is not None and should_stop():
                 raise Stopped
             longest = max(longest, time.perf_counter() - began)
-        if net is not None:
-            net.end()
+        links.end()
         theta = applied_theta(agents, own_z, self.admm.apply, self.ocp.theta_max)
         bad = (~any_success | ~np.all(np.isfinite(theta), axis=1)) & computing
         theta[bad | ~computing] = self.theta[bad | ~computing]  # a crashed agent applies nothing new
-        return theta, nb.counts, int(bad.sum())
+        return theta, view.nb.counts, int(bad.sum())

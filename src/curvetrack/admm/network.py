@@ -48,11 +48,11 @@ from typing import Annotated, Literal, Optional, Sequence
 import numpy as np
 from pydantic import Field
 
-from curvetrack.admm.agent import Neighbourhood
+from curvetrack.admm.agent import Neighbourhood, limited_neighbourhood
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
-__all__ = ["NetworkSettings", "Fault", "FaultSchedule", "SimulatedNetwork", "CycleView", "directed_neighbourhood",
-           "LossRule", "FAULT_KINDS", "network_for"]
+__all__ = ["NetworkSettings", "Fault", "FaultSchedule", "SimulatedNetwork", "PerfectLinks", "Links", "CycleView",
+           "directed_neighbourhood", "LossRule", "FAULT_KINDS", "network_for"]
 
 LossRule = Literal["stale", "drop"]
 FaultKind = Literal["crash", "silent", "stuck"]
@@ -131,32 +131,82 @@ def directed_neighbourhood(members: np.ndarray, partners: np.ndarray) -> Neighbo
 
 @dataclass(frozen=True)
 class CycleView:
-    """What the agents know at the start of a cycle: their neighbour sets ``nb`` (one-sided),
-    the ``fixed`` slots (presumed dead), slot-aligned states ``x0`` and warm starts ``theta0``,
-    and which agents compute (``computing``: not crashed)."""
+    """What the B agents a process runs know at the start of a cycle: their neighbour sets
+    ``nb`` (slot 0 is the agent; one-sided in general), the ``fixed`` slots (presumed dead),
+    slot-aligned states ``x0`` and warm starts ``theta0``, which agents compute (``computing``:
+    not crashed), each state's ``age`` in cycles and who lost a neighbour to ``max_neighbours``."""
 
     nb: Neighbourhood
-    fixed: np.ndarray  # (N, M) bool
-    x0: np.ndarray  # (N, M, d)
-    theta0: np.ndarray  # (N, M, 2)
-    computing: np.ndarray  # (N,) bool
-    age: np.ndarray  # (N, M) int: cycles since the state in x0 was received (0: this cycle)
+    fixed: Optional[np.ndarray]  # (B, M) bool, None: none
+    x0: np.ndarray  # (B, M, d)
+    theta0: np.ndarray  # (B, M, 2)
+    computing: np.ndarray  # (B,) bool
+    age: np.ndarray  # (B, M) int: cycles since the state in x0 was received (0: this cycle)
+    truncated: np.ndarray  # (B,) bool
 
     @property
     def partner(self) -> np.ndarray:
-        """(N, M): slots an agent sends ADMM messages to (its neighbours not presumed dead)."""
-        out = self.nb.mask & ~self.fixed
+        """(B, M): slots an agent sends ADMM messages to (its neighbours not presumed dead)."""
+        out = self.nb.mask.copy() if self.fixed is None else self.nb.mask & ~self.fixed
         out[:, 0] = False
         return out & self.computing[:, None]
 
 
-class SimulatedNetwork:
-    """The message-level model of one run (module docstring): call :meth:`begin` at each cycle,
-    :meth:`transmit` for each batch of messages, :meth:`end` after the cycle."""
+class Links:
+    """How the agents of one process get their neighbours' messages (the interface the
+    controller's distributed cycle calls; implementations: :class:`PerfectLinks`,
+    :class:`SimulatedNetwork`, and :class:`curvetrack.swarm.transport.ZenohLinks`, one robot
+    over Zenoh). ``rows``: the robots whose agents this process runs (None: all);
+    ``on_loss``: the rule for missing values (None: nothing is ever missing)."""
+
+    rows: Optional[np.ndarray] = None
+    on_loss: Optional[str] = None
+    stale_states: str = "hold"
+
+    def begin(self, cycle: int, measured: np.ndarray, theta: np.ndarray, comm_range: float,
+              max_neighbours: int) -> CycleView:  # pragma: no cover - interface
+        """The state broadcast (line 8) and the neighbour sets: ``measured`` (B, d) and ``theta``
+        (B, 2) are the rows' own."""
+        raise NotImplementedError
+
+    def proposals(self, view: CycleView, theta: np.ndarray, y: np.ndarray, iteration: int):  # pragma: no cover
+        """Send theta_ij, y_ij (B, M, 2) to the partners; (theta_ji, y_ji, arrived (B, M) or None)."""
+        raise NotImplementedError
+
+    def consensus(self, view: CycleView, z: np.ndarray, iteration: int):  # pragma: no cover
+        """Send z_i (B, 2) to the partners; (z_j (B, M, 2) slot-aligned, arrived (B, M) or None)."""
+        raise NotImplementedError
+
+    def end(self) -> None:
+        """After the cycle."""
+
+
+class PerfectLinks(Links):
+    """Sec. 4.2's network: every message arrives, in its round (all agents in this process,
+    messages routed by array gathers over symmetric neighbour sets)."""
+
+    def begin(self, cycle, measured, theta, comm_range, max_neighbours):
+        nb, truncated = limited_neighbourhood(measured[:, :2], comm_range, max_neighbours)
+        n = measured.shape[0]
+        return CycleView(nb, None, nb.gather(measured), nb.gather(theta), np.ones(n, dtype=bool),
+                         np.zeros(nb.slots.shape, dtype=int), truncated)
+
+    def proposals(self, view, theta, y, iteration):
+        return view.nb.route(theta), view.nb.route(y), None
+
+    def consensus(self, view, z, iteration):
+        return view.nb.gather(z), None
+
+
+class SimulatedNetwork(Links):
+    """The message-level model of one run (module docstring), all agents in this process:
+    :meth:`begin` at each cycle, :meth:`proposals` and :meth:`consensus` in each ADMM
+    iteration (each message through :meth:`transmit`), :meth:`end` after the cycle."""
 
     def __init__(self, settings: NetworkSettings, count: int, dt: float, iterations: int, faults: Sequence[Fault] = (),
                  seed: int = 0):
         self.settings, self.count, self.dt = settings, int(count), float(dt)
+        self.on_loss, self.stale_states = settings.on_loss, settings.stale_states
         self.faults = FaultSchedule(faults, count)
         self.deadline = settings.round_deadline if settings.round_deadline is not None else dt / (2 * iterations + 1)
         self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7])
@@ -208,8 +258,11 @@ class SimulatedNetwork:
         return out
 
     # -- a cycle ---------------------------------------------------------------------------------
-    def begin(self, t: float, links: Neighbourhood, measured: np.ndarray, theta: np.ndarray) -> CycleView:
-        """The state broadcast over ``links`` (true range), then each robot's neighbour set."""
+    def begin(self, cycle, measured, theta, comm_range, max_neighbours) -> CycleView:
+        """The state broadcast over the links (true range, the ``max_neighbours`` limit), then
+        each robot's neighbour set."""
+        links, truncated = limited_neighbourhood(measured[:, :2], comm_range, max_neighbours)
+        t = cycle * self.dt
         n, d = self.count, measured.shape[1]
         if self.held_state is None:
             self.held_state = np.zeros((n, n, d))
@@ -228,7 +281,7 @@ class SimulatedNetwork:
         arrived = self.transmit(sender, receiver)
         got_r, got_s = receiver[arrived], sender[arrived]
         self.held_theta[got_r, got_s] = theta[got_s]
-        cycle = self._cycle = int(round(t / self.dt))
+        self._cycle = cycle
         if self.settings.positions == "sensed":
             got_r, got_s = np.nonzero(link)
         self.held_state[got_r, got_s] = measured[got_s]
@@ -250,7 +303,19 @@ class SimulatedNetwork:
         fixed[:, 0] = False
         age = np.where(valid & ~fixed, cycle - self.held_cycle[me, other], 0)
         age[:, 0] = 0
-        return CycleView(nb, fixed, x0, theta0, ~crashed, age)
+        return CycleView(nb, fixed, x0, theta0, ~crashed, age, truncated)
+
+    def proposals(self, view, theta, y, iteration):
+        delivered = self.transmit_slots(view.nb, view.partner)  # theta_ij, y_ij: i -> j
+        delivered[:, 0] = True  # its own, to itself
+        incoming_theta, arrived = view.nb.deliver(theta, delivered)
+        return incoming_theta, view.nb.deliver(y, delivered)[0], arrived
+
+    def consensus(self, view, z, iteration):
+        nb = view.nb
+        hears = view.partner & (nb.reverse >= 0)  # z_j comes from j when i is j's partner too
+        hears &= view.computing[np.where(nb.mask, nb.slots, 0)]
+        return nb.gather(z), self.transmit_slots(nb, hears, towards=False)
 
     def end(self) -> None:
         """After the cycle: silence per pair within range, and the cycle's lost messages."""
