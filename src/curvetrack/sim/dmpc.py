@@ -28,7 +28,7 @@ from curvetrack.params import Int, Params
 from curvetrack.sim.contacts import ContactLog
 from curvetrack.sim.trace import Trace
 
-__all__ = ["DmpcLoop", "PlantIntegration", "DmpcConfig", "DmpcTrace", "simulate_dmpc", "make_controller"]
+__all__ = ["DmpcLoop", "PlantIntegration", "DmpcConfig", "DmpcTrace", "DmpcWorld", "simulate_dmpc", "make_controller"]
 
 
 class PlantIntegration(Params):
@@ -112,6 +112,100 @@ def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcControlle
                           max_neighbours=config.max_neighbours, time_budget=config.time_budget, network=network)
 
 
+class DmpcWorld:
+    """The true side of a DMPC run, one cycle at a time: the plant, its integration over each
+    cycle with theta held (collisions checked at every sub-step), localisation noise, robots
+    stopped by faults, and the record. :func:`simulate_dmpc` drives it with a controller in
+    this process; :mod:`curvetrack.swarm` with agents in their own processes."""
+
+    def __init__(self, config: DmpcConfig):
+        self.config = config
+        self.rng = np.random.default_rng(config.seed)
+        self.plant = config.plant
+        n, cycles, d = config.initial_positions.shape[0], config.cycles, config.plant.state_dim
+        self.count = n
+        self.state = self.plant.initial_state(config.initial_positions)
+        self.positions = np.empty((cycles + 1, n, 2))
+        self.velocities = np.zeros((cycles + 1, n, 2))
+        self.thetas = np.empty((cycles, n, 2))
+        self.counts = np.zeros((cycles, n), dtype=int)
+        self.min_distance = np.empty(cycles + 1)
+        self.contacts = ContactLog(2 * config.radius)
+        self.field_fallbacks = 0
+        self.faults = FaultSchedule(config.faults, n)
+        self.stopped_from = np.full(n, np.inf)  # robots stopped by the caller (a dead process), from this time
+        self.completed = 0
+        self.positions[0] = self.state[:, :2]
+        if d == 4:
+            self.velocities[0] = self.state[:, 2:4]
+        self.min_distance[0] = self.contacts.instant(self.state[:, :2], 0.0)
+        substeps = config.integration.substeps
+        self._substep_times = (np.arange(substeps) + 1) * (config.ocp.dt / substeps)
+
+    def measure(self) -> np.ndarray:
+        """The states (N, d) the robots measure at the start of this cycle (noise on positions)."""
+        measured = self.state.copy()
+        if self.config.noise_sigma > 0:
+            measured[:, :2] += self.rng.normal(0.0, self.config.noise_sigma, size=(self.count, 2))
+        return measured
+
+    def stopped(self) -> np.ndarray:
+        """Robots whose body does not move in this cycle: crashed, stuck, or stopped by the caller."""
+        t = self.completed * self.config.ocp.dt
+        return self.faults.stopped(t) | (self.stopped_from <= t + 1e-9)
+
+    def advance(self, theta: np.ndarray, counts: Optional[np.ndarray] = None) -> None:
+        """Integrate one cycle with ``theta`` (N, 2) held; record it (and the neighbour ``counts``)."""
+        config, cycle, state = self.config, self.completed, self.state
+        dt = config.ocp.dt
+        if counts is not None:
+            self.counts[cycle] = counts
+        self.thetas[cycle] = theta
+        steps = self.plant.trajectory(state, theta, dt, config.integration.substeps, config.integration.integrator)
+        velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else self.plant.law.velocity(steps[-1, :, :2], theta)
+        # Where the field is not finite (alpha undefined there: log(x) at x <= 0, ...), a robot
+        # is held where it was for the cycle, counted; no NaN reaches a state or W.
+        held = ~(np.all(np.isfinite(steps), axis=(0, 2)) & np.all(np.isfinite(velocity), axis=1)
+                 & np.isfinite(config.curve.alpha(steps[-1, :, :2])))
+        if held.any():
+            steps[:, held] = state[held]
+            velocity[held] = 0.0
+            if state.shape[1] == 4:
+                steps[:, held, 2:4] = 0.0
+            self.field_fallbacks += int(held.sum())
+        stopped = self.stopped()  # crashed or stuck: the body stays where it is
+        if stopped.any():
+            steps[:, stopped] = state[stopped]
+            velocity[stopped] = 0.0
+            if state.shape[1] == 4:
+                steps[:, stopped, 2:4] = 0.0
+        self.state = steps[-1]
+        self.min_distance[cycle + 1] = self.contacts.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
+        self.positions[cycle + 1] = self.state[:, :2]
+        self.velocities[cycle + 1] = velocity
+        self.completed = cycle + 1
+
+    def trace(self, wall_time_s: float, interrupted: bool, **recorded) -> "DmpcTrace":
+        """The record of the completed cycles, with what the controllers ``recorded`` (solve log,
+        fallbacks, cycle times, network counts: the :class:`DmpcTrace` fields)."""
+        done, dt = self.completed, self.config.ocp.dt
+        return DmpcTrace(
+            t=np.arange(done + 1) * dt,
+            position=self.positions[: done + 1],
+            velocity=self.velocities[: done + 1],
+            min_pair_distance=self.min_distance[: done + 1],
+            collision_pairs=self.contacts.pairs,
+            first_contact_s=self.contacts.first_contact_s,
+            wall_time_s=wall_time_s,
+            interrupted=interrupted,
+            theta=self.thetas[:done],
+            W=self.config.curve.W(self.positions[: done + 1]),
+            neighbour_counts=self.counts[:done],
+            field_fallbacks=self.field_fallbacks,
+            **recorded,
+        )
+
+
 def simulate_dmpc(
     config: DmpcConfig,
     backend: SolverBackend,
@@ -127,95 +221,38 @@ def simulate_dmpc(
     if controller is None:
         controller = make_controller(config, backend)
     build_time = time.perf_counter() - built
-    rng = np.random.default_rng(config.seed)
-    dynamics = config.plant
-    law = dynamics.law
-    n_robots = config.initial_positions.shape[0]
+    world = DmpcWorld(config)
     cycles = config.cycles
-    dt = config.ocp.dt
-    substeps, integrator = config.integration.substeps, config.integration.integrator
-    substep_times = (np.arange(substeps) + 1) * (dt / substeps)
-
-    state = dynamics.initial_state(config.initial_positions)
-    positions = np.empty((cycles + 1, n_robots, 2))
-    velocities = np.zeros((cycles + 1, n_robots, 2))
-    thetas = np.empty((cycles, n_robots, 2))
-    counts = np.zeros((cycles, n_robots), dtype=int)
-    min_distance_t = np.empty(cycles + 1)
-    contacts = ContactLog(2 * config.radius)
-    field_fallbacks = 0
     fallbacks_before = controller.fallbacks
-    faults = FaultSchedule(config.faults, n_robots)
     network = controller.network
     lost_before = len(network.lost_per_cycle) if network is not None else 0
 
-    positions[0] = state[:, :2]
-    if state.shape[1] == 4:
-        velocities[0] = state[:, 2:4]
-    min_distance_t[0] = contacts.instant(state[:, :2], 0.0)
-
     start = time.perf_counter()
     first_cycle = controller.cycle
-    completed = 0
     interrupted = False
     try:
-        for cycle in range(cycles):
-            measured = state.copy()
-            if config.noise_sigma > 0:
-                measured[:, :2] += rng.normal(0.0, config.noise_sigma, size=(n_robots, 2))
+        for _ in range(cycles):
+            measured = world.measure()
             theta = controller.step(measured[:, :2], measured[:, 2:4] if measured.shape[1] == 4 else None,
                                     should_stop=should_stop)
-            counts[cycle] = controller.last_counts
-            thetas[cycle] = theta
-
-            steps = dynamics.trajectory(state, theta, dt, substeps, integrator)  # (substeps, N, d)
-            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else law.velocity(steps[-1, :, :2], theta)
-            # Where the field is not finite (alpha undefined there: log(x) at x <= 0, ...), a robot
-            # is held where it was for the cycle, counted; no NaN reaches a state or W.
-            held = ~(np.all(np.isfinite(steps), axis=(0, 2)) & np.all(np.isfinite(velocity), axis=1)
-                     & np.isfinite(config.curve.alpha(steps[-1, :, :2])))
-            if held.any():
-                steps[:, held] = state[held]
-                velocity[held] = 0.0
-                if state.shape[1] == 4:
-                    steps[:, held, 2:4] = 0.0
-                field_fallbacks += int(held.sum())
-            stopped = faults.stopped(cycle * dt)  # crashed or stuck: the body stays where it is
-            if stopped.any():
-                steps[:, stopped] = state[stopped]
-                velocity[stopped] = 0.0
-                if state.shape[1] == 4:
-                    steps[:, stopped, 2:4] = 0.0
-            state = steps[-1]
-            min_distance_t[cycle + 1] = contacts.blocks(steps[None, :, :, :2], cycle * dt + substep_times[None])[0]
-            positions[cycle + 1] = state[:, :2]
-            velocities[cycle + 1] = velocity
-            completed = cycle + 1
+            world.advance(theta, controller.last_counts)
             if progress is not None:
-                progress(completed, cycles)
+                progress(world.completed, cycles)
             if should_stop is not None and should_stop():
-                interrupted = completed < cycles
+                interrupted = world.completed < cycles
                 break
     except (KeyboardInterrupt, Stopped):  # Ctrl-C: keep what was finished, the caller saves it
         interrupted = True
     wall = time.perf_counter() - start
+    completed = world.completed
 
     # The cycles of this run (a controller passed in may have run before); a cycle under way
     # when interrupted recorded nothing.
     log = controller.log.before(first_cycle + completed)
     mine = [c >= first_cycle for c in log.cycle]
     pick = lambda values: [v for v, ok in zip(values, mine) if ok]  # noqa: E731
-    return DmpcTrace(
-        t=np.arange(completed + 1) * dt,
-        position=positions[: completed + 1],
-        velocity=velocities[: completed + 1],
-        min_pair_distance=min_distance_t[: completed + 1],
-        collision_pairs=contacts.pairs,
-        first_contact_s=contacts.first_contact_s,
-        wall_time_s=wall,
-        interrupted=interrupted,
-        theta=thetas[:completed],
-        W=config.curve.W(positions[: completed + 1]),
+    return world.trace(
+        wall, interrupted,
         solve_cycle=np.asarray(pick(log.cycle), dtype=int) - first_cycle,
         solve_robot=np.asarray(pick(log.robot), dtype=int),
         solve_iteration=np.asarray(pick(log.iteration), dtype=int),
@@ -224,13 +261,11 @@ def simulate_dmpc(
         solve_status=list(pick(log.status)),
         solve_batched=log.batched,
         fallbacks=controller.fallbacks - fallbacks_before,
-        field_fallbacks=field_fallbacks,
-        neighbour_counts=counts[:completed],
         cycle_time_s=np.asarray(controller.cycle_times_s[first_cycle:first_cycle + completed], dtype=float),
         budget_stops=controller.budget_stops,
         neighbours_truncated=controller.truncated,
         build_time_s=build_time,
-        **_network_record(network, lost_before, completed, n_robots),
+        **_network_record(network, lost_before, completed, world.count),
     )
 
 
