@@ -290,6 +290,136 @@ def sweep(
         raise typer.Exit(code=1)
 
 
+def _swarm_settings(scenario: Path, set_: List[str]):
+    """A validated distributed ``kind = "dmpc"`` scenario for the swarm's processes."""
+    from curvetrack.scenario.load import load_scenario
+
+    settings = load_scenario(scenario, set_)
+    if getattr(settings, "kind", None) != "dmpc":
+        raise ScenarioError('kind: the swarm runs the distributed MPC (kind = "dmpc")')
+    if settings.mpc.mode != "distributed":
+        raise ScenarioError('mpc.mode: the swarm runs the distributed MPC (mode = "distributed")')
+    return settings
+
+
+PACE_HELP = "1: real time (a cycle lasts mpc.dt); 0: as fast as the agents answer (the world waits for every live agent)."
+
+
+@app.command()
+def swarm(
+    scenario: Path = typer.Argument(..., help="A distributed DMPC scenario (TOML), e.g. scenarios/dmpc-distributed-small.toml."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output directory.", show_default="runs/<scenario name>-swarm"),
+    set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE (dotted key, TOML value); repeatable."),
+    pace: float = typer.Option(0.0, "--pace", min=0.0, max=1000.0, help=PACE_HELP),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
+    wait: float = typer.Option(120.0, "--wait", min=0.1, help="Seconds the world waits for every agent to appear."),
+) -> None:
+    """One process per robot over Zenoh: a world and an agent per robot on this host (loopback only).
+
+    The world integrates the plants, sends each robot its measured state every cycle, applies the thetas the agents send back and records the run (the files of 'run', plus network.json); each agent is its robot's part of Algorithm 4.1, talking to its neighbours directly. Ctrl-C stops every process within about 2 s and saves the finished cycles."""
+    from curvetrack.experiments.runner import prepare_scenario
+    from curvetrack.storage import prepare_output
+    from curvetrack.swarm.launch import run_swarm
+
+    out_dir = str(Path("runs") / f"{scenario.stem}-swarm") if out is None else out
+    try:
+        settings = _swarm_settings(scenario, set_)
+        prepare_output(out_dir, create=False)
+        prepare_scenario(settings, warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
+    except _user_errors() as error:
+        _fail(str(error))
+    code = run_swarm(scenario, set_, out_dir, settings.robots.count, pace, plots, quiet, wait,
+                     echo=lambda text: typer.echo(text, err=True))
+    if code:
+        raise typer.Exit(code=code)
+
+
+@app.command()
+def world(
+    scenario: Path = typer.Argument(..., help="A distributed DMPC scenario (TOML)."),
+    listen: str = typer.Option(..., "--listen", help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447."),
+    run: Optional[str] = typer.Option(None, "--run", help="Run name in the key expressions (agents give the same).", show_default="the scenario file's name"),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="Output directory.", show_default="runs/<scenario name>-swarm"),
+    set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE (dotted key, TOML value); repeatable."),
+    pace: float = typer.Option(0.0, "--pace", min=0.0, max=1000.0, help=PACE_HELP),
+    wait: float = typer.Option(60.0, "--wait", min=0.1, help="Seconds to wait for every agent to appear."),
+    plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
+) -> None:
+    """The world of a swarm run alone: the robots' bodies, their measured states out, their thetas in, the record."""
+    from curvetrack.experiments.runner import prepare_scenario, result_of
+    from curvetrack.storage import prepare_output, write_json_atomic
+    from curvetrack.swarm.bus import EndpointError, check_endpoint
+    from curvetrack.swarm.launch import run_name
+    from curvetrack.swarm.world import WorldError, run_world
+
+    out_dir = str(Path("runs") / f"{scenario.stem}-swarm") if out is None else out
+    try:
+        check_endpoint(listen, "--listen")
+        settings = _swarm_settings(scenario, set_)
+        directory = prepare_output(out_dir, create=False)
+        with _Interrupts(announce=not quiet) as interrupts:
+            config = prepare_scenario(settings, warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
+            with _Progress(f"{scenario.stem} (world)") as progress:
+                trace, network = run_world(settings, config, listen, run or run_name(scenario.stem, unique=False),
+                                           pace, wait, progress=interrupts.progress(progress), should_stop=interrupts,
+                                           echo=(lambda _: None) if quiet else (lambda t: typer.echo(t, err=True)))
+            interrupts.saving()
+            if trace.interrupted and len(trace.t) <= 1:
+                typer.echo("curvetrack: interrupted before the first cycle finished; nothing written", err=True)
+                raise typer.Exit(code=130)
+            result = result_of(settings, config, trace)
+            result.save(directory, plots=plots)
+            write_json_atomic(Path(directory) / "network.json", network)
+    except (EndpointError, WorldError) as error:
+        _fail(str(error))
+    except _user_errors() as error:
+        _fail(str(error))
+    if quiet:
+        typer.echo(out_dir)
+    else:
+        typer.echo(result.summary())
+        latency = network["cycle_latency_ms"]
+        if latency["median"] is not None:
+            typer.echo(f"cycle latency (states out -> every theta in) median {latency['median']:.1f} ms, p95 "
+                       f"{latency['p95']:.1f} ms, max {latency['max']:.1f} ms; missed thetas {network['missed_thetas']}; "
+                       f"{network['messages_per_cycle']:.0f} messages and {network['bytes_per_cycle']:.0f} bytes per cycle")
+        typer.echo(f"wrote {out_dir}/ (metrics.json, trajectory.npz, network.json{', plots' if plots else ''})")
+    if trace.interrupted:
+        raise typer.Exit(code=130)
+
+
+@app.command()
+def agent(
+    scenario: Path = typer.Argument(..., help="The world's scenario (TOML), with the same --set overrides."),
+    robot: int = typer.Option(..., "--robot", help="The robot this agent is (0-based)."),
+    connect: str = typer.Option(..., "--connect", help="The world's Zenoh endpoint, e.g. tcp/127.0.0.1:7447."),
+    run: Optional[str] = typer.Option(None, "--run", help="Run name (the world's).", show_default="the scenario file's name"),
+    set_: List[str] = typer.Option([], "--set", help="Override KEY=VALUE (dotted key, TOML value); repeatable."),
+    pace: float = typer.Option(0.0, "--pace", min=0.0, max=1000.0, help=PACE_HELP),
+    wait: float = typer.Option(30.0, "--wait", min=0.1, help="Seconds to wait for the world to appear."),
+    listen: Optional[str] = typer.Option(None, "--listen", help="Endpoint for other agents to reach this one.", show_default="tcp/<the world's host>:0"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print nothing but errors."),
+) -> None:
+    """One robot's agent of a swarm run: its part of Algorithm 4.1, over Zenoh, until the world stops."""
+    from curvetrack.swarm.agent import AgentError, run_agent
+    from curvetrack.swarm.bus import EndpointError, check_endpoint
+    from curvetrack.swarm.launch import run_name
+
+    try:
+        check_endpoint(connect, "--connect")
+        settings = _swarm_settings(scenario, set_)
+        report = run_agent(settings, robot, connect, run or run_name(scenario.stem, unique=False), pace, wait,
+                           listen=listen, echo=(lambda _: None) if quiet else (lambda t: typer.echo(t, err=True)))
+    except (EndpointError, AgentError) as error:
+        _fail(str(error))
+    except _user_errors() as error:
+        _fail(str(error))
+    if not quiet:
+        typer.echo(f"agent {robot}: {report['cycles']} cycles, {report['sent']} messages sent, {report['lost']} lost")
+
+
 @app.command()
 def plot(
     run_dir: Path = typer.Argument(..., help="A run's output directory (with metrics.json, trajectory.npz, scenario.json)."),

@@ -11,7 +11,7 @@ from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.result import RunResult
 from curvetrack.scenario.common import ScenarioError
 
-__all__ = ["prepare_scenario", "run_scenario"]
+__all__ = ["prepare_scenario", "run_scenario", "result_of"]
 
 
 def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Optional[float] = None,
@@ -42,6 +42,13 @@ def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None
     if config is None:
         config = prepare_scenario(settings)
     trace = experiment.simulate(settings, config, progress=progress, should_stop=should_stop)
+    return result_of(settings, config, trace)
+
+
+def result_of(settings, config, trace) -> RunResult:
+    """The :class:`RunResult` of a trace of ``settings`` (built as ``config``), however it was run
+    (in this process, or by a swarm's world)."""
+    experiment = experiment_for(getattr(settings, "kind", None))
     scenario = settings.model_dump(mode="json")
     scenario["resolved"] = experiment.resolved(settings, config)
     return RunResult(scenario=scenario, metrics=experiment.measure(settings, trace), arrays=experiment.arrays(trace),

@@ -1,0 +1,205 @@
+"""The Zenoh side of the swarm: sessions that stay on this host unless told otherwise, the key
+expressions of every message, their payloads, and an inbox that rounds wait on.
+
+Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i and j robots;
+"from/to" order as written):
+
+| key | from → to | payload (float64) |
+|---|---|---|
+| ``ct/<run>/k/<k>/state/<i>`` | world → agent i | i's measured state (d) |
+| ``ct/<run>/k/<k>/bcast/<i>/<j>`` | agent i → agent j | x_ii (d), theta_ii (2) (Algorithm 4.1, line 8) |
+| ``ct/<run>/k/<k>/it/<n>/prop/<i>/<j>`` | agent i → agent j | theta_ij (2), y_ij (2) (lines 10-11) |
+| ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | z_j (2) (line 12) |
+| ``ct/<run>/k/<k>/theta/<i>`` | agent i → world | theta_i (2), then the cycle's record (:mod:`curvetrack.swarm.agent`) |
+| ``ct/<run>/report/<i>`` | agent i → world | JSON: its message counts and round latencies, at the end |
+| ``ct/<run>/ctl/stop`` | world → all | empty: the run is over |
+| ``ct/<run>/hello/<i>/<j>`` | agent i → agent j | empty: repeated until the run starts, so that every pair's link is up |
+| ``ct/<run>/alive/world``, ``ct/<run>/alive/agent/<i>`` | liveliness tokens: the process is running | |
+| ``ct/<run>/alive/ready/<i>`` | liveliness token: agent i hears every other agent | |
+
+An empty payload on an agent-to-agent key is a message the sender's injected loss dropped
+(sent with ``--pace 0`` only, so that nobody waits for it; at real time nothing is sent). A
+one-byte payload 0x00 on a ``prop`` key of iteration 0 says "I do not count you as a partner this
+cycle" (one-sided neighbour sets, which only loss and faults make): the receiver stops waiting
+for that sender until the next cycle.
+"""
+
+from __future__ import annotations
+
+import re
+import socket
+import threading
+import time
+from typing import Iterable, Optional
+
+import numpy as np
+
+__all__ = ["BLOCK", "NOT_PARTNER", "LOST", "EndpointError", "check_endpoint", "free_port", "open_session", "Keys", "Inbox",
+           "encode", "decode"]
+
+try:  # every message of a round matters: block rather than drop when a queue is full (Zenoh's default drops)
+    from zenoh import CongestionControl as _CongestionControl
+
+    BLOCK = _CongestionControl.BLOCK
+except ImportError:  # pragma: no cover - zenoh is a dependency; the CLI reports its absence
+    BLOCK = None
+LOST = b""  # the payload of a message dropped by injected loss (see the module docstring)
+NOT_PARTNER = b"\x00"  # "I do not count you as a partner this cycle": do not wait for me
+_ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
+_SOCKET = re.compile(r"^unixsock-stream/\S+$")
+
+
+class EndpointError(ValueError):
+    """An endpoint that is not Zenoh's ``PROTO/HOST:PORT`` (or ``unixsock-stream/PATH``)."""
+
+
+def check_endpoint(text: str, key: str = "--listen") -> str:
+    """``text`` if it is a Zenoh endpoint (``tcp/127.0.0.1:7447``, ``udp/...``, ``tls/...``,
+    ``quic/...``, ``ws/...``, ``unixsock-stream/PATH``), else :class:`EndpointError`."""
+    match = _ENDPOINT.match(text or "")
+    if match is None and not _SOCKET.match(text or ""):
+        raise EndpointError(f"{key}: {text!r} is not an endpoint like tcp/127.0.0.1:7447")
+    if match is not None and not 0 <= int(match.group("port")) <= 65535:
+        raise EndpointError(f"{key}: port {match.group('port')} is out of range (0-65535)")
+    return text
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A TCP port free on ``host`` now (the OS's choice)."""
+    with socket.socket() as probe:
+        probe.bind((host, 0))
+        return probe.getsockname()[1]
+
+
+def open_session(listen: Iterable[str] = (), connect: Iterable[str] = ()):
+    """A Zenoh peer session listening and connecting where told, multicast scouting off (so
+    nothing is announced beyond the endpoints given; peers still learn of each other through
+    the ones they connect to)."""
+    import json
+
+    import zenoh
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return zenoh.open(config)
+
+
+class Keys:
+    """The key expressions of one run (module docstring)."""
+
+    def __init__(self, run: str):
+        if not re.fullmatch(r"[A-Za-z0-9_\-]+", run):
+            raise EndpointError(f"--run: {run!r} must be letters, digits, '-' or '_'")
+        self.root = f"ct/{run}"
+
+    def state(self, k, i): return f"{self.root}/k/{k}/state/{i}"  # noqa: E704
+    def bcast(self, k, i, j): return f"{self.root}/k/{k}/bcast/{i}/{j}"  # noqa: E704
+    def prop(self, k, n, i, j): return f"{self.root}/k/{k}/it/{n}/prop/{i}/{j}"  # noqa: E704
+    def z(self, k, n, j, i): return f"{self.root}/k/{k}/it/{n}/z/{j}/{i}"  # noqa: E704
+    def theta(self, k, i): return f"{self.root}/k/{k}/theta/{i}"  # noqa: E704
+    def report(self, i): return f"{self.root}/report/{i}"  # noqa: E704
+    def stop(self): return f"{self.root}/ctl/stop"  # noqa: E704
+    def alive_world(self): return f"{self.root}/alive/world"  # noqa: E704
+    def alive_agent(self, i): return f"{self.root}/alive/agent/{i}"  # noqa: E704
+    def ready(self, i): return f"{self.root}/alive/ready/{i}"  # noqa: E704
+    def hello(self, i, j): return f"{self.root}/hello/{i}/{j}"  # noqa: E704
+
+    def to_agent(self, i) -> list[str]:
+        """What agent i subscribes to: its state, and the messages addressed to it."""
+        r = self.root
+        return [f"{r}/k/*/state/{i}", f"{r}/k/*/bcast/*/{i}", f"{r}/k/*/it/*/prop/*/{i}", f"{r}/k/*/it/*/z/*/{i}",
+                f"{r}/ctl/**", f"{r}/hello/*/{i}"]
+
+    def parse(self, key: str) -> Optional[tuple]:
+        """(kind, k, n, sender) of a key under this run, or None."""
+        parts = key[len(self.root) + 1:].split("/") if key.startswith(self.root + "/") else []
+        try:
+            if parts[:1] == ["k"]:
+                k = int(parts[1])
+                if parts[2] == "it":
+                    return parts[4], k, int(parts[3]), int(parts[5])
+                return parts[2], k, None, int(parts[3])
+            if parts[:1] == ["report"]:
+                return "report", None, None, int(parts[1])
+            if parts[:2] == ["ctl", "stop"]:
+                return "stop", None, None, None
+            if parts[:1] == ["hello"]:
+                return "hello", None, None, int(parts[1])
+        except (IndexError, ValueError):
+            return None
+        return None
+
+
+def encode(values) -> bytes:
+    return np.ascontiguousarray(values, dtype="<f8").tobytes()
+
+
+def decode(payload: bytes) -> np.ndarray:
+    return np.frombuffer(payload, dtype="<f8")
+
+
+class Inbox:
+    """Messages received by one process, by (kind, k, n, sender), for rounds to wait on."""
+
+    def __init__(self, keys: Keys):
+        self.keys = keys
+        self._items: dict = {}
+        self._changed = threading.Condition()
+        self.received = 0
+        self.stopped = False
+        self.hellos: set[int] = set()
+
+    def handler(self, sample) -> None:
+        """A Zenoh subscriber callback (runs on Zenoh's threads)."""
+        parsed = self.keys.parse(str(sample.key_expr))
+        if parsed is None:
+            return
+        payload = bytes(sample.payload.to_bytes()) if hasattr(sample.payload, "to_bytes") else bytes(sample.payload)
+        with self._changed:
+            if parsed[0] == "stop":
+                self.stopped = True
+            elif parsed[0] == "hello":
+                self.hellos.add(parsed[3])
+            else:
+                self._items[parsed] = payload
+                self.received += 1
+            self._changed.notify_all()
+
+    def wait(self, wanted: Iterable[tuple], deadline: float, also=lambda: False) -> dict:
+        """The wanted messages that arrive by ``deadline`` (time.monotonic), removed from the
+        inbox; returns early once all are in, the run is stopped, or ``also()`` holds."""
+        wanted = set(wanted)
+        with self._changed:
+            while True:
+                if wanted.issubset(self._items) or self.stopped or also():
+                    break
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self._changed.wait(min(left, 0.05))
+            return {key: self._items.pop(key) for key in wanted if key in self._items}
+
+    def peek(self, key: tuple) -> bool:
+        return key in self._items
+
+    def take(self, key: tuple) -> Optional[bytes]:
+        with self._changed:
+            return self._items.pop(key, None)
+
+    def late(self, before_cycle: int) -> int:
+        """Drop what is left of cycles before ``before_cycle``; how many were messages that came
+        after their round had closed (not the markers of one-sided sets)."""
+        with self._changed:
+            old = [key for key in self._items if key[1] is not None and key[1] < before_cycle]
+            late = sum(1 for key in old if self._items[key] != NOT_PARTNER)
+            for key in old:
+                del self._items[key]
+            return late
+
+    def notify(self) -> None:
+        with self._changed:
+            self._changed.notify_all()

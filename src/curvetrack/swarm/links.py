@@ -1,0 +1,213 @@
+"""Robot i's messages over Zenoh: the :class:`~curvetrack.admm.network.Links` that the
+controller's distributed cycle calls, for one robot in its own process (B = 1).
+
+What robot i knows of each other robot — its last state and theta, when it came, how many
+cycles it has been silent, whether it is alive (its liveliness token) — is kept here, per
+neighbour, with the rules of the in-process model (docs/network.md): states from the state
+broadcasts (a stale one predicted forward by the controller), a robot out of range forgotten,
+a neighbour presumed dead after ``timeout`` silent cycles — or at once when its liveliness
+token goes, which is what Zenoh adds — and then avoided as a fixed obstacle. The rounds are
+synchronous: each waits for the messages it expects until all are in or its deadline passes
+(``network.round_deadline`` / pace at real time; ``round_wait`` as fast as the agents answer).
+Injected loss (``network.loss``, a ``"silent"`` fault) drops messages at the sender.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+
+from curvetrack.admm.agent import Neighbourhood, limited_neighbourhood
+from curvetrack.admm.network import CycleView, FaultSchedule, Links, NetworkSettings
+from curvetrack.swarm.bus import BLOCK, LOST, NOT_PARTNER, Inbox, Keys, decode, encode
+
+__all__ = ["ZenohLinks", "LinkStats"]
+
+DEBUG = bool(os.environ.get("CURVETRACK_DEBUG"))
+
+
+@dataclass
+class LinkStats:
+    """One agent's message counts and round latencies."""
+
+    sent: int = 0
+    lost: int = 0  # dropped at the sender by injected loss or a silent fault
+    received: int = 0
+    missing: int = 0  # expected in a round, not there at its deadline
+    late: int = 0  # arrived after its round had closed
+    bytes_sent: int = 0
+    round_ms: list = field(default_factory=list)
+    presumed_dead: dict = field(default_factory=dict)  # robot -> first cycle this agent presumed it dead
+    sent_cycle: int = 0
+    lost_cycle: int = 0
+
+    def report(self) -> dict:
+        rounds = np.asarray(self.round_ms, dtype=float)
+        latency = {key: (float(f(rounds)) if len(rounds) else None)
+                   for key, f in (("median", np.median), ("p95", lambda a: np.percentile(a, 95)), ("max", np.max))}
+        return {"sent": self.sent, "received": self.received, "lost": self.lost, "missing": self.missing,
+                "late": self.late, "bytes_sent": self.bytes_sent, "round_latency_ms": latency,
+                "presumed_dead": {str(k): v for k, v in sorted(self.presumed_dead.items())}}
+
+
+class ZenohLinks(Links):
+    """Robot ``robot``'s links in a run of ``count`` robots (see the module docstring)."""
+
+    def __init__(self, session, keys: Keys, inbox: Inbox, robot: int, count: int, state_dim: int,
+                 settings: NetworkSettings, dt: float, iterations: int, faults=(), seed: int = 0, pace: float = 0.0,
+                 round_wait: float = 2.0, alive: Callable[[], set] = lambda: set()):
+        self.session, self.keys, self.inbox = session, keys, inbox
+        self.robot, self.count, self.d = int(robot), int(count), int(state_dim)
+        self.rows = np.array([self.robot])
+        self.settings, self.on_loss, self.stale_states = settings, settings.on_loss, settings.stale_states
+        self.dt, self.pace, self.round_wait = float(dt), float(pace), float(round_wait)
+        deadline = settings.round_deadline if settings.round_deadline is not None else dt / (2 * iterations + 1)
+        self.deadline = deadline / pace if pace > 0 else round_wait  # wall seconds per round
+        self.faults = FaultSchedule(faults, count)
+        self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7, self.robot])
+        self.alive = alive
+        self.cycle = 0  # the world's cycle, set by the agent before each step
+        n = self.count
+        self.known = np.zeros(n, dtype=bool)
+        self.held_state = np.zeros((n, self.d))
+        self.held_theta = np.zeros((n, 2))
+        self.held_cycle = np.zeros(n, dtype=np.int64)
+        self.silence = np.zeros(n, dtype=int)
+        self.heard = np.zeros(n, dtype=bool)
+        self.linked = np.zeros(n, dtype=bool)
+        self.stats = LinkStats()
+        self._silent = False
+        self._absent: set[int] = set()  # robots that said they do not count this one as a partner, this cycle
+        # one-sided neighbour sets come only from loss and faults: then say so to the others
+        self._one_sided = settings.loss > 0 or bool(self.faults.faults)
+
+    # -- messages --------------------------------------------------------------------------------
+    def _send(self, key: str, values) -> None:
+        self.stats.sent += 1
+        self.stats.sent_cycle += 1
+        dropped = self._silent or (self.settings.loss > 0 and self.rng.random() < self.settings.loss)
+        if dropped:
+            self.stats.lost += 1
+            self.stats.lost_cycle += 1
+            if self.pace == 0:  # announced, so that nobody waits for it (module docstring)
+                self.session.put(key, LOST, express=True, congestion_control=BLOCK)
+            return
+        payload = encode(values)
+        self.stats.bytes_sent += len(payload)
+        self.session.put(key, payload, express=True, congestion_control=BLOCK)
+
+    def _round(self, kind: str, n: Optional[int], senders) -> dict:
+        """Wait for ``kind`` messages of this cycle (and iteration n) from ``senders``: {sender: values}
+        for those that came (a dropped one counts as not come)."""
+        began = time.monotonic()
+        senders = [int(j) for j in senders if int(j) not in self._absent]
+        wanted = {(kind, self.cycle, n, j) for j in senders}
+        alive_now = self.alive()
+        got = self.inbox.wait(wanted, began + self.deadline, also=lambda: not set(senders).issubset(self.alive()))
+        self.stats.round_ms.append(1e3 * (time.monotonic() - began))
+        if DEBUG and time.monotonic() - began > 0.5:  # CURVETRACK_DEBUG=1: rounds that waited long
+            missing = sorted(j for j in senders if (kind, self.cycle, n, j) not in got)
+            print(f"agent {self.robot}: {kind} k={self.cycle} n={n} waited {time.monotonic() - began:.2f} s for {missing}",
+                  flush=True)
+        out = {}
+        for (_, _, _, j), payload in got.items():
+            self.heard[j] = True
+            if payload == NOT_PARTNER:
+                self._absent.add(j)
+            elif payload:
+                out[j] = decode(payload)
+        self.stats.received += len(got)
+        self.stats.missing += sum(1 for j in senders if (kind, self.cycle, n, j) not in got and j in alive_now)
+        if kind == "prop" and n == 0:  # markers of those this robot does not count, if any came early
+            for j in list(alive_now - set(senders) - {self.robot}):
+                if self.inbox.take((kind, self.cycle, n, j)) == NOT_PARTNER:
+                    self._absent.add(j)
+        return out
+
+    # -- the cycle -------------------------------------------------------------------------------
+    def begin(self, cycle, measured, theta, comm_range, max_neighbours) -> CycleView:
+        k, i, t = self.cycle, self.robot, self.cycle * self.dt
+        self.stats.late += self.inbox.late(k)
+        self.stats.sent_cycle = self.stats.lost_cycle = 0
+        self._silent = bool(self.faults.active("silent", t)[i])
+        self.heard[:] = False
+        self._absent = set()
+        own = np.asarray(measured, dtype=float)[0]
+        alive = self.alive() - {i}
+        others = sorted(alive)
+        for j in others:  # line 8: (x_ii, theta_ii) to every robot; those out of range ignore it
+            self._send(self.keys.bcast(k, i, j), np.concatenate([own, theta[0]]))
+        for j, values in self._round("bcast", None, others).items():
+            self.held_state[j], self.held_theta[j] = values[: self.d], values[self.d: self.d + 2]
+            self.held_cycle[j], self.known[j] = k, True
+        # the links: the limited neighbourhood over what i knows (global index order, as in process)
+        self.known[i] = False
+        ids = np.nonzero(self.known)[0]
+        order = np.sort(np.concatenate([ids, [i]]))
+        positions = np.where((order == i)[:, None], own[:2], self.held_state[order, :2])
+        nb_all, truncated = limited_neighbourhood(positions, comm_range, max_neighbours)
+        me = int(np.nonzero(order == i)[0][0])
+        neighbours = np.sort(order[nb_all.slots[me, 1: 1 + nb_all.counts[me]]])
+        linked = np.zeros(self.count, dtype=bool)
+        linked[neighbours] = True
+        self.known &= linked | (self.held_cycle == k)  # out of range and not heard now: forgotten
+        self.linked = linked
+        silence = np.where(self.heard, 0, self.silence)
+        gone = np.ones(self.count, dtype=bool)
+        gone[list(alive)] = False
+        dead = linked & ((silence >= self.settings.timeout) | gone)
+        for j in np.nonzero(dead)[0]:
+            self.stats.presumed_dead.setdefault(int(j), round(k * self.dt, 9))
+        m = 1 + len(neighbours)
+        slots = np.concatenate([[i], neighbours])[None, :]
+        reverse = -np.ones_like(slots)
+        reverse[0, 0] = 0
+        nb = Neighbourhood(slots=slots, reverse=reverse, counts=np.array([len(neighbours)]))
+        x0 = np.zeros((1, m, self.d))
+        theta0 = np.zeros((1, m, 2))
+        x0[0, 0], theta0[0, 0] = own, theta[0]
+        x0[0, 1:], theta0[0, 1:] = self.held_state[neighbours], self.held_theta[neighbours]
+        fixed = np.concatenate([[False], dead[neighbours]])[None, :]
+        age = np.concatenate([[0], np.where(dead[neighbours], 0, k - self.held_cycle[neighbours])])[None, :]
+        return CycleView(nb, fixed, x0, theta0, np.array([True]), age, np.array([bool(truncated[me])]))
+
+    def _partners(self, view: CycleView) -> list[int]:
+        return [int(j) for j in view.nb.slots[0, 1:][~view.fixed[0, 1:]]]
+
+    def proposals(self, view, theta, y, iteration):
+        k, i = self.cycle, self.robot
+        partners = self._partners(view)
+        slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
+        for j in partners:  # theta_ij, y_ij: i -> j
+            s = slot_of[j]
+            self._send(self.keys.prop(k, iteration, i, j), np.concatenate([theta[0, s], y[0, s]]))
+        if iteration == 0 and self._one_sided:  # the others should not wait for i this cycle
+            for j in sorted(self.alive() - set(partners) - {i}):
+                self.session.put(self.keys.prop(k, 0, i, j), NOT_PARTNER, express=True, congestion_control=BLOCK)
+        incoming_theta, incoming_y = np.zeros_like(theta), np.zeros_like(y)
+        arrived = np.zeros(view.nb.slots.shape, dtype=bool)
+        incoming_theta[0, 0], incoming_y[0, 0], arrived[0, 0] = theta[0, 0], y[0, 0], True  # its own, to itself
+        for j, values in self._round("prop", iteration, partners).items():
+            s = slot_of[j]
+            incoming_theta[0, s], incoming_y[0, s], arrived[0, s] = values[:2], values[2:4], True
+        return incoming_theta, incoming_y, arrived
+
+    def consensus(self, view, z, iteration):
+        k, i = self.cycle, self.robot
+        partners = self._partners(view)
+        slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
+        for j in partners:  # z_i: i -> j
+            self._send(self.keys.z(k, iteration, i, j), z[0])
+        received = np.zeros(view.nb.slots.shape + (2,))
+        came = np.zeros(view.nb.slots.shape, dtype=bool)
+        received[0, 0] = z[0]
+        for j, values in self._round("z", iteration, partners).items():
+            received[0, slot_of[j]], came[0, slot_of[j]] = values[:2], True
+        return received, came
+
+    def end(self) -> None:
+        self.silence = np.where(self.linked, np.where(self.heard, 0, self.silence + 1), 0)

@@ -1,0 +1,235 @@
+"""One process per robot over Zenoh (curvetrack.swarm), on loopback with three agents: the same
+trajectory as the in-process run, a killed agent noticed and avoided, Ctrl-C, bad input, and no
+process or port left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh")
+
+from curvetrack.cli import main  # noqa: E402
+from curvetrack.swarm.bus import Keys, check_endpoint, free_port, open_session  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = str(ROOT / "scenarios" / "dmpc-distributed-small.toml")
+THREE = ["--set", "robots.count=3", "--set", "robots.positions=[[0.0, 1.3], [0.7, 1.3], [1.4, 1.0]]", "--set",
+         'mpc.solver="fast"']
+ENV = dict(os.environ, CURVETRACK_THREADS="1")
+
+
+def cli(*arguments: str) -> list[str]:
+    return [sys.executable, "-c", "import sys; from curvetrack.cli import main; main(sys.argv[1:])", *arguments]
+
+
+def children() -> set[int]:
+    """Live processes whose parent is this one (not zombies)."""
+    out = set()
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if fields[0] != "Z" and int(fields[1]) == os.getpid():
+                out.add(int(entry.name))
+    return out
+
+
+def listening(port: int) -> bool:
+    """Is a socket listening on ``port`` (/proc/net/tcp, state 0A)? Connections in TIME_WAIT
+    after a clean close are the kernel's, not a process left behind."""
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            fields = line.split()
+            if int(fields[1].rsplit(":", 1)[1], 16) == port and fields[3] == "0A":
+                return True
+    return False
+
+
+def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as stopped:
+        main(argv)
+    captured = capsys.readouterr()
+    return stopped.value.code, captured.out, captured.err
+
+
+@pytest.mark.timeout(120)
+def test_the_swarm_gives_the_in_process_trajectory_and_leaves_nothing_behind(tmp_path, capsys):
+    before = children()
+    code, _, err = run_cli(["swarm", SMALL, "--out", str(tmp_path / "swarm"), "--no-plots", "--set", "duration=2.0",
+                            *THREE], capsys)
+    assert code == 0, err
+    port = int(re.search(r"at tcp/127\.0\.0\.1:(\d+)", err).group(1))
+    code, _, err = run_cli(["run", SMALL, "--out", str(tmp_path / "run"), "--no-plots", "-q", "--set", "duration=2.0",
+                            *THREE], capsys)
+    assert code == 0, err
+    swarm, alone = np.load(tmp_path / "swarm" / "trajectory.npz"), np.load(tmp_path / "run" / "trajectory.npz")
+    assert np.abs(swarm["position"] - alone["position"]).max() <= 1e-9
+    np.testing.assert_allclose(swarm["theta"], alone["theta"], atol=1e-12, rtol=0)
+    network = json.loads((tmp_path / "swarm" / "network.json").read_text())
+    assert network["cycles"] == 20 and network["missed_thetas"] == 0 and network["crashes"] == []
+    for report in network["agents"].values():
+        assert report["sent"] > 0 and report["missing"] == 0 and report["lost"] == 0
+    metrics = json.loads((tmp_path / "swarm" / "metrics.json").read_text())
+    assert metrics["collisions"] == 0 and metrics["messages_sent"] > 0
+    time.sleep(0.2)
+    assert children() <= before, "a process of the swarm is still running"
+    assert not listening(port), "something still listens on the world's port"
+
+
+def _start(tmp_path, count: int, duration: float, extra=()):
+    port = free_port()
+    endpoint, run = f"tcp/127.0.0.1:{port}", f"t{os.getpid()}x{port}"
+    sets = ["--set", f"duration={duration}", *THREE[:0], "--set", 'mpc.solver="fast"', "--set", f"robots.count={count}",
+            *extra]
+    world = subprocess.Popen(cli("world", SMALL, "--listen", endpoint, "--run", run, "--out", str(tmp_path / "w"),
+                                 "--no-plots", "-q", "--wait", "60", *sets), env=ENV)
+    agents = [subprocess.Popen(cli("agent", SMALL, "--robot", str(i), "--connect", endpoint, "--run", run, "-q", *sets),
+                               env=ENV) for i in range(count)]
+    return endpoint, run, world, agents
+
+
+def _wait_for_cycle(endpoint: str, run: str, cycle: int, timeout: float = 90.0) -> None:
+    """Listen in, as another program would, until the world publishes the states of cycle
+    ``cycle`` or a later one."""
+    session = open_session(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+    seen = threading.Event()
+    keys = Keys(run)
+
+    def state(sample) -> None:
+        if keys.parse(str(sample.key_expr))[1] >= cycle:
+            seen.set()
+
+    subscriber = session.declare_subscriber(f"{keys.root}/k/*/state/*", state)
+    try:
+        assert seen.wait(timeout), f"cycle {cycle} never came"
+    finally:
+        del subscriber
+        session.close()
+
+
+@pytest.mark.timeout(150)
+def test_a_killed_agent_is_noticed_at_once_stopped_and_avoided(tmp_path):
+    positions = "robots.positions=[[0.0, 1.3], [0.7, 1.3], [1.4, 1.0]]"
+    endpoint, run, world, agents = _start(tmp_path, 3, 6.0, ["--set", positions])
+    try:
+        _wait_for_cycle(endpoint, run, 20)
+        killed_at = time.time()
+        os.kill(agents[1].pid, signal.SIGKILL)
+        assert world.wait(120) == 0
+        for agent in agents:
+            agent.wait(30)
+    finally:
+        for process in [world, *agents]:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    network = json.loads((tmp_path / "w" / "network.json").read_text())
+    metrics = json.loads((tmp_path / "w" / "metrics.json").read_text())
+    (crash,) = network["crashes"]
+    assert crash["robot"] == 1 and 2.0 <= crash["stopped_at_t"] <= 6.0
+    assert 0.0 <= crash["noticed_unix_s"] - killed_at < 0.2
+    assert network["agents"]["1"] == {"crashed": True}
+    assert metrics["collisions"] == 0
+    assert metrics["presumed_dead"][1] is not None  # its neighbours avoided it as a fixed obstacle
+    trajectory = np.load(tmp_path / "w" / "trajectory.npz")
+    k = int(round(crash["stopped_at_t"] / 0.1))
+    assert np.all(trajectory["position"][k:, 1] == trajectory["position"][k, 1])
+
+
+@pytest.mark.timeout(60)
+def test_ctrl_c_stops_every_process_within_two_seconds_and_saves(tmp_path):
+    out = tmp_path / "swarm"
+    launcher = subprocess.Popen(cli("swarm", SMALL, "--out", str(out), "--no-plots", "--pace", "1", "--set",
+                                    "duration=60.0", *THREE),
+                                env=ENV, stderr=subprocess.PIPE, text=True)
+    line = launcher.stderr.readline()
+    match = re.search(r"at (tcp/127\.0\.0\.1:\d+).*pids ([\d, ]+)\), run (\S+)", line)
+    assert match, line
+    endpoint, pids, run = match.group(1), [int(p) for p in match.group(2).split(", ")], match.group(3)
+    world_pid = int(re.search(r"world \(pid (\d+)\)", line).group(1))
+    _wait_for_cycle(endpoint, run, 10)
+    asked = time.monotonic()
+    launcher.send_signal(signal.SIGINT)
+    code = launcher.wait(10)
+    took = time.monotonic() - asked
+    launcher.stderr.close()
+    assert code == 130
+    assert took < 3.0, f"stopping took {took:.1f} s"
+    for pid in [world_pid, *pids]:
+        assert not Path(f"/proc/{pid}").exists() or "Z" in Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1][:3]
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["interrupted"] is True and metrics["duration"] >= 1.0
+
+
+def test_endpoints_are_checked():
+    assert check_endpoint("tcp/127.0.0.1:7447") == "tcp/127.0.0.1:7447"
+    assert check_endpoint("udp/[::1]:7447") and check_endpoint("unixsock-stream/tmp/sock")
+    for bad in ("localhost:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:99999", "http://x:1", "", "tcp/a b:1"):
+        with pytest.raises(ValueError):
+            check_endpoint(bad)
+
+
+@pytest.mark.parametrize("argv, key", [
+    (["world", SMALL, "--listen", "localhost:7447"], "--listen"),
+    (["world", SMALL, "--listen", "tcp/127.0.0.1:70000"], "--listen"),
+    (["agent", SMALL, "--robot", "0", "--connect", "127.0.0.1:7447"], "--connect"),
+    (["agent", SMALL, "--robot", "12", "--connect", "tcp/127.0.0.1:9"], "--robot"),
+    (["agent", SMALL, "--robot", "-1", "--connect", "tcp/127.0.0.1:9"], "--robot"),
+    (["swarm", SMALL, "--set", 'mpc.mode="centralized"'], "mpc.mode"),
+    (["swarm", SMALL, "--set", "network.loss=2.0"], "network.loss"),
+    (["world", SMALL, "--listen", "tcp/127.0.0.1:9", "--run", "a/b"], "--run"),
+])
+def test_bad_swarm_input_is_refused_in_one_line_and_nothing_is_written(argv, key, tmp_path, capsys):
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if argv[0] != "agent" else []
+    code, _, err = run_cli([*argv, *extra], capsys)
+    lines = err.strip().splitlines()
+    assert code == 2, err
+    assert len(lines) == 1 and lines[0].startswith("curvetrack: error: ") and key in lines[0], lines
+    assert not out.exists()
+
+
+@pytest.mark.timeout(60)
+def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_path, capsys):
+    port = free_port()
+    code, _, err = run_cli(["agent", SMALL, "--robot", "0", "--connect", f"tcp/127.0.0.1:{port}", "--wait", "1"], capsys)
+    assert code == 2 and "no world" in err and len(err.strip().splitlines()) == 1
+    endpoint, run = f"tcp/127.0.0.1:{free_port()}", f"claim{os.getpid()}"
+    sets = ["--set", "duration=2.0", *THREE]
+    world = subprocess.Popen(cli("world", SMALL, "--listen", endpoint, "--run", run, "--out", str(tmp_path / "w"), "-q",
+                                 "--wait", "20", *sets), env=ENV, stderr=subprocess.DEVNULL)
+    first = subprocess.Popen(cli("agent", SMALL, "--robot", "0", "--connect", endpoint, "--run", run, "-q", *sets),
+                             env=ENV)
+    try:
+        session = open_session(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+        try:
+            deadline = time.monotonic() + 30
+            while not list(session.liveliness().get(Keys(run).alive_agent(0), timeout=0.5)):
+                assert time.monotonic() < deadline, "the first agent never appeared"
+        finally:
+            session.close()
+        code, _, err = run_cli(["agent", SMALL, "--robot", "0", "--connect", endpoint, "--run", run, "--wait", "10",
+                                *sets], capsys)
+        assert code == 2 and "already claimed" in err and len(err.strip().splitlines()) == 1, err
+    finally:
+        for process in (first, world):
+            process.kill()
+            process.wait()
