@@ -14,6 +14,7 @@ what a run holds, imports only the curves, and the scenario kinds call it for th
 - :mod:`curvetrack.sim`         the DMPC loop; the cascade's loop and its engines
 - :mod:`curvetrack.scenario`    TOML scenarios -> validated settings
 - :mod:`curvetrack.experiments` the scenario kinds, runs, metrics, results, sweeps, the bench
+- :mod:`curvetrack.swarm`       one process per robot over Zenoh: the agents and the world
 - :mod:`curvetrack.plots`, :mod:`curvetrack.cli`
 
 Quick use::

@@ -65,8 +65,13 @@ class ZenohLinks(Links):
         self.rows = np.array([self.robot])
         self.settings, self.on_loss, self.stale_states = settings, settings.on_loss, settings.stale_states
         self.dt, self.pace, self.round_wait = float(dt), float(pace), float(round_wait)
-        deadline = settings.round_deadline if settings.round_deadline is not None else dt / (2 * iterations + 1)
+        # At real time the rounds keep a schedule: round r (0: the state broadcast, 1 + 2n and 2 + 2n:
+        # iteration n's proposals and z) closes (r + 1) deadlines after the cycle's start, so a
+        # quick round leaves its time to the next. The default shares 90 % of the cycle among the
+        # 2 n_max + 1 rounds, leaving the rest for theta to reach the world in time.
+        deadline = settings.round_deadline if settings.round_deadline is not None else 0.9 * dt / (2 * iterations + 1)
         self.deadline = deadline / pace if pace > 0 else round_wait  # wall seconds per round
+        self._cycle_start = time.monotonic()
         self.faults = FaultSchedule(faults, count)
         self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7, self.robot])
         self.alive = alive
@@ -104,10 +109,12 @@ class ZenohLinks(Links):
         """Wait for ``kind`` messages of this cycle (and iteration n) from ``senders``: {sender: values}
         for those that came (a dropped one counts as not come)."""
         began = time.monotonic()
+        index = 0 if kind == "bcast" else (1 if kind == "prop" else 2) + 2 * n
+        closes = self._cycle_start + (index + 1) * self.deadline if self.pace > 0 else began + self.deadline
         senders = [int(j) for j in senders if int(j) not in self._absent]
         wanted = {(kind, self.cycle, n, j) for j in senders}
         alive_now = self.alive()
-        got = self.inbox.wait(wanted, began + self.deadline, also=lambda: not set(senders).issubset(self.alive()))
+        got = self.inbox.wait(wanted, closes, also=lambda: not set(senders).issubset(self.alive()))
         self.stats.round_ms.append(1e3 * (time.monotonic() - began))
         if DEBUG and time.monotonic() - began > 0.5:  # CURVETRACK_DEBUG=1: rounds that waited long
             missing = sorted(j for j in senders if (kind, self.cycle, n, j) not in got)
@@ -115,7 +122,9 @@ class ZenohLinks(Links):
                   flush=True)
         out = {}
         for (_, _, _, j), payload in got.items():
-            self.heard[j] = True
+            # a sign of life is a message with data: not a dropped one, not a marker (which is
+            # bookkeeping of one-sided sets, sent even by a silent robot)
+            self.heard[j] = self.heard[j] or payload not in (LOST, NOT_PARTNER)
             if payload == NOT_PARTNER:
                 self._absent.add(j)
             elif payload:
@@ -131,6 +140,7 @@ class ZenohLinks(Links):
     # -- the cycle -------------------------------------------------------------------------------
     def begin(self, cycle, measured, theta, comm_range, max_neighbours) -> CycleView:
         k, i, t = self.cycle, self.robot, self.cycle * self.dt
+        self._cycle_start = time.monotonic()
         self.stats.late += self.inbox.late(k)
         self.stats.sent_cycle = self.stats.lost_cycle = 0
         self._silent = bool(self.faults.active("silent", t)[i])
