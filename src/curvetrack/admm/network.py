@@ -155,7 +155,7 @@ class CycleView:
 class Links:
     """How the agents of one process get their neighbours' messages (the interface the
     controller's distributed cycle calls; implementations: :class:`PerfectLinks`,
-    :class:`SimulatedNetwork`, and :class:`curvetrack.swarm.transport.ZenohLinks`, one robot
+    :class:`SimulatedNetwork`, and :class:`curvetrack.swarm.links.ZenohLinks`, one robot
     over Zenoh). ``rows``: the robots whose agents this process runs (None: all);
     ``on_loss``: the rule for missing values (None: nothing is ever missing)."""
 
