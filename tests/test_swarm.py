@@ -94,15 +94,17 @@ def test_the_swarm_gives_the_in_process_trajectory_and_leaves_nothing_behind(tmp
     assert not listening(port), "something still listens on the world's port"
 
 
-def _start(tmp_path, count: int, duration: float, extra=()):
+def _start(tmp_path, count: int, duration: float, extra=(), pace: float = 1.0):
+    """A world and ``count`` agents, at real time by default (so that a listener started after
+    them still sees the cycles go by)."""
     port = free_port()
     endpoint, run = f"tcp/127.0.0.1:{port}", f"t{os.getpid()}x{port}"
-    sets = ["--set", f"duration={duration}", *THREE[:0], "--set", 'mpc.solver="fast"', "--set", f"robots.count={count}",
-            *extra]
+    sets = ["--set", f"duration={duration}", "--set", 'mpc.solver="fast"', "--set", f"robots.count={count}", *extra]
+    timing = ["--pace", str(pace)]
     world = subprocess.Popen(cli("world", SMALL, "--listen", endpoint, "--run", run, "--out", str(tmp_path / "w"),
-                                 "--no-plots", "-q", "--wait", "60", *sets), env=ENV)
-    agents = [subprocess.Popen(cli("agent", SMALL, "--robot", str(i), "--connect", endpoint, "--run", run, "-q", *sets),
-                               env=ENV) for i in range(count)]
+                                 "--no-plots", "-q", "--wait", "60", *timing, *sets), env=ENV)
+    agents = [subprocess.Popen(cli("agent", SMALL, "--robot", str(i), "--connect", endpoint, "--run", run, "-q",
+                                   *timing, *sets), env=ENV) for i in range(count)]
     return endpoint, run, world, agents
 
 
@@ -128,7 +130,7 @@ def _wait_for_cycle(endpoint: str, run: str, cycle: int, timeout: float = 90.0) 
 @pytest.mark.timeout(150)
 def test_a_killed_agent_is_noticed_at_once_stopped_and_avoided(tmp_path):
     positions = "robots.positions=[[0.0, 1.3], [0.7, 1.3], [1.4, 1.0]]"
-    endpoint, run, world, agents = _start(tmp_path, 3, 6.0, ["--set", positions])
+    endpoint, run, world, agents = _start(tmp_path, 3, 5.0, ["--set", positions])
     try:
         _wait_for_cycle(endpoint, run, 20)
         killed_at = time.time()
@@ -144,7 +146,7 @@ def test_a_killed_agent_is_noticed_at_once_stopped_and_avoided(tmp_path):
     network = json.loads((tmp_path / "w" / "network.json").read_text())
     metrics = json.loads((tmp_path / "w" / "metrics.json").read_text())
     (crash,) = network["crashes"]
-    assert crash["robot"] == 1 and 2.0 <= crash["stopped_at_t"] <= 6.0
+    assert crash["robot"] == 1 and 2.0 <= crash["stopped_at_t"] <= 5.0
     assert 0.0 <= crash["noticed_unix_s"] - killed_at < 0.2
     assert network["agents"]["1"] == {"crashed": True}
     assert metrics["collisions"] == 0
