@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 
 from curvetrack.admm.agent import AgentBatch, fuse, neighbourhood, neighbourhood_from_pairs, update_duals
 from curvetrack.admm.network import NetworkSettings, SimulatedNetwork, directed_neighbourhood
-from curvetrack.cli import main
 from curvetrack.experiments.dmpc import build_config
 from curvetrack.mpc.backends import IpoptBackend, backend_for
 from curvetrack.mpc.fast import FastBackend
@@ -210,12 +209,11 @@ def test_heavy_loss_keeps_theta_finite_within_bounds_and_no_collision(rule, posi
     assert 0.45 < trace.messages_lost.sum() / trace.messages_sent < 0.55
 
 
-def test_the_run_records_and_saves_the_network_counts(tmp_path, capsys):
+def test_the_run_records_and_saves_the_network_counts(tmp_path, run_main):
     out = tmp_path / "run"
-    with pytest.raises(SystemExit) as done:
-        main(["run", SMALL, "--out", str(out), "-q", "--set", "duration=2.0", "--set", 'mpc.solver="fast"', "--set",
-              "network.loss=0.2", "--set", 'fault=[{robot=3, at=0.5, kind="crash"}]'])
-    assert done.value.code == 0
+    code, _, err = run_main(["run", SMALL, "--out", str(out), "-q", "--set", "duration=2.0", "--set", 'mpc.solver="fast"',
+                             "--set", "network.loss=0.2", "--set", 'fault=[{robot=3, at=0.5, kind="crash"}]'])
+    assert code == 0, err
     import json
 
     metrics = json.loads((out / "metrics.json").read_text())
@@ -251,13 +249,11 @@ BAD = [
 
 
 @pytest.mark.parametrize("args, key", BAD, ids=[key + ":" + a[-1] for a, key in BAD])
-def test_bad_network_and_fault_keys_are_refused_in_one_line_and_nothing_is_written(args, key, tmp_path, capsys):
+def test_bad_network_and_fault_keys_are_refused_in_one_line_and_nothing_is_written(args, key, tmp_path, run_main):
     out = tmp_path / "run"
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as stopped:
-        main(["run", SMALL, "--out", str(out), *args])
-    err = capsys.readouterr().err.strip().splitlines()
-    assert stopped.value.code == 2
+    code, _, err = run_main(["run", SMALL, "--out", str(out), *args])
+    err = err.strip().splitlines()
+    assert code == 2
     assert len(err) == 1 and err[0].startswith("curvetrack: error: ") and key in err[0], err
     assert not out.exists()
 

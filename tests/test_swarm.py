@@ -19,7 +19,6 @@ import pytest
 
 pytest.importorskip("zenoh")
 
-from curvetrack.cli import main  # noqa: E402
 from curvetrack.swarm.bus import Keys, check_endpoint, free_port, open_session  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -62,23 +61,15 @@ def listening(port: int) -> bool:
     return False
 
 
-def run_cli(argv: list[str], capsys) -> tuple[int, str, str]:
-    capsys.readouterr()
-    with pytest.raises(SystemExit) as stopped:
-        main(argv)
-    captured = capsys.readouterr()
-    return stopped.value.code, captured.out, captured.err
-
-
 @pytest.mark.timeout(120)
-def test_the_swarm_gives_the_in_process_trajectory_and_leaves_nothing_behind(tmp_path, capsys):
+def test_the_swarm_gives_the_in_process_trajectory_and_leaves_nothing_behind(tmp_path, run_main):
     before = children()
-    code, _, err = run_cli(["swarm", SMALL, "--out", str(tmp_path / "swarm"), "--no-plots", "--set", "duration=2.0",
-                            *THREE], capsys)
+    code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "swarm"), "--no-plots", "--set", "duration=2.0",
+                            *THREE])
     assert code == 0, err
     port = int(re.search(r"at tcp/127\.0\.0\.1:(\d+)", err).group(1))
-    code, _, err = run_cli(["run", SMALL, "--out", str(tmp_path / "run"), "--no-plots", "-q", "--set", "duration=2.0",
-                            *THREE], capsys)
+    code, _, err = run_main(["run", SMALL, "--out", str(tmp_path / "run"), "--no-plots", "-q", "--set", "duration=2.0",
+                            *THREE])
     assert code == 0, err
     swarm, alone = np.load(tmp_path / "swarm" / "trajectory.npz"), np.load(tmp_path / "run" / "trajectory.npz")
     assert np.abs(swarm["position"] - alone["position"]).max() <= 1e-9
@@ -199,10 +190,10 @@ def test_endpoints_are_checked():
     (["swarm", SMALL, "--set", "network.loss=2.0"], "network.loss"),
     (["world", SMALL, "--listen", "tcp/127.0.0.1:9", "--run", "a/b"], "--run"),
 ])
-def test_bad_swarm_input_is_refused_in_one_line_and_nothing_is_written(argv, key, tmp_path, capsys):
+def test_bad_swarm_input_is_refused_in_one_line_and_nothing_is_written(argv, key, tmp_path, run_main):
     out = tmp_path / "out"
     extra = ["--out", str(out)] if argv[0] != "agent" else []
-    code, _, err = run_cli([*argv, *extra], capsys)
+    code, _, err = run_main([*argv, *extra])
     lines = err.strip().splitlines()
     assert code == 2, err
     assert len(lines) == 1 and lines[0].startswith("curvetrack: error: ") and key in lines[0], lines
@@ -210,9 +201,9 @@ def test_bad_swarm_input_is_refused_in_one_line_and_nothing_is_written(argv, key
 
 
 @pytest.mark.timeout(60)
-def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_path, capsys):
+def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_path, run_main):
     port = free_port()
-    code, _, err = run_cli(["agent", SMALL, "--robot", "0", "--connect", f"tcp/127.0.0.1:{port}", "--wait", "1"], capsys)
+    code, _, err = run_main(["agent", SMALL, "--robot", "0", "--connect", f"tcp/127.0.0.1:{port}", "--wait", "1"])
     assert code == 2 and "no world" in err and len(err.strip().splitlines()) == 1
     endpoint, run = f"tcp/127.0.0.1:{free_port()}", f"claim{os.getpid()}"
     sets = ["--set", "duration=2.0", *THREE]
@@ -228,8 +219,8 @@ def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_pat
                 assert time.monotonic() < deadline, "the first agent never appeared"
         finally:
             session.close()
-        code, _, err = run_cli(["agent", SMALL, "--robot", "0", "--connect", endpoint, "--run", run, "--wait", "10",
-                                *sets], capsys)
+        code, _, err = run_main(["agent", SMALL, "--robot", "0", "--connect", endpoint, "--run", run, "--wait", "10",
+                                *sets])
         assert code == 2 and "already claimed" in err and len(err.strip().splitlines()) == 1, err
     finally:
         for process in (first, world):
@@ -239,12 +230,12 @@ def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_pat
 
 @pytest.mark.timeout(90)
 @pytest.mark.parametrize("kind, presumed", [("crash", 1.1), ("silent", 1.3)])
-def test_scenario_faults_are_injected_at_the_agent(kind, presumed, tmp_path, capsys):
+def test_scenario_faults_are_injected_at_the_agent(kind, presumed, tmp_path, run_main):
     """A "crash" ends the agent's process (noticed through liveliness, the next cycle); a
     "silent" agent's messages are all dropped, so it is presumed dead after network.timeout = 3
     cycles, as in process."""
-    code, _, err = run_cli(["swarm", SMALL, "--out", str(tmp_path / "s"), "--no-plots", "-q", "--set", "duration=3.0",
-                            *THREE, "--set", f'fault=[{{robot=1, at=1.0, kind="{kind}"}}]'], capsys)
+    code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "s"), "--no-plots", "-q", "--set", "duration=3.0",
+                            *THREE, "--set", f'fault=[{{robot=1, at=1.0, kind="{kind}"}}]'])
     assert code == 0, err
     metrics = json.loads((tmp_path / "s" / "metrics.json").read_text())
     network = json.loads((tmp_path / "s" / "network.json").read_text())

@@ -161,8 +161,10 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
     return memory, max_time
 
 
-def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None, quiet: bool = False):
-    """Refuse what cannot run (before anything is written), run, save; exit 130 if interrupted."""
+def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None, quiet: bool = False,
+                  simulate=None, also_save=None):
+    """Refuse what cannot run (before anything is written), run (``simulate``: in place of the
+    kind's simulator), save (and ``also_save(directory)``); exit 130 if interrupted."""
     from curvetrack.experiments.runner import prepare_scenario, run_scenario
     from curvetrack.storage import prepare_output
 
@@ -172,12 +174,14 @@ def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_t
                                   warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
         with _Progress(label) as progress:
             result = run_scenario(scenario, progress=interrupts.progress(progress), should_stop=interrupts,
-                                  config=config)
+                                  config=config, simulate=simulate)
         interrupts.saving()
         if result.metrics.get("interrupted") and not result.metrics.get("duration"):
             typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
             raise typer.Exit(code=130)
         result.save(directory, plots=plots)
+        if also_save is not None:
+            also_save(Path(directory))
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
@@ -348,46 +352,40 @@ def world(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
 ) -> None:
     """The world of a swarm run alone: the robots' bodies, their measured states out, their thetas in, the record."""
-    from curvetrack.experiments.runner import prepare_scenario, result_of
-    from curvetrack.storage import prepare_output, write_json_atomic
+    from curvetrack.storage import write_json_atomic
     from curvetrack.swarm.bus import EndpointError, check_endpoint
     from curvetrack.swarm.launch import run_name
     from curvetrack.swarm.world import WorldError, run_world
 
     out_dir = str(Path("runs") / f"{scenario.stem}-swarm") if out is None else out
+    network: dict = {}
+    echo = (lambda _: None) if quiet else (lambda text: typer.echo(text, err=True))
+
+    def simulate(settings, config, progress, should_stop):
+        trace, report = run_world(settings, config, listen, run or run_name(scenario.stem, unique=False), pace, wait,
+                                  progress=progress, should_stop=should_stop, echo=echo)
+        network.update(report)
+        return trace
+
     try:
         check_endpoint(listen, "--listen")
-        settings = _swarm_settings(scenario, set_)
-        directory = prepare_output(out_dir, create=False)
-        with _Interrupts(announce=not quiet) as interrupts:
-            config = prepare_scenario(settings, warn=lambda text: typer.echo(f"curvetrack: warning: {text}", err=True))
-            with _Progress(f"{scenario.stem} (world)") as progress:
-                trace, network = run_world(settings, config, listen, run or run_name(scenario.stem, unique=False),
-                                           pace, wait, progress=interrupts.progress(progress), should_stop=interrupts,
-                                           echo=(lambda _: None) if quiet else (lambda t: typer.echo(t, err=True)))
-            interrupts.saving()
-            if trace.interrupted and len(trace.t) <= 1:
-                typer.echo("curvetrack: interrupted before the first cycle finished; nothing written", err=True)
-                raise typer.Exit(code=130)
-            result = result_of(settings, config, trace)
-            result.save(directory, plots=plots)
-            write_json_atomic(Path(directory) / "network.json", network)
+        result = _run_scenario(_swarm_settings(scenario, set_), out_dir, plots, f"{scenario.stem} (world)", quiet=quiet,
+                               simulate=simulate,
+                               also_save=lambda directory: write_json_atomic(directory / "network.json", network))
     except (EndpointError, WorldError) as error:
         _fail(str(error))
     except _user_errors() as error:
         _fail(str(error))
     if quiet:
         typer.echo(out_dir)
-    else:
-        typer.echo(result.summary())
-        latency = network["cycle_latency_ms"]
-        if latency["median"] is not None:
-            typer.echo(f"cycle latency (states out -> every theta in) median {latency['median']:.1f} ms, p95 "
-                       f"{latency['p95']:.1f} ms, max {latency['max']:.1f} ms; missed thetas {network['missed_thetas']}; "
-                       f"{network['messages_per_cycle']:.0f} messages and {network['bytes_per_cycle']:.0f} bytes per cycle")
-        typer.echo(f"wrote {out_dir}/ (metrics.json, trajectory.npz, network.json{', plots' if plots else ''})")
-    if trace.interrupted:
-        raise typer.Exit(code=130)
+        return
+    typer.echo(result.summary())
+    latency = network["cycle_latency_ms"]
+    if latency["median"] is not None:
+        typer.echo(f"cycle latency (states out -> every theta in) median {latency['median']:.1f} ms, p95 "
+                   f"{latency['p95']:.1f} ms, max {latency['max']:.1f} ms; missed thetas {network['missed_thetas']}; "
+                   f"{network['messages_per_cycle']:.0f} messages and {network['bytes_per_cycle']:.0f} bytes per cycle")
+    typer.echo(f"wrote {out_dir}/ (metrics.json, trajectory.npz, network.json{', plots' if plots else ''})")
 
 
 @app.command()

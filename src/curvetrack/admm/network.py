@@ -215,7 +215,6 @@ class SimulatedNetwork(Links):
         self.held_state: Optional[np.ndarray] = None  # (N, N, d)
         self.held_theta = np.zeros((n, n, 2))
         self.held_cycle = np.zeros((n, n), dtype=np.int64)  # the cycle the held state was received in
-        self._cycle = 0
         self.silence = np.zeros((n, n), dtype=int)  # whole cycles within range without a message from j
         self.heard = np.zeros((n, n), dtype=bool)  # this cycle: something from j arrived at i
         self.presumed_dead_at = np.full(n, np.nan)  # first time any neighbour presumed the robot dead
@@ -281,7 +280,6 @@ class SimulatedNetwork(Links):
         arrived = self.transmit(sender, receiver)
         got_r, got_s = receiver[arrived], sender[arrived]
         self.held_theta[got_r, got_s] = theta[got_s]
-        self._cycle = cycle
         if self.settings.positions == "sensed":
             got_r, got_s = np.nonzero(link)
         self.held_state[got_r, got_s] = measured[got_s]

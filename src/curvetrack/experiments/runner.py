@@ -34,14 +34,15 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
 
 
 def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None,
-                 should_stop: Optional[Callable[[], bool]] = None, config=None) -> RunResult:
+                 should_stop: Optional[Callable[[], bool]] = None, config=None, simulate=None) -> RunResult:
     """Run a scenario of any registered kind (``dmpc``, ``cascade``, ``tracking``): check and
     build it (:func:`prepare_scenario`, with the default limits) unless ``config`` is its built
-    configuration, simulate, measure."""
+    configuration, simulate (with the kind's simulator, or ``simulate(settings, config, progress,
+    should_stop)``, e.g. a swarm's world), measure."""
     experiment = experiment_for(getattr(settings, "kind", None))
     if config is None:
         config = prepare_scenario(settings)
-    trace = experiment.simulate(settings, config, progress=progress, should_stop=should_stop)
+    trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
     return result_of(settings, config, trace)
 
 

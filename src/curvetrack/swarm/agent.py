@@ -22,55 +22,24 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from curvetrack.swarm.bus import BLOCK, EndpointError, Inbox, Keys, check_endpoint, decode, encode, open_session
+from curvetrack.swarm.bus import (
+    BLOCK,
+    EndpointError,
+    Inbox,
+    Keys,
+    Liveliness,
+    check_endpoint,
+    claimed,
+    decode,
+    encode,
+    open_session,
+)
 
-__all__ = ["AgentError", "run_agent", "Liveliness", "claimed"]
+__all__ = ["AgentError", "run_agent"]
 
 
 class AgentError(Exception):
     """A one-line refusal of the agent (exit 2)."""
-
-
-class Liveliness:
-    """The set of live tokens under a key prefix, kept current by a liveliness subscriber."""
-
-    def __init__(self, session, prefix: str, on_change: Callable[[], None] = lambda: None):
-        import zenoh
-
-        self._kind_put = zenoh.SampleKind.PUT
-        self._lock = threading.Lock()
-        self.alive: set[int] = set()
-        self.seen: set[int] = set()
-        self.died: dict[int, float] = {}  # id -> when its token's loss was noticed (time.time(), Unix seconds)
-        self._on_change = on_change
-        self._prefix = prefix
-        self._subscriber = session.liveliness().declare_subscriber(f"{prefix}/*", self._handle, history=True)
-
-    def _handle(self, sample) -> None:
-        try:
-            member = int(str(sample.key_expr).rsplit("/", 1)[1])
-        except ValueError:
-            return
-        with self._lock:
-            if sample.kind == self._kind_put:
-                self.alive.add(member)
-                self.seen.add(member)
-            else:
-                self.alive.discard(member)
-                self.died.setdefault(member, time.time())
-        self._on_change()
-
-    def __call__(self) -> set[int]:
-        with self._lock:
-            return set(self.alive)
-
-
-def claimed(session, key: str, timeout: float = 0.5) -> bool:
-    """Does a live token ``key`` exist?"""
-    for reply in session.liveliness().get(key, timeout=timeout):
-        if getattr(reply, "ok", None) is not None:
-            return True
-    return False
 
 
 def _handshake(session, keys: Keys, inbox: Inbox, robot: int, count: int, world_alive, wait: float,

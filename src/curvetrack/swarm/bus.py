@@ -30,12 +30,12 @@ import re
 import socket
 import threading
 import time
-from typing import Iterable, Optional
+from typing import Callable, Iterable, Optional
 
 import numpy as np
 
-__all__ = ["BLOCK", "NOT_PARTNER", "LOST", "EndpointError", "check_endpoint", "free_port", "open_session", "Keys", "Inbox",
-           "encode", "decode"]
+__all__ = ["BLOCK", "LOST", "NOT_PARTNER", "Liveliness", "claimed", "EndpointError", "check_endpoint", "free_port",
+           "open_session", "Keys", "Inbox", "encode", "decode"]
 
 try:  # every message of a round matters: block rather than drop when a queue is full (Zenoh's default drops)
     from zenoh import CongestionControl as _CongestionControl
@@ -149,7 +149,6 @@ class Inbox:
         self.keys = keys
         self._items: dict = {}
         self._changed = threading.Condition()
-        self.received = 0
         self.stopped = False
         self.hellos: set[int] = set()
 
@@ -166,7 +165,6 @@ class Inbox:
                 self.hellos.add(parsed[3])
             else:
                 self._items[parsed] = payload
-                self.received += 1
             self._changed.notify_all()
 
     def wait(self, wanted: Iterable[tuple], deadline: float, also=lambda: False) -> dict:
@@ -203,3 +201,45 @@ class Inbox:
     def notify(self) -> None:
         with self._changed:
             self._changed.notify_all()
+
+
+class Liveliness:
+    """The set of live tokens under a key prefix, kept current by a liveliness subscriber."""
+
+    def __init__(self, session, prefix: str, on_change: Callable[[], None] = lambda: None):
+        import zenoh
+
+        self._kind_put = zenoh.SampleKind.PUT
+        self._lock = threading.Lock()
+        self.alive: set[int] = set()
+        self.seen: set[int] = set()
+        self.died: dict[int, float] = {}  # id -> when its token's loss was noticed (time.time(), Unix seconds)
+        self._on_change = on_change
+        self._prefix = prefix
+        self._subscriber = session.liveliness().declare_subscriber(f"{prefix}/*", self._handle, history=True)
+
+    def _handle(self, sample) -> None:
+        try:
+            member = int(str(sample.key_expr).rsplit("/", 1)[1])
+        except ValueError:
+            return
+        with self._lock:
+            if sample.kind == self._kind_put:
+                self.alive.add(member)
+                self.seen.add(member)
+            else:
+                self.alive.discard(member)
+                self.died.setdefault(member, time.time())
+        self._on_change()
+
+    def __call__(self) -> set[int]:
+        with self._lock:
+            return set(self.alive)
+
+
+def claimed(session, key: str, timeout: float = 0.5) -> bool:
+    """Does a live token ``key`` exist?"""
+    for reply in session.liveliness().get(key, timeout=timeout):
+        if getattr(reply, "ok", None) is not None:
+            return True
+    return False

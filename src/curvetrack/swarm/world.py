@@ -17,21 +17,25 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from curvetrack.swarm.agent import Liveliness, claimed
-from curvetrack.swarm.bus import BLOCK, EndpointError, Inbox, Keys, check_endpoint, decode, encode, open_session
+from curvetrack.experiments.metrics import percentiles_ms
+from curvetrack.swarm.bus import (
+    BLOCK,
+    EndpointError,
+    Inbox,
+    Keys,
+    Liveliness,
+    check_endpoint,
+    claimed,
+    decode,
+    encode,
+    open_session,
+)
 
 __all__ = ["WorldError", "run_world"]
 
 
 class WorldError(Exception):
     """A one-line refusal or failure of the world (exit 2)."""
-
-
-def _percentiles_ms(values) -> dict:
-    values = np.asarray(values, dtype=float) * 1e3
-    if not len(values):
-        return {"median": None, "p95": None, "max": None}
-    return {"median": float(np.median(values)), "p95": float(np.percentile(values, 95)), "max": float(values.max())}
 
 
 def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: float = 60.0,
@@ -153,7 +157,7 @@ def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: 
         messages = sum(r["sent"] for r in reports.values())
         network = {
             "run": run, "listen": listen, "pace": pace, "cycles": done, "robots": count,
-            "cycle_latency_ms": _percentiles_ms(latencies[:done]),
+            "cycle_latency_ms": {key: value for key, value in percentiles_ms(latencies[:done]).items() if key != "mean"},
             "missed_thetas": int(missed),
             "messages_per_cycle": messages / done if done else None,
             "bytes_per_cycle": sum(r["bytes_sent"] for r in reports.values()) / done if done else None,
