@@ -245,3 +245,51 @@ def test_scenario_faults_are_injected_at_the_agent(kind, presumed, tmp_path, run
         assert network["agents"]["1"] == {"crashed": True} and network["crashes"][0]["robot"] == 1
     else:
         assert network["crashes"] == [] and network["agents"]["1"]["lost"] > 0
+
+
+def test_the_round_schedule_shares_the_cycle_by_work_or_keeps_a_given_deadline():
+    """At real time round r closes closes[r] after the world began the cycle: by default 85 % of
+    dt shared 4 : 2 : 1 among the broadcast, each proposals and each z round; with
+    network.round_deadline, (r + 1) deadlines; both divided by the pace."""
+    from curvetrack.admm.network import NetworkSettings
+    from curvetrack.swarm.bus import Inbox
+    from curvetrack.swarm.links import SCHEDULE_SHARE, ZenohLinks
+
+    keys = Keys("schedule")
+
+    def closes(settings, pace):
+        return ZenohLinks(None, keys, Inbox(keys), 0, 3, 2, settings, 0.1, 5, pace=pace).closes
+
+    default = closes(NetworkSettings(), 1.0)
+    assert len(default) == 11 and default[-1] == pytest.approx(SCHEDULE_SHARE * 0.1)
+    widths = np.diff(np.concatenate([[0.0], default]))
+    assert widths[0] == pytest.approx(2 * widths[1]) and widths[1] == pytest.approx(2 * widths[2])
+    assert np.allclose(widths[1::2], widths[1]) and np.allclose(widths[2::2], widths[2])
+    assert np.allclose(closes(NetworkSettings(), 2.0), default / 2)
+    given = closes(NetworkSettings(round_deadline=0.004), 0.5)
+    assert np.allclose(given, 0.008 * np.arange(1, 12))
+
+
+def test_the_inbox_wakes_a_round_once_all_it_waits_for_is_in():
+    """Messages a round does not wait for are kept without waking it; the round returns as soon
+    as the last one it waits for comes (from another thread, as Zenoh's callbacks do)."""
+    from curvetrack.swarm.bus import Inbox
+
+    keys = Keys("inbox")
+    inbox = Inbox(keys)
+
+    class Sample:
+        def __init__(self, key):
+            self.key_expr, self.payload = key, b"\x00" * 8
+
+    def send(later):
+        time.sleep(later)
+        inbox.handler(Sample(keys.bcast(3, 1, 0)))
+        inbox.handler(Sample(keys.prop(3, 0, 2, 0)))  # not waited for: kept, no wake-up needed
+        inbox.handler(Sample(keys.bcast(3, 2, 0)))
+
+    threading.Thread(target=send, args=(0.05,), daemon=True).start()
+    began = time.monotonic()
+    got = inbox.wait({("bcast", 3, None, 1), ("bcast", 3, None, 2)}, began + 5.0)
+    assert set(got) == {("bcast", 3, None, 1), ("bcast", 3, None, 2)} and time.monotonic() - began < 2.0
+    assert inbox.take(("prop", 3, 0, 2)) is not None

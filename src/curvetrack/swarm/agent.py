@@ -144,7 +144,11 @@ def run_agent(settings, robot: int, connect: str, run: str, pace: float = 0.0, w
                 echo(f"agent {robot}: crashed (fault) at t = {k * mpc.dt:g} s")
                 os._exit(0)  # as a crash: no goodbye, the liveliness token goes with the process
             state = decode(payload)
-            links.cycle = k
+            # the rounds' schedule runs on the world's cycle: it began state[-1] s before the state
+            # was sent (taken as received when it came: on one host the message takes ~0.3 ms)
+            arrived = inbox.arrival(("state", k, None, robot))
+            links.cycle, links.cycle_start = k, arrived - state[-1]
+            state = state[:-1]
             log_size, fallbacks = len(controller.log.cycle), controller.fallbacks
             theta = controller.step(state[None, :2], state[None, 2:4] if plant.state_dim == 4 else None)
             times = np.asarray(controller.log.time[log_size:], dtype=float)

@@ -6,7 +6,7 @@ Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i a
 
 | key | from → to | payload (float64) |
 |---|---|---|
-| ``ct/<run>/k/<k>/state/<i>`` | world → agent i | i's measured state (d) |
+| ``ct/<run>/k/<k>/state/<i>`` | world → agent i | i's measured state (d), then s since the world's cycle began |
 | ``ct/<run>/k/<k>/bcast/<i>/<j>`` | agent i → agent j | x_ii (d), theta_ii (2) (Algorithm 4.1, line 8) |
 | ``ct/<run>/k/<k>/it/<n>/prop/<i>/<j>`` | agent i → agent j | theta_ij (2), y_ij (2) (lines 10-11) |
 | ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | z_j (2) (line 12) |
@@ -151,6 +151,8 @@ class Inbox:
         self._changed = threading.Condition()
         self.stopped = False
         self.hellos: set[int] = set()
+        self.arrived: dict = {}  # (kind, k, n, sender) -> time.monotonic() of arrival, for state messages
+        self._waiting: set = set()  # what the waiting round still lacks: it is woken when that is empty
 
     def handler(self, sample) -> None:
         """A Zenoh subscriber callback (runs on Zenoh's threads)."""
@@ -165,6 +167,13 @@ class Inbox:
                 self.hellos.add(parsed[3])
             else:
                 self._items[parsed] = payload
+                if parsed[0] == "state":
+                    self.arrived[parsed] = time.monotonic()
+                if parsed not in self._waiting:
+                    return  # not what the round waits for: no need to wake it
+                self._waiting.discard(parsed)
+                if self._waiting:
+                    return  # the round would only find that more is missing (a wake-up costs the GIL)
             self._changed.notify_all()
 
     def wait(self, wanted: Iterable[tuple], deadline: float, also=lambda: False) -> dict:
@@ -172,13 +181,15 @@ class Inbox:
         inbox; returns early once all are in, the run is stopped, or ``also()`` holds."""
         wanted = set(wanted)
         with self._changed:
+            self._waiting = wanted - self._items.keys()
             while True:
-                if wanted.issubset(self._items) or self.stopped or also():
+                if not self._waiting or self.stopped or also():
                     break
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 self._changed.wait(min(left, 0.05))
+            self._waiting = set()
             return {key: self._items.pop(key) for key in wanted if key in self._items}
 
     def peek(self, key: tuple) -> bool:
@@ -187,6 +198,15 @@ class Inbox:
     def take(self, key: tuple) -> Optional[bytes]:
         with self._changed:
             return self._items.pop(key, None)
+
+    def arrival(self, key: tuple) -> float:
+        """When the state message ``key`` came (time.monotonic(); now if unknown); forgets the
+        arrivals of that cycle and the ones before."""
+        with self._changed:
+            came = self.arrived.pop(key, time.monotonic())
+            for old in [old for old in self.arrived if old[1] <= key[1]]:
+                del self.arrived[old]
+            return came
 
     def late(self, before_cycle: int) -> int:
         """Drop what is left of cycles before ``before_cycle``; how many were messages that came

@@ -8,7 +8,8 @@ broadcasts (a stale one predicted forward by the controller), a robot out of ran
 a neighbour presumed dead after ``timeout`` silent cycles — or at once when its liveliness
 token goes, which is what Zenoh adds — and then avoided as a fixed obstacle. The rounds are
 synchronous: each waits for the messages it expects until all are in or its deadline passes
-(``network.round_deadline`` / pace at real time; ``round_wait`` as fast as the agents answer).
+(at real time on a schedule from the world's start of the cycle, docs/swarm.md; ``round_wait``
+as fast as the agents answer).
 Injected loss (``network.loss``, a ``"silent"`` fault) drops messages at the sender.
 """
 
@@ -29,6 +30,13 @@ __all__ = ["ZenohLinks", "LinkStats"]
 
 DEBUG = bool(os.environ.get("CURVETRACK_DEBUG"))
 
+# The default schedule's shares of a cycle: the state broadcast (every agent sends to every other
+# at once, n - 1 messages each), a proposals round (it includes the neighbours' local solves) and
+# a z round. Measured as fast as the agents answer (12 agents, two cores): the rounds close at 13 ms,
+# then about 5 and 3 ms apart (docs/swarm.md).
+SCHEDULE_WEIGHTS = {"bcast": 4.0, "prop": 2.0, "z": 1.0}
+SCHEDULE_SHARE = 0.85  # of the cycle, for the rounds; the rest is for theta to reach the world
+
 
 @dataclass
 class LinkStats:
@@ -41,6 +49,7 @@ class LinkStats:
     late: int = 0  # arrived after its round had closed
     bytes_sent: int = 0
     round_ms: list = field(default_factory=list)
+    closed_ms: dict = field(default_factory=dict)  # round index -> [ms after the cycle's start when it closed]
     presumed_dead: dict = field(default_factory=dict)  # robot -> first cycle this agent presumed it dead
     sent_cycle: int = 0
     lost_cycle: int = 0
@@ -51,6 +60,7 @@ class LinkStats:
                    for key, f in (("median", np.median), ("p95", lambda a: np.percentile(a, 95)), ("max", np.max))}
         return {"sent": self.sent, "received": self.received, "lost": self.lost, "missing": self.missing,
                 "late": self.late, "bytes_sent": self.bytes_sent, "round_latency_ms": latency,
+                "round_closed_ms": {str(r): float(np.median(v)) for r, v in sorted(self.closed_ms.items())},
                 "presumed_dead": {str(k): v for k, v in sorted(self.presumed_dead.items())}}
 
 
@@ -66,12 +76,21 @@ class ZenohLinks(Links):
         self.settings, self.on_loss, self.stale_states = settings, settings.on_loss, settings.stale_states
         self.dt, self.pace, self.round_wait = float(dt), float(pace), float(round_wait)
         # At real time the rounds keep a schedule: round r (0: the state broadcast, 1 + 2n and 2 + 2n:
-        # iteration n's proposals and z) closes (r + 1) deadlines after the cycle's start, so a
-        # quick round leaves its time to the next. The default shares 90 % of the cycle among the
-        # 2 n_max + 1 rounds, leaving the rest for theta to reach the world in time.
-        deadline = settings.round_deadline if settings.round_deadline is not None else 0.9 * dt / (2 * iterations + 1)
-        self.deadline = deadline / pace if pace > 0 else round_wait  # wall seconds per round
+        # iteration n's proposals and z) closes at closes[r] after the cycle's start, so a quick
+        # round leaves its time to the next. With network.round_deadline given, closes[r] =
+        # (r + 1) deadlines. By default SCHEDULE_SHARE of the cycle is shared among the rounds by
+        # their work, SCHEDULE_WEIGHTS, leaving the rest for theta to reach the world in time.
+        rounds = 2 * iterations + 1
+        if settings.round_deadline is not None:
+            weights = np.ones(rounds)
+            budget = settings.round_deadline * rounds
+        else:
+            weights = np.array([SCHEDULE_WEIGHTS["bcast"]] + [SCHEDULE_WEIGHTS["prop"], SCHEDULE_WEIGHTS["z"]] * iterations)
+            budget = SCHEDULE_SHARE * dt
+        self.closes = np.cumsum(weights) / weights.sum() * budget / (pace if pace > 0 else 1.0)  # wall s
+        self.deadline = round_wait  # as fast as the agents answer: wall seconds a round waits
         self._cycle_start = time.monotonic()
+        self.cycle_start: Optional[float] = None  # when the world began this cycle, on this clock (the agent sets it)
         self.faults = FaultSchedule(faults, count)
         self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7, self.robot])
         self.alive = alive
@@ -110,12 +129,13 @@ class ZenohLinks(Links):
         for those that came (a dropped one counts as not come)."""
         began = time.monotonic()
         index = 0 if kind == "bcast" else (1 if kind == "prop" else 2) + 2 * n
-        closes = self._cycle_start + (index + 1) * self.deadline if self.pace > 0 else began + self.deadline
+        closes = self._cycle_start + self.closes[index] if self.pace > 0 else began + self.deadline
         senders = [int(j) for j in senders if int(j) not in self._absent]
         wanted = {(kind, self.cycle, n, j) for j in senders}
         alive_now = self.alive()
         got = self.inbox.wait(wanted, closes, also=lambda: not set(senders).issubset(self.alive()))
         self.stats.round_ms.append(1e3 * (time.monotonic() - began))
+        self.stats.closed_ms.setdefault(index, []).append(1e3 * (time.monotonic() - self._cycle_start))
         if DEBUG and time.monotonic() - began > 0.5:  # CURVETRACK_DEBUG=1: rounds that waited long
             missing = sorted(j for j in senders if (kind, self.cycle, n, j) not in got)
             print(f"agent {self.robot}: {kind} k={self.cycle} n={n} waited {time.monotonic() - began:.2f} s for {missing}",
@@ -140,7 +160,7 @@ class ZenohLinks(Links):
     # -- the cycle -------------------------------------------------------------------------------
     def begin(self, cycle, measured, theta, comm_range, max_neighbours) -> CycleView:
         k, i, t = self.cycle, self.robot, self.cycle * self.dt
-        self._cycle_start = time.monotonic()
+        self._cycle_start = self.cycle_start if self.cycle_start is not None else time.monotonic()
         self.stats.late += self.inbox.late(k)
         self.stats.sent_cycle = self.stats.lost_cycle = 0
         self._silent = bool(self.faults.active("silent", t)[i])

@@ -83,8 +83,14 @@ def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: 
         start = time.perf_counter()
         interrupted = False
         try:
+            clock = time.monotonic()
             for k in range(config.cycles):
+                # at real time cycle k starts k periods after the first (no drift from the sleeps),
+                # or now if the world is behind, and the schedule goes on from there
                 cycle_began = time.monotonic()
+                if pace > 0 and cycle_began - (clock + k * dt / pace) > 0.1 * dt / pace:
+                    clock = cycle_began - k * dt / pace
+                scheduled = clock + k * dt / pace if pace > 0 else cycle_began
                 alive = agents()
                 for robot in range(count):
                     if robot not in alive and robot not in stopped_at:
@@ -94,9 +100,10 @@ def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: 
                                         "noticed_unix_s": agents.died.get(robot)})
                         echo(f"world: agent {robot} is gone; its robot stops at t = {k * dt:g} s")
                 measured = world.measure()
-                for robot in sorted(alive):
-                    session.put(keys.state(k, robot), encode(measured[robot]), express=True, congestion_control=BLOCK)
-                deadline = cycle_began + (dt / pace if pace > 0 else agent_timeout)
+                for robot in sorted(alive):  # with the time since the cycle began, for the agents' round schedule
+                    sent = np.append(measured[robot], time.monotonic() - scheduled)
+                    session.put(keys.state(k, robot), encode(sent), express=True, congestion_control=BLOCK)
+                deadline = scheduled + dt / pace if pace > 0 else cycle_began + agent_timeout
                 wanted = {("theta", k, None, robot) for robot in alive}
                 stop = should_stop if should_stop is not None else (lambda: False)
                 got = inbox.wait(wanted, deadline, also=lambda: stop() or not alive.issubset(agents()))
@@ -128,7 +135,7 @@ def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: 
                     interrupted = world.completed < config.cycles
                     break
                 if pace > 0:
-                    time.sleep(max(0.0, cycle_began + dt / pace - time.monotonic()))
+                    time.sleep(max(0.0, clock + (k + 1) * dt / pace - time.monotonic()))
         except KeyboardInterrupt:
             interrupted = True
         wall = time.perf_counter() - start
