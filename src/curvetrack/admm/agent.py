@@ -25,6 +25,7 @@ import numpy as np
 from curvetrack.mpc.problem import ParametricProblem
 from curvetrack.mpc.solution import SolverBackend, solve_groups
 from curvetrack.params import Int, Params
+from curvetrack.safety.barrier import neighbour_pairs
 
 __all__ = [
     "AdmmSettings",
@@ -100,17 +101,6 @@ class Neighbourhood:
         out = per_agent[np.where(self.mask, self.slots, 0)]
         out[~self.mask] = 0
         return out
-
-
-def neighbour_pairs(positions: np.ndarray, comm_range: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unordered pairs (i < j) with |xi_i - xi_j| <= R, from a k-d tree (linear in N at fixed density)."""
-    from scipy.spatial import cKDTree
-
-    pairs = cKDTree(positions).query_pairs(comm_range, output_type="ndarray")
-    if len(pairs) == 0:
-        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-    pairs = np.sort(pairs, axis=1)
-    return pairs[:, 0], pairs[:, 1]
 
 
 def neighbourhood(positions: np.ndarray, comm_range: float) -> Neighbourhood:

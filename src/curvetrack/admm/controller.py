@@ -39,9 +39,10 @@ from curvetrack.admm.network import PerfectLinks
 from curvetrack.mpc.problem import OcpSettings, build_central_problem, build_local_problem, pair_mask
 from curvetrack.mpc.solution import SolverBackend
 from curvetrack.params import Int, Params, PositiveFloat
+from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
 
-__all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "scenario_blocks", "SolveLog", "MAX_NEIGHBOURS", "default_max_neighbours",
-           "limited_neighbourhood", "Stopped"]
+__all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "scenario_blocks", "safety_filter", "SolveLog",
+           "MAX_NEIGHBOURS", "default_max_neighbours", "limited_neighbourhood", "Stopped"]
 
 Mode = Literal["distributed", "centralized"]
 MAX_NEIGHBOURS = 10  # the cap of the default: local problems built up front, one per count 0..cap
@@ -116,9 +117,27 @@ def scenario_blocks(scenario) -> dict:
                                 convergence=mpc.convergence)
     avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius,
                                        eps_e=mpc.eps_e if mpc.eps_e is not None else 4 * robots.radius**2)
-    return {"plant": robots.build(law), "ocp": OcpSettings.pick(mpc, avoidance=avoidance), "loop": DmpcLoop.pick(mpc),
+    plant = robots.build(law)
+    return {"plant": plant, "ocp": OcpSettings.pick(mpc, avoidance=avoidance), "loop": DmpcLoop.pick(mpc),
             "admm": AdmmSettings.pick(mpc), "comm_range": robots.range, "max_neighbours": mpc.max_neighbours,
-            "time_budget": mpc.time_budget}
+            "time_budget": mpc.time_budget, "safety": safety_filter(scenario, plant)}
+
+
+def safety_filter(scenario, plant) -> Optional[SafetyFilter]:
+    """A scenario's safety filter (None with ``safety.filter = "none"``, or no ``[safety]``): on
+    the plant's command (velocity or acceleration), bounded by ``max_speed`` or
+    ``max_acceleration`` (default :func:`~curvetrack.safety.filter.default_bounds` of theta_max
+    and kv), constraints from the neighbours within ``robots.range``."""
+    safety, robots = getattr(scenario, "safety", None), scenario.robots
+    if safety is None or not safety.active:
+        return None
+    speed, acceleration = default_bounds(scenario.mpc.theta_max, robots.kv)
+    if plant.command_kind == "velocity":
+        bound = safety.max_speed if safety.max_speed is not None else speed
+    else:
+        bound = safety.max_acceleration if safety.max_acceleration is not None else acceleration
+    return SafetyFilter(SafetySettings.pick(safety), radius=robots.radius, comm_range=robots.range, bound=bound,
+                        command=plant.command_kind, dim=2)
 
 
 class DmpcController:
@@ -135,7 +154,8 @@ class DmpcController:
 
     def __init__(self, plant, count: int, ocp: OcpSettings = OcpSettings(), loop: DmpcLoop = DmpcLoop(),
                  admm: AdmmSettings = AdmmSettings(), comm_range: float = 1.5, backend: Optional[SolverBackend] = None,
-                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None, links=None):
+                 max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None, links=None,
+                 safety: Optional[SafetyFilter] = None):
         from curvetrack.mpc.backends import make_backend, resolve_solver
 
         self.plant, self.law, self.count = plant, plant.law, int(count)
@@ -143,6 +163,8 @@ class DmpcController:
         self.backend = backend if backend is not None else make_backend(resolve_solver("auto")[0])
         self.max_neighbours = default_max_neighbours(count) if max_neighbours is None else int(max_neighbours)
         self.time_budget = time_budget
+        self.safety = safety  # applied by velocity() and command(); the simulator applies it at every sub-step
+        self.last_filter = None  # the last FilterResult of velocity() / command()
         self.network = network  # a SimulatedNetwork (admm.network), or None: every message arrives
         if network is not None and loop.mode == "centralized":
             raise ValueError("network: the communication model applies to the distributed mode")
@@ -168,7 +190,6 @@ class DmpcController:
         if prepare is not None:  # compile or create the solvers now, not in a cycle
             for problem in problems:
                 prepare(problem)
-        self._command = None
 
     @classmethod
     def from_scenario(cls, scenario, backend: Optional[SolverBackend] = None) -> "DmpcController":
@@ -185,22 +206,30 @@ class DmpcController:
 
     # -- between cycles -------------------------------------------------------------------------
     def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:
-        """The law's velocity kappa (N, 2) at ``positions`` (single integrators: the command)."""
-        return self.law.velocity(positions, self.theta if theta is None else theta)
+        """The law's velocity kappa (N, 2) at ``positions`` (single integrators: the command),
+        through the safety filter when the controller has one (on these measured positions of all
+        N robots; each robot's answer depends only on its neighbours within range)."""
+        positions = np.asarray(positions, dtype=float)
+        kappa = self.law.velocity(positions, self.theta if theta is None else theta)
+        if self.safety is None:
+            return kappa
+        self.last_filter = self.safety(positions, kappa)
+        return self.last_filter.command
 
-    def command(self, positions: np.ndarray, velocities: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:
-        """Double integrators (5.12): the acceleration (N, 2) J(kappa) v - k_v (v - kappa)."""
+    def command(self, positions: np.ndarray, velocities: np.ndarray, theta: Optional[np.ndarray] = None,
+                step: Optional[float] = None) -> np.ndarray:
+        """Double integrators (5.12): the acceleration (N, 2) J(kappa) v - k_v (v - kappa), through
+        the safety filter when the controller has one (``step`` [s]: how long it is held, for the
+        filter's braking fallback)."""
         if self.plant.state_dim != 4:
             raise ValueError("command() is for double integrators; single integrators take velocity()")
-        if self._command is None:
-            import casadi as ca
-
-            from curvetrack.codegen import Mapped
-
-            state, theta_sx = ca.SX.sym("x", 4), ca.SX.sym("theta", 2)
-            self._command = Mapped(ca.Function("command", [state, theta_sx], [self.plant.f_sx(state, theta_sx)[2:4]]))
-        states = np.concatenate([np.asarray(positions, float), np.asarray(velocities, float)], axis=1)
-        return self._command(states, self.theta if theta is None else np.asarray(theta, float))[0]
+        positions, velocities = np.asarray(positions, float), np.asarray(velocities, float)
+        states = np.concatenate([positions, velocities], axis=1)
+        acceleration = self.plant.command(states, self.theta if theta is None else np.asarray(theta, float))
+        if self.safety is None:
+            return acceleration
+        self.last_filter = self.safety(positions, acceleration, velocities, step=step)
+        return self.last_filter.command
 
     # -- one cycle -------------------------------------------------------------------------------
     def step(self, positions: np.ndarray, velocities: Optional[np.ndarray] = None,

@@ -16,6 +16,7 @@ from typing import Literal, Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
+from curvetrack.codegen import Mapped
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.params import Params, PositiveFloat
 
@@ -42,6 +43,14 @@ class ClosedLoopPlant(Protocol):
                    method: Integrator) -> np.ndarray:
         """The states (substeps, N, state_dim) after each of ``substeps`` steps over dt from states
         (N, state_dim), theta (N, 2) held constant."""
+
+    command_kind: str  # what the law commands: "velocity" (single) or "acceleration" (double)
+
+    def command(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The law's command (N, 2) at states (N, state_dim): the last two components of f."""
+
+    def hold(self, states: np.ndarray, command: np.ndarray, h: float) -> np.ndarray:
+        """The states after h with ``command`` (N, 2) held (exact)."""
 
 
 class PlanarDynamics(Params):
@@ -98,6 +107,26 @@ class _PlanarBase:
         out = np.asarray(self._tracer(states.shape[0], float(dt), int(substeps), method)(states.T, theta.T))
         return out.reshape(substeps, self.state_dim, states.shape[0]).transpose(0, 2, 1)
 
+    def command(self, states, theta) -> np.ndarray:
+        """The law's command (N, 2): what f makes of the state's last two components, the velocity
+        xi' (single integrators) or the acceleration v' (double); f evaluated mapped."""
+        if "command" not in self._steppers:
+            state, theta_sx = ca.SX.sym("x", self.state_dim), ca.SX.sym("theta", 2)
+            self._steppers["command"] = Mapped(
+                ca.Function("command", [state, theta_sx], [self.f_sx(state, theta_sx)[self.state_dim - 2:]]))
+        states = np.asarray(states, dtype=float)
+        theta = np.broadcast_to(np.asarray(theta, dtype=float), (states.shape[0], 2))
+        return self._steppers["command"](states, theta)[0]
+
+    def hold(self, states, command, h: float) -> np.ndarray:
+        """The states after h [s] with ``command`` (N, 2) held: the exact solution of
+        xi' = u (single) or xi'' = u (double)."""
+        states, command = np.asarray(states, dtype=float), np.asarray(command, dtype=float)
+        if self.state_dim == 2:
+            return states + h * command
+        position, velocity = states[:, :2], states[:, 2:4]
+        return np.concatenate([position + h * velocity + 0.5 * h * h * command, velocity + h * command], axis=1)
+
     def step(self, states, theta, dt, substeps=1, method: Integrator = "rk4"):
         """The states after dt (in ``substeps`` steps): the last of :meth:`trajectory`."""
         return self.trajectory(states, theta, dt, substeps, method)[-1]
@@ -116,6 +145,7 @@ class SingleIntegrator(_PlanarBase):
 
     name = "single"
     state_dim = 2
+    command_kind = "velocity"
 
     def f_sx(self, state, theta):
         return self.law.kappa_sx(state[0:2], theta)
@@ -128,6 +158,7 @@ class DoubleIntegrator(_PlanarBase):
     kv: float = PlanarDynamics.model_fields["kv"].default
     name = "double"
     state_dim = 4
+    command_kind = "acceleration"
 
     def f_sx(self, state, theta):
         xy, v = state[0:2], state[2:4]

@@ -104,6 +104,8 @@ class DmpcExperiment(Experiment):
         ("median local solve [ms]", lambda r: number(r["solve_time_median_ms"], ".2f")),
         ("solver failures", lambda r: r["solver_failures"]),
         ("messages lost", lambda r: _share(r.get("messages_lost"), r.get("messages_sent"))),
+        ("safety interventions", lambda r: _share(r.get("safety_interventions"), r.get("safety_steps"))),
+        ("safety infeasible", lambda r: r.get("safety_infeasible", 0) if r.get("safety_steps") else "-"),
     )
     sweep_boxes = (
         BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r["W_final"] for r in rows])),
@@ -191,8 +193,12 @@ class DmpcExperiment(Experiment):
         if m.get("messages_sent"):
             dead = sum(1 for t in m.get("presumed_dead", []) if t is not None)
             network = f", messages lost {_share(m['messages_lost'], m['messages_sent'])}, presumed dead {dead}"
+        safety = ""
+        if m.get("safety_steps"):
+            safety = (f", safety filter changed {_share(m['safety_interventions'], m['safety_steps'])} of commands "
+                      f"({m['safety_infeasible']} infeasible)")
         return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {solver}): collisions {m['collisions']}, "
-                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}{network}, "
+                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}{network}{safety}, "
                 f"loop wall time {m['wall_time_s']:.1f} s")
 
     def trial_arrays(self, result) -> dict:
@@ -204,7 +210,8 @@ class DmpcExperiment(Experiment):
                 "solves": m["solves"], "solver_failures": m["solver_failures"],
                 "solve_time_median_ms": m["solve_time_ms"]["median"], "solve_time_p95_ms": m["solve_time_ms"]["p95"],
                 "wall_time_s": m["wall_time_s"], "messages_sent": m.get("messages_sent", 0),
-                "messages_lost": m.get("messages_lost", 0)}
+                "messages_lost": m.get("messages_lost", 0), "safety_interventions": m.get("safety_interventions", 0),
+                "safety_infeasible": m.get("safety_infeasible", 0), "safety_steps": m.get("safety_steps", 0)}
 
     def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
         times = [a["solve_time_s"] * 1e3 for a in arrays]
@@ -216,6 +223,7 @@ class DmpcExperiment(Experiment):
             "solver_failures": sum(r["solver_failures"] for r in rows),
             "messages_sent": sum(r.get("messages_sent", 0) for r in rows),
             "messages_lost": sum(r.get("messages_lost", 0) for r in rows),
+            **{key: sum(r.get(key, 0) for r in rows) for key in ("safety_interventions", "safety_infeasible", "safety_steps")},
         }
 
     def sweep_columns(self) -> tuple[Column, ...]:

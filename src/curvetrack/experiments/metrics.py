@@ -63,4 +63,9 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "messages_lost": int(trace.messages_lost.sum()),
         # per robot: when a neighbour first presumed it dead [s], null if none did
         "presumed_dead": [None if not np.isfinite(t) else float(t) for t in trace.presumed_dead],
+        # the safety filter (docs/safety.md), over robot-substeps: commands it changed, infeasible
+        # ones (braked at the bound; counted in both), and how many it filtered (0: no filter)
+        "safety_interventions": int(trace.safety_interventions),
+        "safety_infeasible": int(trace.safety_infeasible),
+        "safety_steps": int(trace.safety_steps),
     }

@@ -25,6 +25,7 @@ from curvetrack.dynamics.planar import ClosedLoopPlant
 from curvetrack.mpc.problem import OcpSettings
 from curvetrack.mpc.solution import SolverBackend
 from curvetrack.params import Int, Params
+from curvetrack.safety.filter import FilterCounts, SafetyFilter
 from curvetrack.sim.contacts import ContactLog
 from curvetrack.sim.trace import Trace
 
@@ -60,7 +61,7 @@ class DmpcConfig:
     network: Optional[NetworkSettings] = None  # the communication model (None: every message arrives)
     faults: tuple[Fault, ...] = ()
     network_seed: int = 0  # the network's stream when network.seed is not given
-
+    safety: Optional[SafetyFilter] = None  # the safety filter between the law and the plant (None: none)
 
     @property
     def cycles(self) -> int:
@@ -99,6 +100,9 @@ class DmpcTrace(Trace):
     messages_sent: int = 0  # over the network model (0 without one)
     messages_lost: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=int))  # (T-1, N) by sender
     presumed_dead: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) s, first presumed dead (nan: never)
+    safety_interventions: int = 0  # robot-substeps whose command the safety filter changed (infeasible ones included)
+    safety_infeasible: int = 0  # robot-substeps the filter found infeasible: braked at the bound
+    safety_steps: int = 0  # robot-substeps filtered (0: no filter)
 
 
 def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcController:
@@ -141,13 +145,38 @@ class DmpcWorld:
         self.min_distance[0] = self.contacts.instant(self.state[:, :2], 0.0)
         substeps = config.integration.substeps
         self._substep_times = (np.arange(substeps) + 1) * (config.ocp.dt / substeps)
+        self.safety = FilterCounts()
+        self._error = np.zeros((n, 2))  # this cycle's localisation error
+        self._safety_rng = np.random.default_rng([config.seed, 0x5AFE])  # apart from the cycle's noise
 
     def measure(self) -> np.ndarray:
         """The states (N, d) the robots measure at the start of this cycle (noise on positions)."""
         measured = self.state.copy()
         if self.config.noise_sigma > 0:
             measured[:, :2] += self.rng.normal(0.0, self.config.noise_sigma, size=(self.count, 2))
+        self._error = measured[:, :2] - self.state[:, :2]
         return measured
+
+    def _filtered(self, state: np.ndarray, theta: np.ndarray, stopped: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The cycle with the safety filter between the law and the plant: at each sub-step the
+        law's command on the true state, filtered on the measured positions (the true ones plus
+        the cycle's localisation error, or a fresh one per sub-step), held over the sub-step and
+        integrated exactly. The states (substeps, N, d) and the last commands (N, 2)."""
+        config, plant, safety = self.config, self.plant, self.config.safety
+        substeps = config.integration.substeps
+        h = config.ocp.dt / substeps
+        x, steps = state.copy(), []
+        command = np.zeros((self.count, 2))
+        fresh = safety.settings.measurement == "substep" and config.noise_sigma > 0
+        for _ in range(substeps):
+            error = self._safety_rng.normal(0.0, config.noise_sigma, size=(self.count, 2)) if fresh else self._error
+            result = safety(x[:, :2] + error, plant.command(x, theta), x[:, 2:4] if x.shape[1] == 4 else None, step=h)
+            self.safety.add(result)
+            command = result.command
+            x = plant.hold(x, command, h)
+            x[stopped] = state[stopped]
+            steps.append(x)
+        return np.stack(steps), command
 
     def stopped(self) -> np.ndarray:
         """Robots whose body does not move in this cycle: crashed, stuck, or stopped by the caller."""
@@ -161,8 +190,13 @@ class DmpcWorld:
         if counts is not None:
             self.counts[cycle] = counts
         self.thetas[cycle] = theta
-        steps = self.plant.trajectory(state, theta, dt, config.integration.substeps, config.integration.integrator)
-        velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else self.plant.law.velocity(steps[-1, :, :2], theta)
+        stopped = self.stopped()  # crashed or stuck: the body stays where it is
+        if config.safety is not None:
+            steps, command = self._filtered(state, theta, stopped)
+            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else command
+        else:
+            steps = self.plant.trajectory(state, theta, dt, config.integration.substeps, config.integration.integrator)
+            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else self.plant.law.velocity(steps[-1, :, :2], theta)
         # Where the field is not finite (alpha undefined there: log(x) at x <= 0, ...), a robot
         # is held where it was for the cycle, counted; no NaN reaches a state or W.
         held = ~(np.all(np.isfinite(steps), axis=(0, 2)) & np.all(np.isfinite(velocity), axis=1)
@@ -173,7 +207,6 @@ class DmpcWorld:
             if state.shape[1] == 4:
                 steps[:, held, 2:4] = 0.0
             self.field_fallbacks += int(held.sum())
-        stopped = self.stopped()  # crashed or stuck: the body stays where it is
         if stopped.any():
             steps[:, stopped] = state[stopped]
             velocity[stopped] = 0.0
@@ -202,6 +235,9 @@ class DmpcWorld:
             W=self.config.curve.W(self.positions[: done + 1]),
             neighbour_counts=self.counts[:done],
             field_fallbacks=self.field_fallbacks,
+            safety_interventions=self.safety.interventions,
+            safety_infeasible=self.safety.infeasible,
+            safety_steps=self.safety.steps,
             **recorded,
         )
 

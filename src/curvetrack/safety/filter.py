@@ -1,0 +1,231 @@
+"""The safety filter: each robot's command changed as little as possible so that every barrier
+constraint of its neighbours within range (:mod:`curvetrack.safety.barrier`) and its bounds
+hold — a QP of ``dim`` variables per robot, all robots in one call, no Python loop over robots.
+
+Two solvers of the same QPs (the constraints are the one CasADi definition, ``barrier_row``):
+
+- ``"exact"`` (the default): ``filter_driver.c`` compiled with the generated ``barrier_row``;
+  neighbours from a hash grid, the exact solution by active sets (at most ``dim`` active
+  constraints). Needs a C compiler.
+- ``"proxsuite"``: the reference. Neighbours from a k-d tree, the constraints from the mapped
+  ``barrier_row``, each robot's QP solved by ProxQP (proxsuite, batched and solved in
+  parallel; setting the batch up is a Python loop over the robots that have a neighbour).
+
+Infeasible (or a non-finite input): the documented fallback, braking at the bound — a velocity
+command becomes 0; an acceleration command ``clip(-v / step, -bound, bound)``, the hardest
+braking that does not reverse within the step — counted as ``infeasible``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+import numpy as np
+
+from curvetrack.codegen import CompileError, Mapped, compile_library, default_threads, threads_for
+from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs
+
+__all__ = ["SafetyFilter", "FilterResult", "default_bounds", "FilterCounts"]
+
+_DRIVER = Path(__file__).with_name("filter_driver.c")
+Command = Literal["velocity", "acceleration"]
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """The filtered commands (N, dim); per robot, ``status`` 0 unchanged, 1 changed, 2
+    infeasible (braking fallback), 3 a non-finite input (braking fallback); ``counts`` the
+    neighbour constraints it had."""
+
+    command: np.ndarray
+    status: np.ndarray
+    counts: np.ndarray
+
+    @property
+    def interventions(self) -> int:
+        return int(np.count_nonzero(self.status > 0))
+
+    @property
+    def infeasible(self) -> int:
+        return int(np.count_nonzero(self.status >= 2))
+
+
+@dataclass
+class FilterCounts:
+    """Robot-steps the filter changed (``interventions``, infeasible ones included) and those
+    it found infeasible (``infeasible``), over a run; ``steps`` robot-steps filtered."""
+
+    interventions: int = 0
+    infeasible: int = 0
+    steps: int = 0
+
+    def add(self, result: FilterResult) -> None:
+        self.interventions += result.interventions
+        self.infeasible += result.infeasible
+        self.steps += len(result.status)
+
+
+def default_bounds(theta_max: float, kv: float) -> tuple[float, float]:
+    """The command bounds a scenario's dynamics give (per component): max_speed = sqrt(2)
+    theta_max (the law's speed |kappa| <= |theta| with G = tanh), max_acceleration = 2 kv
+    max_speed (the double integrator's kv (kappa - v) from rest is at most kv max_speed; twice
+    that leaves room for the field's J v term)."""
+    speed = math.sqrt(2.0) * theta_max
+    return speed, 2.0 * kv * speed
+
+
+@dataclass
+class SafetyFilter:
+    """The filter of ``settings`` for robots of radius ``radius`` [m] in ``dim`` dimensions whose
+    command is a ``"velocity"`` (single integrators, quadrotors' field velocity) or an
+    ``"acceleration"`` (double integrators), bounded per component by ``bound``; constraints
+    from the neighbours within ``comm_range``."""
+
+    settings: SafetySettings
+    radius: float
+    comm_range: float
+    bound: float
+    command: Command = "velocity"
+    dim: int = 2
+    threads: int = field(default_factory=default_threads)
+
+    def __post_init__(self):
+        if self.dim not in (2, 3):
+            raise ValueError("the safety filter works in 2 or 3 dimensions")
+        self.distance = 2.0 * self.radius + self.settings.margin
+        if not self.distance < self.comm_range:
+            raise ValueError(f"safety.margin: 2 r + margin = {self.distance:g} m must be less than the range "
+                             f"{self.comm_range:g} m (a neighbour would be seen only once too close)")
+        self.function = barrier_row(self.dim, self.command, self.settings.barrier)
+        self.prm = np.array([self.distance, self.settings.gamma, self.bound], dtype=float)
+        self._library = None
+        self._mapped = None
+        self.solver = self.settings.solver
+        if self.solver == "exact":
+            try:
+                self._library = ctypes.CDLL(str(compile_library("safety", [self.function], (_DRIVER,))))
+            except CompileError:
+                self.solver = "proxsuite"  # no compiler: the reference solves the same QPs
+            else:
+                self._library.ct_safety_filter.argtypes = (
+                    [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 4 + [ctypes.c_double, ctypes.c_double]
+                    + [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3)
+
+    # -- the filter --------------------------------------------------------------------------------
+    def __call__(self, positions: np.ndarray, commands: np.ndarray, velocities: Optional[np.ndarray] = None,
+                 step: Optional[float] = None) -> FilterResult:
+        """Filter ``commands`` (N, dim) of robots at ``positions`` (N, dim) (measured) with
+        ``velocities`` (N, dim; double integrators). ``step`` [s]: how long the command is held
+        (the braking fallback of an acceleration)."""
+        positions = np.ascontiguousarray(positions, dtype=float)
+        commands = np.ascontiguousarray(commands, dtype=float)
+        if velocities is None:
+            velocities = np.zeros_like(positions)
+        velocities = np.ascontiguousarray(velocities, dtype=float)
+        if self.solver == "exact":
+            out, status, counts = self._exact(positions, commands, velocities)
+        else:
+            out, status, counts = self._reference(positions, commands, velocities)
+        fallback = status >= 2
+        if fallback.any():
+            out[fallback] = self.brake(velocities[fallback], step)
+        return FilterResult(out, status, counts)
+
+    def brake(self, velocities: np.ndarray, step: Optional[float] = None) -> np.ndarray:
+        """The fallback command (module docstring)."""
+        if self.command == "velocity":
+            return np.zeros_like(velocities)
+        velocities = np.where(np.isfinite(velocities), velocities, 0.0)
+        if step is None or step <= 0:
+            norm = np.max(np.abs(velocities), axis=1, keepdims=True)
+            return -self.bound * np.divide(velocities, norm, out=np.zeros_like(velocities), where=norm > 0)
+        return np.clip(-velocities / step, -self.bound, self.bound)
+
+    def _exact(self, positions, commands, velocities):
+        n = positions.shape[0]
+        out = np.empty_like(commands)
+        status, counts = np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.int32)
+        uses_velocity = self.command == "acceleration"
+        done = self._library.ct_safety_filter(
+            n, self.dim, positions.ctypes.data, velocities.ctypes.data if uses_velocity else None, commands.ctypes.data,
+            self.prm.ctypes.data, float(self.comm_range), float(self.bound), int(self.settings.neighbours),
+            threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data)
+        if done < 0:
+            raise MemoryError("ct_safety_filter: out of memory")
+        return out, status.astype(int), counts.astype(int)
+
+    # -- the reference ---------------------------------------------------------------------------
+    def constraints(self, positions: np.ndarray, velocities: np.ndarray):
+        """Each robot's neighbour constraints as the reference builds them: directed edges
+        (src, dst) (the nearest ``neighbours`` of each src within range, nearest first, ties by
+        index) and their rows a (E, dim), b (E,)."""
+        n = positions.shape[0]
+        finite = np.all(np.isfinite(positions), axis=1)
+        index = np.nonzero(finite)[0]
+        rows, cols = neighbour_pairs(positions[index], self.comm_range)
+        rows, cols = index[rows], index[cols]
+        src, dst = np.concatenate([rows, cols]), np.concatenate([cols, rows])
+        distance = np.sum((positions[src] - positions[dst]) ** 2, axis=1)
+        order = np.lexsort((dst, distance, src))
+        src, dst = src[order], dst[order]
+        starts = np.searchsorted(src, np.arange(n))
+        rank = np.arange(len(src)) - starts[src] if len(src) else np.zeros(0, dtype=int)
+        keep = rank < self.settings.neighbours
+        src, dst = src[keep], dst[keep]
+        if self._mapped is None:
+            self._mapped = Mapped(self.function)
+        if len(src):
+            dv = velocities[src] - velocities[dst] if self.command == "acceleration" else np.zeros((len(src), self.dim))
+            a, b = self._mapped(positions[src] - positions[dst], dv, self.prm)
+        else:
+            a, b = np.zeros((0, self.dim)), np.zeros((0, 1))
+        return src, dst, a.reshape(-1, self.dim), b.reshape(-1)
+
+    def _reference(self, positions, commands, velocities):
+        from proxsuite import proxqp
+
+        n, dim = positions.shape
+        out = commands.copy()
+        status, counts = np.zeros(n, dtype=int), np.zeros(n, dtype=int)
+        finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(commands), axis=1)
+        if self.command == "acceleration":
+            finite &= np.all(np.isfinite(velocities), axis=1)
+        src, _, a, b = self.constraints(positions, velocities)
+        counts[:] = np.bincount(src, minlength=n)
+        bad_row = ~(np.all(np.isfinite(a), axis=1) & np.isfinite(b))
+        status[~finite] = 3
+        status[np.unique(src[bad_row])] = 3
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        box = np.concatenate([np.eye(dim), -np.eye(dim)])
+        # a robot whose command already meets its constraints keeps it exactly (as the exact solver)
+        violated = np.zeros(n, dtype=bool)
+        if len(src):
+            excess = np.einsum("ij,ij->i", a, commands[src]) - b - 1e-9 * (1 + np.abs(b))
+            np.logical_or.at(violated, src, excess > 0)
+        outside = np.any(np.abs(commands) > self.bound * (1 + 1e-9) + 1e-9, axis=1)
+        todo = np.nonzero((status == 0) & (violated | outside))[0]
+        if len(todo) == 0:
+            return out, status, counts
+        batch = proxqp.dense.BatchQP()
+        for i in todo:  # the reference: one ProxQP per robot to change
+            rows = slice(starts[i], starts[i + 1])
+            matrix = np.concatenate([a[rows], box])
+            upper = np.concatenate([b[rows], np.full(2 * dim, self.bound)])
+            qp = batch.init_qp_in_place(dim, 0, len(upper))
+            settings = qp.settings
+            settings.eps_abs, settings.eps_rel = 1e-10, 0.0
+            settings.check_duality_gap, settings.eps_duality_gap_abs, settings.eps_duality_gap_rel = True, 1e-10, 0.0
+            qp.init(np.eye(dim), -commands[i], None, None, matrix, np.full(len(upper), -1e20), upper)
+        proxqp.dense.solve_in_parallel(batch, num_threads=max(1, threads_for(self.threads)))
+        for k, i in enumerate(todo):
+            result = batch.get(k).results
+            if result.info.status == proxqp.PROXQP_SOLVED and np.all(np.isfinite(result.x)):
+                out[i] = result.x
+                status[i] = 1
+            else:
+                status[i] = 2
+        return out, status, counts

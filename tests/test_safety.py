@@ -1,0 +1,199 @@
+"""The safety filter (curvetrack.safety): its QPs against a second solver (ProxQP), its output
+against every constraint it was given over random configurations, a head-on case that collides
+without it and not with it, and its keys in a scenario."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from curvetrack.curves.planar import curve_from_expression
+from curvetrack.dynamics.planar import make_dynamics
+from curvetrack.fields.planar import ParameterizedFieldLaw
+from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
+from curvetrack.sim.dmpc import DmpcConfig, DmpcWorld
+
+SMALL = "scenarios/dmpc-distributed-small.toml"
+CASES = [("velocity", "braking"), ("acceleration", "braking"), ("acceleration", "second-order")]
+
+
+def make(command="velocity", barrier="braking", solver="exact", bound=1.5, dim=2, **changes):
+    settings = SafetySettings(filter="cbf", barrier=barrier, solver=solver, **changes)
+    return SafetyFilter(settings, radius=0.3, comm_range=1.5, bound=bound, command=command, dim=dim)
+
+
+def crowd(rng, n, dim=2, spread=1.0):
+    side = spread * n ** (1 / dim)
+    return (rng.uniform(0, side, (n, dim)), rng.normal(0, 0.7, (n, dim)), rng.uniform(-2.0, 2.0, (n, dim)))
+
+
+@pytest.mark.parametrize("command, barrier", CASES)
+def test_the_output_satisfies_every_constraint_it_was_given(command, barrier):
+    """Over random crowds: every robot the filter did not declare infeasible meets each of its
+    neighbour constraints (the reference's rows: the same CasADi function) and its bounds."""
+    rng = np.random.default_rng(1)
+    fil = make(command, barrier)
+    checked = 0
+    for _ in range(40):
+        p, v, u = crowd(rng, 25)
+        out = fil(p, u, v, step=0.01)
+        src, _, a, b = fil.constraints(p, v)
+        ok = out.status[src] < 2
+        lhs = np.einsum("ij,ij->i", a[ok], out.command[src[ok]])
+        assert np.all(lhs <= b[ok] + 1e-7 * (1 + np.abs(b[ok])))
+        solved = out.status < 2
+        assert np.all(np.abs(out.command[solved]) <= fil.bound * (1 + 1e-9))
+        checked += int(ok.sum())
+    assert checked > 1000
+
+
+@pytest.mark.parametrize("command, barrier", CASES)
+def test_the_exact_solver_agrees_with_proxqp(command, barrier):
+    """The compiled active-set solver and ProxQP (proxsuite) on the same QPs: the same
+    commands to 1e-7 where both solve, the same neighbour counts, the same robots changed."""
+    rng = np.random.default_rng(2)
+    exact, reference = make(command, barrier), make(command, barrier, solver="proxsuite")
+    changed = 0
+    for _ in range(30):
+        p, v, u = crowd(rng, 30)
+        a, b = exact(p, u, v, step=0.01), reference(p, u, v, step=0.01)
+        assert np.array_equal(a.counts, b.counts)
+        both = (a.status < 2) & (b.status < 2)
+        assert np.allclose(a.command[both], b.command[both], atol=1e-7)
+        for i in np.nonzero((a.status >= 2) != (b.status >= 2))[0]:  # ProxQP can stop short on a sliver
+            assert (a.status[i] < 2) == feasible(exact, p, v, i), i
+        changed += a.interventions
+    assert changed > 100
+
+
+def feasible(fil, p, v, i) -> bool:
+    """Does robot i's QP have a feasible point (a linear program, scipy's HiGHS)?"""
+    from scipy.optimize import linprog
+
+    src, _, a, b = fil.constraints(p, v)
+    dim = p.shape[1]
+    matrix = np.concatenate([a[src == i], np.eye(dim), -np.eye(dim)])
+    upper = np.concatenate([b[src == i], np.full(2 * dim, fil.bound)])
+    return linprog(np.zeros(dim), A_ub=matrix, b_ub=upper, bounds=[(None, None)] * dim).status == 0
+
+
+def test_a_command_that_meets_its_constraints_is_left_exactly_as_it_is():
+    rng = np.random.default_rng(3)
+    fil = make()
+    p = rng.uniform(0, 100, (200, 2))  # sparse: few neighbours
+    u = rng.uniform(-1, 1, (200, 2))
+    out = fil(p, u)
+    src, _, a, b = fil.constraints(p, np.zeros_like(p))
+    active = np.zeros(200, dtype=bool)
+    np.logical_or.at(active, src, np.einsum("ij,ij->i", a, u[src]) > b)
+    assert (~active).sum() > 150
+    assert np.array_equal(out.command[~active], u[~active]) and np.all(out.status[~active] == 0)
+    alone = make()(np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[1.0, -1.0], [0.3, 0.2]]))
+    assert np.array_equal(alone.command, [[1.0, -1.0], [0.3, 0.2]]) and alone.interventions == 0
+
+
+def test_an_infeasible_robot_brakes_at_the_bound_and_is_counted():
+    """A robot already inside the distance of two neighbours on either side cannot move away from
+    both: it stops (single integrators), or brakes without reversing within the step (double)."""
+    p = np.array([[0.0, 0.0], [-0.5, 0.0], [0.5, 0.0]])
+    out = make()(p, np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0]]))
+    assert not feasible(make(), p, np.zeros_like(p), 0)
+    assert out.status[0] == 2 and np.array_equal(out.command[0], [0.0, 0.0]) and out.infeasible >= 1
+    v = np.array([[0.5, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    double = make("acceleration", bound=2.0)(p, np.array([[3.0, 0.0], [0.0, 0.0], [0.0, 0.0]]), v, step=0.01)
+    assert double.status[0] == 2 and np.allclose(double.command[0], [-2.0, 0.0])
+    nan = make()(np.array([[np.nan, 0.0], [5.0, 0.0]]), np.array([[1.0, 0.0], [1.0, 0.0]]))
+    assert nan.status[0] == 3 and np.array_equal(nan.command[0], [0.0, 0.0]) and nan.status[1] == 0
+
+
+def test_three_dimensions_work_through_the_same_code():
+    rng = np.random.default_rng(4)
+    exact, reference = make(dim=3), make(dim=3, solver="proxsuite")
+    p, v, u = crowd(rng, 40, dim=3, spread=0.8)
+    a, b = exact(p, u), reference(p, u)
+    both = (a.status < 2) & (b.status < 2)
+    assert a.interventions > 5 and np.allclose(a.command[both], b.command[both], atol=1e-7)
+
+
+def head_on(dynamics: str, safety) -> DmpcWorld:
+    """Two robots on the unit circle's opposite sides, circulating towards each other (theta
+    held, no MPC), for 3 s."""
+    law = ParameterizedFieldLaw(curve_from_expression("x**2 + y**2 - 1"))
+    plant = make_dynamics(dynamics, law)
+    config = DmpcConfig(plant=plant, initial_positions=np.array([[1.0, 0.0], [-1.0, 0.0]]), duration=3.0,
+                        radius=0.2, comm_range=1.5, safety=safety)
+    world = DmpcWorld(config)
+    theta = np.array([[1.0, 1.0], [1.0, -1.0]])
+    for _ in range(config.cycles):
+        world.measure()
+        world.advance(theta)
+    return world
+
+
+@pytest.mark.parametrize("dynamics", ["single", "double"])
+def test_two_robots_head_on_collide_without_the_filter_and_not_with_it(dynamics):
+    command = "velocity" if dynamics == "single" else "acceleration"
+    speed, acceleration = default_bounds(1.0, 2.0)
+    bound = speed if command == "velocity" else acceleration
+    fil = SafetyFilter(SafetySettings(filter="cbf"), radius=0.2, comm_range=1.5, bound=bound, command=command)
+    without, with_filter = head_on(dynamics, None), head_on(dynamics, fil)
+    assert without.contacts.pairs == [(0, 1)]
+    assert with_filter.contacts.pairs == [] and with_filter.safety.interventions > 0
+    # 2 r + margin kept to within what the 10 ms sample-and-hold lets through (double: 4 mm here)
+    assert np.nanmin(with_filter.min_distance) >= 0.4 + (0.05 - 1e-3 if dynamics == "single" else 0.04)
+    # double integrators pushed together head-on creep into the margin (sample-and-hold); there the
+    # braking barrier's square root can make the QP infeasible, and the fallback brakes
+    assert with_filter.safety.infeasible <= (0 if dynamics == "single" else 0.05 * with_filter.safety.steps)
+
+
+def test_the_controller_filters_its_commands():
+    from curvetrack.admm.controller import DmpcController
+
+    law = ParameterizedFieldLaw(curve_from_expression("x**2 + y**2 - 1"))
+    fil = make(bound=default_bounds(1.0, 2.0)[0])
+    controller = DmpcController(make_dynamics("single", law), 2, max_neighbours=1, safety=fil)
+    positions = np.array([[1.0, 0.0], [1.0, 0.7]])
+    theta = np.array([[1.0, 1.0], [1.0, -1.0]])
+    raw = law.velocity(positions, theta)
+    filtered = controller.velocity(positions, theta)
+    assert controller.last_filter.interventions == 2 and not np.allclose(raw, filtered)
+    assert np.array_equal(filtered, fil(positions, raw).command)
+    double = DmpcController(make_dynamics("double", law), 2, max_neighbours=1,
+                            safety=make("acceleration", bound=default_bounds(1.0, 2.0)[1]))
+    acceleration = double.command(positions, np.array([[0.0, 1.0], [0.0, -1.0]]), theta, step=0.01)
+    assert acceleration.shape == (2, 2) and double.last_filter.interventions == 2
+
+
+def test_a_scenario_with_the_filter_reports_its_counts(tmp_path, run_main):
+    out = tmp_path / "run"
+    code, _, err = run_main(["run", SMALL, "--out", str(out), "-q", "--no-plots", "--set", "duration=3.0", "--set",
+                             'mpc.solver="fast"', "--set", 'safety.filter="cbf"', "--set", 'robots.dynamics="double"'])
+    assert code == 0, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["safety_steps"] == 12 * 30 * 10 and metrics["safety_infeasible"] <= metrics["safety_interventions"]
+    assert metrics["collisions"] == 0
+
+
+BAD = [
+    (["--set", "safety.margin=-0.1"], "safety.margin"),
+    (["--set", "safety.gamma=-1.0"], "safety.gamma"),
+    (["--set", "safety.gamma=0.0"], "safety.gamma"),
+    (["--set", "safety.max_speed=0.0"], "safety.max_speed"),
+    (["--set", "safety.max_acceleration=-2.0"], "safety.max_acceleration"),
+    (["--set", 'safety.filter="orca"'], "safety.filter"),
+    (["--set", 'safety.barrier="linear"'], "safety.barrier"),
+    (["--set", 'safety.filter="cbf"', "--set", "safety.margin=1.0"], "safety.margin"),
+    (["--set", "safety.neighbours=0"], "safety.neighbours"),
+]
+
+
+@pytest.mark.parametrize("args, key", BAD, ids=[key + ":" + a[-1] for a, key in BAD])
+def test_bad_safety_keys_are_refused_in_one_line_and_nothing_is_written(args, key, tmp_path, run_main):
+    out = tmp_path / "run"
+    code, _, err = run_main(["run", SMALL, "--out", str(out), *args])
+    err = err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("curvetrack: error: ") and key in err[0], err
+    assert not out.exists()
