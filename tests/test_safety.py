@@ -197,3 +197,32 @@ def test_bad_safety_keys_are_refused_in_one_line_and_nothing_is_written(args, ke
     assert code == 2
     assert len(err) == 1 and err[0].startswith("curvetrack: error: ") and key in err[0], err
     assert not out.exists()
+
+
+def test_the_cascade_filters_the_fields_velocities_in_three_dimensions(tmp_path, run_main):
+    """The same filter drops into the cascade: on the field's velocities at each 10 Hz refresh,
+    in 3-D, bounded by v_max; quad-4 keeps its separation through the modulation, so the filter
+    only counts."""
+    out = tmp_path / "quad"
+    code, _, err = run_main(["run", "scenarios/quad-4.toml", "--out", str(out), "-q", "--no-plots", "--set",
+                             "duration=2.0", "--set", 'safety.filter="cbf"'])
+    assert code == 0, err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["safety_steps"] == 4 * 20 and metrics["collisions"] == 0
+    code, _, err = run_main(["run", "scenarios/quad-4.toml", "--out", str(tmp_path / "bad"), "--set",
+                             'safety.filter="cbf"', "--set", "safety.max_acceleration=2.0"])
+    assert code == 2 and "safety.max_acceleration" in err and not (tmp_path / "bad").exists()
+
+
+def test_the_filter_alone_keeps_quadrotors_apart_when_the_modulation_is_off(tmp_path, run_main):
+    """quad-8 without the priority modulation (robots.avoidance = false) collides; the filter
+    on the field's velocities alone keeps every pair apart."""
+    found = {}
+    for name in ("none", "cbf"):
+        out = tmp_path / name
+        code, _, err = run_main(["run", "scenarios/quad-8.toml", "--out", str(out), "-q", "--no-plots", "--set",
+                                 "robots.avoidance=false", "--set", f'safety.filter="{name}"'])
+        assert code == 0, err
+        found[name] = json.loads((out / "metrics.json").read_text())
+    assert found["none"]["collisions"] > 0
+    assert found["cbf"]["collisions"] == 0 and found["cbf"]["min_pair_distance"] > 0.6

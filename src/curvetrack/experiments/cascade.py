@@ -16,6 +16,7 @@ from curvetrack.dynamics.quadrotor import Quadrotor
 from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
+from curvetrack.safety import SafetyFilter, SafetySettings
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.scenario.common import ScenarioError, perturb, sample_positions
 from curvetrack.sim.cascade import (
@@ -55,7 +56,12 @@ def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
     check_space_curve(curve, positions, robots.start_box)
     field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots))
-    return CascadeConfig(guidance=FieldGuidance(field_law, len(positions)), initial_positions=positions,
+    safety = None
+    if scenario.safety.active:  # the filter of the planar robots, in 3-D on the field's velocities
+        bound = scenario.safety.max_speed if scenario.safety.max_speed is not None else robots.v_max
+        safety = SafetyFilter(SafetySettings.pick(scenario.safety), radius=robots.radius, comm_range=robots.range,
+                              bound=bound, command="velocity", dim=3)
+    return CascadeConfig(guidance=FieldGuidance(field_law, len(positions), safety=safety), initial_positions=positions,
                          initial_yaw=robots.yaw, radius=robots.radius, curve=curve, **_common(scenario))
 
 
@@ -137,6 +143,9 @@ def quad_metrics(trace: CascadeTrace, scenario: QuadScenario) -> dict:
         "reference_fallbacks": trace.reference_fallbacks,
         "controller_fallbacks": trace.controller_fallbacks,
         "field_fallbacks": trace.field_fallbacks,
+        "safety_interventions": getattr(trace, "safety_interventions", 0),
+        "safety_infeasible": getattr(trace, "safety_infeasible", 0),
+        "safety_steps": getattr(trace, "safety_steps", 0),
         "diverged_at_s": trace.diverged_at,
         "lost": lost,
         "lost_vehicles": sum(1 for t in lost if t is not None),

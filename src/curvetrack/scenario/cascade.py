@@ -19,6 +19,8 @@ from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
+    SafetyTable,
+    check_safety_margin,
     FiniteFloat,
     Header,
     Int,
@@ -172,6 +174,14 @@ class CascadeScenario(QuadScenario):
     curve: SpaceCurveSettings
     robots: QuadRobotSettings
     controller: ControllerSettings = ControllerSettings(**CASCADE_GAINS)
+    safety: SafetyTable = SafetyTable()  # the filter on the field's velocities, in 3-D (docs/safety.md)
+
+    @model_validator(mode="after")
+    def _safety_margin(self):
+        check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        if self.safety.active and self.safety.max_acceleration is not None:
+            raise ValueError("safety.max_acceleration: the field commands velocities; give safety.max_speed")
+        return self
 
     @model_validator(mode="before")
     @classmethod

@@ -8,6 +8,7 @@ import numpy as np
 from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
+from curvetrack.safety.barrier import SafetySettings
 from curvetrack.params import (
     FiniteFloat,
     Int,
@@ -18,7 +19,7 @@ from curvetrack.params import (
 )
 
 __all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
-           "ScenarioError",
+           "ScenarioError", "SafetyTable", "check_safety_margin",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]
 
 Text = Annotated[str, Field(strict=True, max_length=10000)]
@@ -123,3 +124,14 @@ def perturb(rng: np.random.Generator, points: np.ndarray, radius: float) -> np.n
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     length = radius * rng.uniform(size=(count, 1)) ** (1.0 / dim)
     return points + direction * length
+
+
+class SafetyTable(SafetySettings):
+    """``[safety]``: the safety filter between the guidance law and the plant (docs/safety.md)."""
+
+
+def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float) -> None:
+    """ValueError (``safety.margin``) if 2 radius + margin does not stay below the range."""
+    if safety.active and not 2 * radius + safety.margin < comm_range:
+        raise ValueError(f"safety.margin: 2 radius + margin = {2 * radius + safety.margin:g} m must be less than "
+                         f"robots.range = {comm_range:g} m")

@@ -20,8 +20,9 @@ from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import Length, whole_multiple
-from curvetrack.safety.barrier import SafetySettings
 from curvetrack.scenario.common import (
+    SafetyTable,
+    check_safety_margin,
     FiniteFloat,
     Header,
     Int,
@@ -135,10 +136,6 @@ class NetworkTable(NetworkSettings):
     mode; the reading of each key: :mod:`curvetrack.admm.network`, docs/network.md)."""
 
 
-class SafetyTable(SafetySettings):
-    """``[safety]``: the safety filter between the law and the plant (docs/safety.md)."""
-
-
 class ScaleSettings(Table):
     """``[scale]``: the robots' length [m] and speed [m/s] units relative to Sec. 5.2's (1, 1).
     Every default of Sec. 5.2 that has a unit is rescaled consistently (time scales as
@@ -247,9 +244,7 @@ class DmpcScenario(Header):
                                  f"{self.robots.count - 1})")
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
-        if self.safety.active and not 2 * self.robots.radius + self.safety.margin < self.robots.range:
-            raise ValueError(f"safety.margin: 2 radius + margin = {2 * self.robots.radius + self.safety.margin:g} m "
-                             f"must be less than robots.range = {self.robots.range:g} m")
+        check_safety_margin(self.safety, self.robots.radius, self.robots.range)
         if self.mpc.mode == "centralized" and (self.fault or not self.network.perfect):
             raise ValueError("network: lost messages and faults are modelled in mpc.mode = \"distributed\" only (the "
                              "centralized problem has no messages)")

@@ -42,6 +42,7 @@ from curvetrack.dynamics.quadrotor import (
 )
 from curvetrack.fields.cascade import ModulatedField
 from curvetrack.params import Params, PositiveFloat
+from curvetrack.safety.filter import FilterCounts
 from curvetrack.sim.contacts import ContactLog
 from curvetrack.sim.engines import CascadeEngine, CompiledEngine, MappedEngine
 from curvetrack.sim.trace import Trace
@@ -69,8 +70,10 @@ class FieldGuidance:
 
     refreshed = True
 
-    def __init__(self, field_law: ModulatedField, count: int):
+    def __init__(self, field_law: ModulatedField, count: int, safety=None):
         self.field = field_law
+        self.safety = safety  # a SafetyFilter (3-D, velocities) on the field's command, or None
+        self.safety_counts = FilterCounts()
         self._origin = np.zeros((count, 3))
         self._velocity = np.zeros((count, 3))
         self._t0 = 0.0
@@ -85,6 +88,10 @@ class FieldGuidance:
         # A non-finite command never reaches a vehicle: it hovers where it is for this cycle, counted.
         self._velocity = np.where(finite[:, None], velocity, 0.0)
         self.fallbacks += int(np.count_nonzero(~finite))
+        if self.safety is not None:  # on the measured positions, at each refresh
+            result = self.safety(state.position, self._velocity)
+            self._velocity = result.command
+            self.safety_counts.add(result)
         self._origin = state.position.copy()
         self._t0 = t
         self.last = command
@@ -200,6 +207,9 @@ class CascadeTrace(Trace):
     reference_fallbacks: int = 0  # controller periods that kept the last finite reference
     controller_fallbacks: int = 0  # vehicle-periods whose control was not finite (zero torque instead)
     field_fallbacks: int = 0  # vehicle-updates whose field command was not finite (hovered instead)
+    safety_interventions: int = 0  # vehicle-updates whose field velocity the safety filter changed
+    safety_infeasible: int = 0  # vehicle-updates it found infeasible (commanded to hover)
+    safety_steps: int = 0  # vehicle-updates filtered (0: no filter)
     diverged_at: Optional[float] = None
     diverged: tuple[int, ...] = ()
     engine: str = ""
@@ -345,7 +355,15 @@ def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_
         alpha=alpha, W=W, rotor_saturated=saturated.astype(int), reference_fallbacks=reference_fallbacks,
         controller_fallbacks=controller_fallbacks, diverged_at=diverged_at, diverged=diverged, engine=engine_name,
         field_fallbacks=int(getattr(config.guidance, "fallbacks", 0)),
+        **_safety_counts(getattr(config.guidance, "safety_counts", None)),
     )
+
+
+def _safety_counts(counts: Optional[FilterCounts]) -> dict:
+    if counts is None:
+        return {}
+    return {"safety_interventions": counts.interventions, "safety_infeasible": counts.infeasible,
+            "safety_steps": counts.steps}
 
 
 def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
