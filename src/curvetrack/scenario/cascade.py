@@ -19,15 +19,15 @@ from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    SafetyTable,
-    check_safety_margin,
     FiniteFloat,
     Header,
     Int,
     NonNegativeFloat,
     PositiveFloat,
+    SafetyTable,
     Table,
     Text,
+    check_safety_margin,
     expression,
     starts_in_contact,
 )

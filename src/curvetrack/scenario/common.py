@@ -8,7 +8,6 @@ import numpy as np
 from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
-from curvetrack.safety.barrier import SafetySettings
 from curvetrack.params import (
     FiniteFloat,
     Int,
@@ -17,6 +16,7 @@ from curvetrack.params import (
     PositiveFloat,
     StrictBool,
 )
+from curvetrack.safety.barrier import SafetySettings
 
 __all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
            "ScenarioError", "SafetyTable", "check_safety_margin",

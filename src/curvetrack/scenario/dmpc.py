@@ -21,15 +21,15 @@ from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    SafetyTable,
-    check_safety_margin,
     FiniteFloat,
     Header,
     Int,
     NonNegativeFloat,
     PositiveFloat,
+    SafetyTable,
     Table,
     Text,
+    check_safety_margin,
     expression,
     starts_in_contact,
 )
