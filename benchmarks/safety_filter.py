@@ -8,7 +8,7 @@ Robots are spread at a density that gives each about 4-5 neighbours within range
 (radius 0.3 m), with random velocities and commands, so that a third to two thirds of the
 robots have an active constraint. One call filters every robot (neighbour search, constraints,
 QPs); the time per robot is the call's wall time divided by N. Both are measured in the same
-run, interleaved, on one thread.
+run, interleaved in blocks of 10 calls, on one thread.
 """
 
 from __future__ import annotations
@@ -43,15 +43,18 @@ def main() -> None:
                                  threads=1)
         for n in args.counts:
             p, v, u = crowd(rng, n)
-            repeats = max(3, min(args.repeats, int(args.repeats * 100 / n)))
+            repeats = max(10, min(args.repeats, int(args.repeats * 100 / n)))
             fast, slow = [], []
-            for _ in range(repeats):
-                began = time.perf_counter()
-                a = exact(p, u, v, step=0.01)
-                fast.append(time.perf_counter() - began)
-                began = time.perf_counter()
-                b = reference(p, u, v, step=0.01)
-                slow.append(time.perf_counter() - began)
+            block = 10  # interleaved in blocks, so that neither solver runs on the other's cache
+            for _ in range(max(1, repeats // block)):
+                for _ in range(block):
+                    began = time.perf_counter()
+                    a = exact(p, u, v, step=0.01)
+                    fast.append(time.perf_counter() - began)
+                for _ in range(block):
+                    began = time.perf_counter()
+                    b = reference(p, u, v, step=0.01)
+                    slow.append(time.perf_counter() - began)
             both = (a.status < 2) & (b.status < 2)
             difference = float(np.max(np.abs(a.command[both] - b.command[both]))) if both.any() else 0.0
             fast_us, slow_us = 1e6 * np.asarray(fast) / n, 1e6 * np.asarray(slow) / n

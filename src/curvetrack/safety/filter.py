@@ -123,9 +123,7 @@ class SafetyFilter:
         (the braking fallback of an acceleration)."""
         positions = np.ascontiguousarray(positions, dtype=float)
         commands = np.ascontiguousarray(commands, dtype=float)
-        if velocities is None:
-            velocities = np.zeros_like(positions)
-        velocities = np.ascontiguousarray(velocities, dtype=float)
+        velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
         if self.solver == "exact":
             out, status, counts = self._exact(positions, commands, velocities)
         else:
@@ -156,7 +154,7 @@ class SafetyFilter:
             threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data)
         if done < 0:
             raise MemoryError("ct_safety_filter: out of memory")
-        return out, status.astype(int), counts.astype(int)
+        return out, status, counts
 
     # -- the reference ---------------------------------------------------------------------------
     def constraints(self, positions: np.ndarray, velocities: np.ndarray):
