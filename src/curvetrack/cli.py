@@ -162,9 +162,10 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
 
 
 def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_time=None, quiet: bool = False,
-                  simulate=None, also_save=None):
+                  simulate=None, also_save=None, report: bool = True):
     """Refuse what cannot run (before anything is written), run (``simulate``: in place of the
-    kind's simulator), save (and ``also_save(directory)``); exit 130 if interrupted."""
+    kind's simulator), save (and ``also_save(directory)``, then ``report.html``); exit 130 if
+    interrupted."""
     from curvetrack.experiments.runner import prepare_scenario, run_scenario
     from curvetrack.storage import prepare_output
 
@@ -182,12 +183,29 @@ def _run_scenario(scenario, out, plots: bool, label: str, max_memory=None, max_t
         result.save(directory, plots=plots)
         if also_save is not None:
             also_save(Path(directory))
+        _write_report(Path(directory), report)
     if result.metrics.get("interrupted"):
         typer.echo(f"interrupted at t = {result.metrics['duration']:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
     if interrupts.requested:  # Ctrl-C while saving, after the last cycle: the run is complete and saved
         raise typer.Exit(code=130)
     return result
+
+
+def _write_report(directory: Path, wanted: bool) -> None:
+    """report.html of a saved run (or, not wanted, none left from an earlier run). A report that
+    fails costs a warning, never the saved results."""
+    target = directory / "report.html"
+    if not wanted:
+        if target.exists():
+            target.unlink()
+        return
+    from curvetrack.html import run_report
+
+    try:
+        run_report(directory, target)
+    except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
+        typer.echo(f"curvetrack: warning: report.html not written ({type(error).__name__}: {error})", err=True)
 
 
 def _user_errors():
@@ -211,22 +229,24 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
     max_memory: Optional[str] = typer.Option(None, "--max-memory", help=MAX_MEMORY_HELP),
     max_time: Optional[float] = typer.Option(None, "--max-time", help=MAX_TIME_HELP),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html (a self-contained page: player, figures, metrics)."),
 ) -> None:
-    """Run one scenario; write metrics.json, trajectory.npz and the plots into --out."""
+    """Run one scenario; write metrics.json, trajectory.npz, the plots and report.html into --out."""
     from curvetrack.scenario.load import load_scenario
 
     memory, seconds = _limits(max_memory, max_time)
     out_dir = Path("runs") / scenario.stem if out is None else out
     try:
         settings = load_scenario(scenario, set_)
-        result = _run_scenario(settings, out_dir, plots, scenario.stem, memory, seconds, quiet)
+        result = _run_scenario(settings, out_dir, plots, scenario.stem, memory, seconds, quiet, report=report)
     except _user_errors() as error:
         _fail(str(error))
     if quiet:
         typer.echo(str(out_dir))
     else:
         typer.echo(result.summary())
-        typer.echo(f"wrote {out_dir}/ (metrics.json, trajectory.npz{', plots' if plots else ''})")
+        typer.echo(f"wrote {out_dir}/ (metrics.json, trajectory.npz{', plots' if plots else ''}"
+                   f"{', report.html' if report else ''})")
 
 
 @app.command()
@@ -248,6 +268,8 @@ def demo(
         _fail(str(error))
     typer.echo(result.summary())
     typer.echo(f"wrote {out}/: metrics.json, trajectory.npz, trajectories.png, W.png, solve_time.png, theta.png")
+    if (Path(out) / "report.html").exists():
+        typer.echo(f"open {Path(out).resolve() / 'report.html'} in a browser to watch the run")
 
 
 @app.command()
@@ -318,6 +340,7 @@ def swarm(
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
     wait: float = typer.Option(120.0, "--wait", min=0.1, help="Seconds the world waits for every agent to appear."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html (a self-contained page: player, figures, metrics)."),
 ) -> None:
     """One process per robot over Zenoh: a world and an agent per robot on this host (loopback only).
 
@@ -334,7 +357,7 @@ def swarm(
     except _user_errors() as error:
         _fail(str(error))
     code = run_swarm(scenario, set_, out_dir, settings.robots.count, pace, plots, quiet, wait,
-                     echo=lambda text: typer.echo(text, err=True))
+                     echo=lambda text: typer.echo(text, err=True), report=report)
     if code:
         raise typer.Exit(code=code)
 
@@ -350,6 +373,7 @@ def world(
     wait: float = typer.Option(60.0, "--wait", min=0.1, help="Seconds to wait for every agent to appear."),
     plots: bool = typer.Option(True, "--plots/--no-plots", help="Draw the figures."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the output directory."),
+    report: bool = typer.Option(True, "--report/--no-report", help="Write report.html (a self-contained page: player, figures, metrics)."),
 ) -> None:
     """The world of a swarm run alone: the robots' bodies, their measured states out, their thetas in, the record."""
     from curvetrack.storage import write_json_atomic
@@ -371,7 +395,8 @@ def world(
         check_endpoint(listen, "--listen")
         result = _run_scenario(_swarm_settings(scenario, set_), out_dir, plots, f"{scenario.stem} (world)", quiet=quiet,
                                simulate=simulate,
-                               also_save=lambda directory: write_json_atomic(directory / "network.json", network))
+                               also_save=lambda directory: write_json_atomic(directory / "network.json", network),
+                               report=report)
     except (EndpointError, WorldError) as error:
         _fail(str(error))
     except _user_errors() as error:
@@ -416,6 +441,27 @@ def agent(
         _fail(str(error))
     if not quiet:
         typer.echo(f"agent {robot}: {report['cycles']} cycles, {report['sent']} messages sent, {report['lost']} lost")
+
+
+@app.command("report")
+def report_command(
+    directory: Path = typer.Argument(..., help="A run's output directory (metrics.json, trajectory.npz) or a sweep's (collisions.csv, results.csv)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="The HTML file to write.", show_default="DIRECTORY/report.html"),
+) -> None:
+    """One self-contained HTML page of a run (a player to watch it, its figures, metrics and scenario) or of a sweep (box plots, configurations, trials); it opens offline."""
+    from curvetrack.html import ReportError, report
+
+    if out == "":
+        _fail("--out: give a file name")
+    try:
+        path = report(directory, None if out is None else Path(out))
+    except ReportError as error:
+        _fail(str(error))
+    except (KeyError, IndexError, TypeError, ValueError) as error:
+        _fail(f"{directory}: damaged run ({type(error).__name__}: {error})")
+    except OSError as error:
+        _fail(f"cannot write the report ({error.strerror or error})")
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
 @app.command()

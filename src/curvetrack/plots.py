@@ -48,6 +48,20 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def contour_lines(expr: str, bounds: tuple[float, float, float, float], resolution: int = 300) -> list[np.ndarray]:
+    """The zero set of alpha(x, y) = ``expr`` inside ``bounds`` as (M, 2) polylines."""
+    curve = curve_from_expression(expr)
+    xs = np.linspace(bounds[0], bounds[1], resolution)
+    ys = np.linspace(bounds[2], bounds[3], resolution)
+    alpha = curve.alpha(np.stack(np.meshgrid(xs, ys), axis=-1))
+    fig, ax = plt.subplots()
+    try:
+        segments = ax.contour(xs, ys, alpha, levels=[0.0]).allsegs[0]
+    finally:
+        plt.close(fig)
+    return [np.asarray(segment) for segment in segments if len(segment) > 1]
+
+
 def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> None:
     curve = curve_from_expression(expr)
     xs = np.linspace(bounds[0], bounds[1], 300)

@@ -36,7 +36,7 @@ def _command(*arguments: str) -> list[str]:
 
 
 def run_swarm(scenario: Path, sets: list[str], out: str, count: int, pace: float, plots: bool = True,
-              quiet: bool = False, wait: float = 120.0, echo: Callable[[str], None] = print) -> int:
+              quiet: bool = False, wait: float = 120.0, echo: Callable[[str], None] = print, report: bool = True) -> int:
     """Start the world and ``count`` agents for ``scenario`` (with ``sets``), wait for them; the
     world's exit status (130 if interrupted)."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -48,7 +48,8 @@ def run_swarm(scenario: Path, sets: list[str], out: str, count: int, pace: float
     environment.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
     world = subprocess.Popen(_command("world", str(scenario), "--listen", endpoint, "--run", run, "--out", out,
                                       "--pace", repr(pace), "--wait", repr(wait), *overrides,
-                                      *([] if plots else ["--no-plots"]), *(["-q"] if quiet else [])),
+                                      *([] if plots else ["--no-plots"]), *([] if report else ["--no-report"]),
+                                      *(["-q"] if quiet else [])),
                              env=environment, start_new_session=True)
     agents = [subprocess.Popen(_command("agent", str(scenario), "--robot", str(i), "--connect", endpoint, "--run", run,
                                         "--pace", repr(pace), "--wait", repr(wait), "-q", *overrides),
