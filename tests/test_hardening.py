@@ -112,7 +112,7 @@ def test_a_run_of_another_kind_leaves_no_stale_figure_and_every_file_has_the_usu
     assert cli(["run", EIGHT, "--set", "duration=0.5", "--out", str(out)], capsys)[0] == 0
     names = {p.name for p in out.iterdir()}
     assert names == {"metrics.json", "trajectory.npz", "scenario.json", "trajectories_3d.png", "states.png",
-                     "tracking_error.png", "inputs.png"}
+                     "tracking_error.png", "inputs.png", "report.html"}
     umask = os.umask(0)
     os.umask(umask)
     assert {oct(p.stat().st_mode & 0o777) for p in out.iterdir()} == {oct(0o666 & ~umask)}

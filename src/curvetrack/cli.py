@@ -200,7 +200,7 @@ def _write_report(directory: Path, wanted: bool) -> None:
         if target.exists():
             target.unlink()
         return
-    from curvetrack.html import run_report
+    from curvetrack.experiments.html import run_report
 
     try:
         run_report(directory, target)
@@ -449,7 +449,7 @@ def report_command(
     out: Optional[str] = typer.Option(None, "--out", "-o", help="The HTML file to write.", show_default="DIRECTORY/report.html"),
 ) -> None:
     """One self-contained HTML page of a run (a player to watch it, its figures, metrics and scenario) or of a sweep (box plots, configurations, trials); it opens offline."""
-    from curvetrack.html import ReportError, report
+    from curvetrack.experiments.html import ReportError, report
 
     if out == "":
         _fail("--out: give a file name")
@@ -461,6 +461,35 @@ def report_command(
         _fail(f"{directory}: damaged run ({type(error).__name__}: {error})")
     except OSError as error:
         _fail(f"cannot write the report ({error.strerror or error})")
+    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+
+
+@app.command("animate")
+def animate_command(
+    run_dir: Path = typer.Argument(..., help="A run's output directory (metrics.json, trajectory.npz, scenario.json)."),
+    out: Optional[str] = typer.Option(None, "--out", "-o", help="The file to write: .mp4 or .gif.", show_default="RUN_DIR/animation.mp4"),
+    fps: float = typer.Option(20.0, "--fps", help="Frames per second of the video."),
+    speed: float = typer.Option(1.0, "--speed", help="Simulated seconds per second of video."),
+    colour: str = typer.Option("distance", "--colour", help="Colour robots by 'distance' (to the curve) or 'theta' (theta_2)."),
+    links: bool = typer.Option(True, "--links/--no-links", help="Draw neighbour links within range."),
+) -> None:
+    """An MP4 (or GIF) of a saved run: the curve, the robots with trails, links, the time and W(t), collisions marked; a 3-D view for quadrotors."""
+    from curvetrack.experiments.animate import AnimationError, animate
+
+    if out == "":
+        _fail("--out: give a file name")
+    if colour not in ("distance", "theta"):
+        _fail(f"--colour: {colour!r} is not 'distance' or 'theta'")
+    try:
+        with _Progress("animate") as progress:
+            path = animate(run_dir, None if out is None else Path(out), fps=fps, speed=speed, colour=colour, links=links,
+                           progress=progress)
+    except AnimationError as error:
+        _fail(str(error))
+    except (KeyError, IndexError, TypeError, ValueError) as error:
+        _fail(f"{run_dir}: damaged run ({type(error).__name__}: {error})")
+    except OSError as error:
+        _fail(f"cannot write the animation ({error.strerror or error})")
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 

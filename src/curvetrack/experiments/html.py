@@ -113,6 +113,11 @@ def _player_data(result) -> dict:
     return data
 
 
+def _decimation(shown: int, samples: int) -> str:
+    stride = max(1, math.ceil(samples / MAX_FRAMES))
+    return f"All {samples} samples." if stride == 1 else f"{shown} frames: every {stride}th of {samples} samples, and the last."
+
+
 def _page(title: str, body: str, script: str = "") -> str:
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(title)}</title>
@@ -161,7 +166,7 @@ def run_report(directory: Path, out: Optional[Path] = None) -> Path:
 <label>colour <select id="ct-colour"><option value="distance">distance to the curve</option>
 <option value="theta">theta_2 (circulation)</option><option value="id">robot</option></select></label></div>
 <p class="hint">{'Drag to rotate. ' if data['dim'] == 3 else ''}Hover a robot for its id, theta, neighbours and distance.
-{len(data['t'])} frames of {data['frames_of']} samples (every {max(1, math.ceil(data['frames_of'] / MAX_FRAMES))}th).</p></div>
+{_decimation(len(data['t']), data['frames_of'])}</p></div>
 <h2>Figures</h2><div class="figures">{figures or '<p>No figures were drawn (--no-plots).</p>'}</div>
 <h2>Metrics</h2>{_table(metric_rows)}
 <h2>Scenario</h2><pre class="scenario">{html.escape(json.dumps(result.scenario, indent=2))}</pre>"""
@@ -240,7 +245,8 @@ _PLAYER = r"""
     contact[k] = (D.first_contact[k] !== undefined) ? D.first_contact[k] : 0; });
   function project(p) {
     if (D.dim === 2) { var s = Math.min((canvas.width - 20) / (hi[0] - lo[0]), (canvas.height - 20) / (hi[1] - lo[1]));
-      return [10 + (p[0] - lo[0]) * s, canvas.height - 10 - (p[1] - lo[1]) * s, s]; }
+      var ox = (canvas.width - s * (hi[0] - lo[0])) / 2, oy = (canvas.height - s * (hi[1] - lo[1])) / 2;
+      return [ox + (p[0] - lo[0]) * s, canvas.height - oy - (p[1] - lo[1]) * s, s]; }
     var c = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, (lo[2] + hi[2]) / 2];
     var x = p[0] - c[0], y = p[1] - c[1], z = p[2] - c[2];
     var x1 = x * Math.cos(az) - y * Math.sin(az), y1 = x * Math.sin(az) + y * Math.cos(az);
@@ -279,8 +285,10 @@ _PLAYER = r"""
       ctx.fillStyle = hue(i, k); ctx.beginPath(); ctx.arc(q[0], q[1], Math.max(3, D.radius * q[2]), 0, 2 * Math.PI);
       ctx.globalAlpha = 0.75; ctx.fill(); ctx.globalAlpha = 1; }
     ctx.strokeStyle = "#d00"; ctx.lineWidth = 2.5;
-    Object.keys(contact).forEach(function (key) { if (contact[key] > t + 1e-9) return;
+    Object.keys(contact).forEach(function (key) {  // in contact now, or within a second of the first contact
       var ij = key.split("-"), a = drawnAt[+ij[0]], b = drawnAt[+ij[1]]; if (!a || !b) return;
+      var since = t - contact[key], touching = near(P[+ij[0]], P[+ij[1]]) < 2 * D.radius;
+      if (!touching && !(since >= -1e-9 && since < 1.0)) return;
       ctx.beginPath(); ctx.arc((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, Math.max(8, D.radius * a[2] * 1.4), 0, 2 * Math.PI); ctx.stroke(); });
     ctx.fillStyle = "#000"; ctx.font = "14px sans-serif";
     ctx.fillText("t = " + t.toFixed(2) + " s" + (D.W ? "   W = " + Number(D.W[k]).toPrecision(4) : ""), 12, 20);
