@@ -39,7 +39,7 @@ def open_page(path: Path, fragment: str = "") -> tuple[str, dict, str, list[str]
     dom = done.stdout
     state = re.search(r'<pre id="ct-state"[^>]*>(.*?)</pre>', dom, re.S)
     errors = re.search(r'<pre id="ct-errors"[^>]*>(.*?)</pre>', dom, re.S)
-    console = [line for line in done.stderr.splitlines() if "CONSOLE" in line and ("rror" in line or "Uncaught" in line)]
+    console = [line for line in done.stderr.splitlines() if ":CONSOLE" in line]  # the reports log nothing
     return dom, json.loads(unescape(state.group(1))) if state else {}, unescape(errors.group(1)) if errors else "", console
 
 
@@ -132,3 +132,13 @@ def test_no_report_leaves_none_behind(tmp_path, run_main):
                                  'mpc.solver="fast"', *extra])
         assert code == 0, err
         assert (out / "report.html").exists() == (not extra)
+
+
+def test_the_browser_check_sees_console_messages_and_script_errors(tmp_path):
+    """The checks above are not vacuous: a page that logs and throws is caught by both."""
+    page = tmp_path / "bad.html"
+    page.write_text('<html><body><pre id="ct-errors"></pre><script>window.addEventListener("error", function (e) {'
+                    'document.getElementById("ct-errors").textContent += e.message; });'
+                    'console.log("hello"); undefinedFunction();</script></body></html>')
+    _, _, errors, console = open_page(page)
+    assert "undefinedFunction" in errors and any("hello" in line for line in console)
