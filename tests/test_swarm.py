@@ -229,17 +229,18 @@ def test_an_agent_without_a_world_gives_up_and_a_second_claim_is_refused(tmp_pat
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("kind, presumed", [("crash", 1.1), ("silent", 1.3)])
+@pytest.mark.parametrize("kind, presumed", [("crash", (1.0, 1.1)), ("silent", (1.3,))])
 def test_scenario_faults_are_injected_at_the_agent(kind, presumed, tmp_path, run_main):
-    """A "crash" ends the agent's process (noticed through liveliness, the next cycle); a
-    "silent" agent's messages are all dropped, so it is presumed dead after network.timeout = 3
-    cycles, as in process."""
+    """A "crash" ends the agent's process at t = 1.0 (noticed through liveliness: in that cycle
+    if its token is gone before a neighbour starts the cycle, else the next — a race between
+    processes); a "silent" agent's messages are all dropped, so it is presumed dead after
+    network.timeout = 3 cycles, as in process."""
     code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "s"), "--no-plots", "-q", "--set", "duration=3.0",
                             *THREE, "--set", f'fault=[{{robot=1, at=1.0, kind="{kind}"}}]'])
     assert code == 0, err
     metrics = json.loads((tmp_path / "s" / "metrics.json").read_text())
     network = json.loads((tmp_path / "s" / "network.json").read_text())
-    assert metrics["presumed_dead"][1] == pytest.approx(presumed)
+    assert any(metrics["presumed_dead"][1] == pytest.approx(t) for t in presumed), metrics["presumed_dead"]
     assert metrics["collisions"] == 0
     if kind == "crash":
         assert network["agents"]["1"] == {"crashed": True} and network["crashes"][0]["robot"] == 1
