@@ -27,3 +27,18 @@ def run_main(capsys):
         return stopped.value.code, captured.out, captured.err
 
     return run
+
+
+@pytest.fixture
+def refused_in_one_line(run_main):
+    """``refused_in_one_line(argv, key, out)``: the command exits 2 with one line
+    ``curvetrack: error: ...`` that names ``key``, and ``out`` was not created."""
+
+    def check(argv: list[str], key: str, out: Path) -> None:
+        code, _, err = run_main(argv)
+        lines = err.strip().splitlines()
+        assert code == 2
+        assert len(lines) == 1 and lines[0].startswith("curvetrack: error: ") and key in lines[0], lines
+        assert not out.exists()
+
+    return check

@@ -190,13 +190,9 @@ BAD = [
 
 
 @pytest.mark.parametrize("args, key", BAD, ids=[key + ":" + a[-1] for a, key in BAD])
-def test_bad_safety_keys_are_refused_in_one_line_and_nothing_is_written(args, key, tmp_path, run_main):
+def test_bad_safety_keys_are_refused_in_one_line_and_nothing_is_written(args, key, tmp_path, refused_in_one_line):
     out = tmp_path / "run"
-    code, _, err = run_main(["run", SMALL, "--out", str(out), *args])
-    err = err.strip().splitlines()
-    assert code == 2
-    assert len(err) == 1 and err[0].startswith("curvetrack: error: ") and key in err[0], err
-    assert not out.exists()
+    refused_in_one_line(["run", SMALL, "--out", str(out), *args], key, out)
 
 
 def test_the_cascade_filters_the_fields_velocities_in_three_dimensions(tmp_path, run_main):

@@ -6,6 +6,8 @@ is written then.
 
 from __future__ import annotations
 
+import contextlib
+
 import json
 import sys
 from pathlib import Path
@@ -206,6 +208,21 @@ def _write_report(directory: Path, wanted: bool) -> None:
         run_report(directory, target)
     except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
         typer.echo(f"curvetrack: warning: report.html not written ({type(error).__name__}: {error})", err=True)
+
+
+@contextlib.contextmanager
+def _saved_run(directory: Path, cannot_write: str, *refusals: type):
+    """Reading a saved run and writing from it (plot, report, animate): every failure is one
+    line, exit 2 — a refusal as it says, a run whose files load but do not fit together as
+    damaged, a file that cannot be written."""
+    try:
+        yield
+    except (*_user_errors(), *refusals) as error:
+        _fail(str(error))
+    except (KeyError, IndexError, TypeError, ValueError) as error:  # consistent shapes, inconsistent content
+        _fail(f"{directory}: damaged run ({type(error).__name__}: {error})")
+    except OSError as error:
+        _fail(f"{cannot_write} ({error.strerror or error})")
 
 
 def _user_errors():
@@ -453,14 +470,8 @@ def report_command(
 
     if out == "":
         _fail("--out: give a file name")
-    try:
+    with _saved_run(directory, "cannot write the report", ReportError):
         path = report(directory, None if out is None else Path(out))
-    except ReportError as error:
-        _fail(str(error))
-    except (KeyError, IndexError, TypeError, ValueError) as error:
-        _fail(f"{directory}: damaged run ({type(error).__name__}: {error})")
-    except OSError as error:
-        _fail(f"cannot write the report ({error.strerror or error})")
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
@@ -480,16 +491,9 @@ def animate_command(
         _fail("--out: give a file name")
     if colour not in ("distance", "theta"):
         _fail(f"--colour: {colour!r} is not 'distance' or 'theta'")
-    try:
-        with _Progress("animate") as progress:
-            path = animate(run_dir, None if out is None else Path(out), fps=fps, speed=speed, colour=colour, links=links,
-                           progress=progress)
-    except AnimationError as error:
-        _fail(str(error))
-    except (KeyError, IndexError, TypeError, ValueError) as error:
-        _fail(f"{run_dir}: damaged run ({type(error).__name__}: {error})")
-    except OSError as error:
-        _fail(f"cannot write the animation ({error.strerror or error})")
+    with _saved_run(run_dir, "cannot write the animation", AnimationError), _Progress("animate") as progress:
+        path = animate(run_dir, None if out is None else Path(out), fps=fps, speed=speed, colour=colour, links=links,
+                       progress=progress)
     typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
@@ -500,15 +504,9 @@ def plot(
     """Redraw the figures of a saved run and print its summary."""
     from curvetrack.experiments.result import RunResult
 
-    try:
+    with _saved_run(run_dir, f"{run_dir}: cannot write the figures"):
         result = RunResult.load(run_dir)
         paths = result.plot(run_dir)
-    except _user_errors() as error:
-        _fail(str(error))
-    except (KeyError, IndexError, TypeError, ValueError) as error:  # consistent shapes, inconsistent content
-        _fail(f"{run_dir}: damaged run ({type(error).__name__}: {error})")
-    except OSError as error:
-        _fail(f"{run_dir}: cannot write the figures ({error.strerror or error})")
     typer.echo(result.summary())
     typer.echo("redrew " + ", ".join(str(p) for p in paths))
 

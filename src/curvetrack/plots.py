@@ -62,13 +62,17 @@ def contour_lines(expr: str, bounds: tuple[float, float, float, float], resoluti
     return [np.asarray(segment) for segment in segments if len(segment) > 1]
 
 
-def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> None:
+def curve_distance(expr: str, positions: np.ndarray) -> np.ndarray:
+    """The first-order distance |alpha| / |grad alpha| [m] of ``positions`` (..., 2) to the curve
+    alpha(x, y) = ``expr`` (nan where it is not finite)."""
     curve = curve_from_expression(expr)
-    xs = np.linspace(bounds[0], bounds[1], 300)
-    ys = np.linspace(bounds[2], bounds[3], 300)
-    grid = np.stack(np.meshgrid(xs, ys), axis=-1)
-    alpha = curve.alpha(grid)
-    ax.contour(xs, ys, alpha, levels=[0.0], colors="k", linewidths=1.5)
+    with np.errstate(all="ignore"):
+        return np.abs(curve.alpha(positions)) / np.maximum(np.linalg.norm(curve.gradient(positions), axis=-1), 1e-9)
+
+
+def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> None:
+    for line in contour_lines(expr, bounds):
+        ax.plot(line[:, 0], line[:, 1], "k-", lw=1.5)
 
 
 def plot_trajectories(result: RunResult, path: Path) -> Path:

@@ -126,7 +126,7 @@ class _Scene:
 class _Planar(_Scene):
     def __init__(self, result, colour, links):
         super().__init__(result, colour, links)
-        from curvetrack.plots import contour_lines
+        from curvetrack.plots import contour_lines, curve_distance
 
         ax = self.ax = self.fig.add_subplot()
         expr = result.scenario.get("resolved", {}).get("curve_expr")
@@ -135,12 +135,7 @@ class _Planar(_Scene):
             for line in contour_lines(expr, (self.lo[0], self.hi[0], self.lo[1], self.hi[1])):
                 ax.plot(line[:, 0], line[:, 1], "k-", lw=1.4)
             if colour == "distance":
-                from curvetrack.curves.planar import curve_from_expression
-
-                curve = curve_from_expression(expr)
-                with np.errstate(all="ignore"):
-                    self.value = np.abs(curve.alpha(self.position)) / np.maximum(
-                        np.linalg.norm(curve.gradient(self.position), axis=-1), 1e-9)
+                self.value = curve_distance(expr, self.position)
         if colour == "theta" and "theta" in result.arrays:
             theta = np.asarray(result.arrays["theta"], dtype=float)[..., 1]
             self.value = np.vstack([theta, theta[-1:]])[: len(self.t)]

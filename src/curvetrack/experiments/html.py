@@ -83,14 +83,9 @@ def _player_data(result) -> dict:
         data["theta"] = _rounded(theta[np.minimum(frames, len(theta) - 1)], 4)
     resolved = scenario.get("resolved", {})
     if dim == 2 and "curve_expr" in resolved:
-        from curvetrack.curves.planar import curve_from_expression
+        from curvetrack.plots import curve_distance
 
-        curve = curve_from_expression(resolved["curve_expr"])
-        shown = position[frames]
-        with np.errstate(all="ignore"):
-            alpha = curve.alpha(shown)
-            gradient = np.linalg.norm(curve.gradient(shown), axis=-1)
-            data["distance"] = _rounded(np.abs(alpha) / np.maximum(gradient, 1e-9))  # first-order distance [m]
+        data["distance"] = _rounded(curve_distance(resolved["curve_expr"], position[frames]))
         data["curves"] = [_planar_curve(resolved["curve_expr"], lo, hi)]
         data["curve_times"] = [0.0]
     elif dim == 3 and "curve" in scenario and "alpha1" in scenario["curve"]:
@@ -327,7 +322,7 @@ _PLAYER = r"""
     tip.textContent = text; tip.hidden = false; tip.style.left = (x + 14) + "px"; tip.style.top = (y + 14) + "px"; });
   canvas.addEventListener("mouseleave", function () { tip.hidden = true; });
   go(0); first = Math.round(performance.now()); draw();
-  var m = /frame=(\d+)/.exec(location.hash);  // #frame=K: the slider moved to K, as a user would
+  var m = location.hash.match(/frame=(\d+)/);  // #frame=K: the slider moved to K, as a user would
   if (m) { slider.value = m[1]; slider.dispatchEvent(new Event("input")); }
 })();
 """
