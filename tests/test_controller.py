@@ -157,3 +157,24 @@ def test_scaled_units_give_the_same_trajectories_in_scaled_units():
     assert a.metrics["collisions"] == b.metrics["collisions"]
     explicit = DmpcScenario.model_validate({**base, "robots": {"radius": 0.25}, "scale": {"length": 0.5}})
     assert explicit.robots.radius == 0.25 and explicit.robots.range == pytest.approx(0.75)  # explicit keys win
+
+
+def test_the_centralized_problem_sums_the_repulsion_over_neighbours_or_over_all_pairs():
+    """``mpc.central_repulsion``: (5.8) as written sums over j in Theta_i (within range R); "all"
+    (a reading tried in docs/fidelity.md) over every pair. The mask the central NLP receives."""
+    positions = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0], [5.0, 1.4], [-5.0, -5.0]])
+    masks = {}
+    for reading in ("neighbours", "all"):
+        scenario = load_scenario(SMALL, ['mpc.mode="centralized"', 'mpc.solver="fast"', "robots.count=5",
+                                         f'mpc.central_repulsion="{reading}"', "duration=0.1"])
+        controller = DmpcController.from_scenario(scenario)
+        sent, solve = [], controller.backend.solve
+        controller.backend.solve = lambda problem, params, theta0: sent.append(np.array(params)) or solve(
+            problem, params, theta0)
+        theta = controller.step(positions)
+        assert np.all(np.isfinite(theta))
+        masks[reading] = sent[0][0, positions.size:]
+    rows, cols = np.triu_indices(5, 1)
+    within = {(0, 1), (2, 3)}
+    np.testing.assert_array_equal(masks["neighbours"], [float((i, j) in within) for i, j in zip(rows, cols)])
+    np.testing.assert_array_equal(masks["all"], np.ones(10))

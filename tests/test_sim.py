@@ -40,6 +40,9 @@ def test_collisions_are_counted_on_true_positions():
     # The closest distance per sample is over the sub-steps, so it shows the contact too.
     first = trace.first_contact_s["0-1"]
     assert trace.min_pair_distance[int(np.ceil(first / 0.1 - 1e-9))] < 0.6
+    # Checked at the 0.1 s samples only, a subset of the same contacts (here the pair is still
+    # in contact at a sample).
+    assert trace.cycle_collision_pairs == [(0, 1)]
     # With repulsion (the default weights) the same start collides no more.
     config = DmpcConfig(plant=plant, initial_positions=start, duration=1.0, loop=CENTRALIZED,
                         ocp=OcpSettings(theta_d=(1.0, 0.0)))
@@ -115,6 +118,7 @@ def test_noise_is_seeded_and_reaches_only_the_controller():
         {"mpc": {"quadrature": "right", "avoidance": "set"}},
         {"mpc": {"convergence": "linear"}},
         {"simulation": {"integrator": "euler", "substeps": 1}},
+        {"mpc": {"mode": "centralized", "central_repulsion": "all"}},
         {"robots": {"count": 3, "positions": [[1.0, 0.0], [1.5, 0.5], [-1.0, 1.0]], "dynamics": "double"}},
     ],
     ids=lambda o: "-".join(f"{k}.{'.'.join(v)}" for k, v in o.items()),
@@ -138,3 +142,27 @@ def test_a_single_robot_writes_strict_json(tmp_path):
     metrics = json.loads((tmp_path / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(c))
     assert metrics["min_pair_distance"] is None and metrics["collisions"] == 0
     assert "min pair distance -" in result.summary()
+
+
+def test_contacts_at_the_cycles_are_those_of_the_samples_and_robots_off_the_curve_are_counted():
+    """Two measures a run's metrics add (the dissertation's statements use both): the pairs in
+    contact at the cycle samples t = k dt, against a brute-force check of the saved samples, a
+    subset of the sub-step contacts; the robots off the curve at t_f (alpha^2 >= 0.01), against
+    alpha of the saved last positions."""
+    from curvetrack.experiments.metrics import OFF_CURVE
+
+    table = {"kind": "dmpc", "seed": 100, "duration": 8.0, "curve": {"name": "quartic-small"},
+             "robots": {"count": 12, "dynamics": "double"}, "mpc": {"avoidance": "set", "horizon": 0.3,
+                                                                     "solver": "fast"}}
+    result = run_dmpc(validate(table))
+    m = result.metrics
+    touching = set()
+    for sample in result.position:
+        d = np.linalg.norm(sample[:, None] - sample[None], axis=-1)
+        rows, cols = np.nonzero(np.triu(d < 0.6, 1))
+        touching |= set(zip(rows.tolist(), cols.tolist()))
+    assert m["collisions_at_cycles"] == len(touching) >= 1  # this seed's robots 0 and 11 touch at 5.55 s
+    assert touching <= {tuple(pair) for pair in m["collision_pairs"]}
+    alpha = named_curve("quartic-small").alpha(result.position[-1])
+    assert m["robots_off_curve"] == int(np.sum(alpha**2 >= OFF_CURVE))
+    assert 0 < m["robots_off_curve"] <= 12  # after 8 s some robots are still on their way

@@ -201,3 +201,57 @@ def test_a_tracking_sweep_over_disturbance_tables_and_their_scale(tmp_path):
     assert len(pushed) == 2 and min(pushed) > max(errors[c] for c in errors if "axis" not in c)
     assert (out / "box_rms_error_steady_robust.png").exists()
 
+
+
+def test_the_fidelity_experiments_rerun_the_studies_own_trials(tmp_path):
+    """benchmarks/fidelity.py restricts a study to some configurations: each trial it runs has
+    the settings (starts and seed included) of the same trial of the whole study."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import fidelity
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    full = {}
+    for experiment in fidelity.EXPERIMENTS:
+        spec = load_sweep(fidelity.sweep_file(experiment, tmp_path), list(experiment.overrides))
+        key = (experiment.study, experiment.overrides)
+        if key not in full:
+            full[key] = {(t.configuration, t.index): t for t in
+                         load_sweep(fidelity.STUDIES[experiment.study], list(experiment.overrides)).trials}
+        assert spec.trials, experiment.name
+        for trial in spec.trials:
+            assert trial.digest == full[key][trial.configuration, trial.index].digest, experiment.name
+        kept = {t.labels.get("mpc.avoidance") for t in spec.trials}
+        assert kept == set(experiment.grid.get("mpc.avoidance", kept))
+
+
+def test_a_two_key_grid_is_drawn_in_the_dissertations_layout(tmp_path, monkeypatch):
+    """Figs. 5.12/5.14: grouped by the second key (Delta), coloured by the first (the scheme),
+    each box noted with its trials with a collision."""
+    from curvetrack import plots
+
+    drawn = []
+    real = plots.boxplot_grouped
+    monkeypatch.setattr(plots, "boxplot_grouped", lambda boxes, *a, **k: drawn.append(boxes) or real(boxes, *a, **k))
+    path = write_sweep(tmp_path, 1, 0.3)
+    path.write_text(path.read_text().replace('"mpc.avoidance" = ["exponential", "set"]',
+                                             '"mpc.avoidance" = ["exponential", "set"]\n"mpc.horizon" = [0.3, 0.5]'))
+    out = tmp_path / "out"
+    run_sweep(load_sweep(path), out, workers=1, echo=lambda s: None)
+    assert (out / "box_W_final_single.png").stat().st_size > 1000
+    boxes = drawn[0]
+    assert [(group, colour) for group, colour, _, _ in boxes] == [
+        ("Δ = 0.3 s", "exponential"), ("Δ = 0.5 s", "exponential"), ("Δ = 0.3 s", "set"), ("Δ = 0.5 s", "set")]
+    assert all(note == "0/1 collided" and len(values) == 1 for _, _, values, note in boxes)
+
+
+def test_box_plots_draw_values_over_hundreds_of_decades(tmp_path):
+    """A diverging reading (the linear convergence function in the centralized problem reached
+    W(t_f) = 2.6e280) once stopped the sweep in matplotlib's log locator; the figures are drawn."""
+    from curvetrack import plots
+
+    values = np.array([1e-20, 2.3, 4.2, 3.3e63, 3.9e136, 2.6e280])
+    plots.boxplot_groups([("a", values), ("b", values[:3])], "W(t_f)", tmp_path / "a.png", log=True)
+    plots.boxplot_grouped([("Δ = 0.3 s", "exponential", values, "0/6 collided"), ("Δ = 0.3 s", "set", values[:3], "")],
+                          "W(t_f)", tmp_path / "b.png", log=True)
+    assert (tmp_path / "a.png").stat().st_size > 1000 and (tmp_path / "b.png").stat().st_size > 1000

@@ -15,12 +15,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
 
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
 from curvetrack.storage import atomic_path  # noqa: E402
 
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
+           "boxplot_grouped",
            "plot_cascade_run", "plot_tracking_run", "curve_points_3d"]
 
 
@@ -98,10 +101,33 @@ def plot_trajectories(result: RunResult, path: Path) -> Path:
     return _save(fig, path)
 
 
+WIDE_LOG_SPAN = 40  # decades beyond which a log axis gets explicit ticks (matplotlib's overflow past 1e308)
+
+
+def _log_axis(ax, values) -> None:
+    """A log y axis for ``values`` (non-positive and non-finite ones left out). A run that diverges
+    (W of 1e280 with the linear convergence function) spans hundreds of decades, where
+    matplotlib's own log locator overflows: there the ticks are every k-th decade, at most nine."""
+    ax.set_yscale("log")
+    values = np.asarray(values, dtype=float).ravel()
+    values = values[np.isfinite(values) & (values > 0)]
+    if not len(values):
+        return
+    low, high = np.floor(np.log10(values.min())), np.ceil(np.log10(values.max()))
+    if high - low > WIDE_LOG_SPAN:
+        high = min(high, 307.0)
+        ax.set_ylim(10.0**low, 10.0**high)
+        step = int(np.ceil((high - low) / 8))
+        ax.yaxis.set_major_locator(FixedLocator(10.0 ** np.arange(low, high + 1, step)))
+        ax.yaxis.set_minor_locator(NullLocator())
+
+
 def plot_W(result: RunResult, path: Path) -> Path:
     """The convergence function W(t) (5.7), log scale (Fig. 5.9a)."""
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    ax.semilogy(result.t, np.maximum(result.W, 1e-12))
+    shown = np.maximum(result.W, 1e-12)
+    ax.plot(result.t, shown)
+    _log_axis(ax, shown)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("W")
     ax.grid(alpha=0.3, which="both")
@@ -233,7 +259,9 @@ def _reference(result: RunResult):
 def _quad_W(result: RunResult, path: Path) -> Path:
     """W(t) (3.12) and the closest pair distance (Figs. 5.6b/d/f)."""
     fig, axes = plt.subplots(2, 1, figsize=(6.4, 5.0), sharex=True)
-    axes[0].semilogy(result.t, np.maximum(result.W, 1e-12))
+    shown = np.maximum(result.W, 1e-12)
+    axes[0].plot(result.t, shown)
+    _log_axis(axes[0], shown)
     axes[0].set_ylabel("W")
     axes[0].grid(alpha=0.3, which="both")
     radius = result.scenario["robots"]["radius"]
@@ -325,9 +353,48 @@ def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: 
     data = [np.asarray(values, dtype=float) for _, values in groups]
     ax.boxplot(data, tick_labels=labels, showfliers=True)
     if log and any(np.any(values > 0) for values in data):  # a log axis needs a positive value
-        ax.set_yscale("log")
+        _log_axis(ax, np.concatenate(data))
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.tick_params(axis="x", rotation=35)
+    ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: str, path: Path, log: bool = False,
+                    title: str = "", group_title: str = "", colour_title: str = "") -> Path:
+    """The dissertation's layout of Figs. 5.12/5.14: boxes (group, colour, values, note) side by
+    side within each group (e.g. the horizon), one colour per second label (e.g. the scheme),
+    with a legend; ``note`` (e.g. "3/15 collided") is written under its box."""
+    groups = list(dict.fromkeys(group for group, _, _, _ in boxes))
+    colours = list(dict.fromkeys(colour for _, colour, _, _ in boxes))
+    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    width = 0.8 / max(len(colours), 1)
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 * len(groups) * len(colours) + 2), 4.4))
+    positive = any(np.any(np.asarray(values) > 0) for _, _, values, _ in boxes)
+    for group, colour, values, note in boxes:
+        g, c = groups.index(group), colours.index(colour)
+        x = g + (c - (len(colours) - 1) / 2) * width
+        values = np.asarray(values, dtype=float)
+        if len(values):
+            art = ax.boxplot([values], positions=[x], widths=width * 0.85, patch_artist=True, showfliers=True,
+                             manage_ticks=False)
+            for patch in art["boxes"]:
+                patch.set(facecolor=palette[c % len(palette)], alpha=0.55)
+            for median in art["medians"]:
+                median.set(color="black")
+        if note:
+            ax.annotate(note, (x, 0), xycoords=("data", "axes fraction"), xytext=(0, 3), textcoords="offset points",
+                        ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(range(len(groups)), groups)
+    ax.set_xlim(-0.5, len(groups) - 0.5)
+    if log and positive:
+        _log_axis(ax, np.concatenate([np.asarray(values, dtype=float).ravel() for _, _, values, _ in boxes]))
+    handles = [Patch(facecolor=palette[c % len(palette)], alpha=0.55, label=name)
+               for c, name in enumerate(colours)]
+    ax.legend(handles=handles, title=colour_title or None, fontsize=8, loc="upper right")
+    ax.set_xlabel(group_title)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, path)

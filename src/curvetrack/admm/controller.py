@@ -48,11 +48,18 @@ Mode = Literal["distributed", "centralized"]
 MAX_NEIGHBOURS = 10  # the cap of the default: local problems built up front, one per count 0..cap
 
 
+CentralRepulsion = Literal["neighbours", "all"]
+
+
 class DmpcLoop(Params):
     """How theta is chosen each cycle: ``"distributed"`` (Algorithm 4.1, ADMM among neighbours)
-    or ``"centralized"`` (one NLP (5.8) for all robots)."""
+    or ``"centralized"`` (one NLP (5.8) for all robots). ``central_repulsion``: the pairs whose
+    repulsion the centralized problem sums, ``"neighbours"`` (j in Theta_i, within range R at
+    the cycle's start, as (5.8) is written) or ``"all"`` (every pair: a reading tried in
+    docs/fidelity.md)."""
 
     mode: Mode = "distributed"
+    central_repulsion: CentralRepulsion = "neighbours"
 
 
 class ControllerLimits(Params):
@@ -266,6 +273,8 @@ class DmpcController:
         n = self.count
         rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
         counts = np.bincount(np.concatenate([rows, cols]), minlength=n)
+        if self.loop.central_repulsion == "all":
+            rows, cols = np.triu_indices(n, 1)
         params = np.concatenate([measured.ravel(), pair_mask(n, rows, cols)])[None]
         result = self.backend.solve(self.central, params, self.theta.reshape(1, -1))
         self.log.add(self.cycle, [-1], 0, result.solve_time_s, result.success, result.status, result.batched)

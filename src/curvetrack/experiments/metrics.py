@@ -6,7 +6,11 @@ import numpy as np
 
 from curvetrack.sim.dmpc import DmpcTrace
 
-__all__ = ["dmpc_metrics", "percentiles_ms"]
+__all__ = ["dmpc_metrics", "percentiles_ms", "OFF_CURVE"]
+
+# A robot is "off the curve" at t_f when its term of W(t_f) is alpha^2 >= OFF_CURVE (|alpha| >= 0.1),
+# so that W(t_f) < OFF_CURVE means every robot is on it.
+OFF_CURVE = 0.01
 
 
 def percentiles_ms(times_s: np.ndarray) -> dict[str, float | None]:
@@ -31,10 +35,14 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "collisions": len(trace.collision_pairs),
         "collision_pairs": [list(pair) for pair in trace.collision_pairs],
         "first_contact_s": trace.first_contact_s,
+        # the pairs in contact at some cycle sample t = k dt: what a check at the control steps
+        # alone would count (the collisions above are checked at every integration sub-step)
+        "collisions_at_cycles": len(trace.cycle_collision_pairs),
         # over every integration sub-step; null with a single robot (no pair)
         "min_pair_distance": trace.closest_pair_distance,
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
+        "robots_off_curve": int(np.count_nonzero(~(np.asarray(trace.alpha_final) ** 2 < OFF_CURVE))),
         "duration": simulated if trace.interrupted else float(duration),
         "duration_requested": float(duration),
         "interrupted": bool(trace.interrupted),

@@ -294,10 +294,15 @@ def _run_pending(spec, pending, out, scheduler, workers, progress, failures, don
     return done
 
 
+def _group_label(key: str, value) -> str:
+    """A box group's tick label: "Δ = 0.3 s" for ``mpc.horizon``, "key = value" otherwise."""
+    return f"Δ = {value} s" if key == "mpc.horizon" else f"{key.split('.')[-1]} = {value}"
+
+
 def summarize(spec: SweepSpec, out: Path) -> str:
     """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
     plots; returns the configuration table as text. The columns are the kind's."""
-    from curvetrack.plots import boxplot_groups
+    from curvetrack.plots import boxplot_grouped, boxplot_groups
 
     experiment = spec.experiment
     rows, arrays = {}, {}
@@ -322,19 +327,32 @@ def summarize(spec: SweepSpec, out: Path) -> str:
     write_csv_atomic(out / "collisions.csv", table)
     write_json_atomic(out / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
                                            "configurations": configurations})
-    # Box plots, one figure per series and measure (the dissertation's a/b and c/d panels).
+    # Box plots, one figure per series and measure (the dissertation's a/b and c/d panels). With
+    # a grid of two keys, in its layout: grouped by the second key (Delta), coloured by the first
+    # (the scheme), each box noted with its trials with a collision.
+    summaries = {r["configuration"]: r for r in table}
     for series in dict.fromkeys(t.labels["series"] for t in spec.trials):
         mine = [c for c in configurations if c in rows and c.startswith(f"series={series}")]
         if not mine:
             continue
         label = lambda c: c.replace(f"series={series}_", "").replace("_", "\n")  # noqa: E731
+        labels = {t.configuration: t.labels for t in spec.trials}
         for box in experiment.sweep_boxes:
-            groups = [(label(c), np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
-            groups = [(name, values[np.isfinite(values)]) for name, values in groups]
-            if any(len(values) for _, values in groups):
-                boxplot_groups([(name, values) for name, values in groups if len(values)], box.label,
-                               out / f"box_{box.name}_{series}.png", log=box.log,
-                               title=f"{spec.name} ({', '.join(filter(None, (series, box.note)))})")
+            groups = [(c, np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
+            groups = [(c, values[np.isfinite(values)]) for c, values in groups]
+            if not any(len(values) for _, values in groups):
+                continue
+            path, title = out / f"box_{box.name}_{series}.png", f"{spec.name} ({', '.join(filter(None, (series, box.note)))})"
+            if len(spec.grid_keys) == 2:
+                first, second = spec.grid_keys
+                collided = lambda c: (f"{summaries[c]['trials_with_collision']}/{summaries[c]['trials_done']} collided"  # noqa: E731
+                                      if "trials_with_collision" in summaries[c] else "")
+                boxplot_grouped([(_group_label(second, labels[c][second]), str(labels[c][first]), values,
+                                  collided(c)) for c, values in groups], box.label, path, log=box.log, title=title,
+                                group_title=second, colour_title=first.split(".")[-1])
+            else:
+                boxplot_groups([(label(c), values) for c, values in groups if len(values)], box.label, path,
+                               log=box.log, title=title)
     columns = experiment.sweep_columns()
     header = f"{'configuration':<48} {'done':>9}" + "".join(f" {c.header:>14}" for c in columns)
     lines = [header, "-" * len(header)]

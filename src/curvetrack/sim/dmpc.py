@@ -83,6 +83,8 @@ class DmpcTrace(Trace):
 
     theta: np.ndarray
     W: np.ndarray
+    alpha_final: np.ndarray  # (N,) alpha of each robot at the last sample (W's terms are its squares)
+    cycle_collision_pairs: list = field(default_factory=list)  # pairs in contact at some sample t = k dt
     solve_cycle: np.ndarray
     solve_robot: np.ndarray
     solve_iteration: np.ndarray
@@ -135,6 +137,7 @@ class DmpcWorld:
         self.counts = np.zeros((cycles, n), dtype=int)
         self.min_distance = np.empty(cycles + 1)
         self.contacts = ContactLog(2 * config.radius)
+        self.cycle_contacts = ContactLog(2 * config.radius)  # the same check at the cycle samples t = k dt only
         self.field_fallbacks = 0
         self.faults = FaultSchedule(config.faults, n)
         self.stopped_from = np.full(n, np.inf)  # robots stopped by the caller (a dead process), from this time
@@ -143,6 +146,7 @@ class DmpcWorld:
         if d == 4:
             self.velocities[0] = self.state[:, 2:4]
         self.min_distance[0] = self.contacts.instant(self.state[:, :2], 0.0)
+        self.cycle_contacts.instant(self.state[:, :2], 0.0)
         substeps = config.integration.substeps
         self._substep_times = (np.arange(substeps) + 1) * (config.ocp.dt / substeps)
         self.safety = FilterCounts()
@@ -215,6 +219,7 @@ class DmpcWorld:
         self.state = steps[-1]
         self.min_distance[cycle + 1] = self.contacts.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
         self.positions[cycle + 1] = self.state[:, :2]
+        self.cycle_contacts.instant(self.positions[cycle + 1], (cycle + 1) * dt)
         self.velocities[cycle + 1] = velocity
         self.completed = cycle + 1
 
@@ -233,6 +238,8 @@ class DmpcWorld:
             interrupted=interrupted,
             theta=self.thetas[:done],
             W=self.config.curve.W(self.positions[: done + 1]),
+            alpha_final=self.config.curve.alpha(self.positions[done]),
+            cycle_collision_pairs=self.cycle_contacts.pairs,
             neighbour_counts=self.counts[:done],
             field_fallbacks=self.field_fallbacks,
             safety_interventions=self.safety.interventions,
