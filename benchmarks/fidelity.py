@@ -4,7 +4,7 @@
     .venv/bin/python benchmarks/fidelity.py --list          # their names
     .venv/bin/python benchmarks/fidelity.py --only reset    # those whose name contains "reset"
     .venv/bin/python benchmarks/fidelity.py --table         # only print the table of what is stored
-    .venv/bin/python benchmarks/fidelity.py --studies       # the three studies' tables beside the text
+    .venv/bin/python benchmarks/fidelity.py --studies       # the three studies alone, their tables beside the text
 
 Each experiment is one of the three Monte Carlo studies (``sweeps/fig5-12.toml``,
 ``sweeps/fig5-14.toml``, ``sweeps/centralized.toml``), restricted to the configurations it is
@@ -227,6 +227,8 @@ def closest_table(experiments: list[Experiment], out: Path, thresholds=(0.6, 0.5
         rows = rows_of(experiment, out)
         for label in dict.fromkeys(configuration_label(r) for r in rows):
             closest = [float(r["min_pair_distance"]) for r in rows if configuration_label(r) == label]
+            if not any(c < thresholds[0] for c in closest):
+                continue  # no contact at all: nothing depends on the definition
             lines.append(f"| {experiment.name} | {label} | "
                          + " | ".join(f"{sum(c < x for c in closest)}/{len(closest)}" for x in thresholds) + " |")
     return "\n".join(lines)
@@ -240,15 +242,17 @@ def main() -> None:
     parser.add_argument("--list", action="store_true", help="list the experiments and exit")
     parser.add_argument("--table", action="store_true", help="print the table of what is stored, run nothing")
     parser.add_argument("--studies", action="store_true",
-                        help="print the three studies' tables (defaults, beside the text), run nothing")
+                        help="run the three studies alone (defaults) and print their tables beside the text "
+                             "(with --table: print only)")
     args = parser.parse_args()
     chosen = [e for e in EXPERIMENTS if args.only in e.name]
     if args.studies:
-        for e in EXPERIMENTS:
-            if e.name.endswith("-defaults"):
-                print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
-        print(closest_table([e for e in EXPERIMENTS if e.name.endswith("-defaults") and e.study != "centralized"],
-                            args.out))
+        studies = [e for e in EXPERIMENTS if e.name.endswith("-defaults")]
+        for e in studies if not args.table else ():
+            print(f"{e.name:<28} {run(e, args.out, args.workers):7.1f} s", flush=True)
+        for e in studies:
+            print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
+        print(closest_table([e for e in studies if e.study != "centralized"], args.out))
         return
     if args.list:
         for e in chosen:

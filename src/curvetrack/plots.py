@@ -370,7 +370,7 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
     colours = list(dict.fromkeys(colour for _, colour, _, _ in boxes))
     palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     width = 0.8 / max(len(colours), 1)
-    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 * len(groups) * len(colours) + 2), 4.4))
+    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 * len(groups) * len(colours) + 2) + 1.4, 4.4))
     positive = any(np.any(np.asarray(values) > 0) for _, _, values, _ in boxes)
     for group, colour, values, note in boxes:
         g, c = groups.index(group), colours.index(colour)
@@ -392,7 +392,7 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
         _log_axis(ax, np.concatenate([np.asarray(values, dtype=float).ravel() for _, _, values, _ in boxes]))
     handles = [Patch(facecolor=palette[c % len(palette)], alpha=0.55, label=name)
                for c, name in enumerate(colours)]
-    ax.legend(handles=handles, title=colour_title or None, fontsize=8, loc="upper right")
+    ax.legend(handles=handles, title=colour_title or None, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_xlabel(group_title)
     ax.set_ylabel(ylabel)
     ax.set_title(title)

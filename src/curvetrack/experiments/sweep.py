@@ -349,7 +349,8 @@ def summarize(spec: SweepSpec, out: Path) -> str:
                                       if "trials_with_collision" in summaries[c] else "")
                 boxplot_grouped([(_group_label(second, labels[c][second]), str(labels[c][first]), values,
                                   collided(c)) for c, values in groups], box.label, path, log=box.log, title=title,
-                                group_title=second, colour_title=first.split(".")[-1])
+                                group_title="prediction horizon" if second == "mpc.horizon" else second,
+                                colour_title=first.split(".")[-1])
             else:
                 boxplot_groups([(label(c), values) for c, values in groups if len(values)], box.label, path,
                                log=box.log, title=title)
