@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -70,8 +71,8 @@ EXPERIMENTS = [
     # Algorithm 4.1's and the OCP's readings, over whole distributed studies.
     *(Experiment(f"{study}-{tag}", study, reading, sets, grid) for tag, reading, sets, grid in WHOLE
       for study in ("fig5-12", "fig5-14")),
-    # The centralized problem, exponential repulsion (single and double integrators).
-    *(Experiment(f"centralized-{tag}", "centralized", reading, sets, EXPONENTIAL) for tag, reading, sets, _ in WHOLE[2:]),
+    # The centralized problem (the form and eps_e: exponential repulsion only, where they act).
+    *(Experiment(f"centralized-{tag}", "centralized", reading, sets, grid) for tag, reading, sets, grid in WHOLE[2:]),
     Experiment("centralized-eps0.2", "centralized", "eps_e = 0.2", ("mpc.eps_e=0.2",), EXPONENTIAL),
     Experiment("centralized-eps0.09", "centralized", "eps_e = 0.09 (r^2)", ("mpc.eps_e=0.09",), EXPONENTIAL),
     # Both schemes: the pairs the central cost sums, and the starts' spacing.
@@ -134,6 +135,12 @@ def run(experiment: Experiment, out: Path, workers: int) -> float:
     return time.perf_counter() - started
 
 
+def _number(text: str) -> float:
+    """A results.csv value; empty where metrics.json holds null (a W that is no longer finite: a
+    run that diverged), read as inf."""
+    return float(text) if text not in ("", None) else math.inf
+
+
 def configuration_label(row: dict) -> str:
     parts = [row.get("series", ""), row.get("avoidance", "")]
     if row.get("horizon"):
@@ -156,7 +163,7 @@ def table(experiments: list[Experiment], out: Path) -> str:
         rows = rows_of(experiment, out)
         for label in dict.fromkeys(configuration_label(r) for r in rows):
             mine = [r for r in rows if configuration_label(r) == label]
-            W = [float(r["W_final"]) for r in mine]
+            W = [_number(r["W_final"]) for r in mine]
             off = [int(r["robots_off_curve"]) for r in mine if r.get("robots_off_curve") not in (None, "")]
             at_cycles = [r for r in mine if r.get("collisions_at_cycles") not in (None, "")]
             lines.append(
@@ -207,7 +214,7 @@ def study_table(experiment: Experiment, out: Path) -> str:
         if not mine:
             continue
         label = configuration_label(mine[0])
-        W = sorted(float(r["W_final"]) for r in mine)
+        W = sorted(_number(r["W_final"]) for r in mine)
         q = statistics.quantiles(W, n=4) if len(W) > 1 else [W[0]] * 3
         off = [int(r["robots_off_curve"]) for r in mine]
         lines.append(f"| {label} | {len(mine)} | {s['trials_with_collision']}/{len(mine)} | {s['colliding_pairs']} | "
