@@ -44,7 +44,7 @@ from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
 __all__ = ["DmpcLoop", "ControllerLimits", "DmpcController", "scenario_blocks", "safety_filter", "SolveLog",
            "MAX_NEIGHBOURS", "default_max_neighbours", "limited_neighbourhood", "Stopped"]
 
-Mode = Literal["distributed", "centralized"]
+Mode = Literal["distributed", "centralized", "none"]
 MAX_NEIGHBOURS = 10  # the cap of the default: local problems built up front, one per count 0..cap
 
 
@@ -52,8 +52,9 @@ CentralRepulsion = Literal["neighbours", "all"]
 
 
 class DmpcLoop(Params):
-    """How theta is chosen each cycle: ``"distributed"`` (Algorithm 4.1, ADMM among neighbours)
-    or ``"centralized"`` (one NLP (5.8) for all robots). ``central_repulsion``: the pairs whose
+    """How theta is chosen each cycle: ``"distributed"`` (Algorithm 4.1, ADMM among neighbours),
+    ``"centralized"`` (one NLP (5.8) for all robots) or ``"none"`` (no optimisation: every robot
+    applies a fixed theta, the law alone — a baseline). ``central_repulsion``: the pairs whose
     repulsion the centralized problem sums, ``"neighbours"`` (j in Theta_i, within range R at
     the cycle's start, as (5.8) is written) or ``"all"`` (every pair: a reading tried in
     docs/fidelity.md)."""
@@ -127,7 +128,8 @@ def scenario_blocks(scenario) -> dict:
     plant = robots.build(law)
     return {"plant": plant, "ocp": OcpSettings.pick(mpc, avoidance=avoidance), "loop": DmpcLoop.pick(mpc),
             "admm": AdmmSettings.pick(mpc), "comm_range": robots.range, "max_neighbours": mpc.max_neighbours,
-            "time_budget": mpc.time_budget, "safety": safety_filter(scenario, plant)}
+            "time_budget": mpc.time_budget, "safety": safety_filter(scenario, plant),
+            "baseline_theta": getattr(getattr(scenario, "baseline", None), "theta", None)}
 
 
 def safety_filter(scenario, plant) -> Optional[SafetyFilter]:
@@ -162,7 +164,7 @@ class DmpcController:
     def __init__(self, plant, count: int, ocp: OcpSettings = OcpSettings(), loop: DmpcLoop = DmpcLoop(),
                  admm: AdmmSettings = AdmmSettings(), comm_range: float = 1.5, backend: Optional[SolverBackend] = None,
                  max_neighbours: Optional[int] = None, time_budget: Optional[float] = None, network=None, links=None,
-                 safety: Optional[SafetyFilter] = None):
+                 safety: Optional[SafetyFilter] = None, baseline_theta: Optional[tuple[float, float]] = None):
         from curvetrack.mpc.backends import make_backend, resolve_solver
 
         self.plant, self.law, self.count = plant, plant.law, int(count)
@@ -173,8 +175,13 @@ class DmpcController:
         self.safety = safety  # applied by velocity() and command(); the simulator applies it at every sub-step
         self.last_filter = None  # the last FilterResult of velocity() / command()
         self.network = network  # a SimulatedNetwork (admm.network), or None: every message arrives
-        if network is not None and loop.mode == "centralized":
+        if network is not None and loop.mode != "distributed":
             raise ValueError("network: the communication model applies to the distributed mode")
+        # mode "none": the theta every robot applies (default theta_d), the law alone
+        self.baseline_theta = np.asarray(ocp.theta_d if baseline_theta is None else baseline_theta, dtype=float)
+        if np.max(np.abs(self.baseline_theta)) > ocp.theta_max:
+            raise ValueError(f"baseline.theta: {self.baseline_theta.tolist()} lies outside the bound theta_max = "
+                             f"{ocp.theta_max:g}")
         self.links = links if links is not None else (network if network is not None else PerfectLinks())
         rows = self.count if self.links.rows is None else len(self.links.rows)
         self.theta = np.tile(np.asarray(ocp.theta_d, dtype=float), (rows, 1))  # before the first solve
@@ -184,7 +191,11 @@ class DmpcController:
         self.budget_stops = self.fallbacks = self.truncated = 0
         self.last_counts = np.zeros(rows, dtype=int)
         prepare = getattr(self.backend, "prepare", None)
-        if loop.mode == "centralized":
+        if loop.mode == "none":
+            self.central = None
+            self.local_problems = {}
+            problems = []
+        elif loop.mode == "centralized":
             self.central = build_central_problem(plant, ocp, self.count)
             if time_budget is not None and getattr(self.backend, "max_wall_time", False) is None:
                 self.backend.max_wall_time = time_budget  # the one solve of a cycle gets the budget
@@ -251,7 +262,9 @@ class DmpcController:
             [positions, np.zeros_like(positions) if velocities is None else np.asarray(velocities, float)], axis=1)
         log_size = len(self.log.cycle)
         try:
-            if self.central is not None:
+            if self.loop.mode == "none":
+                theta, counts, fell_back = self._fixed(measured)
+            elif self.central is not None:
                 theta, counts, fell_back = self._centralized(measured)
             else:
                 theta, counts, fell_back = self._distributed(measured, started, should_stop)
@@ -267,6 +280,14 @@ class DmpcController:
     def _truncate_log(self, size: int) -> None:
         for name in ("cycle", "robot", "iteration", "time", "success", "status"):
             del getattr(self.log, name)[size:]
+
+    def _fixed(self, measured):
+        """Mode "none": no optimisation, every robot applies the baseline theta (its neighbours
+        within range are still counted, for the trace)."""
+        n = self.count if self.links.rows is None else len(self.links.rows)
+        rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
+        counts = np.bincount(np.concatenate([rows, cols]), minlength=len(measured))[:n]
+        return np.tile(self.baseline_theta, (n, 1)), counts, 0
 
     def _centralized(self, measured):
         """One solve of (5.8) for everyone; on failure everyone keeps the last theta."""

@@ -137,14 +137,15 @@ class DmpcExperiment(Experiment):
         n, steps = robots.count, mpc.steps
         cycles = int(round(scenario.duration / mpc.dt))
         central = mpc.mode == "centralized"
-        per_cycle = 1 if central else n * mpc.admm_iterations
+        per_cycle = 0 if mpc.mode == "none" else 1 if central else n * mpc.admm_iterations
         # neighbours a robot can have: those that fit in its range disc 2r apart
         neighbours = int(min(n - 1, 0.91 * ((robots.range + robots.radius) / robots.radius) ** 2))
         pairs = n * (n - 1) / 2
         # positions, velocities, theta, counts; kept, returned, saved (measured: 12 robots, 4000 s: 0.46 GB peak)
         recorded = 160.0 * (cycles + 1) * n
         log = 200.0 * cycles * per_cycle
-        problems = 3e4 * pairs * steps if central else 2e5 * steps * (neighbours + 1)
+        fixed = mpc.mode == "none"  # no problem built, no solve
+        problems = 0.0 if fixed else 3e4 * pairs * steps if central else 2e5 * steps * (neighbours + 1)
         # the network model's per-pair bookkeeping (N x N states, thetas, counters and temporaries)
         # and its lost-message record (T-1, N)
         lossy = bool(scenario.fault) or not scenario.network.perfect
@@ -155,7 +156,8 @@ class DmpcExperiment(Experiment):
                    (network, "robots.count, network"))[1]
         solver = resolve_solver(mpc.solver)[0]
         solve = (3e-3 if solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
-        build = 1.3e-3 * pairs * steps if central else (0.05 if solver == "ipopt" else 0.3) * min(neighbours + 1, 10)
+        build = 0.0 if fixed else 1.3e-3 * pairs * steps if central else (0.05 if solver == "ipopt" else 0.3) * min(
+            neighbours + 1, 10)
         seconds = build + cycles * (per_cycle * solve + 1e-3 + 2e-6 * n * scenario.simulation.substeps)
         return Budget(memory, seconds, keys, "duration, robots.count, mpc.horizon")
 
@@ -220,7 +222,7 @@ class DmpcExperiment(Experiment):
             "trials_with_collision": sum(1 for r in rows if r["collisions"] > 0),
             "colliding_pairs": sum(r["collisions"] for r in rows),
             "W_final_median": median(r["W_final"] for r in rows),
-            "solve_time_median_ms": float(np.median(np.concatenate(times))) if times else None,
+            "solve_time_median_ms": float(np.median(np.concatenate(times))) if sum(map(len, times)) else None,
             "solver_failures": sum(r["solver_failures"] for r in rows),
             "messages_sent": sum(r.get("messages_sent", 0) for r in rows),
             "messages_lost": sum(r.get("messages_lost", 0) for r in rows),

@@ -117,6 +117,13 @@ class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, So
     eps_e: Optional[PositiveFloat] = None  # default 4 r^2
 
 
+class BaselineSettings(Table):
+    """``[baseline]``: with ``mpc.mode = "none"`` every robot applies ``theta`` (default
+    ``mpc.theta_d``) at every cycle, with no optimisation: the law alone."""
+
+    theta: Optional[tuple[FiniteFloat, FiniteFloat]] = None
+
+
 class NoiseSettings(Table):
     """``[noise]``: white Gaussian localisation noise of power ``power_db`` (variance 10^(dB/10) m^2)."""
 
@@ -224,6 +231,7 @@ class DmpcScenario(Header):
     network: NetworkTable = NetworkTable()
     fault: list[Fault] = []  # [[fault]] robot, at, kind
     safety: SafetyTable = SafetyTable()
+    baseline: BaselineSettings = BaselineSettings()
 
     @model_validator(mode="before")
     @classmethod
@@ -245,6 +253,15 @@ class DmpcScenario(Header):
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        if self.baseline.theta is not None:
+            if self.mpc.mode != "none":
+                raise ValueError('baseline.theta: applies with mpc.mode = "none" only (the law alone)')
+            if max(abs(v) for v in self.baseline.theta) > self.mpc.theta_max:
+                raise ValueError(f"baseline.theta: {list(self.baseline.theta)} lies outside the bound mpc.theta_max = "
+                                 f"{self.mpc.theta_max:g}")
+        if self.mpc.mode == "none" and (self.fault or not self.network.perfect):
+            raise ValueError('network: lost messages and faults are modelled in mpc.mode = "distributed" only (mode '
+                             '"none" sends no messages)')
         if self.mpc.mode == "centralized" and (self.fault or not self.network.perfect):
             raise ValueError("network: lost messages and faults are modelled in mpc.mode = \"distributed\" only (the "
                              "centralized problem has no messages)")

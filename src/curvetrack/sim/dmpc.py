@@ -62,6 +62,7 @@ class DmpcConfig:
     faults: tuple[Fault, ...] = ()
     network_seed: int = 0  # the network's stream when network.seed is not given
     safety: Optional[SafetyFilter] = None  # the safety filter between the law and the plant (None: none)
+    baseline_theta: Optional[tuple[float, float]] = None  # loop.mode "none": the theta applied (None: theta_d)
 
     @property
     def cycles(self) -> int:
@@ -115,7 +116,8 @@ def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcControlle
                           config.network_seed)
     return DmpcController(config.plant, count, ocp=config.ocp, loop=config.loop,
                           admm=config.admm, comm_range=config.comm_range, backend=backend,
-                          max_neighbours=config.max_neighbours, time_budget=config.time_budget, network=network)
+                          max_neighbours=config.max_neighbours, time_budget=config.time_budget, network=network,
+                          baseline_theta=config.baseline_theta)
 
 
 class DmpcWorld:
