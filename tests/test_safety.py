@@ -182,7 +182,7 @@ BAD = [
     (["--set", "safety.gamma=0.0"], "safety.gamma"),
     (["--set", "safety.max_speed=0.0"], "safety.max_speed"),
     (["--set", "safety.max_acceleration=-2.0"], "safety.max_acceleration"),
-    (["--set", 'safety.filter="orca"'], "safety.filter"),
+    (["--set", 'safety.filter="rvo"'], "safety.filter"),
     (["--set", 'safety.barrier="linear"'], "safety.barrier"),
     (["--set", 'safety.filter="cbf"', "--set", "safety.margin=1.0"], "safety.margin"),
     (["--set", "safety.neighbours=0"], "safety.neighbours"),

@@ -370,7 +370,7 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
     colours = list(dict.fromkeys(colour for _, colour, _, _ in boxes))
     palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     width = 0.8 / max(len(colours), 1)
-    fig, ax = plt.subplots(figsize=(max(6.4, 1.2 * len(groups) * len(colours) + 2) + 1.4, 4.4))
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.45 * len(boxes) + 3) + 1.4 + 0.05 * max(map(len, colours), default=0), 4.4))
     positive = any(np.any(np.asarray(values) > 0) for _, _, values, _ in boxes)
     for group, colour, values, note in boxes:
         g, c = groups.index(group), colours.index(colour)

@@ -145,6 +145,11 @@ def safety_filter(scenario, plant) -> Optional[SafetyFilter]:
         bound = safety.max_speed if safety.max_speed is not None else speed
     else:
         bound = safety.max_acceleration if safety.max_acceleration is not None else acceleration
+    if safety.filter == "orca":
+        from curvetrack.safety.orca import OrcaFilter
+
+        return OrcaFilter(SafetySettings.pick(safety), radius=robots.radius, comm_range=robots.range, bound=bound,
+                          command=plant.command_kind, dim=2)
     return SafetyFilter(SafetySettings.pick(safety), radius=robots.radius, comm_range=robots.range, bound=bound,
                         command=plant.command_kind, dim=2)
 

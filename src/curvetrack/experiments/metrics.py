@@ -43,6 +43,8 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "W_initial": float(trace.W[0]),
         "W_final": float(trace.W[-1]),
         "robots_off_curve": int(np.count_nonzero(~(np.asarray(trace.alpha_final) ** 2 < OFF_CURVE))),
+        # the first sample at which W < 1 [s]; null if W never fell below 1
+        "time_to_W_below_1": _first_below(trace.t, trace.W, 1.0),
         "duration": simulated if trace.interrupted else float(duration),
         "duration_requested": float(duration),
         "interrupted": bool(trace.interrupted),
@@ -76,4 +78,20 @@ def dmpc_metrics(trace: DmpcTrace, duration: float, solver: str, mode: str) -> d
         "safety_interventions": int(trace.safety_interventions),
         "safety_infeasible": int(trace.safety_infeasible),
         "safety_steps": int(trace.safety_steps),
+        "safety_time_s": float(trace.safety_time_s),
+        # what choosing the commands costs: the controller's cycles and the safety filter, per
+        # robot per cycle [ms] (the plant's integration and the records left out)
+        "compute_ms_per_robot_cycle": _per_robot_cycle(trace),
     }
+
+
+def _first_below(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
+    below = np.nonzero(np.asarray(values) < level)[0]
+    return float(t[below[0]]) if len(below) else None
+
+
+def _per_robot_cycle(trace: DmpcTrace) -> float | None:
+    cycles, robots = len(trace.t) - 1, trace.position.shape[1]
+    if cycles <= 0 or robots == 0:
+        return None
+    return 1e3 * (float(np.sum(trace.cycle_time_s)) + float(trace.safety_time_s)) / (cycles * robots)

@@ -47,9 +47,11 @@ class SafetySettings(Params):
     (``"exact"``: the compiled active-set solver, ``"proxsuite"``: the reference QP solver);
     ``measurement``: the positions the filter sees at each sub-step, ``"cycle"`` (the true
     motion plus the cycle's localisation error, held) or ``"substep"`` (a fresh error at each
-    sub-step)."""
+    sub-step). ``filter = "orca"`` is ORCA instead (:mod:`curvetrack.safety.orca`: planar
+    velocities only), with its ``time_horizon`` [s] and the same margin, neighbours and speed
+    bound."""
 
-    filter: Literal["none", "cbf"] = "none"
+    filter: Literal["none", "cbf", "orca"] = "none"
     margin: NonNegativeFloat = 0.05
     gamma: PositiveFloat = 5.0
     max_speed: Optional[PositiveFloat] = None
@@ -58,6 +60,7 @@ class SafetySettings(Params):
     neighbours: Int(ge=1, le=100) = 16
     solver: Literal["exact", "proxsuite"] = "exact"
     measurement: Literal["cycle", "substep"] = "cycle"
+    time_horizon: PositiveFloat = 2.0  # s, ORCA's: collisions avoided within this time of the velocities
 
     @property
     def active(self) -> bool:

@@ -179,6 +179,8 @@ class CascadeScenario(QuadScenario):
     @model_validator(mode="after")
     def _safety_margin(self):
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        if self.safety.filter == "orca":
+            raise ValueError('safety.filter: "orca" is planar (RVO2); the cascade filters 3-D velocities: use "cbf"')
         if self.safety.active and self.safety.max_acceleration is not None:
             raise ValueError("safety.max_acceleration: the field commands velocities; give safety.max_speed")
         return self

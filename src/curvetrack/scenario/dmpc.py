@@ -253,6 +253,9 @@ class DmpcScenario(Header):
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        if self.safety.filter == "orca" and self.robots.dynamics == "double":
+            raise ValueError('safety.filter: "orca" changes velocities (single integrators); with robots.dynamics = '
+                             '"double" use "cbf"')
         if self.baseline.theta is not None:
             if self.mpc.mode != "none":
                 raise ValueError('baseline.theta: applies with mpc.mode = "none" only (the law alone)')

@@ -106,6 +106,7 @@ class DmpcTrace(Trace):
     safety_interventions: int = 0  # robot-substeps whose command the safety filter changed (infeasible ones included)
     safety_infeasible: int = 0  # robot-substeps the filter found infeasible: braked at the bound
     safety_steps: int = 0  # robot-substeps filtered (0: no filter)
+    safety_time_s: float = 0.0  # wall time in the safety filter over the run
 
 
 def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcController:
@@ -152,6 +153,7 @@ class DmpcWorld:
         substeps = config.integration.substeps
         self._substep_times = (np.arange(substeps) + 1) * (config.ocp.dt / substeps)
         self.safety = FilterCounts()
+        self.safety_time_s = 0.0
         self._error = np.zeros((n, 2))  # this cycle's localisation error
         self._safety_rng = np.random.default_rng([config.seed, 0x5AFE])  # apart from the cycle's noise
 
@@ -176,7 +178,10 @@ class DmpcWorld:
         fresh = safety.settings.measurement == "substep" and config.noise_sigma > 0
         for _ in range(substeps):
             error = self._safety_rng.normal(0.0, config.noise_sigma, size=(self.count, 2)) if fresh else self._error
-            result = safety(x[:, :2] + error, plant.command(x, theta), x[:, 2:4] if x.shape[1] == 4 else None, step=h)
+            wanted = plant.command(x, theta)
+            started = time.perf_counter()
+            result = safety(x[:, :2] + error, wanted, x[:, 2:4] if x.shape[1] == 4 else None, step=h)
+            self.safety_time_s += time.perf_counter() - started
             self.safety.add(result)
             command = result.command
             x = plant.hold(x, command, h)
@@ -247,6 +252,7 @@ class DmpcWorld:
             safety_interventions=self.safety.interventions,
             safety_infeasible=self.safety.infeasible,
             safety_steps=self.safety.steps,
+            safety_time_s=self.safety_time_s,
             **recorded,
         )
 
