@@ -24,6 +24,8 @@ METHODS = {  # series label after the dynamics -> what the table calls it
     "law": "law alone (θ_d)",
     "law-orca": "law + ORCA",
     "law-cbf": "law + CBF",
+    "law-settled-orca": "law at the DMPC's θ + ORCA",
+    "law-settled-cbf": "law at the DMPC's θ + CBF",
     "dmpc-exp": "DMPC, exponential",
     "dmpc-set": "DMPC, set-based",
     "dmpc-set-cbf": "DMPC, set-based + CBF",
@@ -104,7 +106,7 @@ def figures(rows: list[dict], out: Path) -> list[Path]:
             path = out / f"baselines-{key}-{dynamics}.png"
             boxplot_grouped(boxes, label, path, log=log, title=f"baselines, {dynamics} integrators"
                             + (" (under each box: trials with a collision)" if key == "W_final" else ""),
-                            colour_title="method")
+                            colour_title="method", palette_order=list(METHODS.values()))
             written.append(path)
     return written
 

@@ -362,13 +362,17 @@ def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: 
 
 
 def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: str, path: Path, log: bool = False,
-                    title: str = "", group_title: str = "", colour_title: str = "") -> Path:
+                    title: str = "", group_title: str = "", colour_title: str = "",
+                    palette_order: Sequence[str] = ()) -> Path:
     """The dissertation's layout of Figs. 5.12/5.14: boxes (group, colour, values, note) side by
     side within each group (e.g. the horizon), one colour per second label (e.g. the scheme),
-    with a legend; ``note`` (e.g. "3/15 collided") is written under its box."""
+    with a legend; ``note`` (e.g. "3/15 collided") is written under its box. ``palette_order``:
+    every label that may appear, so that a label has the same colour in every figure."""
     groups = list(dict.fromkeys(group for group, _, _, _ in boxes))
     colours = list(dict.fromkeys(colour for _, colour, _, _ in boxes))
-    palette = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    order = list(dict.fromkeys([*palette_order, *colours]))
+    palette = [cycle[order.index(name) % len(cycle)] for name in colours]
     width = 0.8 / max(len(colours), 1)
     fig, ax = plt.subplots(figsize=(max(6.4, 0.45 * len(boxes) + 3) + 1.4 + 0.05 * max(map(len, colours), default=0), 4.4))
     positive = any(np.any(np.asarray(values) > 0) for _, _, values, _ in boxes)
@@ -380,7 +384,7 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
             art = ax.boxplot([values], positions=[x], widths=width * 0.85, patch_artist=True, showfliers=True,
                              manage_ticks=False)
             for patch in art["boxes"]:
-                patch.set(facecolor=palette[c % len(palette)], alpha=0.55)
+                patch.set(facecolor=palette[c], alpha=0.55)
             for median in art["medians"]:
                 median.set(color="black")
         if note:
@@ -390,8 +394,7 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
     ax.set_xlim(-0.5, len(groups) - 0.5)
     if log and positive:
         _log_axis(ax, np.concatenate([np.asarray(values, dtype=float).ravel() for _, _, values, _ in boxes]))
-    handles = [Patch(facecolor=palette[c % len(palette)], alpha=0.55, label=name)
-               for c, name in enumerate(colours)]
+    handles = [Patch(facecolor=palette[c], alpha=0.55, label=name) for c, name in enumerate(colours)]
     ax.legend(handles=handles, title=colour_title or None, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_xlabel(group_title)
     ax.set_ylabel(ylabel)
