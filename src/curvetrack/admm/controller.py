@@ -286,19 +286,20 @@ class DmpcController:
         for name in ("cycle", "robot", "iteration", "time", "success", "status"):
             del getattr(self.log, name)[size:]
 
+    def _pairs_and_counts(self, measured):
+        """The neighbour pairs (rows < cols) within range of all robots, and each robot's count."""
+        rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
+        return rows, cols, np.bincount(np.concatenate([rows, cols]), minlength=self.count)
+
     def _fixed(self, measured):
         """Mode "none": no optimisation, every robot applies the baseline theta (its neighbours
         within range are still counted, for the trace)."""
-        n = self.count if self.links.rows is None else len(self.links.rows)
-        rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
-        counts = np.bincount(np.concatenate([rows, cols]), minlength=len(measured))[:n]
-        return np.tile(self.baseline_theta, (n, 1)), counts, 0
+        return np.tile(self.baseline_theta, (self.count, 1)), self._pairs_and_counts(measured)[2], 0
 
     def _centralized(self, measured):
         """One solve of (5.8) for everyone; on failure everyone keeps the last theta."""
         n = self.count
-        rows, cols = neighbour_pairs(measured[:, :2], self.comm_range)
-        counts = np.bincount(np.concatenate([rows, cols]), minlength=n)
+        rows, cols, counts = self._pairs_and_counts(measured)
         if self.loop.central_repulsion == "all":
             rows, cols = np.triu_indices(n, 1)
         params = np.concatenate([measured.ravel(), pair_mask(n, rows, cols)])[None]

@@ -209,10 +209,9 @@ class DmpcExperiment(Experiment):
 
     def sweep_row(self, m: dict) -> dict:
         return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"], "W_final": m["W_final"],
-                "robots_off_curve": m.get("robots_off_curve"),
-                "collisions_at_cycles": m.get("collisions_at_cycles"),
-                "time_to_W_below_1": m.get("time_to_W_below_1"),
-                "compute_ms_per_robot_cycle": m.get("compute_ms_per_robot_cycle"), "solves": m["solves"], "solver_failures": m["solver_failures"],
+                **{key: m.get(key) for key in ("robots_off_curve", "collisions_at_cycles", "time_to_W_below_1",
+                                               "compute_ms_per_robot_cycle")},
+                "solves": m["solves"], "solver_failures": m["solver_failures"],
                 "solve_time_median_ms": m["solve_time_ms"]["median"], "solve_time_p95_ms": m["solve_time_ms"]["p95"],
                 "wall_time_s": m["wall_time_s"], "messages_sent": m.get("messages_sent", 0),
                 "messages_lost": m.get("messages_lost", 0), "safety_interventions": m.get("safety_interventions", 0),

@@ -331,12 +331,12 @@ def summarize(spec: SweepSpec, out: Path) -> str:
     # a grid of two keys, in its layout: grouped by the second key (Delta), coloured by the first
     # (the scheme), each box noted with its trials with a collision.
     summaries = {r["configuration"]: r for r in table}
+    labels = {t.configuration: t.labels for t in spec.trials}
     for series in dict.fromkeys(t.labels["series"] for t in spec.trials):
         mine = [c for c in configurations if c in rows and c.startswith(f"series={series}")]
         if not mine:
             continue
         label = lambda c: c.replace(f"series={series}_", "").replace("_", "\n")  # noqa: E731
-        labels = {t.configuration: t.labels for t in spec.trials}
         for box in experiment.sweep_boxes:
             groups = [(c, np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
             groups = [(c, values[np.isfinite(values)]) for c, values in groups]

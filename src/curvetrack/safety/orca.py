@@ -12,8 +12,9 @@ neighbours those within ``robots.range`` (at most ``safety.neighbours``), the ti
 new velocity within its round-off of the preferred one is returned as the preferred one,
 unchanged, bit for bit.
 
-RVO2's interface sets and reads one agent at a time, so a call is a Python loop over the robots
-(about 1 µs per robot and call, against the barrier filter's vectorised QPs); it serves the
+RVO2's interface sets and reads one agent at a time, so a call is a Python loop over the robots:
+6-13 µs per robot and call in sweeps/baselines.toml (its ``compute_ms_per_robot_cycle``, 0.06-0.13
+ms over a cycle's 10 sub-steps; the barrier filter's vectorised QPs: 0.02-0.04 ms). It serves the
 baseline comparisons, where N is 12 or 20.
 """
 

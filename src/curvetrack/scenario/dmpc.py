@@ -262,12 +262,9 @@ class DmpcScenario(Header):
             if max(abs(v) for v in self.baseline.theta) > self.mpc.theta_max:
                 raise ValueError(f"baseline.theta: {list(self.baseline.theta)} lies outside the bound mpc.theta_max = "
                                  f"{self.mpc.theta_max:g}")
-        if self.mpc.mode == "none" and (self.fault or not self.network.perfect):
-            raise ValueError('network: lost messages and faults are modelled in mpc.mode = "distributed" only (mode '
-                             '"none" sends no messages)')
-        if self.mpc.mode == "centralized" and (self.fault or not self.network.perfect):
-            raise ValueError("network: lost messages and faults are modelled in mpc.mode = \"distributed\" only (the "
-                             "centralized problem has no messages)")
+        if self.mpc.mode != "distributed" and (self.fault or not self.network.perfect):
+            why = "the centralized problem has no messages" if self.mpc.mode == "centralized" else 'mode "none" sends no messages'
+            raise ValueError(f'network: lost messages and faults are modelled in mpc.mode = "distributed" only ({why})')
         eps_e = self.mpc.eps_e if self.mpc.eps_e is not None else 4 * self.robots.radius**2
         if self.mpc.avoidance == "exponential" and self.mpc.exponential_form == "4.23" and self.mpc.zeta * eps_e > MAX_EXPONENT:
             raise ValueError(f"mpc.zeta: zeta * eps_e = {self.mpc.zeta * eps_e:.3g} exceeds {MAX_EXPONENT:g}: the "
