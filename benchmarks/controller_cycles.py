@@ -15,8 +15,8 @@ import argparse
 
 import numpy as np
 
-from curvetrack.admm.controller import DmpcController
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import DistributedMpc, DmpcController
+from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.problem import build_local_problem
 from curvetrack.scenario.load import load_scenario
@@ -38,14 +38,14 @@ class _Lazy(dict):
 def case(solver: str, lazy: bool, budget: float | None, duration: float) -> dict:
     sets = [f'mpc.solver="{solver}"', f"duration={duration}"] + ([f"mpc.time_budget={budget}"] if budget else [])
     scenario = load_scenario("scenarios/dmpc-distributed-small.toml", sets)
-    config = build_config(scenario)
+    config = compose(scenario)
     backend = backend_for(scenario.mpc)
     if lazy:
-        controller = DmpcController(config.plant, config.initial_positions.shape[0], ocp=config.ocp, loop=config.loop,
-                                    admm=config.admm, comm_range=config.comm_range, backend=backend,
-                                    max_neighbours=1, time_budget=budget)
-        controller.local_problems = _Lazy(config.plant, config.ocp)
-        controller.max_neighbours = 10**6
+        strategy = DistributedMpc(config.plant, config.count, config.ocp, config.admm, backend, config.comm_range,
+                                  max_neighbours=1, time_budget=budget)
+        strategy.local_problems = _Lazy(config.plant, config.ocp)
+        strategy.max_neighbours = 10**6
+        controller = DmpcController(strategy, config.plant)
         if solver == "ipopt":  # nor the Ipopt solver objects
             backend._solvers.clear()
     else:

@@ -14,7 +14,7 @@ import numpy as np
 
 from curvetrack.admm.agent import local_groups
 from curvetrack.experiments.bench import RecordingBackend
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario
@@ -22,7 +22,7 @@ from curvetrack.sim.dmpc import simulate_dmpc
 
 
 def main() -> None:
-    config = build_config(load_scenario("scenarios/dmpc-distributed-20.toml"))
+    config = compose(load_scenario("scenarios/dmpc-distributed-20.toml"))
     runs = [("fast", FastBackend()), ("fast, tol 1e-12, no step rule", FastBackend(tol=1e-12, step_tol=0.0)),
             ("fast, 1 thread", FastBackend(threads=1)), ("ipopt, tol 1e-8", IpoptBackend()),
             ("ipopt, tol 1e-10", IpoptBackend(tol=1e-10))]

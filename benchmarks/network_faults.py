@@ -32,7 +32,7 @@ SYSTEMS = {
 
 def run(job: tuple[str, str, str, float, int]) -> tuple:
     os.environ.setdefault("CURVETRACK_THREADS", "1")  # the workers fill the cores
-    from curvetrack.experiments.dmpc import build_config
+    from curvetrack.dmpc import compose
     from curvetrack.mpc.backends import backend_for
     from curvetrack.scenario.load import load_scenario
     from curvetrack.sim.dmpc import simulate_dmpc
@@ -41,7 +41,7 @@ def run(job: tuple[str, str, str, float, int]) -> tuple:
     sets = [*SYSTEMS[system], *CASES[case], f'network.positions="{positions}"', f"duration={duration}", f"seed={seed}",
             'mpc.solver="auto"']
     scenario = load_scenario("scenarios/dmpc-distributed-small.toml", sets)
-    trace = simulate_dmpc(build_config(scenario), backend_for(scenario.mpc))
+    trace = simulate_dmpc(compose(scenario), backend_for(scenario.mpc))
     lost = trace.messages_lost.sum() / trace.messages_sent if trace.messages_sent else 0.0
     return (system, case, positions, len(trace.collision_pairs), float(trace.closest_pair_distance), float(trace.W[-1]),
             lost, trace.presumed_dead[0] if len(trace.presumed_dead) else float("nan"))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import compose
 from curvetrack.experiments.runner import run_scenario
 from curvetrack.scenario.load import load_scenario
 
@@ -31,7 +31,7 @@ def test_mode_none_applies_the_fixed_theta_exactly(dynamics, theta):
     assert np.array_equal(applied, np.broadcast_to(expected, applied.shape))
     assert result.metrics["solves"] == 0 and result.metrics["mode"] == "none"
 
-    config = build_config(scenario)
+    config = compose(scenario)
     plant, state = config.plant, config.plant.initial_state(config.initial_positions)
     thetas = np.broadcast_to(expected, (12, 2))
     for cycle in range(config.cycles):

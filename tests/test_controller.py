@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 
 import curvetrack as ct
 from curvetrack.admm.agent import neighbourhood
-from curvetrack.admm.controller import DmpcController, limited_neighbourhood
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.admm.agent import limited_neighbourhood
+from curvetrack.dmpc import DmpcController
+from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import backend_for
 from curvetrack.scenario.load import load_scenario
 from curvetrack.sim.dmpc import simulate_dmpc
@@ -32,7 +33,7 @@ def test_a_user_loop_calling_step_gives_the_simulators_theta(mode, avoidance, dy
     sets = [f'mpc.mode="{mode}"', f'mpc.avoidance="{avoidance}"', f'robots.dynamics="{dynamics}"', "duration=1.5",
             'mpc.solver="fast"', "robots.count=6"]
     scenario = load_scenario(SMALL, sets)
-    config = build_config(scenario)
+    config = compose(scenario)
     trace = simulate_dmpc(config, backend_for(scenario.mpc))
 
     controller = ct.DmpcController.from_scenario(scenario)
@@ -49,15 +50,15 @@ def test_a_user_loop_calling_step_gives_the_simulators_theta(mode, avoidance, dy
 
 
 def test_every_problem_is_built_when_the_controller_is_made(monkeypatch):
-    from curvetrack.admm import controller as module
+    from curvetrack.dmpc import distributed as module
 
     scenario = load_scenario(SMALL, ['mpc.solver="fast"', "duration=3.0", "mpc.max_neighbours=4"])
     made = DmpcController.from_scenario(scenario)
-    assert sorted(made.local_problems) == [0, 1, 2, 3, 4]
+    assert sorted(made.strategy.local_problems) == [0, 1, 2, 3, 4]
     calls = []
     monkeypatch.setattr(module, "build_local_problem", lambda *a, **k: calls.append(a))
-    config = build_config(scenario)
-    simulate_dmpc(config, made.backend, controller=made)
+    config = compose(scenario)
+    simulate_dmpc(config, controller=made)
     assert calls == [], "a cycle built a problem"
 
 
@@ -92,13 +93,13 @@ def test_limited_neighbourhoods_are_symmetric_bounded_and_whole_when_the_limit_a
 def test_a_time_budget_ends_admm_early_and_is_counted():
     scenario = load_scenario(SMALL, ['mpc.solver="fast"', "duration=1.0", "mpc.time_budget=1e-9"])
     controller = DmpcController.from_scenario(scenario)
-    config = build_config(scenario)
-    trace = simulate_dmpc(config, controller.backend, controller=controller)
+    config = compose(scenario)
+    trace = simulate_dmpc(config, controller=controller)
     assert trace.budget_stops == config.cycles
     assert set(trace.solve_iteration.tolist()) == {0}  # only the first iteration of every cycle ran
     from dataclasses import replace
 
-    unlimited = simulate_dmpc(replace(config, time_budget=None), controller.backend)
+    unlimited = simulate_dmpc(replace(config, time_budget=None), controller.strategy.backend)
     assert set(unlimited.solve_iteration.tolist()) == set(range(scenario.mpc.admm_iterations))
 
 
@@ -168,8 +169,8 @@ def test_the_centralized_problem_sums_the_repulsion_over_neighbours_or_over_all_
         scenario = load_scenario(SMALL, ['mpc.mode="centralized"', 'mpc.solver="fast"', "robots.count=5",
                                          f'mpc.central_repulsion="{reading}"', "duration=0.1"])
         controller = DmpcController.from_scenario(scenario)
-        sent, solve = [], controller.backend.solve
-        controller.backend.solve = lambda problem, params, theta0: sent.append(np.array(params)) or solve(
+        sent, solve = [], controller.strategy.backend.solve
+        controller.strategy.backend.solve = lambda problem, params, theta0: sent.append(np.array(params)) or solve(
             problem, params, theta0)
         theta = controller.step(positions)
         assert np.all(np.isfinite(theta))

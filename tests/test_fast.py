@@ -14,7 +14,7 @@ from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.planar import make_dynamics
 from curvetrack.experiments.bench import RecordingBackend
 from curvetrack.experiments.cascade import build_cascade_config
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import compose
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import IpoptBackend, make_backend
 from curvetrack.mpc.costs import AvoidanceSettings
@@ -98,7 +98,7 @@ def recorded():
             scenario = load_scenario("scenarios/dmpc-distributed-small.toml", [
                 "duration=1.0", f'robots.dynamics="{dynamics}"', f'mpc.avoidance="{scheme}"', 'mpc.solver="fast"'])
             recorder = RecordingBackend(FastBackend())
-            simulate_dmpc(build_config(scenario), recorder)
+            simulate_dmpc(compose(scenario), recorder)
             out[dynamics, scheme] = recorder.calls
     return out
 
@@ -168,7 +168,7 @@ def test_non_finite_input_fails_clearly_and_is_not_applied():
 def test_make_backend_and_fast_scenario_metrics(tmp_path):
     assert make_backend("fast").name == "fast"
     scenario = load_scenario("scenarios/dmpc-distributed-small.toml", ["duration=1.0", 'mpc.solver="fast"'])
-    config = build_config(scenario)
+    config = compose(scenario)
     fast = simulate_dmpc(config, FastBackend())
     ipopt = simulate_dmpc(config, IpoptBackend())
     assert fast.solve_batched and not ipopt.solve_batched

@@ -134,10 +134,11 @@ class FailingBackend:
 
 
 def test_failed_solves_keep_the_last_good_theta():
-    from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, simulate_dmpc
+    from curvetrack.dmpc import DmpcBlocks, DmpcLoop
+    from curvetrack.sim.dmpc import simulate_dmpc
 
     for mode in ("distributed", "centralized"):
-        config = DmpcConfig(plant=_dynamics("single"), initial_positions=np.array([[1.0, 0.0], [1.5, 0.4]]),
+        config = DmpcBlocks(plant=_dynamics("single"), initial_positions=np.array([[1.0, 0.0], [1.5, 0.4]]),
                             duration=0.3, loop=DmpcLoop(mode=mode))
         trace = simulate_dmpc(config, FailingBackend())
         assert np.all(np.isfinite(trace.position))

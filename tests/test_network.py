@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from curvetrack.admm.agent import AgentBatch, fuse, neighbourhood, neighbourhood_from_pairs, update_duals
 from curvetrack.admm.network import NetworkSettings, SimulatedNetwork, directed_neighbourhood
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import IpoptBackend, backend_for
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.mpc.problem import build_local_problem
@@ -29,7 +29,7 @@ ROW = ["robots.count=3", "robots.positions=[[0.0, 1.3], [0.7, 1.3], [1.4, 1.0]]"
 
 def run(sets: list[str], **changes):
     scenario = load_scenario(SMALL, sets)
-    config = build_config(scenario)
+    config = compose(scenario)
     if changes:
         config = dataclasses.replace(config, **changes)
     return scenario, simulate_dmpc(config, backend_for(scenario.mpc))
@@ -147,10 +147,8 @@ def test_stale_and_drop_differ_only_where_a_consensus_value_is_missing():
 def test_a_fixed_slot_is_held_at_zero_and_both_backends_agree(dynamics):
     """A presumed-dead neighbour: lb = ub = 0 on its theta, in the fast driver and in Ipopt."""
     scenario = load_scenario(SMALL, [f'robots.dynamics="{dynamics}"'])
-    plant = build_config(scenario).plant
-    from curvetrack.admm.controller import scenario_blocks
-
-    ocp = scenario_blocks(scenario)["ocp"]
+    blocks = compose(scenario)
+    plant, ocp = blocks.plant, blocks.ocp
     problems = {n: build_local_problem(plant, ocp, n) for n in range(3)}
     d = plant.state_dim
     x0 = np.zeros((2, 3, d))
@@ -266,13 +264,13 @@ def test_neighbourhood_from_pairs_is_unchanged_by_the_directed_layout():
 def test_a_user_loop_with_the_scenarios_network_gives_the_simulators_theta():
     """DmpcController.from_scenario builds the scenario's network (same seed): a user's loop that
     stops the stuck robot's body as the simulator does applies the simulator's theta."""
-    from curvetrack.admm.controller import DmpcController
+    from curvetrack.dmpc import DmpcController
     from curvetrack.admm.network import FaultSchedule
 
     sets = ['mpc.solver="fast"', "duration=3.0", "robots.count=6", "network.loss=0.3",
             'fault=[{robot=1, at=1.0, kind="stuck"}, {robot=4, at=1.5, kind="silent"}]']
     scenario = load_scenario(SMALL, sets)
-    config = build_config(scenario)
+    config = compose(scenario)
     trace = simulate_dmpc(config, backend_for(scenario.mpc))
     controller = DmpcController.from_scenario(scenario)
     faults = FaultSchedule(scenario.fault, 6)

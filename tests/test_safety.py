@@ -13,7 +13,8 @@ from curvetrack.curves.planar import curve_from_expression
 from curvetrack.dynamics.planar import make_dynamics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
-from curvetrack.sim.dmpc import DmpcConfig, DmpcWorld
+from curvetrack.dmpc import DmpcBlocks
+from curvetrack.sim.dmpc import DmpcWorld
 
 SMALL = "scenarios/dmpc-distributed-small.toml"
 CASES = [("velocity", "braking"), ("acceleration", "braking"), ("acceleration", "second-order")]
@@ -122,7 +123,7 @@ def head_on(dynamics: str, safety) -> DmpcWorld:
     held, no MPC), for 3 s."""
     law = ParameterizedFieldLaw(curve_from_expression("x**2 + y**2 - 1"))
     plant = make_dynamics(dynamics, law)
-    config = DmpcConfig(plant=plant, initial_positions=np.array([[1.0, 0.0], [-1.0, 0.0]]), duration=3.0,
+    config = DmpcBlocks(plant=plant, initial_positions=np.array([[1.0, 0.0], [-1.0, 0.0]]), duration=3.0,
                         radius=0.2, comm_range=1.5, safety=safety)
     world = DmpcWorld(config)
     theta = np.array([[1.0, 1.0], [1.0, -1.0]])
@@ -149,18 +150,18 @@ def test_two_robots_head_on_collide_without_the_filter_and_not_with_it(dynamics)
 
 
 def test_the_controller_filters_its_commands():
-    from curvetrack.admm.controller import DmpcController
+    from curvetrack.dmpc import DmpcController, FixedTheta
 
     law = ParameterizedFieldLaw(curve_from_expression("x**2 + y**2 - 1"))
     fil = make(bound=default_bounds(1.0, 2.0)[0])
-    controller = DmpcController(make_dynamics("single", law), 2, max_neighbours=1, safety=fil)
+    controller = DmpcController(FixedTheta([0.5, 0.5], 2, 1.5), make_dynamics("single", law), safety=fil)
     positions = np.array([[1.0, 0.0], [1.0, 0.7]])
     theta = np.array([[1.0, 1.0], [1.0, -1.0]])
     raw = law.velocity(positions, theta)
     filtered = controller.velocity(positions, theta)
     assert controller.last_filter.interventions == 2 and not np.allclose(raw, filtered)
     assert np.array_equal(filtered, fil(positions, raw).command)
-    double = DmpcController(make_dynamics("double", law), 2, max_neighbours=1,
+    double = DmpcController(FixedTheta([0.5, 0.5], 2, 1.5), make_dynamics("double", law),
                             safety=make("acceleration", bound=default_bounds(1.0, 2.0)[1]))
     acceleration = double.command(positions, np.array([[0.0, 1.0], [0.0, -1.0]]), theta, step=0.01)
     assert acceleration.shape == (2, 2) and double.last_filter.interventions == 2

@@ -11,7 +11,8 @@ from curvetrack.mpc import IpoptBackend, OcpSettings
 from curvetrack.scenario import validate
 from curvetrack.scenario.common import sample_positions
 from curvetrack.sim.contacts import ContactLog, block_closest
-from curvetrack.sim.dmpc import DmpcConfig, DmpcLoop, simulate_dmpc
+from curvetrack.dmpc import DmpcBlocks, DmpcLoop
+from curvetrack.sim.dmpc import simulate_dmpc
 
 CENTRALIZED = DmpcLoop(mode="centralized")
 
@@ -33,7 +34,7 @@ def test_collisions_are_counted_on_true_positions():
     plant = SingleIntegrator(ParameterizedFieldLaw(named_curve("circle")))  # radius 2
     start = np.array([[1.5, 0.0], [2.5, 0.0]])  # inside and outside, pure convergence
     ocp = OcpSettings(eta3=0.0, theta_d=(1.0, 0.0))
-    config = DmpcConfig(plant=plant, initial_positions=start, duration=1.0, ocp=ocp, loop=CENTRALIZED)
+    config = DmpcBlocks(plant=plant, initial_positions=start, duration=1.0, ocp=ocp, loop=CENTRALIZED)
     trace = simulate_dmpc(config, IpoptBackend())
     assert trace.closest_pair_distance < 0.6
     assert trace.collision_pairs == [(0, 1)] and set(trace.first_contact_s) == {"0-1"}
@@ -44,7 +45,7 @@ def test_collisions_are_counted_on_true_positions():
     # in contact at a sample).
     assert trace.cycle_collision_pairs == [(0, 1)]
     # With repulsion (the default weights) the same start collides no more.
-    config = DmpcConfig(plant=plant, initial_positions=start, duration=1.0, loop=CENTRALIZED,
+    config = DmpcBlocks(plant=plant, initial_positions=start, duration=1.0, loop=CENTRALIZED,
                         ocp=OcpSettings(theta_d=(1.0, 0.0)))
     assert simulate_dmpc(config, IpoptBackend()).collision_pairs == []
 

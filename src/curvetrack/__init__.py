@@ -65,7 +65,7 @@ def __getattr__(name):
 
         return RunResult
     if name == "DmpcController":
-        from curvetrack.admm.controller import DmpcController
+        from curvetrack.dmpc.controller import DmpcController
 
         return DmpcController
     raise AttributeError(name)

@@ -13,7 +13,7 @@ from typing import Annotated, Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
-__all__ = ["Params", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
+__all__ = ["Params", "ScenarioError", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
            "Int", "whole_multiple", "MAX_MAGNITUDE", "MIN_POSITIVE", "Length"]
 
 # strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
@@ -23,6 +23,10 @@ MAX_MAGNITUDE = 1e9
 # and no positive quantity needs less than MIN_POSITIVE (the smallest here: the rotor drag
 # coefficient, 1.7e-7); smaller ones (1e-311) underflow to 0 in the squares.
 MIN_POSITIVE = 1e-12
+
+
+class ScenarioError(ValueError):
+    """Invalid user input; ``str(error)`` is one line naming the key and the rule."""
 
 
 def _not_tiny(value: float) -> float:

@@ -87,13 +87,11 @@ class Fault(Params):
 
 
 class FaultSchedule:
-    """Which robots are failed, and how, at a time."""
+    """Which of ``count`` robots are failed, and how, at a time (``faults`` of robots that
+    exist: the scenario's validation refuses the others, ``fault.robot``)."""
 
     def __init__(self, faults: Sequence[Fault], count: int):
         self.faults, self.count = tuple(faults), int(count)
-        for fault in self.faults:
-            if fault.robot >= count:
-                raise ValueError(f"fault.robot: {fault.robot} does not exist ({count} robots: 0..{count - 1})")
 
     def active(self, kind: str, t: float) -> np.ndarray:
         """(N,) bool: robots with a fault of ``kind`` that has begun by ``t`` (to round-off)."""

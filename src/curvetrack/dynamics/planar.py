@@ -18,11 +18,20 @@ import numpy as np
 
 from curvetrack.codegen import Mapped
 from curvetrack.fields.planar import ParameterizedFieldLaw
-from curvetrack.params import Params, PositiveFloat
+from curvetrack.params import Int, Params, PositiveFloat
 
-__all__ = ["ClosedLoopPlant", "PlanarDynamics", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator"]
+__all__ = ["ClosedLoopPlant", "PlanarDynamics", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator",
+           "PlantIntegration"]
 
 Integrator = Literal["euler", "rk4"]
+
+
+class PlantIntegration(Params):
+    """How the true plant is integrated over each MPC cycle (theta held): ``integrator`` and the
+    number of ``substeps`` (collisions are checked at every one)."""
+
+    integrator: Literal["rk4", "euler"] = "rk4"
+    substeps: Int(gt=0, le=1000) = 10
 
 
 @runtime_checkable

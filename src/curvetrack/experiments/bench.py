@@ -32,7 +32,7 @@ import numpy as np
 from curvetrack.admm.agent import local_groups
 from curvetrack.curves.library import quartic
 from curvetrack.experiments.cascade import build_cascade_config
-from curvetrack.experiments.dmpc import build_config
+from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario, validate
@@ -83,7 +83,7 @@ def bench_solvers(base: str, duration: float, echo: Callable[[str], None] = lamb
     for label, overrides in SOLVER_CASES.items():
         scenario = load_scenario(base, [*overrides, f"duration={duration}", 'mpc.solver="fast"'])
         recorder = RecordingBackend(FastBackend())
-        simulate_dmpc(build_config(scenario), recorder)
+        simulate_dmpc(compose(scenario), recorder)
         echo(f"  {label}: recorded {sum(len(g[1]) for c in recorder.calls for g in c)} local problems")
         times = {"ipopt": [], "fast": []}
         gaps, violations, fails = [], [], {"ipopt": 0, "fast": 0}
@@ -171,7 +171,7 @@ def bench_dmpc_scaling(base: str, counts=(12, 100, 1000), cycles: int = 10,
                        echo: Callable[[str], None] = lambda _: None) -> dict:
     out = {}
     for count in counts:
-        config = build_config(_scaled_dmpc(base, count, cycles))
+        config = compose(_scaled_dmpc(base, count, cycles))
         backend = FastBackend()
         simulate_dmpc(_short(config, 1), backend)  # compile / warm up outside the timed run
         trace = simulate_dmpc(config, backend)

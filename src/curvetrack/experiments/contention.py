@@ -49,7 +49,7 @@ def _workloads(quick: bool):
     """name -> (prepare(threads) -> run() -> seconds of the timed part, what it measures)."""
     from curvetrack.experiments.bench import _scaled_dmpc
     from curvetrack.experiments.cascade import build_cascade_config
-    from curvetrack.experiments.dmpc import build_config
+    from curvetrack.dmpc import compose
     from curvetrack.mpc.fast import FastBackend
     from curvetrack.scenario.load import load_scenario
     from curvetrack.sim.cascade import simulate_cascade
@@ -57,8 +57,8 @@ def _workloads(quick: bool):
     from curvetrack.sim.engines import CompiledEngine
 
     base = "scenarios/dmpc-distributed-small.toml"
-    small = build_config(load_scenario(base, ['mpc.solver="fast"', f"duration={2.0 if quick else 10.0}"]))
-    large = build_config(_scaled_dmpc(base, 200 if quick else 1000, 2 if quick else 3))
+    small = compose(load_scenario(base, ['mpc.solver="fast"', f"duration={2.0 if quick else 10.0}"]))
+    large = compose(_scaled_dmpc(base, 200 if quick else 1000, 2 if quick else 3))
     quad = build_cascade_config(load_scenario("scenarios/quad-8.toml", [f"duration={2.0 if quick else 30.0}"]))
 
     def dmpc(config, per_cycle: bool):

@@ -2,65 +2,18 @@
 
 from __future__ import annotations
 
-import casadi as ca
 import numpy as np
 
-from curvetrack.admm.controller import scenario_blocks
-from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
+from curvetrack.dmpc.blocks import DmpcBlocks, compose
+from curvetrack.dmpc.strategy import strategy_for
 from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
 from curvetrack.experiments.metrics import dmpc_metrics
-from curvetrack.mpc.backends import backend_for, resolve_solver
-from curvetrack.scenario.common import ScenarioError, sample_positions
+from curvetrack.mpc.backends import resolve_solver
 from curvetrack.scenario.dmpc import DmpcScenario
-from curvetrack.sim.dmpc import (
-    DmpcConfig,
-    DmpcTrace,
-    PlantIntegration,
-    simulate_dmpc,
-)
+from curvetrack.sim.dmpc import DmpcTrace, simulate_dmpc
 
-__all__ = ["DMPC", "DmpcExperiment", "build_config", "check_curve"]
-
-
-def check_curve(curve, positions: np.ndarray, box=None) -> None:
-    """Refuse (:class:`ScenarioError`, ``curve.expr``) a curve the robots cannot be guided to:
-    alpha constant, alpha or its gradient not finite at a start, or no zero set near the starts."""
-    xy = ca.SX.sym("xy", 2)
-    if not ca.depends_on(curve.alpha_sx(xy), xy):
-        raise ScenarioError("curve.expr: alpha is constant (it must depend on x or y)")
-    robot = first_non_finite(curve.alpha(positions), curve.gradient(positions))
-    if robot is not None:
-        where = ", ".join(f"{v:g}" for v in positions[robot])
-        raise ScenarioError(f"curve.expr: alpha or its gradient is not finite at robot {robot}'s start ({where})")
-    problem = zero_set_problem(curve.alpha, search_region(positions, box))
-    if problem:
-        raise ScenarioError(f"curve.expr: alpha {problem}")
-
-
-def build_config(scenario: DmpcScenario) -> DmpcConfig:
-    """The DMPC loop's blocks from validated settings (the controller's from
-    :func:`~curvetrack.admm.controller.scenario_blocks`, as ``DmpcController.from_scenario``)."""
-    robots = scenario.robots
-    if robots.positions is not None:
-        positions = np.asarray(robots.positions, dtype=float)
-    else:
-        positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
-                                     robots.separation)
-    blocks = scenario_blocks(scenario)
-    check_curve(blocks["plant"].law.curve, positions, robots.start_box)
-    return DmpcConfig(
-        initial_positions=positions,
-        duration=scenario.duration,
-        radius=robots.radius,
-        noise_sigma=scenario.noise.sigma,
-        integration=PlantIntegration.pick(scenario.simulation),
-        seed=scenario.seed + 1_000_003,  # noise stream apart from the placement stream
-        network=scenario.network,
-        faults=tuple(scenario.fault),
-        network_seed=scenario.seed,
-        **blocks,
-    )
+__all__ = ["DMPC", "DmpcExperiment"]
 
 
 def _share(part, whole) -> str:
@@ -136,36 +89,30 @@ class DmpcExperiment(Experiment):
         robots, mpc = scenario.robots, scenario.mpc
         n, steps = robots.count, mpc.steps
         cycles = int(round(scenario.duration / mpc.dt))
-        central = mpc.mode == "centralized"
-        per_cycle = 0 if mpc.mode == "none" else 1 if central else n * mpc.admm_iterations
+        solver = resolve_solver(mpc.solver)[0]
         # neighbours a robot can have: those that fit in its range disc 2r apart
         neighbours = int(min(n - 1, 0.91 * ((robots.range + robots.radius) / robots.radius) ** 2))
-        pairs = n * (n - 1) / 2
+        cost = strategy_for(mpc.mode).footprint(n, steps, neighbours, solver, mpc.admm_iterations)
         # positions, velocities, theta, counts; kept, returned, saved (measured: 12 robots, 4000 s: 0.46 GB peak)
         recorded = 160.0 * (cycles + 1) * n
-        log = 200.0 * cycles * per_cycle
-        fixed = mpc.mode == "none"  # no problem built, no solve
-        problems = 0.0 if fixed else 3e4 * pairs * steps if central else 2e5 * steps * (neighbours + 1)
+        log = 200.0 * cycles * cost.solves_per_cycle
         # the network model's per-pair bookkeeping (N x N states, thetas, counters and temporaries)
-        # and its lost-message record (T-1, N)
+        # and its lost-message record (T-1, N); only the distributed mode has one
         lossy = bool(scenario.fault) or not scenario.network.perfect
-        network = (250.0 * n * n + 16.0 * cycles * n) if lossy and not central else 0.0
-        memory = 2.5e8 + recorded + log + problems + network
+        network = (250.0 * n * n + 16.0 * cycles * n) if lossy else 0.0
+        memory = 2.5e8 + recorded + log + cost.problem_bytes + network
         keys = max((recorded, "duration, robots.count"), (log, "duration, robots.count, mpc.admm_iterations"),
-                   (problems, "robots.count, mpc.horizon (centralized)" if central else "mpc.horizon"),
-                   (network, "robots.count, network"))[1]
-        solver = resolve_solver(mpc.solver)[0]
-        solve = (3e-3 if solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * (n if central else 1)
-        build = 0.0 if fixed else 1.3e-3 * pairs * steps if central else (0.05 if solver == "ipopt" else 0.3) * min(
-            neighbours + 1, 10)
-        seconds = build + cycles * (per_cycle * solve + 1e-3 + 2e-6 * n * scenario.simulation.substeps)
+                   (cost.problem_bytes, cost.memory_keys), (network, "robots.count, network"))[1]
+        solve = (3e-3 if solver == "ipopt" else 3e-5) * max(steps, 1) / 10 * cost.solve_scale
+        seconds = cost.build_seconds + cycles * (cost.solves_per_cycle * solve + 1e-3
+                                                 + 2e-6 * n * scenario.simulation.substeps)
         return Budget(memory, seconds, keys, "duration, robots.count, mpc.horizon")
 
-    def build(self, scenario: DmpcScenario) -> DmpcConfig:
-        return build_config(scenario)
+    def build(self, scenario: DmpcScenario) -> DmpcBlocks:
+        return compose(scenario)
 
-    def simulate(self, scenario: DmpcScenario, config: DmpcConfig, progress=None, should_stop=None) -> DmpcTrace:
-        return simulate_dmpc(config, backend_for(scenario.mpc), progress=progress, should_stop=should_stop)
+    def simulate(self, scenario: DmpcScenario, config: DmpcBlocks, progress=None, should_stop=None) -> DmpcTrace:
+        return simulate_dmpc(config, progress=progress, should_stop=should_stop)
 
     def measure(self, scenario: DmpcScenario, trace: DmpcTrace) -> dict:
         metrics = dmpc_metrics(trace, scenario.duration, resolve_solver(scenario.mpc.solver)[0], scenario.mpc.mode)
@@ -181,7 +128,7 @@ class DmpcExperiment(Experiment):
         return {"cycle": trace.solve_cycle, "robot": trace.solve_robot, "iteration": trace.solve_iteration,
                 "time_s": trace.solve_time_s, "success": trace.solve_success}
 
-    def resolved(self, scenario: DmpcScenario, config: DmpcConfig) -> dict:
+    def resolved(self, scenario: DmpcScenario, config: DmpcBlocks) -> dict:
         return {"curve_expr": scenario.curve.text, "initial_positions": config.initial_positions.tolist(),
                 "eps_e": config.ocp.avoidance.eps_e, "noise_sigma_m": config.noise_sigma}
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Annotated, Optional
 
-import numpy as np
 from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
@@ -14,9 +13,11 @@ from curvetrack.params import (
     NonNegativeFloat,
     Params,
     PositiveFloat,
+    ScenarioError,
     StrictBool,
 )
 from curvetrack.safety.barrier import SafetySettings
+from curvetrack.starts import packing_bound, perturb, sample_positions, starts_in_contact
 
 __all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
            "ScenarioError", "SafetyTable", "check_safety_margin",
@@ -24,10 +25,6 @@ __all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing
 
 Text = Annotated[str, Field(strict=True, max_length=10000)]
 Table = Params  # every table forbids unknown keys; every number has its rule
-
-
-class ScenarioError(ValueError):
-    """Invalid user input; ``str(error)`` is one line naming the key and the rule."""
 
 
 class Header(Table):
@@ -45,85 +42,6 @@ def expression(text: str, variables: tuple[str, ...]) -> str:
     except ExpressionError as error:
         raise ValueError(str(error)) from None
     return text
-
-
-def starts_in_contact(positions, radius: float) -> str | None:
-    """Why the given start ``positions`` (N, d) cannot be used: two robots closer than 2 radius
-    (they would start in collision), or None."""
-    from scipy.spatial import cKDTree
-
-    points = np.asarray(positions, dtype=float)
-    if len(points) < 2:
-        return None
-    pairs = cKDTree(points).query_pairs(2 * radius, output_type="ndarray")
-    if not len(pairs):
-        return None
-    i, j = sorted(int(k) for k in pairs[np.argmin(np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1))])
-    gap = float(np.linalg.norm(points[i] - points[j]))
-    return (f"positions: robots {i} and {j} start {gap:.3g} m apart, closer than 2 radius = {2 * radius:g} m "
-            "(in collision)")
-
-
-def packing_bound(count: int, box, min_separation: float) -> int | None:
-    """The most points that fit pairwise ``min_separation`` apart in ``box`` (an upper bound:
-    balls of radius s/2 around them are disjoint, inside the box grown by s/2 on each side, and
-    fill at most the densest packing's share of it), or None when there is no bound (s = 0)."""
-    if min_separation <= 0:
-        return None
-    extents = [hi - lo for lo, hi in zip(box[0::2], box[1::2])]
-    dims = [e for e in extents if e > 0]
-    volume = float(np.prod([e + min_separation for e in dims]))
-    ball = {1: 1.0, 2: np.pi / 4, 3: np.pi / 6}[len(dims)] * min_separation ** len(dims)
-    density = {1: 1.0, 2: np.pi / (2 * np.sqrt(3)), 3: np.pi / np.sqrt(18)}[len(dims)]
-    return int(density * volume / ball) + 1
-
-
-def sample_positions(rng: np.random.Generator, count: int, box, min_separation: float, attempts: int = 200) -> np.ndarray:
-    """``count`` points uniform in ``box`` = (xmin, xmax, ymin, ymax[, zmin, zmax]), pairwise at
-    least ``min_separation`` apart (sequential rejection sampling, seeded).
-
-    Linear in ``count``: a candidate is compared only with the points in the neighbouring cells
-    of a grid of cell size ``min_separation``; a count that cannot fit in the box at all is
-    refused at once (:func:`packing_bound`)."""
-    low, high = np.asarray(box[0::2], dtype=float), np.asarray(box[1::2], dtype=float)
-    dim = len(low)
-    bound = packing_bound(count, box, min_separation)
-    if bound is not None and count > bound:
-        raise ScenarioError(f"robots.count: {count} robots {min_separation:g} m apart cannot fit in the start box "
-                            f"{list(box)} (at most {bound})")
-    points = np.empty((count, dim))
-    placed = 0
-    cell = min_separation if min_separation > 0 else 1.0
-    grid: dict[tuple, list[int]] = {}
-    offsets = [tuple(o) for o in np.stack(np.meshgrid(*[[-1, 0, 1]] * dim), axis=-1).reshape(-1, dim)]
-    limit = min_separation**2
-    for _ in range(attempts):
-        candidates = rng.uniform(low, high, size=(max(4 * (count - placed), 16), dim))
-        keys = np.floor((candidates - low) / cell).astype(np.int64)
-        for candidate, key in zip(candidates, map(tuple, keys)):
-            if min_separation > 0:
-                near = [k for o in offsets for k in grid.get(tuple(a + b for a, b in zip(key, o)), ())]
-                if near and np.min(np.sum((points[near] - candidate) ** 2, axis=1)) < limit:
-                    continue
-            points[placed] = candidate
-            grid.setdefault(key, []).append(placed)
-            placed += 1
-            if placed == count:
-                return points
-    raise ScenarioError(
-        f"robots.count: cannot place {count} robots {min_separation:g} m apart in the start box {list(box)}"
-    )
-
-
-def perturb(rng: np.random.Generator, points: np.ndarray, radius: float) -> np.ndarray:
-    """Each point moved by a vector drawn uniformly from the ball of ``radius`` [m] (seeded)."""
-    if radius <= 0:
-        return points
-    count, dim = points.shape
-    direction = rng.normal(size=(count, dim))
-    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
-    length = radius * rng.uniform(size=(count, 1)) ** (1.0 / dim)
-    return points + direction * length
 
 
 class SafetyTable(SafetySettings):

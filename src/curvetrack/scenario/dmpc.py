@@ -11,10 +11,10 @@ from typing import Annotated, Literal, Optional
 from pydantic import Field, field_validator, model_validator
 
 from curvetrack.admm.agent import AdmmSettings
-from curvetrack.admm.controller import ControllerLimits
 from curvetrack.admm.network import Fault, NetworkSettings
 from curvetrack.curves.library import NAMED_CURVES
-from curvetrack.dynamics.planar import PlanarDynamics
+from curvetrack.dmpc.strategy import ControllerLimits, DmpcLoop
+from curvetrack.dynamics.planar import PlanarDynamics, PlantIntegration
 from curvetrack.fields.planar import LawSettings
 from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import RepulsionConstants
@@ -33,7 +33,6 @@ from curvetrack.scenario.common import (
     expression,
     starts_in_contact,
 )
-from curvetrack.sim.dmpc import DmpcLoop, PlantIntegration
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
            "ScaleSettings", "SCALED", "apply_scale",
@@ -265,8 +264,14 @@ class DmpcScenario(Header):
         if self.mpc.mode != "distributed" and (self.fault or not self.network.perfect):
             why = "the centralized problem has no messages" if self.mpc.mode == "centralized" else 'mode "none" sends no messages'
             raise ValueError(f'network: lost messages and faults are modelled in mpc.mode = "distributed" only ({why})')
-        eps_e = self.mpc.eps_e if self.mpc.eps_e is not None else 4 * self.robots.radius**2
+        eps_e = self.eps_e
         if self.mpc.avoidance == "exponential" and self.mpc.exponential_form == "4.23" and self.mpc.zeta * eps_e > MAX_EXPONENT:
             raise ValueError(f"mpc.zeta: zeta * eps_e = {self.mpc.zeta * eps_e:.3g} exceeds {MAX_EXPONENT:g}: the "
                              "repulsion exp(zeta (eps_e - |d|^2)) overflows near contact")
         return self
+
+    @property
+    def eps_e(self) -> float:
+        """The exponential repulsion's epsilon_e: ``mpc.eps_e``, by default 4 r^2 (the one place
+        that default is made)."""
+        return self.mpc.eps_e if self.mpc.eps_e is not None else 4 * self.robots.radius**2

@@ -1,7 +1,7 @@
 """The closed loop of the parameterized (distributed) MPC, Sec. 5.2.
 
 Every MPC cycle (dt): measure positions (with localisation noise), let the controller
-(:class:`~curvetrack.admm.controller.DmpcController`, the same one a user's loop calls) choose
+(:class:`~curvetrack.dmpc.controller.DmpcController`, the same one a user's loop calls) choose
 theta for every robot — centralized (5.8), one NLP for all, or distributed (Algorithm 4.1),
 ADMM among neighbours — then integrate the true plant over dt with theta held, checking
 collisions on the true positions at every integration sub-step.
@@ -14,63 +14,20 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Literal, Optional
+from typing import Callable, Optional
 
 import numpy as np
 
-from curvetrack.admm.agent import AdmmSettings
-from curvetrack.admm.controller import DmpcController, DmpcLoop, Stopped
-from curvetrack.admm.network import Fault, FaultSchedule, NetworkSettings, network_for
-from curvetrack.dynamics.planar import ClosedLoopPlant
-from curvetrack.mpc.problem import OcpSettings
+from curvetrack.admm.network import FaultSchedule
+from curvetrack.dmpc.blocks import DmpcBlocks
+from curvetrack.dmpc.controller import DmpcController
+from curvetrack.dmpc.strategy import Stopped
 from curvetrack.mpc.solution import SolverBackend
-from curvetrack.params import Int, Params
-from curvetrack.safety.filter import FilterCounts, SafetyFilter
+from curvetrack.safety.filter import FilterCounts
 from curvetrack.sim.contacts import ContactLog
 from curvetrack.sim.trace import Trace
 
-__all__ = ["DmpcLoop", "PlantIntegration", "DmpcConfig", "DmpcTrace", "DmpcWorld", "simulate_dmpc", "make_controller"]
-
-
-class PlantIntegration(Params):
-    """How the true plant is integrated over each MPC cycle (theta held): ``integrator`` and the
-    number of ``substeps`` (collisions are checked at every one)."""
-
-    integrator: Literal["rk4", "euler"] = "rk4"
-    substeps: Int(gt=0, le=1000) = 10
-
-
-@dataclass(frozen=True)
-class DmpcConfig:
-    """A DMPC simulation of built blocks (the scenario layer builds it): the closed-loop model
-    ``plant`` (its law holds the curve), the OCP, the loop's options."""
-
-    plant: ClosedLoopPlant
-    initial_positions: np.ndarray  # (N, 2), m
-    duration: float = 40.0  # s
-    ocp: OcpSettings = OcpSettings()
-    loop: DmpcLoop = DmpcLoop()
-    admm: AdmmSettings = AdmmSettings()
-    comm_range: float = 1.5  # R, m
-    radius: float = 0.3  # r, m (collision: |xi_i - xi_j| < 2 r)
-    noise_sigma: float = 0.0  # m, per measured coordinate
-    integration: PlantIntegration = PlantIntegration()
-    seed: int = 0
-    max_neighbours: Optional[int] = None  # local problems built up front (default: DmpcController's)
-    time_budget: Optional[float] = None  # s per cycle for ADMM (None: no budget)
-    network: Optional[NetworkSettings] = None  # the communication model (None: every message arrives)
-    faults: tuple[Fault, ...] = ()
-    network_seed: int = 0  # the network's stream when network.seed is not given
-    safety: Optional[SafetyFilter] = None  # the safety filter between the law and the plant (None: none)
-    baseline_theta: Optional[tuple[float, float]] = None  # loop.mode "none": the theta applied (None: theta_d)
-
-    @property
-    def cycles(self) -> int:
-        return int(round(self.duration / self.ocp.dt))
-
-    @property
-    def curve(self):
-        return self.plant.law.curve
+__all__ = ["DmpcTrace", "DmpcWorld", "simulate_dmpc"]
 
 
 @dataclass(kw_only=True)
@@ -109,25 +66,13 @@ class DmpcTrace(Trace):
     safety_time_s: float = 0.0  # wall time in the safety filter over the run
 
 
-def make_controller(config: DmpcConfig, backend: SolverBackend) -> DmpcController:
-    """The controller of a simulation's configuration (its problems built now), with the
-    simulated network when the configuration has a communication model or faults."""
-    count = config.initial_positions.shape[0]
-    network = network_for(config.network, config.faults, count, config.ocp.dt, config.admm.admm_iterations,
-                          config.network_seed)
-    return DmpcController(config.plant, count, ocp=config.ocp, loop=config.loop,
-                          admm=config.admm, comm_range=config.comm_range, backend=backend,
-                          max_neighbours=config.max_neighbours, time_budget=config.time_budget, network=network,
-                          baseline_theta=config.baseline_theta)
-
-
 class DmpcWorld:
     """The true side of a DMPC run, one cycle at a time: the plant, its integration over each
     cycle with theta held (collisions checked at every sub-step), localisation noise, robots
     stopped by faults, and the record. :func:`simulate_dmpc` drives it with a controller in
     this process; :mod:`curvetrack.swarm` with agents in their own processes."""
 
-    def __init__(self, config: DmpcConfig):
+    def __init__(self, config: DmpcBlocks):
         self.config = config
         self.rng = np.random.default_rng(config.seed)
         self.plant = config.plant
@@ -258,19 +203,20 @@ class DmpcWorld:
 
 
 def simulate_dmpc(
-    config: DmpcConfig,
-    backend: SolverBackend,
+    config: DmpcBlocks,
+    backend: Optional[SolverBackend] = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     controller: DmpcController | None = None,
 ) -> DmpcTrace:
-    """Simulate; ``progress(done, total)`` after each cycle; ``should_stop()`` checked after each
-    cycle and each ADMM iteration (a Ctrl-C handler can set it: Ipopt swallows SIGINT inside a
-    solve); a cycle stopped part-way is dropped. Each cycle is one :meth:`DmpcController.step`
-    on the measured states (``controller``: a fresh one for ``config`` if not given)."""
+    """Simulate the blocks ``config``; ``progress(done, total)`` after each cycle;
+    ``should_stop()`` checked after each cycle and each ADMM iteration (a Ctrl-C handler can set
+    it: Ipopt swallows SIGINT inside a solve); a cycle stopped part-way is dropped. Each cycle is
+    one :meth:`DmpcController.step` on the measured states (``controller``: a fresh one for
+    ``config`` if not given, its problems solved by ``backend``, default the blocks' solver)."""
     built = time.perf_counter()
     if controller is None:
-        controller = make_controller(config, backend)
+        controller = DmpcController.from_blocks(config, backend)
     build_time = time.perf_counter() - built
     world = DmpcWorld(config)
     cycles = config.cycles
@@ -299,18 +245,9 @@ def simulate_dmpc(
 
     # The cycles of this run (a controller passed in may have run before); a cycle under way
     # when interrupted recorded nothing.
-    log = controller.log.before(first_cycle + completed)
-    mine = [c >= first_cycle for c in log.cycle]
-    pick = lambda values: [v for v, ok in zip(values, mine) if ok]  # noqa: E731
+    log = controller.log.window(first_cycle, first_cycle + completed)
     return world.trace(
-        wall, interrupted,
-        solve_cycle=np.asarray(pick(log.cycle), dtype=int) - first_cycle,
-        solve_robot=np.asarray(pick(log.robot), dtype=int),
-        solve_iteration=np.asarray(pick(log.iteration), dtype=int),
-        solve_time_s=np.asarray(pick(log.time), dtype=float),
-        solve_success=np.asarray(pick(log.success), dtype=bool),
-        solve_status=list(pick(log.status)),
-        solve_batched=log.batched,
+        wall, interrupted, **log.record(),
         fallbacks=controller.fallbacks - fallbacks_before,
         cycle_time_s=np.asarray(controller.cycle_times_s[first_cycle:first_cycle + completed], dtype=float),
         budget_stops=controller.budget_stops,

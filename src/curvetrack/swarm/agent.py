@@ -1,4 +1,4 @@
-"""Robot i's agent in its own process: a one-robot :class:`~curvetrack.admm.controller.DmpcController`
+"""Robot i's agent in its own process: a one-robot :class:`~curvetrack.dmpc.controller.DmpcController`
 (the B = 1 use of the agent steps the simulator runs for all robots at once) whose messages go
 over Zenoh (:class:`~curvetrack.swarm.links.ZenohLinks`).
 
@@ -75,9 +75,8 @@ def run_agent(settings, robot: int, connect: str, run: str, pace: float = 0.0, w
     the run; returns its report (:class:`~curvetrack.swarm.links.LinkStats`). Refuses
     (:class:`AgentError`) a robot that does not exist, one already claimed by a live agent,
     a world that does not appear within ``wait`` seconds."""
-    from curvetrack.admm.controller import DmpcController, scenario_blocks
     from curvetrack.admm.network import FaultSchedule
-    from curvetrack.mpc.backends import backend_for
+    from curvetrack.dmpc import DmpcController, compose
     from curvetrack.swarm.links import ZenohLinks
 
     count, mpc = settings.robots.count, settings.mpc
@@ -116,13 +115,13 @@ def run_agent(settings, robot: int, connect: str, run: str, pace: float = 0.0, w
         held += [session.declare_subscriber(key, inbox.handler) for key in keys.to_agent(robot)]
         held.append(session.liveliness().declare_token(keys.alive_agent(robot)))  # held while running
 
-        blocks = scenario_blocks(settings)
-        plant = blocks["plant"]
+        blocks = compose(settings)
+        plant = blocks.plant
         links = ZenohLinks(session, keys, inbox, robot, count, plant.state_dim, settings.network, mpc.dt,
                            mpc.admm_iterations, settings.fault, settings.seed, pace, round_wait, agents)
-        controller = DmpcController(count=count, backend=backend_for(mpc), links=links, **blocks)
+        controller = DmpcController.from_blocks(blocks, links=links)
         faults = FaultSchedule(settings.fault, count)
-        echo(f"agent {robot}: ready ({len(controller.local_problems)} local problems built)")
+        echo(f"agent {robot}: ready ({len(controller.strategy.local_problems)} local problems built)")
         started = _handshake(session, keys, inbox, robot, count, world_alive, wait, held)
         echo(f"agent {robot}: hears every other agent")
         k = 0

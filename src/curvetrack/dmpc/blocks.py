@@ -1,0 +1,139 @@
+"""A DMPC run's blocks, composed from a validated ``kind = "dmpc"`` scenario in one place.
+
+:func:`compose` is the only code that reads the scenario's tables to build the DMPC side: the
+curve and the law (5.6), the closed-loop plant, the OCP settings and the repulsion, the
+strategy's settings, ADMM, the controller's limits, the safety filter, the communication model
+and faults, the seeds, and the starts (checked against the curve). Everything downstream takes
+the :class:`DmpcBlocks`: the controller (:meth:`~curvetrack.dmpc.controller.DmpcController.from_blocks`),
+the simulated world (:class:`~curvetrack.sim.dmpc.DmpcWorld`), and the swarm's world and agents.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import casadi as ca
+import numpy as np
+
+from curvetrack.admm.agent import AdmmSettings
+from curvetrack.admm.network import Fault, NetworkSettings
+from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
+from curvetrack.curves.planar import curve_from_expression
+from curvetrack.dmpc.strategy import ControllerLimits, DmpcLoop
+from curvetrack.dynamics.planar import ClosedLoopPlant, PlantIntegration
+from curvetrack.fields.planar import ParameterizedFieldLaw
+from curvetrack.mpc.backends import SolverSettings
+from curvetrack.mpc.costs import AvoidanceSettings
+from curvetrack.mpc.problem import OcpSettings
+from curvetrack.params import ScenarioError
+from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
+from curvetrack.starts import sample_positions
+
+__all__ = ["DmpcBlocks", "compose", "check_curve", "safety_filter", "NOISE_STREAM"]
+
+NOISE_STREAM = 1_000_003  # the noise's seed is the scenario's plus this: a stream apart from the starts'
+
+
+@dataclass(frozen=True)
+class DmpcBlocks:
+    """A DMPC run of built blocks: the closed-loop model ``plant`` (its law holds the curve), the
+    starts, the OCP, the strategy's settings (``loop``), ADMM, the controller's limits, the
+    safety filter, the communication model and faults, the true plant's integration and noise.
+    Python users may build one directly (every field but ``plant`` and ``initial_positions`` has
+    the dissertation's default)."""
+
+    plant: ClosedLoopPlant
+    initial_positions: np.ndarray  # (N, 2), m
+    duration: float = 40.0  # s
+    ocp: OcpSettings = OcpSettings()
+    loop: DmpcLoop = DmpcLoop()
+    admm: AdmmSettings = AdmmSettings()
+    comm_range: float = 1.5  # R, m
+    radius: float = 0.3  # r, m (collision: |xi_i - xi_j| < 2 r)
+    noise_sigma: float = 0.0  # m, per measured coordinate
+    integration: PlantIntegration = PlantIntegration()
+    seed: int = 0  # the localisation noise's stream (a scenario's: its seed + NOISE_STREAM)
+    max_neighbours: Optional[int] = None  # local problems built up front (default: count - 1, at most 10)
+    time_budget: Optional[float] = None  # s per cycle for ADMM (None: no budget)
+    network: NetworkSettings = NetworkSettings()  # the communication model (perfect by default)
+    faults: tuple[Fault, ...] = ()
+    network_seed: int = 0  # the network's stream when network.seed is not given
+    safety: Optional[SafetyFilter] = None  # the safety filter between the law and the plant (None: none)
+    baseline_theta: Optional[tuple[float, float]] = None  # mode "none": the theta applied (None: theta_d)
+    solver: SolverSettings = SolverSettings()  # the backend that solves the problems
+
+    @property
+    def count(self) -> int:
+        return int(self.initial_positions.shape[0])
+
+    @property
+    def cycles(self) -> int:
+        return int(round(self.duration / self.ocp.dt))
+
+    @property
+    def curve(self):
+        return self.plant.law.curve
+
+
+def compose(scenario) -> DmpcBlocks:
+    """The blocks of a validated ``kind = "dmpc"`` scenario (:class:`~curvetrack.scenario.DmpcScenario`):
+    the starts (given, or drawn from ``seed``) are checked against the curve, and a curve the
+    robots cannot be guided to is refused (:class:`~curvetrack.params.ScenarioError`)."""
+    robots, mpc = scenario.robots, scenario.mpc
+    law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
+                                convergence=mpc.convergence)
+    plant = robots.build(law)
+    if robots.positions is not None:
+        positions = np.asarray(robots.positions, dtype=float)
+    else:
+        positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
+                                     robots.separation)
+    check_curve(law.curve, positions, robots.start_box)
+    avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius, eps_e=scenario.eps_e)
+    return DmpcBlocks(
+        plant=plant, initial_positions=positions, duration=scenario.duration,
+        ocp=OcpSettings.pick(mpc, avoidance=avoidance), loop=DmpcLoop.pick(mpc), admm=AdmmSettings.pick(mpc),
+        comm_range=robots.range, radius=robots.radius, noise_sigma=scenario.noise.sigma,
+        integration=PlantIntegration.pick(scenario.simulation), seed=scenario.seed + NOISE_STREAM,
+        max_neighbours=mpc.max_neighbours, time_budget=mpc.time_budget, network=scenario.network,
+        faults=tuple(scenario.fault), network_seed=scenario.seed,
+        safety=safety_filter(scenario.safety, robots, mpc.theta_max, plant.command_kind),
+        baseline_theta=scenario.baseline.theta, solver=SolverSettings.pick(mpc),
+    )
+
+
+def check_curve(curve, positions: np.ndarray, box=None) -> None:
+    """Refuse (:class:`~curvetrack.params.ScenarioError`, ``curve.expr``) a curve the robots
+    cannot be guided to: alpha constant, alpha or its gradient not finite at a start, or no zero
+    set near the starts."""
+    xy = ca.SX.sym("xy", 2)
+    if not ca.depends_on(curve.alpha_sx(xy), xy):
+        raise ScenarioError("curve.expr: alpha is constant (it must depend on x or y)")
+    robot = first_non_finite(curve.alpha(positions), curve.gradient(positions))
+    if robot is not None:
+        where = ", ".join(f"{v:g}" for v in positions[robot])
+        raise ScenarioError(f"curve.expr: alpha or its gradient is not finite at robot {robot}'s start ({where})")
+    problem = zero_set_problem(curve.alpha, search_region(positions, box))
+    if problem:
+        raise ScenarioError(f"curve.expr: alpha {problem}")
+
+
+def safety_filter(safety: SafetySettings, robots, theta_max: float, command: str):
+    """The planar safety filter of ``[safety]`` (None when ``filter = "none"``) for robots of
+    radius and range ``robots``, on commands of kind ``command`` ("velocity" or "acceleration"),
+    bounded by ``max_speed`` / ``max_acceleration`` (default :func:`~curvetrack.safety.default_bounds`
+    of theta_max and kv)."""
+    if not safety.active:
+        return None
+    speed, acceleration = default_bounds(theta_max, robots.kv)
+    if command == "velocity":
+        bound = safety.max_speed if safety.max_speed is not None else speed
+    else:
+        bound = safety.max_acceleration if safety.max_acceleration is not None else acceleration
+    settings = SafetySettings.pick(safety)
+    if safety.filter == "orca":
+        from curvetrack.safety.orca import OrcaFilter
+
+        return OrcaFilter(settings, radius=robots.radius, comm_range=robots.range, bound=bound, command=command, dim=2)
+    return SafetyFilter(settings, radius=robots.radius, comm_range=robots.range, bound=bound, command=command, dim=2)
