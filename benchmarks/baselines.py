@@ -84,7 +84,7 @@ def table(rows: list[dict]) -> str:
 def figures(rows: list[dict], out: Path) -> list[Path]:
     import numpy as np
 
-    from curvetrack.plots import boxplot_grouped
+    from curvetrack.views.plots import boxplot_grouped
 
     written = []
     measures = (("W_final", "W(t_f)", True), ("time_to_W_below_1", "time to W < 1 [s]", False),

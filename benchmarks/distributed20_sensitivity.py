@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from curvetrack.admm.agent import local_groups
-from curvetrack.experiments.bench import RecordingBackend
+from curvetrack.studies.bench import RecordingBackend
 from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend

@@ -134,7 +134,7 @@ def test_time_to_w_below_one_and_the_compute_per_robot_and_cycle():
 def test_the_baseline_sweep_validates():
     """sweeps/baselines.toml: 3 curves x 2 counts x 14 methods (ORCA with single integrators
     only), 10 trials each, every trial's scenario valid."""
-    from curvetrack.experiments.sweep import load_sweep
+    from curvetrack.studies.sweep import load_sweep
 
     spec = load_sweep(ROOT / "sweeps" / "baselines.toml")
     configurations = {t.configuration for t in spec.trials}

@@ -12,7 +12,7 @@ from curvetrack.curves.library import NAMED_CURVES
 from curvetrack.curves.planar import curve_from_expression
 from curvetrack.dynamics.disturbance import ForceDisturbance, ForcePulse
 from curvetrack.dynamics.planar import make_dynamics
-from curvetrack.experiments.bench import RecordingBackend
+from curvetrack.studies.bench import RecordingBackend
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.dmpc import compose
 from curvetrack.fields.planar import ParameterizedFieldLaw

@@ -233,7 +233,7 @@ def test_a_bad_sweep_is_refused_in_one_line(argv, key, tmp_path, capsys):
 
 def test_a_sweep_run_again_with_other_settings_runs_new_trials(tmp_path):
     """The trial key is a digest of every validated setting: another --set is another trial."""
-    from curvetrack.experiments.sweep import _trial_paths, load_sweep
+    from curvetrack.studies.sweep import _trial_paths, load_sweep
 
     path = write_sweep(tmp_path)
     same = [load_sweep(path), load_sweep(path)]
@@ -255,10 +255,10 @@ def test_a_value_that_becomes_non_finite_later_is_a_counted_fallback():
                                      "robots.positions=[[1.5, -2.0], [2.5, 0.5], [0.5, 2.5]]", "duration=20.0",
                                      'mpc.solver="fast"'])
     result = run_scenario(settings, config=prepare_scenario(settings))
-    assert result.metrics["field_fallbacks"] > 0
+    assert result.metrics.field_fallbacks > 0
     assert np.all(np.isfinite(result.position)) and np.all(np.isfinite(result.W))
-    assert isinstance(result.metrics["W_final"], float) and np.isfinite(result.metrics["W_final"])
-    json.dumps(result.metrics, allow_nan=False)
+    assert isinstance(result.metrics.W_final, float) and np.isfinite(result.metrics.W_final)
+    json.dumps(result.metrics.to_json(), allow_nan=False)
 
 
 def test_a_ctrl_c_while_building_ends_the_run_at_once_and_writes_nothing(tmp_path):
@@ -332,7 +332,7 @@ def test_threads_follow_the_cores_other_processes_leave_free(monkeypatch):
     """Idle: as many threads as asked; with two busy processes on the cores: one; the user's
     $CURVETRACK_THREADS is used as given."""
     from curvetrack import codegen
-    from curvetrack.experiments.contention import busy_processes
+    from curvetrack.studies.contention import busy_processes
 
     monkeypatch.delenv("CURVETRACK_THREADS", raising=False)
     assert codegen.threads_for(1) == 1
@@ -346,7 +346,7 @@ def test_threads_follow_the_cores_other_processes_leave_free(monkeypatch):
 
 
 def test_busy_processes_are_started_and_ended_by_pid():
-    from curvetrack.experiments.contention import busy_processes
+    from curvetrack.studies.contention import busy_processes
 
     with busy_processes(2, limit_s=30) as pids:
         assert len(pids) == 2
@@ -470,7 +470,7 @@ def test_a_cascade_field_that_becomes_non_finite_is_counted_and_w_stays_finite()
                                     "robots.positions=[[2.5, 0.5, 1.0], [0.5, 2.5, 0.5], [0.5, -2.5, 1.5], [2.0, -1.5, 0.5]]"])
     result = run_scenario(settings, config=prepare_scenario(settings))
     metrics = result.metrics
-    assert metrics["field_fallbacks"] > 0
-    assert np.all(np.isfinite(result.arrays["W"])) and np.isfinite(metrics["W_final"])
-    assert metrics["W_excluded_final"] >= 0
-    json.dumps(metrics, allow_nan=False)
+    assert metrics.field_fallbacks > 0
+    assert np.all(np.isfinite(result.arrays["W"])) and np.isfinite(metrics.W_final)
+    assert metrics.W_excluded_final >= 0
+    json.dumps(metrics.to_json(), allow_nan=False)

@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from curvetrack.cli import app
-from curvetrack.experiments.report import quad_markdown_table
+import curvetrack as ct
 from curvetrack.experiments.result import RunResult
 from curvetrack.scenario import load_scenario
 from curvetrack.scenario.load import ScenarioError
@@ -47,7 +47,7 @@ def test_every_quadrotor_scenario_runs_headless(path, tmp_path):
     assert loaded.kind == metrics["kind"] and loaded.summary()
     redrawn = runner.invoke(app, ["plot", str(out)])
     assert redrawn.exit_code == 0 and "redrew" in redrawn.output, redrawn.output
-    table = quad_markdown_table([out]).splitlines()
+    table = ct.markdown([(out, loaded)]).splitlines()
     assert len(table) == 3 and f"| {metrics['collisions']} |" in table[2]
 
 

@@ -1,4 +1,4 @@
-"""The HTML reports (curvetrack.experiments.html), opened in a real browser: headless Chromium loads each
+"""The HTML reports (curvetrack.views.html), opened in a real browser: headless Chromium loads each
 page, runs its player and prints the DOM; the page's state (the frame shown and the positions it
 drew) and any script error are read back from it."""
 
@@ -44,7 +44,7 @@ def open_page(path: Path, fragment: str = "") -> tuple[str, dict, str, list[str]
 
 
 def frames_of(samples: int) -> np.ndarray:
-    from curvetrack.experiments.html import _frames
+    from curvetrack.views.html import _frames
 
     return _frames(samples)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from curvetrack.experiments.sweep import load_sweep, run_sweep
+from curvetrack.studies.sweep import load_sweep, run_sweep
 from curvetrack.scenario import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,7 +59,7 @@ def test_small_sweep_writes_table_and_figures(tmp_path):
     assert [int(r["trials_done"]) for r in table] == [2, 2]
     for figure in ("box_W_final_single.png", "box_solve_time_single.png"):
         assert (out / figure).stat().st_size > 1000
-    assert "series=single_avoidance=set" in summary
+    assert "single set" in summary
     # paired trials: trial k has the same seed (initial positions) in every configuration
     seeds = {(r["trial"], r["seed"]) for r in rows}
     assert seeds == {("0", "5"), ("1", "6")}
@@ -125,18 +125,18 @@ def test_a_failing_trial_is_reported_and_left_for_the_next_run(tmp_path):
 
 
 def test_report_tables(tmp_path):
-    from curvetrack.experiments.report import markdown_table, sweep_markdown
+    import curvetrack as ct
 
     spec = load_sweep(write_sweep(tmp_path, 1, 0.2))
     run_sweep(spec, tmp_path / "out", workers=1, echo=lambda s: None)
-    table = sweep_markdown(tmp_path / "out").splitlines()
+    table = ct.markdown([(tmp_path / "out", ct.load(tmp_path / "out"))]).splitlines()[2:]
     assert len(table) == 4 and table[2].startswith("| single exponential")
     from curvetrack.experiments.runner import run_scenario as run_dmpc
     from curvetrack.scenario import validate
 
     run = run_dmpc(validate({"kind": "dmpc", "duration": 0.2, "curve": {"name": "circle"}, "robots": {"count": 3}}))
     run.save(tmp_path / "run", plots=False)
-    lines = markdown_table([tmp_path / "run"]).splitlines()
+    lines = ct.markdown([(tmp_path / "run", ct.load(tmp_path / "run"))]).splitlines()
     assert len(lines) == 3 and "| run | 3 | single |" in lines[2]
 
 
@@ -144,8 +144,8 @@ QUAD4, FIGURE_EIGHT = ROOT / "scenarios" / "quad-4.toml", ROOT / "scenarios" / "
 
 
 def test_a_cascade_sweep_perturbs_the_starts_pairs_the_trials_and_counts_lost_vehicles(tmp_path):
+    import curvetrack as ct
     from curvetrack.experiments.cascade import build_cascade_config
-    from curvetrack.experiments.report import sweep_markdown
     from curvetrack.scenario import validate
 
     path = tmp_path / "quad.toml"
@@ -171,8 +171,8 @@ def test_a_cascade_sweep_perturbs_the_starts_pairs_the_trials_and_counts_lost_ve
         table = list(csv.DictReader(handle))
     assert [r["trials_with_lost_vehicle"] for r in table] == ["0", "0"]
     assert (out / "box_W_final_robust.png").stat().st_size > 1000
-    assert "series=robust_mass_scale=1.2" in summary
-    report = sweep_markdown(out).splitlines()
+    assert "robust mass scale=1.2" in summary
+    report = ct.markdown([(out, ct.load(out))]).splitlines()[2:]
     assert "trials with a lost vehicle" in report[0] and len(report) == 4
 
 
@@ -228,7 +228,7 @@ def test_the_fidelity_experiments_rerun_the_studies_own_trials(tmp_path):
 def test_a_two_key_grid_is_drawn_in_the_dissertations_layout(tmp_path, monkeypatch):
     """Figs. 5.12/5.14: grouped by the second key (Delta), coloured by the first (the scheme),
     each box noted with its trials with a collision."""
-    from curvetrack import plots
+    from curvetrack.views import plots
 
     drawn = []
     real = plots.boxplot_grouped
@@ -248,7 +248,7 @@ def test_a_two_key_grid_is_drawn_in_the_dissertations_layout(tmp_path, monkeypat
 def test_box_plots_draw_values_over_hundreds_of_decades(tmp_path):
     """A diverging reading (the linear convergence function in the centralized problem reached
     W(t_f) = 2.6e280) once stopped the sweep in matplotlib's log locator; the figures are drawn."""
-    from curvetrack import plots
+    from curvetrack.views import plots
 
     values = np.array([1e-20, 2.3, 4.2, 3.3e63, 3.9e136, 2.6e280])
     plots.boxplot_groups([("a", values), ("b", values[:3])], "W(t_f)", tmp_path / "a.png", log=True)

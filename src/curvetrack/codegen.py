@@ -31,6 +31,7 @@ __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_th
            "threads_for", "FreeCores", "require_compiler", "joint_cse"]
 
 FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
+KERNEL_HEADER = Path(__file__).with_name("kernel.h")  # what every driver includes (#include "kernel.h")
 
 
 class CompileError(RuntimeError):
@@ -172,7 +173,7 @@ def require_compiler() -> str:
 def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Path, ...] = ()) -> Path:
     """C for ``functions`` (CasADi code generation) plus ``sources``, compiled into one library."""
     try:
-        texts = [Path(source).read_text(encoding="utf-8") for source in sources]
+        texts = [Path(source).read_text(encoding="utf-8") for source in (*sources, KERNEL_HEADER)]
     except OSError as error:  # e.g. an install that left out a C source
         raise CompileError(f"cannot read the C source of {prefix}: {error}") from None
     generator = ca.CodeGenerator(f"{prefix}_model.c", {"with_header": False, "casadi_int": "long long int"})
@@ -196,7 +197,8 @@ def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, p
         source = Path(work) / f"{prefix}_model.c"
         source.write_text(model)
         built = Path(work) / target.name
-        command = [compiler, *FLAGS, str(source), *map(str, sources), "-o", str(built), "-lm"]
+        command = [compiler, *FLAGS, f"-I{KERNEL_HEADER.parent}", str(source), *map(str, sources), "-o", str(built),
+                   "-lm"]
         done = subprocess.run(command, capture_output=True, text=True)
         if done.returncode != 0:
             first = (done.stderr.strip().splitlines() or ["(no output)"])[0]

@@ -185,13 +185,29 @@ class IntegralBackstepping:
         for the state ``x`` (18), reference ``ref`` (18), controller states ``memory`` (6) and the
         vehicle's xi'', xi''' as the controller knows them."""
         g, params = self.gains, self.params
+        omega, rotation = x[15:18], ca.reshape(x[6:15], 3, 3).T
+        p_dot, q_dot, thrust_acceleration, z1, e0, z2, z3 = self._translation(x, ref, memory, acceleration, jerk)
+        r_dot, z4, yaw_error = self._yaw(rotation, omega, ref, memory[3], q_dot)
+        inertia = ca.DM(list(params.inertia))
+        omega_dot = ca.vertcat(p_dot, q_dot, r_dot)
+        torque = omega_dot * inertia + ca.cross(omega, omega * inertia)  # (3.60)
+        limits = ca.DM(list(params.torque_limits))
+        yaw_saturated = ca.fabs(torque[2]) > limits[2]
+        torque = ca.fmin(ca.fmax(torque, -limits), limits)  # Table 5.2
+        if g.anti_windup:
+            z4 = ca.if_else(yaw_saturated, 0.0, z4)
+        return ca.vertcat(thrust_acceleration, torque, z1, z4, e0, yaw_error, z2, z3)
+
+    def _translation(self, x, ref, memory, acceleration, jerk):
+        """Steps 1-4 (position, velocity, thrust direction and its rate), with the robust term
+        (3.66): p', q', T'' and z1, E1, z2, z3."""
+        g, params = self.gains, self.params
         m, grav = params.mass, params.gravity
         k1, k2, kx, k3, k4 = (ca.DM(list(v)) for v in (g.k1, g.k2, g.k_xi, g.k3, g.k4))
         position, velocity, omega = x[0:3], x[3:6], x[15:18]
         rotation = ca.reshape(x[6:15], 3, 3).T
         r_pos, r_vel, r_acc, r_jerk, r_snap = (ref[3 * i : 3 * i + 3] for i in range(5))
-        yaw, yaw_rate, yaw_acc = ref[15], ref[16], ref[17]
-        x_xi, x_psi, thrust, thrust_rate = memory[0:3], memory[3], memory[4], memory[5]
+        x_xi, thrust, thrust_rate = memory[0:3], memory[4], memory[5]
         axis = rotation[:, 2]  # R e3
         s_e3 = ca.cross(omega, E3)  # S(w) e3
         r_s_e3 = ca.mtimes(rotation, s_e3)
@@ -220,8 +236,12 @@ class IntegralBackstepping:
         rhs = phi3_dot - 2.0 * r_s_e3 * thrust_rate - r_ss_e3 * thrust - z2 - k4 * z3
         body = ca.mtimes(rotation.T, rhs)  # R^T rhs = A [p', q', T'']
         safe_thrust = ca.fmax(thrust, 1e-6)
-        p_dot, q_dot, thrust_acceleration = -body[1] / safe_thrust, body[0] / safe_thrust, body[2]
-        # Yaw, steps 5-6, and the map (3.57) from psi'' to r'.
+        return -body[1] / safe_thrust, body[0] / safe_thrust, body[2], z1, e0, z2, z3
+
+    def _yaw(self, rotation, omega, ref, x_psi, q_dot):
+        """Yaw, steps 5-6, and the map (3.57) from psi'' to r': (r', z4, the yaw error)."""
+        g = self.gains
+        yaw, yaw_rate, yaw_acc = ref[15], ref[16], ref[17]
         phi = ca.atan2(rotation[2, 1], rotation[2, 2])
         theta = -ca.asin(ca.fmin(ca.fmax(rotation[2, 0], -1.0), 1.0))
         psi = ca.atan2(rotation[1, 0], rotation[0, 0])
@@ -236,16 +256,7 @@ class IntegralBackstepping:
         phi6 = yaw_acc - g.k5 * yaw_error_rate - g.k6 * z4 - yaw_error - g.k_psi * x_psi
         # psi'' = (sf q' + cf r') / ct + drift, drift from differentiating psi' = (sf q + cf r) / ct.
         drift = (cf * q - sf * r) * phi_rate / ct + (sf * q + cf * r) * st * theta_rate / ct**2
-        r_dot = (ct * (phi6 - drift) - sf * q_dot) / cf
-        inertia = ca.DM(list(params.inertia))
-        omega_dot = ca.vertcat(p_dot, q_dot, r_dot)
-        torque = omega_dot * inertia + ca.cross(omega, omega * inertia)  # (3.60)
-        limits = ca.DM(list(params.torque_limits))
-        yaw_saturated = ca.fabs(torque[2]) > limits[2]
-        torque = ca.fmin(ca.fmax(torque, -limits), limits)  # Table 5.2
-        if g.anti_windup:
-            z4 = ca.if_else(yaw_saturated, 0.0, z4)
-        return ca.vertcat(thrust_acceleration, torque, z1, z4, e0, yaw_error, z2, z3)
+        return (ct * (phi6 - drift) - sf * q_dot) / cf, z4, yaw_error
 
     def law_function(self) -> ca.Function:
         """backstepping(x (18), ref (18), memory (6), xi'' (3), xi''' (3)) -> :meth:`law` (18)."""

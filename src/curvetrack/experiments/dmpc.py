@@ -2,27 +2,65 @@
 
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 
 from curvetrack.dmpc.blocks import DmpcBlocks, compose
 from curvetrack.dmpc.strategy import strategy_for
 from curvetrack.experiments.budget import Budget
-from curvetrack.experiments.kind import CONFIGURATION, BoxPlot, Column, Experiment, fmt, median, number, register, trials_with
-from curvetrack.experiments.metrics import dmpc_metrics
+from curvetrack.experiments.kind import BoxPlot, Column, ConfigurationRow, Experiment, Row, configuration_name, fmt, median, register, share
+from curvetrack.experiments.metrics import DmpcMetrics, dmpc_metrics
 from curvetrack.mpc.backends import resolve_solver
 from curvetrack.scenario.dmpc import DmpcScenario
 from curvetrack.sim.dmpc import DmpcTrace, simulate_dmpc
 
-__all__ = ["DMPC", "DmpcExperiment"]
+__all__ = ["DMPC", "DmpcExperiment", "DmpcTrial", "DmpcConfiguration"]
 
 
-def _share(part, whole) -> str:
-    """part / whole as a percentage (values from a results row: numbers or their text), "-" if none."""
-    try:
-        part, whole = float(part), float(whole)
-    except (TypeError, ValueError):
-        return "-"
-    return f"{part / whole:.1%}" if whole > 0 else "-"
+class DmpcTrial(Row):
+    """A DMPC trial's row of a sweep's results.csv."""
+
+    collisions: int
+    min_pair_distance: Optional[float] = None
+    W_final: Optional[float] = None
+    robots_off_curve: int = 0
+    collisions_at_cycles: int = 0
+    time_to_W_below_1: Optional[float] = None
+    compute_ms_per_robot_cycle: Optional[float] = None
+    solves: int = 0
+    solver_failures: int = 0
+    solve_time_median_ms: Optional[float] = None
+    solve_time_p95_ms: Optional[float] = None
+    wall_time_s: float = 0.0
+    messages_sent: int = 0
+    messages_lost: int = 0
+    safety_interventions: int = 0
+    safety_infeasible: int = 0
+    safety_steps: int = 0
+
+    @classmethod
+    def of(cls, m: DmpcMetrics) -> "DmpcTrial":
+        return cls(solve_time_median_ms=m.solve_time_ms.median, solve_time_p95_ms=m.solve_time_ms.p95,
+                   **{name: getattr(m, name) for name in cls.model_fields if name in DmpcMetrics.model_fields})
+
+
+class DmpcConfiguration(ConfigurationRow):
+    """A DMPC configuration's row of a sweep's collisions.csv (its trials summed or their median)."""
+
+    W_final_median: Optional[float] = None
+    solve_time_median_ms: Optional[float] = None
+    solver_failures: int = 0
+    messages_sent: int = 0
+    messages_lost: int = 0
+    safety_interventions: int = 0
+    safety_infeasible: int = 0
+    safety_steps: int = 0
+
+
+def _solve_ms(arrays: list[dict]) -> np.ndarray:
+    times = [a["solve_time_s"] * 1e3 for a in arrays]
+    return np.concatenate(times) if times else np.zeros(0)
 
 
 class DmpcExperiment(Experiment):
@@ -30,42 +68,44 @@ class DmpcExperiment(Experiment):
 
     kind = "dmpc"
     settings = DmpcScenario
+    metrics = DmpcMetrics
+    trial_row = DmpcTrial
+    configuration_row = DmpcConfiguration
     figures = "plot_run"
     saved_arrays = ("t", "position", "min_pair_distance", "theta", "W")
-    report_columns = (
-        ("run", lambda n, s, m: n),
-        ("robots", lambda n, s, m: m["robots"]),
-        ("dynamics", lambda n, s, m: s["robots"]["dynamics"]),
-        ("mode", lambda n, s, m: m["mode"]),
-        ("avoidance", lambda n, s, m: s["mpc"]["avoidance"]),
-        ("noise dB", lambda n, s, m: "-" if s["noise"]["power_db"] is None else f"{s['noise']['power_db']:g}"),
-        ("collisions", lambda n, s, m: m["collisions"]),
-        ("min dist [m]", lambda n, s, m: fmt(m["min_pair_distance"], ".3f")),
-        ("W(t_f)", lambda n, s, m: f"{m['W_final']:.3g}"),
-        ("solves", lambda n, s, m: m["solves"]),
-        ("failures", lambda n, s, m: m["solver_failures"]),
-        ("median solve [ms]", lambda n, s, m: f"{m['solve_time_ms']['median']:.2f}"),
-        ("mean solve w/o 1st cycle [ms]", lambda n, s, m: f"{m['solve_time_ms_after_first_cycle']['mean']:.2f}"),
-        ("max solve [ms]", lambda n, s, m: f"{m['solve_time_ms']['max']:.1f}"),
-        ("loop wall [s]", lambda n, s, m: f"{m['wall_time_s']:.1f}"),
+    run_columns = (
+        Column("run", lambda name, r: name),
+        Column("robots", lambda name, r: r.metrics.robots),
+        Column("dynamics", lambda name, r: r.scenario["robots"]["dynamics"]),
+        Column("mode", lambda name, r: r.metrics.mode),
+        Column("avoidance", lambda name, r: r.scenario["mpc"]["avoidance"]),
+        Column("noise dB", lambda name, r: fmt(r.scenario["noise"]["power_db"], "g")),
+        Column("collisions", lambda name, r: r.metrics.collisions),
+        Column("min dist [m]", lambda name, r: fmt(r.metrics.min_pair_distance, ".3f")),
+        Column("W(t_f)", lambda name, r: fmt(r.metrics.W_final, ".3g")),
+        Column("solves", lambda name, r: r.metrics.solves),
+        Column("failures", lambda name, r: r.metrics.solver_failures),
+        Column("median solve [ms]", lambda name, r: fmt(r.metrics.solve_time_ms.median, ".2f")),
+        Column("mean solve w/o 1st cycle [ms]", lambda name, r: fmt(r.metrics.solve_time_ms_after_first_cycle.mean, ".2f")),
+        Column("max solve [ms]", lambda name, r: fmt(r.metrics.solve_time_ms.max, ".1f")),
+        Column("loop wall [s]", lambda name, r: fmt(r.metrics.wall_time_s, ".1f")),
     )
-    sweep_report = (
-        CONFIGURATION,
-        trials_with("trials_with_collision", "trials with a collision"),
-        ("colliding pairs", lambda r: r["colliding_pairs"]),
-        ("median W(t_f)", lambda r: number(r["W_final_median"], ".3g")),
-        ("median local solve [ms]", lambda r: number(r["solve_time_median_ms"], ".2f")),
-        ("solver failures", lambda r: r["solver_failures"]),
-        ("messages lost", lambda r: _share(r.get("messages_lost"), r.get("messages_sent"))),
-        ("safety interventions", lambda r: _share(r.get("safety_interventions"), r.get("safety_steps"))),
-        ("safety infeasible", lambda r: r.get("safety_infeasible", 0) if r.get("safety_steps") else "-"),
+    configuration_columns = (
+        Column("configuration", lambda r: configuration_name(r.configuration)),
+        Column("trials with a collision", lambda r: f"{r.trials_with_collision}/{r.trials_done}"),
+        Column("colliding pairs", lambda r: r.colliding_pairs),
+        Column("median W(t_f)", lambda r: fmt(r.W_final_median, ".3g")),
+        Column("median local solve [ms]", lambda r: fmt(r.solve_time_median_ms, ".2f")),
+        Column("solver failures", lambda r: r.solver_failures),
+        Column("messages lost", lambda r: share(r.messages_lost, r.messages_sent)),
+        Column("safety interventions", lambda r: share(r.safety_interventions, r.safety_steps)),
+        Column("safety infeasible", lambda r: r.safety_infeasible if r.safety_steps else "-"),
     )
     sweep_boxes = (
-        BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r["W_final"] for r in rows])),
-        BoxPlot("collisions", "colliding pairs per trial", lambda rows, arrays: np.array([r["collisions"] for r in rows]),
+        BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r.W_final for r in rows], dtype=float)),
+        BoxPlot("collisions", "colliding pairs per trial", lambda rows, arrays: np.array([r.collisions for r in rows]),
                 log=False),
-        BoxPlot("solve_time", "local solve time [ms]",
-                lambda rows, arrays: np.concatenate([a["solve_time_s"] * 1e3 for a in arrays])),
+        BoxPlot("solve_time", "local solve time [ms]", lambda rows, arrays: _solve_ms(arrays)),
     )
 
     def preflight(self, scenario: DmpcScenario) -> list[str]:
@@ -114,10 +154,9 @@ class DmpcExperiment(Experiment):
     def simulate(self, scenario: DmpcScenario, config: DmpcBlocks, progress=None, should_stop=None) -> DmpcTrace:
         return simulate_dmpc(config, progress=progress, should_stop=should_stop)
 
-    def measure(self, scenario: DmpcScenario, trace: DmpcTrace) -> dict:
-        metrics = dmpc_metrics(trace, scenario.duration, resolve_solver(scenario.mpc.solver)[0], scenario.mpc.mode)
-        metrics["solver_requested"] = scenario.mpc.solver
-        return metrics
+    def measure(self, scenario: DmpcScenario, trace: DmpcTrace) -> DmpcMetrics:
+        return dmpc_metrics(trace, scenario.duration, resolve_solver(scenario.mpc.solver)[0], scenario.mpc.mode,
+                            scenario.mpc.solver)
 
     def arrays(self, trace: DmpcTrace) -> dict:
         return {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
@@ -132,56 +171,39 @@ class DmpcExperiment(Experiment):
         return {"curve_expr": scenario.curve.text, "initial_positions": config.initial_positions.tolist(),
                 "eps_e": config.ocp.avoidance.eps_e, "noise_sigma_m": config.noise_sigma}
 
-    def summary(self, m: dict) -> str:
-        median_ms = m.get("solve_time_ms", {}).get("median")
-        closest = fmt(m["min_pair_distance"], ".3f") + (" m" if m["min_pair_distance"] is not None else "")
-        solves = f"{m['solves']} solves" + (f" (median {median_ms:.2f} ms, failures {m['solver_failures']})"
-                                           if median_ms is not None else "")
-        solver = m["solver"] + (" [auto]" if m.get("solver_requested") == "auto" else "")
+    def summary(self, m: DmpcMetrics) -> str:
+        median_ms = m.solve_time_ms.median
+        closest = fmt(m.min_pair_distance, ".3f") + (" m" if m.min_pair_distance is not None else "")
+        solves = f"{m.solves} solves" + (f" (median {median_ms:.2f} ms, failures {m.solver_failures})"
+                                         if median_ms is not None else "")
+        solver = m.solver + (" [auto]" if m.solver_requested == "auto" else "")
         network = ""
-        if m.get("messages_sent"):
-            dead = sum(1 for t in m.get("presumed_dead", []) if t is not None)
-            network = f", messages lost {_share(m['messages_lost'], m['messages_sent'])}, presumed dead {dead}"
+        if m.messages_sent:
+            dead = sum(1 for t in m.presumed_dead if t is not None)
+            network = f", messages lost {share(m.messages_lost, m.messages_sent)}, presumed dead {dead}"
         safety = ""
-        if m.get("safety_steps"):
-            safety = (f", safety filter changed {_share(m['safety_interventions'], m['safety_steps'])} of commands "
-                      f"({m['safety_infeasible']} infeasible)")
-        return (f"{m['robots']} robots, {m['duration']:g} s ({m['mode']}, {solver}): collisions {m['collisions']}, "
-                f"min pair distance {closest}, W(t_f) {m['W_final']:.4g}, {solves}{network}{safety}, "
-                f"loop wall time {m['wall_time_s']:.1f} s")
+        if m.safety_steps:
+            safety = (f", safety filter changed {share(m.safety_interventions, m.safety_steps)} of commands "
+                      f"({m.safety_infeasible} infeasible)")
+        return (f"{m.robots} robots, {m.duration:g} s ({m.mode}, {solver}): collisions {m.collisions}, "
+                f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}, {solves}{network}{safety}, "
+                f"loop wall time {m.wall_time_s:.1f} s")
 
     def trial_arrays(self, result) -> dict:
         return {"solve_time_s": result.solves["time_s"], "solve_success": result.solves["success"], "t": result.t,
                 "W": result.W}
 
-    def sweep_row(self, m: dict) -> dict:
-        return {"collisions": m["collisions"], "min_pair_distance": m["min_pair_distance"], "W_final": m["W_final"],
-                **{key: m.get(key) for key in ("robots_off_curve", "collisions_at_cycles", "time_to_W_below_1",
-                                               "compute_ms_per_robot_cycle")},
-                "solves": m["solves"], "solver_failures": m["solver_failures"],
-                "solve_time_median_ms": m["solve_time_ms"]["median"], "solve_time_p95_ms": m["solve_time_ms"]["p95"],
-                "wall_time_s": m["wall_time_s"], "messages_sent": m.get("messages_sent", 0),
-                "messages_lost": m.get("messages_lost", 0), "safety_interventions": m.get("safety_interventions", 0),
-                "safety_infeasible": m.get("safety_infeasible", 0), "safety_steps": m.get("safety_steps", 0)}
-
-    def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
-        times = [a["solve_time_s"] * 1e3 for a in arrays]
+    def summarise(self, rows: list[DmpcTrial], arrays: list[dict]) -> dict:
+        times = _solve_ms(arrays)
         return {
-            "trials_with_collision": sum(1 for r in rows if r["collisions"] > 0),
-            "colliding_pairs": sum(r["collisions"] for r in rows),
-            "W_final_median": median(r["W_final"] for r in rows),
-            "solve_time_median_ms": float(np.median(np.concatenate(times))) if sum(map(len, times)) else None,
-            "solver_failures": sum(r["solver_failures"] for r in rows),
-            "messages_sent": sum(r.get("messages_sent", 0) for r in rows),
-            "messages_lost": sum(r.get("messages_lost", 0) for r in rows),
-            **{key: sum(r.get(key, 0) for r in rows) for key in ("safety_interventions", "safety_infeasible", "safety_steps")},
+            "trials_with_collision": sum(1 for r in rows if r.collisions > 0),
+            "colliding_pairs": sum(r.collisions for r in rows),
+            "W_final_median": median(r.W_final for r in rows),
+            "solve_time_median_ms": float(np.median(times)) if len(times) else None,
+            **{key: sum(getattr(r, key) for r in rows) for key in ("solver_failures", "messages_sent", "messages_lost",
+                                                                 "safety_interventions", "safety_infeasible",
+                                                                 "safety_steps")},
         }
-
-    def sweep_columns(self) -> tuple[Column, ...]:
-        return (Column("collided", lambda r: r["trials_with_collision"]),
-                Column("W_final med", lambda r: fmt(r["W_final_median"], ".4g")),
-                Column("solve ms med", lambda r: fmt(r["solve_time_median_ms"], ".3f")),
-                Column("failures", lambda r: r["solver_failures"]))
 
 
 DMPC = register(DmpcExperiment())

@@ -1,11 +1,14 @@
 """One experiment interface: each scenario ``kind`` registers one object that knows its settings
-model, how to build and simulate a run, what to measure, summarise and plot, and what a sweep
-keeps of a trial and tabulates. The runner, :class:`~curvetrack.experiments.result.RunResult`,
-the sweeps, the report and the CLI look the kind up here instead of branching on its name.
+model, how to build and simulate a run, what to measure and summarise, which figures to draw,
+and what a sweep keeps of a trial and tabulates. The runner, the result, the sweeps, the report
+and the CLI look the kind up here instead of branching on its name.
 
 The built-in kinds (:mod:`curvetrack.experiments.dmpc`, :mod:`curvetrack.experiments.cascade`)
 register themselves when :mod:`curvetrack.experiments` is imported; another kind drops in by
 subclassing :class:`Experiment` and calling :func:`register`.
+
+A sweep's rows are typed too: :class:`Row` models, one per trial (``results.csv``, the kind's
+``trial_row``) and one per configuration (``collisions.csv``, the kind's ``configuration_row``).
 """
 
 from __future__ import annotations
@@ -15,31 +18,54 @@ from pathlib import Path
 from typing import Any, Callable, ClassVar, Optional
 
 import numpy as np
-from pydantic import BaseModel
+from pydantic import BaseModel, ConfigDict
 
-__all__ = ["Experiment", "Column", "BoxPlot", "register", "experiment_for", "kinds", "median", "number", "fmt",
-           "trials_with", "configuration_name", "CONFIGURATION"]
+from curvetrack.experiments.metrics import Metrics
+
+__all__ = ["Experiment", "Column", "BoxPlot", "Row", "ConfigurationRow", "register", "experiment_for", "kinds", "median", "fmt",
+           "share", "configuration_name"]
 
 Progress = Optional[Callable[[int, int], None]]
 Stop = Optional[Callable[[], bool]]
 
 
+class Row(BaseModel):
+    """A typed row of a sweep's CSV tables (empty cells read as None)."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True)
+
+    @classmethod
+    def from_csv(cls, row: dict) -> "Row":
+        return cls.model_validate({key: (None if value == "" else value) for key, value in row.items()})
+
+
+class ConfigurationRow(Row):
+    """What every kind's configuration row (collisions.csv) starts with."""
+
+    configuration: str
+    trials_done: int
+    trials: int
+    trials_with_collision: int = 0
+    colliding_pairs: int = 0  # summed over the trials
+
+
 @dataclass(frozen=True)
 class Column:
-    """A column of a table: its header and how to read it from a row (a dict)."""
+    """A column of a table: its header and the text of a cell from a row (a typed :class:`Row`,
+    or for a run table the run's name and result)."""
 
     header: str
-    value: Callable[[dict], Any]
+    value: Callable[..., Any]
 
 
 @dataclass(frozen=True)
 class BoxPlot:
     """A sweep figure per series, ``box_<name>_<series>.png``: one box per configuration of the
-    values ``collect(rows, arrays)`` gives for its trials."""
+    values ``collect(rows, arrays)`` gives for its trials (their typed rows and kept arrays)."""
 
     name: str
     label: str
-    collect: Callable[[list[dict], list[dict]], np.ndarray]
+    collect: Callable[[list, list[dict]], np.ndarray]
     log: bool = True
     note: str = ""  # added to the title
 
@@ -50,22 +76,14 @@ def configuration_name(configuration: str) -> str:
     return name.replace("_", " ")
 
 
-def number(text, spec: str) -> str:
-    """A CSV cell (text, maybe empty) formatted as a number, "-" when empty."""
-    return format(float(text), spec) if text not in ("", None) else "-"
-
-
 def fmt(value, spec: str) -> str:
-    """A value formatted, "-" for None."""
+    """A number formatted, "-" for None (a value that is not there, or not finite in metrics.json)."""
     return "-" if value is None else format(value, spec)
 
 
-def trials_with(key: str, header: str) -> tuple[str, Callable[[dict], str]]:
-    """A sweep report column "k/n": the configuration's trials counted in ``key`` of its trials done."""
-    return header, lambda row: f"{row[key]}/{row['trials_done']}"
-
-
-CONFIGURATION = ("configuration", lambda row: configuration_name(row["configuration"]))
+def share(part, whole) -> str:
+    """part / whole as a percentage, "-" when there is no whole."""
+    return f"{part / whole:.1%}" if whole else "-"
 
 
 def median(values) -> Optional[float]:
@@ -80,11 +98,19 @@ class Experiment:
 
     kind: ClassVar[str]
     settings: ClassVar[type[BaseModel]]
-    # The run table of the report: (header, value from (run name, scenario.json, metrics.json)).
-    report_columns: ClassVar[tuple[tuple[str, Callable[[str, dict, dict], Any]], ...]] = ()
-    # The sweep table of the report: (header, text from a row of collisions.csv).
-    sweep_report: ClassVar[tuple[tuple[str, Callable[[dict], str]], ...]] = ()
+    metrics: ClassVar[type[Metrics]]
+    trial_row: ClassVar[type[Row]]  # a trial's row of results.csv (after the configuration, labels, trial, seed)
+    configuration_row: ClassVar[type[Row]]  # a configuration's row of collisions.csv
+    # The table of runs (curvetrack report --markdown): Column(header, value(name, result)).
+    run_columns: ClassVar[tuple[Column, ...]] = ()
+    # The table of a sweep's configurations (the terminal, the report): Column(header, value(row)).
+    configuration_columns: ClassVar[tuple[Column, ...]] = ()
     sweep_boxes: ClassVar[tuple[BoxPlot, ...]] = ()
+    # The arrays of trajectory.npz its figures read, each with its leading (samples) axis.
+    saved_arrays: ClassVar[tuple[str, ...]] = ("t", "position", "min_pair_distance")
+    # The function of curvetrack.views.plots that draws a run of this kind (imported when first
+    # needed: matplotlib is slow to load and a run without figures never needs it).
+    figures: ClassVar[str] = ""
 
     # -- a run ------------------------------------------------------------------------------------
     def preflight(self, scenario) -> list[str]:
@@ -95,9 +121,7 @@ class Experiment:
     def estimate(self, scenario):
         """Peak memory and wall time the run will need, from the settings alone
         (:class:`~curvetrack.experiments.budget.Budget`); checked before anything is built."""
-        from curvetrack.experiments.budget import Budget
-
-        return Budget(0.0, 0.0, "scenario", "scenario")
+        raise NotImplementedError
 
     def build(self, scenario):
         """The simulation's configuration (built blocks) from validated settings."""
@@ -107,8 +131,8 @@ class Experiment:
         """Run the configuration; returns a :class:`~curvetrack.sim.trace.Trace`."""
         raise NotImplementedError
 
-    def measure(self, scenario, trace) -> dict:
-        """``metrics.json``."""
+    def measure(self, scenario, trace) -> Metrics:
+        """``metrics.json``, typed."""
         raise NotImplementedError
 
     def arrays(self, trace) -> dict[str, np.ndarray]:
@@ -123,18 +147,13 @@ class Experiment:
         """What was resolved from the settings (initial positions, ...), kept in scenario.json."""
         return {"initial_positions": np.asarray(config.initial_positions).tolist()}
 
-    def summary(self, metrics: dict) -> str:
+    def summary(self, metrics) -> str:
         """One line for the terminal."""
         raise NotImplementedError
 
-    # The arrays of trajectory.npz its figures read, each with its leading (samples) axis.
-    saved_arrays: ClassVar[tuple[str, ...]] = ("t", "position", "min_pair_distance")
-
-    def check_saved(self, result) -> Optional[str]:
-        """What is wrong with a loaded run (a damaged or foreign directory), None if nothing:
-        the arrays the figures read are there, numeric and of consistent shapes, and the
-        summary can be formed from metrics.json."""
-        arrays = result.arrays
+    def check_saved(self, arrays: dict[str, np.ndarray]) -> Optional[str]:
+        """What is wrong with a loaded run's arrays (a damaged or foreign directory), None if
+        nothing: the arrays the figures read are there, numeric and of consistent shapes."""
         missing = [key for key in self.saved_arrays if key not in arrays]
         if missing:
             return f"trajectory.npz: damaged (no {', '.join(missing)})"
@@ -147,19 +166,11 @@ class Experiment:
             if arrays[key].ndim == 0 or arrays[key].shape[0] not in (len(t), len(t) - 1):
                 samples = arrays[key].shape[0] if arrays[key].ndim else 0
                 return f"trajectory.npz: damaged ({key} has {samples} samples, t {len(t)})"
-        try:
-            self.summary(result.metrics)
-        except (KeyError, TypeError, ValueError, AttributeError) as error:
-            return f"metrics.json: damaged ({type(error).__name__}: {error})"
         return None
-
-    # The function of curvetrack.plots that draws a run of this kind (imported when first needed:
-    # matplotlib is slow to load and a run without figures never needs it).
-    figures: ClassVar[str] = ""
 
     def plot(self, result, directory: Path) -> list[Path]:
         """Draw the run's figures into ``directory``; returns their paths."""
-        from curvetrack import plots
+        from curvetrack.views import plots
 
         return getattr(plots, self.figures)(result, Path(directory))
 
@@ -168,16 +179,9 @@ class Experiment:
         """What a sweep keeps of a trial besides its metrics (``trial-NNNN.npz``)."""
         return {"t": result.t}
 
-    def sweep_row(self, metrics: dict) -> dict:
-        """A trial's row of ``results.csv`` (after the configuration, labels, trial and seed)."""
-        raise NotImplementedError
-
-    def sweep_summary(self, rows: list[dict], arrays: list[dict]) -> dict:
-        """A configuration's row of ``collisions.csv`` from its trials' rows and arrays."""
-        raise NotImplementedError
-
-    def sweep_columns(self) -> tuple[Column, ...]:
-        """The configuration table printed at the end of a sweep (reads sweep_summary rows)."""
+    def summarise(self, rows: list, arrays: list[dict]) -> dict:
+        """A configuration's columns of ``collisions.csv`` (its ``configuration_row`` but the
+        configuration's name and trial counts) from its trials' typed rows and arrays."""
         raise NotImplementedError
 
 

@@ -1,4 +1,5 @@
-"""A run's result: trajectories, metrics, solver statistics; saves, loads and plots itself."""
+"""A run's result: trajectories, typed metrics, solver statistics; saves, loads, plots and
+reports itself, and hands its trajectory to pandas."""
 
 from __future__ import annotations
 
@@ -6,19 +7,26 @@ import json
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
+from pydantic import ValidationError
 
 from curvetrack.experiments.kind import experiment_for
+from curvetrack.experiments.metrics import Metrics
 from curvetrack.storage import remove_stale_temporaries, write_json_atomic, write_npz_atomic
 
-__all__ = ["RunResult", "RunDirectoryError", "write_json_atomic", "write_npz_atomic", "DATA_FILES", "FIGURE_FILES"]
+__all__ = ["RunResult", "RunDirectoryError", "DATA_FILES", "FIGURE_FILES"]
 
 DATA_FILES = ("metrics.json", "trajectory.npz", "solves.npz", "scenario.json")
 # Every figure any kind draws: a save removes those it did not draw (a directory reused across
 # kinds, or with --no-plots, keeps no figure of an earlier run).
 FIGURE_FILES = ("trajectories.png", "W.png", "solve_time.png", "theta.png", "trajectories_3d.png", "inputs.png",
                 "states.png", "tracking_error.png")
+# per-robot arrays' component names in the tidy frame (the rest are numbered: theta_1, theta_2)
+_AXES = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"), "reference_position": ("x_ref", "y_ref", "z_ref"),
+         "euler": ("roll", "pitch", "yaw"), "torque": ("torque_x", "torque_y", "torque_z"),
+         "alpha": ("alpha_1", "alpha_2")}
 
 
 class RunDirectoryError(ValueError):
@@ -27,15 +35,15 @@ class RunDirectoryError(ValueError):
 
 @dataclass
 class RunResult:
-    """One simulation run of any kind: ``scenario`` the validated settings (with ``resolved``),
-    ``metrics`` (metrics.json), ``arrays`` (trajectory.npz: ``t`` (T,), ``position`` (T, N, d),
-    ``min_pair_distance`` (T,) and the kind's own), ``solves`` (solves.npz, DMPC: ``cycle, robot,
-    iteration, time_s, success`` (S,)). Summary and figures are the kind's
-    (:func:`~curvetrack.experiments.kind.experiment_for`).
-    """
+    """One simulation run of any kind: ``scenario`` the validated settings (scenario.json, with
+    ``resolved``), ``metrics`` (metrics.json, typed: :class:`~curvetrack.experiments.metrics.Metrics`),
+    ``arrays`` (trajectory.npz: ``t`` (T,), ``position`` (T, N, d), ``min_pair_distance`` (T,) and
+    the kind's own), ``solves`` (solves.npz, DMPC: ``cycle, robot, iteration, time_s, success``
+    (S,)). Summary, figures and tables are the kind's
+    (:func:`~curvetrack.experiments.kind.experiment_for`)."""
 
     scenario: dict
-    metrics: dict
+    metrics: Metrics
     arrays: dict[str, np.ndarray]
     solves: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -54,11 +62,47 @@ class RunResult:
 
     @property
     def kind(self) -> str:
-        return self.scenario.get("kind", "dmpc")
+        return self.metrics.kind
+
+    @property
+    def experiment(self):
+        return experiment_for(self.kind)
 
     def summary(self) -> str:
         """One line: what the run's kind measures."""
-        return experiment_for(self.kind).summary(self.metrics)
+        return self.experiment.summary(self.metrics)
+
+    def to_pandas(self):
+        """The trajectory as a tidy :class:`pandas.DataFrame`: one row per sample and robot
+        (columns ``t``, ``robot``, the position ``x, y[, z]``, the velocity ``vx, vy[, vz]``, then
+        the kind's per-robot arrays — ``theta_1, theta_2``, ``neighbour_count``, ... — and the
+        per-sample ones, ``W`` and ``min_pair_distance``, repeated for each robot). An array
+        with one sample fewer than ``t`` (theta: applied from each sample to the next) is
+        empty (NaN) at the last sample."""
+        import pandas as pd
+
+        t = np.asarray(self.t, dtype=float)
+        samples, robots = len(t), self.position.shape[1]
+        columns: dict[str, np.ndarray] = {"t": np.repeat(t, robots), "robot": np.tile(np.arange(robots), samples)}
+        for key, array in self.arrays.items():
+            array = np.asarray(array)
+            if key == "t" or array.ndim == 0 or array.shape[0] not in (samples, samples - 1):
+                continue
+            if array.shape[0] == samples - 1:  # held from each sample to the next: nothing at the last
+                pad = np.full((1,) + array.shape[1:], np.nan)
+                array = np.concatenate([array.astype(float), pad])
+            if array.ndim == 1:
+                columns[key] = np.repeat(array, robots)
+                continue
+            if array.shape[1] != robots:
+                continue
+            flat = array.reshape(samples * robots, -1)
+            names = _AXES.get(key, tuple(f"{key}_{k + 1}" for k in range(flat.shape[1])))
+            if flat.shape[1] == 1:
+                columns[key] = flat[:, 0]
+            else:
+                columns.update({name: flat[:, k] for k, name in zip(range(flat.shape[1]), names)})
+        return pd.DataFrame(columns)
 
     # -- persistence -------------------------------------------------------------------------
     def save(self, directory: str | Path, plots: bool = True) -> list[Path]:
@@ -73,7 +117,7 @@ class RunResult:
         if self.solves:
             write_npz_atomic(directory / "solves.npz", **self.solves)
         write_json_atomic(directory / "scenario.json", self.scenario)
-        write_json_atomic(directory / "metrics.json", self.metrics)
+        write_json_atomic(directory / "metrics.json", self.metrics.to_json())
         written = [directory / name for name in DATA_FILES if name != "solves.npz" or self.solves]
         if plots:
             written += self.plot(directory)
@@ -86,7 +130,7 @@ class RunResult:
     @classmethod
     def load(cls, directory: str | Path) -> "RunResult":
         """Read a saved run; :class:`RunDirectoryError` (one line) for anything missing,
-        damaged or foreign (no pickled objects are ever loaded)."""
+        damaged or foreign (no pickled objects are ever loaded; every metric's type is checked)."""
         directory = Path(directory)
         if not directory.is_dir():
             raise RunDirectoryError(f"{directory}: not a directory")
@@ -99,15 +143,32 @@ class RunResult:
             raise RunDirectoryError(f"{directory / 'scenario.json'}: {error}") from None
         arrays = _read_npz(directory / "trajectory.npz")
         solves = _read_npz(directory / "solves.npz") if (directory / "solves.npz").exists() else {}
-        result = cls(scenario=scenario, metrics=metrics, arrays=arrays, solves=solves)
-        problem = experiment.check_saved(result)
+        problem = experiment.check_saved(arrays)
         if problem:
             raise RunDirectoryError(f"{directory}: {problem}")
-        return result
+        try:
+            typed = experiment.metrics.from_json(metrics)
+        except ValidationError as error:
+            first = error.errors()[0]
+            where = ".".join(str(part) for part in first["loc"])
+            raise RunDirectoryError(f"{directory}: metrics.json: damaged ({where}: {first['msg'].lower()})") from None
+        return cls(scenario=scenario, metrics=typed, arrays=arrays, solves=solves)
 
     def plot(self, directory: str | Path) -> list[Path]:
         """Draw the run's figures (its kind's) into ``directory``; returns their paths."""
-        return experiment_for(self.kind).plot(self, Path(directory))
+        return self.experiment.plot(self, Path(directory))
+
+    def report(self, out: str | Path, figures: Optional[str | Path] = None) -> Path:
+        """Write the run's self-contained HTML page (:mod:`curvetrack.views.html`) to ``out``,
+        with the figures found in ``figures`` (default: ``out``'s directory)."""
+        from curvetrack.views.html import run_page
+
+        out = Path(out)
+        return run_page(self, out, Path(figures) if figures is not None else out.parent)
+
+    def table_row(self, name: str) -> dict[str, str]:
+        """The run as a row of its kind's table of runs (``curvetrack report --markdown``)."""
+        return {column.header: str(column.value(name, self)) for column in self.experiment.run_columns}
 
 
 def _read_json(path: Path) -> dict:

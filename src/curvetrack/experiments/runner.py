@@ -1,7 +1,9 @@
-"""One entry point for every scenario kind: validated settings -> :class:`RunResult`."""
+"""One entry point for every scenario kind: validated settings -> :class:`RunResult`, and a run
+that saves what it finished (:func:`execute`, what ``curvetrack run`` and the swarm's world do)."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable, Optional
 
 from pydantic import ValidationError
@@ -9,9 +11,17 @@ from pydantic import ValidationError
 from curvetrack.experiments.budget import check_budget
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.result import RunResult
-from curvetrack.scenario.common import ScenarioError
+from curvetrack.params import ScenarioError
+from curvetrack.storage import prepare_output, write_json_atomic
 
-__all__ = ["prepare_scenario", "run_scenario", "result_of"]
+__all__ = ["prepare_scenario", "run_scenario", "result_of", "execute", "NothingFinished"]
+
+Progress = Optional[Callable[[int, int], None]]
+Stop = Optional[Callable[[], bool]]
+
+
+class NothingFinished(Exception):
+    """A run stopped before its first step finished: nothing to save, nothing was written."""
 
 
 def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Optional[float] = None,
@@ -21,7 +31,7 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
     (:func:`~curvetrack.experiments.budget.check_budget`), and the build (which checks the
     curve at the resolved starts). Returns the built configuration for :func:`run_scenario`;
     ``warn`` gets the preflight's warnings (a fallback to a slower solver)."""
-    experiment = experiment_for(getattr(settings, "kind", None))
+    experiment = experiment_for(settings.kind)
     for warning in experiment.preflight(settings) or ():
         warn(warning)
     check_budget(experiment.estimate(settings), max_memory, max_time)
@@ -33,13 +43,13 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
         raise ScenarioError(f"scenario: the derived setting {error.title}.{where}: {first['msg'].lower()}") from None
 
 
-def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None,
-                 should_stop: Optional[Callable[[], bool]] = None, config=None, simulate=None) -> RunResult:
+def run_scenario(settings, progress: Progress = None, should_stop: Stop = None, config=None,
+                 simulate=None) -> RunResult:
     """Run a scenario of any registered kind (``dmpc``, ``cascade``, ``tracking``): check and
     build it (:func:`prepare_scenario`, with the default limits) unless ``config`` is its built
     configuration, simulate (with the kind's simulator, or ``simulate(settings, config, progress,
     should_stop)``, e.g. a swarm's world), measure."""
-    experiment = experiment_for(getattr(settings, "kind", None))
+    experiment = experiment_for(settings.kind)
     if config is None:
         config = prepare_scenario(settings)
     trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
@@ -49,8 +59,39 @@ def run_scenario(settings, progress: Optional[Callable[[int, int], None]] = None
 def result_of(settings, config, trace) -> RunResult:
     """The :class:`RunResult` of a trace of ``settings`` (built as ``config``), however it was run
     (in this process, or by a swarm's world)."""
-    experiment = experiment_for(getattr(settings, "kind", None))
+    experiment = experiment_for(settings.kind)
     scenario = settings.model_dump(mode="json")
     scenario["resolved"] = experiment.resolved(settings, config)
     return RunResult(scenario=scenario, metrics=experiment.measure(settings, trace), arrays=experiment.arrays(trace),
                      solves=experiment.solves(trace))
+
+
+def execute(settings, out: str | Path, plots: bool = True, report: bool = True, max_memory: Optional[float] = None,
+            max_time: Optional[float] = None, warn: Callable[[str], None] = lambda _: None, progress: Progress = None,
+            should_stop: Stop = None, saving: Callable[[], None] = lambda: None, simulate=None,
+            extra: Optional[Callable[[], dict]] = None) -> RunResult:
+    """A whole run into the directory ``out``: refuse what cannot run before anything is written
+    (``out`` checked, :func:`prepare_scenario`), run, then save what was finished — the data,
+    ``extra()`` (more JSON files, by name), the figures (``plots``) and ``report.html``
+    (``report``; a report that fails costs a ``warn``-ing, never the saved results; not wanted,
+    an earlier run's is removed). ``saving()`` is called when the run ends and saving begins (a
+    Ctrl-C is then only remembered). :class:`NothingFinished` when it stopped before its first
+    step finished (nothing is written)."""
+    directory = prepare_output(out, create=False)  # checked now; save() creates it
+    config = prepare_scenario(settings, max_memory, max_time, warn=warn)
+    result = run_scenario(settings, progress=progress, should_stop=should_stop, config=config, simulate=simulate)
+    saving()
+    if result.metrics.interrupted and not result.metrics.duration:
+        raise NothingFinished
+    result.save(directory, plots=plots)
+    for name, data in (extra() if extra is not None else {}).items():
+        write_json_atomic(Path(directory) / name, data)
+    target = Path(directory) / "report.html"
+    if not report:
+        target.unlink(missing_ok=True)
+        return result
+    try:
+        result.report(target)
+    except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
+        warn(f"report.html not written ({type(error).__name__}: {error})")
+    return result

@@ -21,21 +21,12 @@
  * gradient |x - P(x - g)|_inf <= tol, or after a full Newton step (no shift, no bound reached)
  * of length <= step_tol.
  */
-#include <math.h>
-#include <stdlib.h>
-#include <string.h>
+#include "kernel.h"
+CT_GENERATED(ct_f)
+CT_GENERATED(ct_fderiv)
 #ifdef CT_DEBUG
 #include <stdio.h>
 #endif
-
-#ifndef casadi_int
-#define casadi_int long long int
-#endif
-
-int ct_f(const double** arg, double** res, casadi_int* iw, double* w, int mem);
-int ct_f_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
-int ct_fderiv(const double** arg, double** res, casadi_int* iw, double* w, int mem);
-int ct_fderiv_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
 
 enum { CT_CONVERGED = 0, CT_MAX_ITER = 1, CT_LINE_SEARCH = 2, CT_NON_FINITE = 3, CT_ALLOC = 4 };
 

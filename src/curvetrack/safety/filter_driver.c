@@ -17,19 +17,8 @@
  * status (N): 0 u = u0 (no constraint active), 1 changed, 2 infeasible (u = u0, the caller
  * applies its fallback), 3 a non-finite input or constraint (likewise). counts (N): the
  * constraints from neighbours. Returns 0, or -1 if memory ran out. */
-#include <math.h>
-#include <stdlib.h>
-#include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
-#ifndef casadi_int
-#define casadi_int long long int
-#endif
-
-int barrier_row(const double** arg, double** res, casadi_int* iw, double* w, int mem);
-int barrier_row_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+#include "kernel.h"
+CT_GENERATED(barrier_row)
 
 #define CT_MAX_ROWS 128
 

@@ -19,17 +19,8 @@ from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    FiniteFloat,
-    Header,
-    Int,
-    NonNegativeFloat,
-    PositiveFloat,
-    SafetyTable,
-    Table,
-    Text,
-    check_safety_margin,
-    expression,
-    starts_in_contact,
+    FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, SafetyTable, Starts, Table, Text, check_safety_margin,
+    expression
 )
 from curvetrack.sim.cascade import LoopRates
 
@@ -66,7 +57,7 @@ class SpaceCurveSettings(Table):
         return self
 
 
-class QuadRobotSettings(FieldSettings):
+class QuadRobotSettings(FieldSettings, Starts):
     """``[robots]`` of a cascade (Sec. 5.1.2 defaults): the field's constants and the starts.
 
     ``start_perturbation`` [m]: each start moved by a seeded vector drawn uniformly from the ball
@@ -95,25 +86,14 @@ class QuadRobotSettings(FieldSettings):
 
     @model_validator(mode="after")
     def _consistent(self):  # replaces FieldSettings' check, in the order the messages were given
-        if self.positions is not None and len(self.positions) != self.count:
-            raise ValueError(f"positions: {len(self.positions)} given for count = {self.count}")
+        self._check_count()
         if (self.positions is None) == (self.start_box is None):
             raise ValueError("give exactly one of 'positions' or 'start_box'")
         self.check_range()
         if self.augmented_radius <= self.radius:
             raise ValueError("augmented_radius: must exceed radius (Definition 3.3)")
-        if self.min_separation is not None and self.min_separation < 2 * self.radius:
-            raise ValueError(f"min_separation: must be at least 2 radius = {2 * self.radius:g} m (vehicles would "
-                             "start in collision)")
-        if self.positions is not None:
-            problem = starts_in_contact(self.positions, self.radius)
-            if problem:
-                raise ValueError(problem)
+        self._check_apart("vehicles")
         return self
-
-    @property
-    def separation(self) -> float:
-        return self.min_separation if self.min_separation is not None else 2 * self.radius + 0.2
 
 
 class PlantSettings(QuadrotorParams):

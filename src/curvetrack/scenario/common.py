@@ -19,7 +19,7 @@ from curvetrack.params import (
 from curvetrack.safety.barrier import SafetySettings
 from curvetrack.starts import packing_bound, perturb, sample_positions, starts_in_contact
 
-__all__ = ["Table", "Header", "Text", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
+__all__ = ["Table", "Header", "Text", "Starts", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
            "ScenarioError", "SafetyTable", "check_safety_margin",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]
 
@@ -42,6 +42,29 @@ def expression(text: str, variables: tuple[str, ...]) -> str:
     except ExpressionError as error:
         raise ValueError(str(error)) from None
     return text
+
+
+class Starts:
+    """What a ``[robots]`` table of starts shares (a mixin: its ``count``, ``radius``,
+    ``positions`` and ``min_separation`` are the table's own fields): the separation of seeded
+    starts (default 2 radius + 0.2 m) and the checks of given starts."""
+
+    @property
+    def separation(self) -> float:
+        return self.min_separation if self.min_separation is not None else 2 * self.radius + 0.2
+
+    def _check_count(self) -> None:
+        if self.positions is not None and len(self.positions) != self.count:
+            raise ValueError(f"positions: {len(self.positions)} given for count = {self.count}")
+
+    def _check_apart(self, bodies: str) -> None:
+        """ValueError unless the separation and the given starts keep ``bodies`` out of contact."""
+        if self.min_separation is not None and self.min_separation < 2 * self.radius:
+            raise ValueError(f"min_separation: must be at least 2 radius = {2 * self.radius:g} m ({bodies} would "
+                             "start in collision)")
+        problem = starts_in_contact(self.positions, self.radius) if self.positions is not None else None
+        if problem:
+            raise ValueError(problem)
 
 
 class SafetyTable(SafetySettings):

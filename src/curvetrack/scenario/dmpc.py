@@ -21,17 +21,8 @@ from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    FiniteFloat,
-    Header,
-    Int,
-    NonNegativeFloat,
-    PositiveFloat,
-    SafetyTable,
-    Table,
-    Text,
-    check_safety_margin,
-    expression,
-    starts_in_contact,
+    FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, SafetyTable, Starts, Table, Text, check_safety_margin,
+    expression
 )
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
@@ -68,7 +59,7 @@ class CurveSettings(Table):
         return self.expr if self.expr is not None else NAMED_CURVES[self.name]
 
 
-class RobotSettings(PlanarDynamics):
+class RobotSettings(PlanarDynamics, Starts):
     """``[robots]``: count, radius r [m], range R [m], the dynamics, and the starts."""
 
     count: Int(gt=0, le=100000) = 12
@@ -87,23 +78,12 @@ class RobotSettings(PlanarDynamics):
 
     @model_validator(mode="after")
     def _positions_match(self):
-        if self.positions is not None and len(self.positions) != self.count:
-            raise ValueError(f"positions: {len(self.positions)} given for count = {self.count}")
+        self._check_count()
         if not self.range > 2 * self.radius:
             raise ValueError(f"range: must exceed 2 radius = {2 * self.radius:g} m (robots would touch before "
                              "they are neighbours)")
-        if self.min_separation is not None and self.min_separation < 2 * self.radius:
-            raise ValueError(f"min_separation: must be at least 2 radius = {2 * self.radius:g} m (robots would "
-                             "start in collision)")
-        if self.positions is not None:
-            problem = starts_in_contact(self.positions, self.radius)
-            if problem:
-                raise ValueError(problem)
+        self._check_apart("robots")
         return self
-
-    @property
-    def separation(self) -> float:
-        return self.min_separation if self.min_separation is not None else 2 * self.radius + 0.2
 
 
 class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, SolverSettings, AdmmSettings,

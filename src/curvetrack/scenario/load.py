@@ -14,7 +14,7 @@ from typing import Any, Iterable, Mapping
 
 from pydantic import BaseModel, ValidationError
 
-from curvetrack.scenario.common import ScenarioError
+from curvetrack.params import ScenarioError
 
 __all__ = ["ScenarioError", "read_toml", "apply_overrides", "set_values", "parse_override", "validate", "load_scenario"]
 
@@ -131,5 +131,8 @@ def validate(data: Mapping[str, Any]) -> BaseModel:
 
 
 def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> BaseModel:
-    """Read, override and validate a scenario file."""
-    return validate(apply_overrides(read_toml(path), overrides))
+    """Read, override and validate a scenario file (or a shipped scenario, by name:
+    :func:`~curvetrack.scenario.library.resolve`)."""
+    from curvetrack.scenario.library import resolve
+
+    return validate(apply_overrides(read_toml(resolve(path, "scenario")), overrides))

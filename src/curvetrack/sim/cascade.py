@@ -260,81 +260,110 @@ def simulate_cascade(
     """Run the cascade for ``config.duration`` s on ``engine`` (default: compiled, falling back
     to mapped with a warning where there is no C compiler). Ctrl-C (or ``should_stop()``, seen
     every field period) ends it early with the finished samples kept (``interrupted``)."""
-    rates = config.rates
-    steps, chunk, periods = rates.plant_steps, rates.field_periods, config.periods
-    dt_plant, dt_control = 1.0 / rates.plant_rate, 1.0 / rates.controller_rate
-    controller, guidance = config.controller, config.guidance
-    kernel, engine_name = _kernel(engine, vehicle_period(controller, config.plant, rates), steps)
-    state = hover_state(config.initial_positions, config.initial_yaw)
-    n = state.count
-    x, memory = state.pack(), controller.initial_state(n).pack()
-    contacts = ContactLog(2 * config.radius)
-    closest_since_sample = contacts.instant(state.position, 0.0)
-    saturated = np.zeros(n, dtype=np.int64)
-    chunks: list[dict] = []
-    reference_fallbacks = controller_fallbacks = 0
-    diverged_at, diverged, interrupted = None, (), False
-    last_reference = None
-    applied = np.concatenate([np.full((n, 1), controller.params.mass * controller.params.gravity), np.zeros((n, 3))],
-                             axis=1)
-    offsets = np.arange(2 * steps + 1) * (dt_plant / 2)
-    plant_steps = (np.arange(steps) + 1) * dt_plant
+    run = _CascadeRun(config, engine)
+    periods, chunk = config.periods, config.rates.field_periods
     started = time.perf_counter()
     k = 0
     try:
         while k < periods:
             if should_stop is not None and should_stop():
-                interrupted = True
+                run.interrupted = True
                 break
-            t = k * dt_control
-            if guidance.refreshed:
-                guidance.update(t, QuadState.unpack(x))
             if progress is not None:
                 progress(k, periods)
-            count = min(chunk, periods - k)
-            times = (k + np.arange(count)) * dt_control
-            rows = _reference_rows(guidance, times)
-            finite = np.all(np.isfinite(rows), axis=(1, 2))
-            for i in np.nonzero(~finite)[0]:  # never reaches a controller: the last good one instead
-                reference_fallbacks += 1
-                rows[i] = rows[i - 1] if i else (last_reference if last_reference is not None
-                                                 else _hold(QuadState.unpack(x)))
-            last_reference = rows[-1].copy()
-            if controller.gains.acceleration == "measured":
-                # Remark 3.2: xi'' and xi''' measured/estimated, i.e. including the external force
-                # b and its rate; plant mismatch and rotor clipping stay unknown to the controller.
-                mass = controller.params.mass
-                estimates = np.column_stack([config.disturbance.at(times), config.disturbance.rate_at(times)]) / mass
-            else:
-                estimates = np.zeros((count, 6))
-            forces = config.disturbance.at((times[:, None] + offsets[None, :]).ravel()).reshape(count, -1)
-            batch = kernel.run(x, memory, rows, estimates, forces)
-            done = batch.periods
-            saturated += batch.saturated
-            controller_fallbacks += batch.fallbacks
-            closest = contacts.blocks(batch.positions, times[:done, None] + plant_steps[None, :])
-            chunks.append({"t": times[:done], "x": batch.start_states, "reference": rows[:done],
-                           "applied": batch.applied, "closest": np.concatenate([[closest_since_sample], closest[:-1]])})
-            if done:
-                closest_since_sample, applied = closest[-1], batch.applied[-1]
-            if batch.diverged:
-                diverged_at = float(times[done - 1])
-                diverged = tuple(int(i) for i in np.nonzero(~batch.finite)[0])
-                break
-            k += count
+            if not run.field_period(k, min(chunk, periods - k)):
+                break  # a vehicle's state became non-finite: the run stops there
+            k += chunk
     except KeyboardInterrupt:
-        interrupted = True
-    if not interrupted and diverged_at is None:
-        final = _reference_rows(guidance, np.array([periods * dt_control]))[0]
-        if not np.all(np.isfinite(final)) and last_reference is not None:
-            final = last_reference
-        chunks.append({"t": np.array([periods * dt_control]), "x": x[None].copy(), "reference": final[None],
-                       "applied": applied[None], "closest": np.array([closest_since_sample])})
+        run.interrupted = True
+    run.finish()
     wall = time.perf_counter() - started
     if progress is not None:
         progress(periods, periods)
-    return _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_fallbacks, controller_fallbacks,
-                  diverged_at, diverged, engine_name)
+    return _trace(config, run.chunks, run.n, run.contacts, run.saturated, wall, run.interrupted, run.reference_fallbacks,
+                  run.controller_fallbacks, run.diverged_at, run.diverged, run.engine_name)
+
+
+class _CascadeRun:
+    """The state of one cascade run between field periods (see :func:`simulate_cascade`)."""
+
+    def __init__(self, config: CascadeConfig, engine: Optional[CascadeEngine]):
+        rates = config.rates
+        self.config, self.controller, self.guidance = config, config.controller, config.guidance
+        self.steps = rates.plant_steps
+        self.dt_plant, self.dt_control = 1.0 / rates.plant_rate, 1.0 / rates.controller_rate
+        self.kernel, self.engine_name = _kernel(engine, vehicle_period(self.controller, config.plant, rates), self.steps)
+        state = hover_state(config.initial_positions, config.initial_yaw)
+        self.n = state.count
+        self.x, self.memory = state.pack(), self.controller.initial_state(self.n).pack()
+        self.contacts = ContactLog(2 * config.radius)
+        self.closest_since_sample = self.contacts.instant(state.position, 0.0)
+        self.saturated = np.zeros(self.n, dtype=np.int64)
+        self.chunks: list[dict] = []
+        self.reference_fallbacks = self.controller_fallbacks = 0
+        self.diverged_at, self.diverged, self.interrupted = None, (), False
+        self.last_reference = None
+        params = self.controller.params
+        self.applied = np.concatenate([np.full((self.n, 1), params.mass * params.gravity), np.zeros((self.n, 3))],
+                                      axis=1)
+        self.offsets = np.arange(2 * self.steps + 1) * (self.dt_plant / 2)
+        self.plant_steps = (np.arange(self.steps) + 1) * self.dt_plant
+
+    def references(self, times: np.ndarray) -> np.ndarray:
+        """The reference rows (count, N, 18) at ``times``; a non-finite one never reaches a
+        controller: the last good one instead, counted."""
+        rows = _reference_rows(self.guidance, times)
+        finite = np.all(np.isfinite(rows), axis=(1, 2))
+        for i in np.nonzero(~finite)[0]:
+            self.reference_fallbacks += 1
+            rows[i] = rows[i - 1] if i else (self.last_reference if self.last_reference is not None
+                                             else _hold(QuadState.unpack(self.x)))
+        self.last_reference = rows[-1].copy()
+        return rows
+
+    def estimates(self, times: np.ndarray) -> np.ndarray:
+        """The xi'' and xi''' the controller is given (count, 6): measured ones (Remark 3.2)
+        include the external force b and its rate (plant mismatch and rotor clipping stay
+        unknown to the controller); with the model reading, none."""
+        if self.controller.gains.acceleration != "measured":
+            return np.zeros((len(times), 6))
+        disturbance = self.config.disturbance
+        return np.column_stack([disturbance.at(times), disturbance.rate_at(times)]) / self.controller.params.mass
+
+    def field_period(self, k: int, count: int) -> bool:
+        """The guidance refreshed at period k, then ``count`` controller periods on the engine;
+        False when a state became non-finite."""
+        if self.guidance.refreshed:
+            self.guidance.update(k * self.dt_control, QuadState.unpack(self.x))
+        times = (k + np.arange(count)) * self.dt_control
+        rows = self.references(times)
+        forces = self.config.disturbance.at((times[:, None] + self.offsets[None, :]).ravel()).reshape(count, -1)
+        batch = self.kernel.run(self.x, self.memory, rows, self.estimates(times), forces)
+        done = batch.periods
+        self.saturated += batch.saturated
+        self.controller_fallbacks += batch.fallbacks
+        closest = self.contacts.blocks(batch.positions, times[:done, None] + self.plant_steps[None, :])
+        self.chunks.append({"t": times[:done], "x": batch.start_states, "reference": rows[:done],
+                            "applied": batch.applied,
+                            "closest": np.concatenate([[self.closest_since_sample], closest[:-1]])})
+        if done:
+            self.closest_since_sample, self.applied = closest[-1], batch.applied[-1]
+        if batch.diverged:
+            self.diverged_at = float(times[done - 1])
+            self.diverged = tuple(int(i) for i in np.nonzero(~batch.finite)[0])
+            return False
+        return True
+
+    def finish(self) -> None:
+        """The last sample, at the end of the last period (when the run was not cut short)."""
+        if self.interrupted or self.diverged_at is not None:
+            return
+        end = np.array([self.config.periods * self.dt_control])
+        final = _reference_rows(self.guidance, end)[0]
+        if not np.all(np.isfinite(final)) and self.last_reference is not None:
+            final = self.last_reference
+        self.chunks.append({"t": end, "x": self.x[None].copy(), "reference": final[None],
+                            "applied": self.applied[None], "closest": np.array([self.closest_since_sample])})
 
 
 def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_fallbacks, controller_fallbacks,

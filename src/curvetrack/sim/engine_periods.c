@@ -14,18 +14,8 @@
  * Returns the periods done: it stops after the period in which a state became non-finite, or -1
  * if memory ran out. Vehicles are shared among OpenMP threads when there are at least two per
  * thread. */
-#include <stdlib.h>
-#include <string.h>
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
-#ifndef casadi_int
-#define casadi_int long long int
-#endif
-
-int vehicle_period(const double** arg, double** res, casadi_int* iw, double* w, int mem);
-int vehicle_period_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w);
+#include "kernel.h"
+CT_GENERATED(vehicle_period)
 
 int ct_run_periods(int N, int K, const int* sizes, double* x, double* mem, const double* ref, const double* est,
                    const double* b, double* rec_x, double* rec_applied, double* rec_pos, long long* saturated,

@@ -2,165 +2,212 @@
 (the B = 1 use of the agent steps the simulator runs for all robots at once) whose messages go
 over Zenoh (:class:`~curvetrack.swarm.links.ZenohLinks`).
 
-Each cycle it waits for its measured state from the world, runs one MPC cycle with its
-neighbours and sends its theta to the world. The theta message also carries the cycle's
-record:
+It joins the world (a :class:`~curvetrack.swarm.messages.Join`, answered with a ``Welcome``: a
+world of another message version is refused here, and refuses this agent there), says hello to
+every other agent until each has answered, then each cycle waits for its measured state from the
+world, runs one MPC cycle with its neighbours and sends its :class:`~curvetrack.swarm.messages.Theta`
+with the cycle's record. A ``"crash"`` fault ends the process at its time, as a crash would: its
+liveliness token goes.
 
-    [theta (2), neighbour count, fell back (0/1), messages sent, messages lost, cycle wall time [s],
-     S solves, S solve times [s], S successes (0/1)]
-
-A ``"crash"`` fault ends the process at its time, as a crash would: its liveliness token goes.
+``python -m curvetrack.swarm.agent`` reads an agent's spec (JSON: the validated scenario and the
+options of :func:`run_agent`) on its standard input: how ``curvetrack swarm`` starts its agents.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import sys
 import threading
 import time
 from typing import Callable, Optional
 
-import numpy as np
+from curvetrack.swarm import SwarmError, check_swarm
+from curvetrack.swarm.bus import EndpointError, Inbox, Keys, Liveliness, check_endpoint, claimed, open_session, put
+from curvetrack.swarm.messages import Hello, Join, MessageError, State, Theta, Welcome, decode
 
-from curvetrack.swarm.bus import (
-    BLOCK,
-    EndpointError,
-    Inbox,
-    Keys,
-    Liveliness,
-    check_endpoint,
-    claimed,
-    decode,
-    encode,
-    open_session,
-)
-
-__all__ = ["AgentError", "run_agent"]
+__all__ = ["AgentError", "run_agent", "main"]
 
 
-class AgentError(Exception):
+class AgentError(SwarmError):
     """A one-line refusal of the agent (exit 2)."""
 
 
-def _handshake(session, keys: Keys, inbox: Inbox, robot: int, count: int, world_alive, wait: float,
-               held: list) -> threading.Event:
-    """Say hello to every other agent until the run starts (its first state), and declare the
-    ready token once a hello has come from each: then every directed link is up (peers find
-    each other through the world, and a message sent before its link exists is lost)."""
-    started = threading.Event()
+class Agent:
+    """Robot ``robot``'s agent of a run (see the module docstring), connected at construction."""
 
-    def greet() -> None:
-        while not started.is_set() and not inbox.stopped:
-            for other in range(count):
-                if other != robot:
-                    session.put(keys.hello(robot, other), b"", express=True, congestion_control=BLOCK)
-            started.wait(0.05)
+    def __init__(self, settings, robot: int, connect: str, run: str, pace: float, wait: float, round_wait: float,
+                 listen: Optional[str], echo: Callable[[str], None]):
+        count = settings.robots.count
+        if not 0 <= robot < count:
+            raise AgentError(f"--robot: {robot} does not exist (robots 0..{count - 1})")
+        check_swarm(settings)
+        try:
+            check_endpoint(connect, "--connect")
+            host = connect.split("/", 1)[1].rsplit(":", 1)[0] if connect.startswith(("tcp/", "udp/")) else "127.0.0.1"
+            listen = check_endpoint(listen, "--listen") if listen else f"tcp/{host}:0"
+            self.keys = Keys(run)
+        except EndpointError as error:
+            raise AgentError(str(error)) from None
+        self.settings, self.robot, self.count, self.run, self.echo = settings, robot, count, run, echo
+        self.pace, self.wait, self.round_wait, self.connect = pace, wait, round_wait, connect
+        self.session = open_session(listen=[listen], connect=[connect])
+        self.inbox = Inbox(self.keys)
+        self.world_alive = [True]
+        self.held: list = []
 
-    thread = threading.Thread(target=greet, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + wait
-    while len(inbox.hellos - {robot}) < count - 1:
-        if time.monotonic() > deadline or not world_alive[0] or inbox.stopped:
-            started.set()
-            raise AgentError(f"--wait: agent {robot} heard {len(inbox.hellos)} of the {count - 1} other agents in "
-                             f"{wait:g} s")
-        time.sleep(0.02)
-    held.append(session.liveliness().declare_token(keys.ready(robot)))
-    return started
+    def enter(self) -> None:
+        """Wait for the world, claim the robot, join the world; then build the controller."""
+        from curvetrack.dmpc import DmpcController, compose
+        from curvetrack.swarm.links import ZenohLinks
+
+        import zenoh
+
+        keys, deadline = self.keys, time.monotonic() + self.wait
+        while not claimed(self.session, keys.alive_world(), timeout=0.3):
+            if time.monotonic() > deadline:
+                raise AgentError(f"--connect: no world of run {self.run!r} at {self.connect} after {self.wait:g} s")
+            time.sleep(0.1)
+        self.agents = Liveliness(self.session, f"{keys.root}/alive/agent", self.inbox.notify)
+        time.sleep(0.5)  # the tokens already declared arrive as the subscriber's history
+        if self.robot in self.agents() or claimed(self.session, keys.alive_agent(self.robot)):
+            raise AgentError(f"--robot: robot {self.robot} is already claimed by another agent of run {self.run!r}")
+
+        def on_world(sample) -> None:
+            self.world_alive[0] = sample.kind == zenoh.SampleKind.PUT
+            self.inbox.notify()
+
+        self.held = [self.session.liveliness().declare_subscriber(keys.alive_world(), on_world, history=True)]
+        self.held += [self.session.declare_subscriber(key, self.inbox.handler) for key in keys.to_agent(self.robot)]
+        self.held.append(self.session.liveliness().declare_token(keys.alive_agent(self.robot)))  # held while running
+        self._join(deadline)
+        blocks, mpc = compose(self.settings), self.settings.mpc
+        self.links = ZenohLinks(self.session, keys, self.inbox, self.robot, self.count, blocks.plant.state_dim,
+                                self.settings.network, mpc.dt, mpc.admm_iterations, self.settings.fault,
+                                self.settings.seed, self.pace, self.round_wait, self.agents)
+        self.controller = DmpcController.from_blocks(blocks, links=self.links)
+        self.echo(f"agent {self.robot}: ready ({len(self.controller.strategy.local_problems)} local problems built)")
+
+    def _join(self, deadline: float) -> None:
+        """Join the world until it welcomes this agent (its version checked both ways)."""
+        wanted = {("welcome", None, None, self.robot)}
+        while True:
+            put(self.session, self.keys.join(self.robot), Join(self.robot))
+            got = self.inbox.wait(wanted, time.monotonic() + 0.1, also=lambda: not self.world_alive[0])
+            if got:
+                decode(got[("welcome", None, None, self.robot)])  # a world of another version: MessageError
+                return
+            if time.monotonic() > deadline or not self.world_alive[0]:
+                raise AgentError(f"--wait: the world of run {self.run!r} did not welcome agent {self.robot} in "
+                                 f"{self.wait:g} s")
+
+    def handshake(self) -> threading.Event:
+        """Say hello to every other agent until the run starts (its first state), and declare the
+        ready token once a hello has come from each: then every directed link is up (peers find
+        each other through the world, and a message sent before its link exists is lost)."""
+        started = threading.Event()
+
+        def greet() -> None:
+            while not started.is_set() and not self.inbox.stopped:
+                for other in range(self.count):
+                    if other != self.robot:
+                        put(self.session, self.keys.hello(self.robot, other), Hello())
+                started.wait(0.05)
+
+        threading.Thread(target=greet, daemon=True).start()
+        deadline = time.monotonic() + self.wait
+        while len(set(self.inbox.hellos) - {self.robot}) < self.count - 1:
+            if time.monotonic() > deadline or not self.world_alive[0] or self.inbox.stopped:
+                started.set()
+                raise AgentError(f"--wait: agent {self.robot} heard {len(self.inbox.hellos)} of the {self.count - 1} "
+                                 f"other agents in {self.wait:g} s")
+            time.sleep(0.02)
+        for payload in list(self.inbox.hellos.values()):
+            decode(payload)  # an agent of another version: MessageError
+        self.held.append(self.session.liveliness().declare_token(self.keys.ready(self.robot)))
+        self.echo(f"agent {self.robot}: hears every other agent")
+        return started
+
+    def next_state(self, k: int) -> Optional[tuple[int, State]]:
+        """The world's state for cycle k (or a later one, if this agent fell behind): (its cycle,
+        the state), or None when the run is over."""
+        key = ("state", k, None, self.robot)
+        got = self.inbox.wait({key}, time.monotonic() + 3600.0, also=lambda: not self.world_alive[0])
+        if self.inbox.stopped or not got:
+            if not self.world_alive[0] and not self.inbox.stopped:
+                self.echo(f"agent {self.robot}: the world is gone; stopping")
+            return None
+        newest, payload = k, got[key]
+        while (later := self.inbox.take(("state", newest + 1, None, self.robot))) is not None:
+            newest, payload = newest + 1, later
+        # the rounds' schedule runs on the world's cycle: it began state.since_cycle_start s before
+        # the state was sent (taken as received when it came: on one host the message takes ~0.3 ms)
+        state = decode(payload)
+        self.links.cycle, self.links.cycle_start = newest, self.inbox.arrival(("state", newest, None, self.robot)) \
+            - state.since_cycle_start
+        return newest, state
+
+    def cycle(self, k: int, state: State) -> None:
+        """One MPC cycle on the world's state; the theta and the cycle's record to the world."""
+        controller, log_size, fallbacks = self.controller, len(self.controller.log.cycle), self.controller.fallbacks
+        d = controller.plant.state_dim
+        theta = controller.step(state.state[None, :2], state.state[None, 2:4] if d == 4 else None)
+        stats = self.links.stats
+        put(self.session, self.keys.theta(k, self.robot),
+            Theta(theta[0], int(controller.last_counts[0]), controller.fallbacks - fallbacks, stats.sent_cycle,
+                  stats.lost_cycle, controller.cycle_times_s[-1], controller.log.time[log_size:],
+                  controller.log.success[log_size:]))
+
+    def live(self) -> dict:
+        """Cycle until the world stops the run (or this robot crashes); the agent's report."""
+        from curvetrack.admm.network import FaultSchedule
+
+        started, faults, k = self.handshake(), FaultSchedule(self.settings.fault, self.count), 0
+        while (arrived := self.next_state(k)) is not None:
+            started.set()  # the run is on: no more hellos
+            k, state = arrived
+            if faults.active("crash", k * self.settings.mpc.dt)[self.robot]:
+                self.echo(f"agent {self.robot}: crashed (fault) at t = {k * self.settings.mpc.dt:g} s")
+                os._exit(0)  # as a crash: no goodbye, the liveliness token goes with the process
+            self.cycle(k, state)
+            k += 1
+        started.set()
+        report = {**self.links.stats.report(), "cycles": self.controller.cycle}
+        self.session.put(self.keys.report(self.robot), json.dumps(report).encode())
+        time.sleep(0.05)  # let the report leave before the session closes
+        return report
 
 
 def run_agent(settings, robot: int, connect: str, run: str, pace: float = 0.0, wait: float = 30.0,
               round_wait: float = 2.0, listen: Optional[str] = None, echo: Callable[[str], None] = lambda _: None) -> dict:
     """Run robot ``robot``'s agent of a validated ``kind = "dmpc"`` scenario until the world stops
     the run; returns its report (:class:`~curvetrack.swarm.links.LinkStats`). Refuses
-    (:class:`AgentError`) a robot that does not exist, one already claimed by a live agent,
-    a world that does not appear within ``wait`` seconds."""
-    from curvetrack.admm.network import FaultSchedule
-    from curvetrack.dmpc import DmpcController, compose
-    from curvetrack.swarm.links import ZenohLinks
-
-    count, mpc = settings.robots.count, settings.mpc
-    if not 0 <= robot < count:
-        raise AgentError(f"--robot: {robot} does not exist (robots 0..{count - 1})")
-    if mpc.mode != "distributed":
-        raise AgentError('mpc.mode: the swarm runs the distributed MPC (mode = "distributed")')
+    (:class:`AgentError`) a robot that does not exist, one already claimed by a live agent, a
+    world that does not appear within ``wait`` seconds, a world or agent of another message
+    version."""
+    agent = Agent(settings, robot, connect, run, pace, wait, round_wait, listen, echo)
     try:
-        check_endpoint(connect, "--connect")
-        host = connect.split("/", 1)[1].rsplit(":", 1)[0] if connect.startswith(("tcp/", "udp/")) else "127.0.0.1"
-        listen = check_endpoint(listen, "--listen") if listen else f"tcp/{host}:0"
-        keys = Keys(run)
-    except EndpointError as error:
-        raise AgentError(str(error)) from None
-    session = open_session(listen=[listen], connect=[connect])
-    try:
-        inbox = Inbox(keys)
-        deadline = time.monotonic() + wait
-        while not claimed(session, keys.alive_world(), timeout=0.3):
-            if time.monotonic() > deadline:
-                raise AgentError(f"--connect: no world of run {run!r} at {connect} after {wait:g} s")
-            time.sleep(0.1)
-        import zenoh
-
-        agents = Liveliness(session, f"{keys.root}/alive/agent", inbox.notify)
-        time.sleep(0.5)  # the tokens already declared arrive as the subscriber's history
-        if robot in agents() or claimed(session, keys.alive_agent(robot)):
-            raise AgentError(f"--robot: robot {robot} is already claimed by another agent of run {run!r}")
-        world_alive = [True]
-
-        def on_world(sample) -> None:
-            world_alive[0] = sample.kind == zenoh.SampleKind.PUT
-            inbox.notify()
-
-        held = [session.liveliness().declare_subscriber(keys.alive_world(), on_world, history=True)]
-        held += [session.declare_subscriber(key, inbox.handler) for key in keys.to_agent(robot)]
-        held.append(session.liveliness().declare_token(keys.alive_agent(robot)))  # held while running
-
-        blocks = compose(settings)
-        plant = blocks.plant
-        links = ZenohLinks(session, keys, inbox, robot, count, plant.state_dim, settings.network, mpc.dt,
-                           mpc.admm_iterations, settings.fault, settings.seed, pace, round_wait, agents)
-        controller = DmpcController.from_blocks(blocks, links=links)
-        faults = FaultSchedule(settings.fault, count)
-        echo(f"agent {robot}: ready ({len(controller.strategy.local_problems)} local problems built)")
-        started = _handshake(session, keys, inbox, robot, count, world_alive, wait, held)
-        echo(f"agent {robot}: hears every other agent")
-        k = 0
-        while True:
-            got = inbox.wait({("state", k, None, robot)}, time.monotonic() + 3600.0, also=lambda: not world_alive[0])
-            started.set()  # the run is on (or over): no more hellos
-            if inbox.stopped or not got:
-                if not world_alive[0] and not inbox.stopped:
-                    echo(f"agent {robot}: the world is gone; stopping")
-                break
-            newest = k
-            while inbox.take(("state", newest + 1, None, robot)) is not None:  # fell behind: the newest state
-                newest += 1
-            payload = got[("state", k, None, robot)]
-            if newest > k:
-                k = newest
-                payload = inbox.take(("state", k, None, robot)) or payload
-            if faults.active("crash", k * mpc.dt)[robot]:
-                echo(f"agent {robot}: crashed (fault) at t = {k * mpc.dt:g} s")
-                os._exit(0)  # as a crash: no goodbye, the liveliness token goes with the process
-            state = decode(payload)
-            # the rounds' schedule runs on the world's cycle: it began state[-1] s before the state
-            # was sent (taken as received when it came: on one host the message takes ~0.3 ms)
-            arrived = inbox.arrival(("state", k, None, robot))
-            links.cycle, links.cycle_start = k, arrived - state[-1]
-            state = state[:-1]
-            log_size, fallbacks = len(controller.log.cycle), controller.fallbacks
-            theta = controller.step(state[None, :2], state[None, 2:4] if plant.state_dim == 4 else None)
-            times = np.asarray(controller.log.time[log_size:], dtype=float)
-            success = np.asarray(controller.log.success[log_size:], dtype=float)
-            record = [theta[0, 0], theta[0, 1], controller.last_counts[0], controller.fallbacks - fallbacks,
-                      links.stats.sent_cycle, links.stats.lost_cycle, controller.cycle_times_s[-1], len(times)]
-            session.put(keys.theta(k, robot), encode(np.concatenate([record, times, success])), express=True,
-                        congestion_control=BLOCK)
-            k += 1
-        report = links.stats.report()
-        report["cycles"] = controller.cycle
-        session.put(keys.report(robot), json.dumps(report).encode())
-        time.sleep(0.05)  # let the report leave before the session closes
-        return report
+        agent.enter()
+        return agent.live()
+    except MessageError as error:
+        raise AgentError(f"agent {robot}: {error}") from None
     finally:
-        session.close()
+        agent.session.close()
+
+
+def main() -> None:
+    """``python -m curvetrack.swarm.agent``: one agent from its spec on standard input (JSON:
+    ``scenario`` (validated settings), ``robot``, ``connect``, ``run``, ``pace``, ``wait``);
+    a refusal is one line on stderr and exit 2."""
+    from curvetrack.scenario.load import validate
+
+    spec = json.loads(sys.stdin.read())
+    try:
+        run_agent(validate(spec["scenario"]), spec["robot"], spec["connect"], spec["run"], spec["pace"], spec["wait"])
+    except SwarmError as error:
+        print(f"curvetrack agent: error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,27 +1,23 @@
 """The Zenoh side of the swarm: sessions that stay on this host unless told otherwise, the key
-expressions of every message, their payloads, and an inbox that rounds wait on.
+expressions of every message, a typed put, and an inbox that rounds wait on. What each payload
+holds is :mod:`curvetrack.swarm.messages`'.
 
 Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i and j robots;
 "from/to" order as written):
 
-| key | from → to | payload (float64) |
+| key | from → to | message |
 |---|---|---|
-| ``ct/<run>/k/<k>/state/<i>`` | world → agent i | i's measured state (d), then s since the world's cycle began |
-| ``ct/<run>/k/<k>/bcast/<i>/<j>`` | agent i → agent j | x_ii (d), theta_ii (2) (Algorithm 4.1, line 8) |
-| ``ct/<run>/k/<k>/it/<n>/prop/<i>/<j>`` | agent i → agent j | theta_ij (2), y_ij (2) (lines 10-11) |
-| ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | z_j (2) (line 12) |
-| ``ct/<run>/k/<k>/theta/<i>`` | agent i → world | theta_i (2), then the cycle's record (:mod:`curvetrack.swarm.agent`) |
+| ``ct/<run>/k/<k>/state/<i>`` | world → agent i | State |
+| ``ct/<run>/k/<k>/bcast/<i>/<j>`` | agent i → agent j | Broadcast (or Lost) |
+| ``ct/<run>/k/<k>/it/<n>/prop/<i>/<j>`` | agent i → agent j | Proposal (or Lost, NotPartner) |
+| ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | Consensus (or Lost) |
+| ``ct/<run>/k/<k>/theta/<i>`` | agent i → world | Theta |
 | ``ct/<run>/report/<i>`` | agent i → world | JSON: its message counts and round latencies, at the end |
 | ``ct/<run>/ctl/stop`` | world → all | empty: the run is over |
-| ``ct/<run>/hello/<i>/<j>`` | agent i → agent j | empty: repeated until the run starts, so that every pair's link is up |
+| ``ct/<run>/hello/<i>/<j>`` | agent i → agent j | Hello |
+| ``ct/<run>/join/<i>``, ``ct/<run>/welcome/<i>`` | agent i → world, world → agent i | Join, Welcome |
 | ``ct/<run>/alive/world``, ``ct/<run>/alive/agent/<i>`` | liveliness tokens: the process is running | |
 | ``ct/<run>/alive/ready/<i>`` | liveliness token: agent i hears every other agent | |
-
-An empty payload on an agent-to-agent key is a message the sender's injected loss dropped
-(sent with ``--pace 0`` only, so that nobody waits for it; at real time nothing is sent). A
-one-byte payload 0x00 on a ``prop`` key of iteration 0 says "I do not count you as a partner this
-cycle" (one-sided neighbour sets, which only loss and faults make): the receiver stops waiting
-for that sender until the next cycle.
 """
 
 from __future__ import annotations
@@ -32,10 +28,11 @@ import threading
 import time
 from typing import Callable, Iterable, Optional
 
-import numpy as np
+from curvetrack.swarm import SwarmError
+from curvetrack.swarm.messages import NotPartner, encode
 
-__all__ = ["BLOCK", "LOST", "NOT_PARTNER", "Liveliness", "claimed", "EndpointError", "check_endpoint", "free_port",
-           "open_session", "Keys", "Inbox", "encode", "decode"]
+__all__ = ["BLOCK", "Liveliness", "claimed", "EndpointError", "check_endpoint", "free_port", "open_session", "Keys",
+           "Inbox", "put"]
 
 try:  # every message of a round matters: block rather than drop when a queue is full (Zenoh's default drops)
     from zenoh import CongestionControl as _CongestionControl
@@ -43,13 +40,11 @@ try:  # every message of a round matters: block rather than drop when a queue is
     BLOCK = _CongestionControl.BLOCK
 except ImportError:  # pragma: no cover - zenoh is a dependency; the CLI reports its absence
     BLOCK = None
-LOST = b""  # the payload of a message dropped by injected loss (see the module docstring)
-NOT_PARTNER = b"\x00"  # "I do not count you as a partner this cycle": do not wait for me
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
 _SOCKET = re.compile(r"^unixsock-stream/\S+$")
 
 
-class EndpointError(ValueError):
+class EndpointError(SwarmError, ValueError):
     """An endpoint that is not Zenoh's ``PROTO/HOST:PORT`` (or ``unixsock-stream/PATH``)."""
 
 
@@ -107,12 +102,14 @@ class Keys:
     def alive_agent(self, i): return f"{self.root}/alive/agent/{i}"  # noqa: E704
     def ready(self, i): return f"{self.root}/alive/ready/{i}"  # noqa: E704
     def hello(self, i, j): return f"{self.root}/hello/{i}/{j}"  # noqa: E704
+    def join(self, i): return f"{self.root}/join/{i}"  # noqa: E704
+    def welcome(self, i): return f"{self.root}/welcome/{i}"  # noqa: E704
 
     def to_agent(self, i) -> list[str]:
         """What agent i subscribes to: its state, and the messages addressed to it."""
         r = self.root
         return [f"{r}/k/*/state/{i}", f"{r}/k/*/bcast/*/{i}", f"{r}/k/*/it/*/prop/*/{i}", f"{r}/k/*/it/*/z/*/{i}",
-                f"{r}/ctl/**", f"{r}/hello/*/{i}"]
+                f"{r}/ctl/**", f"{r}/hello/*/{i}", f"{r}/welcome/{i}"]
 
     def parse(self, key: str) -> Optional[tuple]:
         """(kind, k, n, sender) of a key under this run, or None."""
@@ -129,17 +126,19 @@ class Keys:
                 return "stop", None, None, None
             if parts[:1] == ["hello"]:
                 return "hello", None, None, int(parts[1])
+            if parts[:1] in (["join"], ["welcome"]):
+                return parts[0], None, None, int(parts[1])
         except (IndexError, ValueError):
             return None
         return None
 
 
-def encode(values) -> bytes:
-    return np.ascontiguousarray(values, dtype="<f8").tobytes()
-
-
-def decode(payload: bytes) -> np.ndarray:
-    return np.frombuffer(payload, dtype="<f8")
+def put(session, key: str, message) -> int:
+    """Send ``message`` (:mod:`~curvetrack.swarm.messages`) at once, blocking rather than dropping
+    when a queue is full (every message of a round matters); its size in bytes."""
+    payload = encode(message)
+    session.put(key, payload, express=True, congestion_control=BLOCK)
+    return len(payload)
 
 
 class Inbox:
@@ -150,7 +149,7 @@ class Inbox:
         self._items: dict = {}
         self._changed = threading.Condition()
         self.stopped = False
-        self.hellos: set[int] = set()
+        self.hellos: dict[int, bytes] = {}  # sender -> its hello (its version in the header)
         self.arrived: dict = {}  # (kind, k, n, sender) -> time.monotonic() of arrival, for state messages
         self._waiting: set = set()  # what the waiting round still lacks: it is woken when that is empty
 
@@ -164,7 +163,7 @@ class Inbox:
             if parsed[0] == "stop":
                 self.stopped = True
             elif parsed[0] == "hello":
-                self.hellos.add(parsed[3])
+                self.hellos[parsed[3]] = payload
             else:
                 self._items[parsed] = payload
                 if parsed[0] == "state":
@@ -213,7 +212,7 @@ class Inbox:
         after their round had closed (not the markers of one-sided sets)."""
         with self._changed:
             old = [key for key in self._items if key[1] is not None and key[1] < before_cycle]
-            late = sum(1 for key in old if self._items[key] != NOT_PARTNER)
+            late = sum(1 for key in old if self._items[key][1:2] != bytes([NotPartner.CODE]))
             for key in old:
                 del self._items[key]
             return late

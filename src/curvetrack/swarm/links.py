@@ -24,7 +24,8 @@ import numpy as np
 
 from curvetrack.admm.agent import Neighbourhood, limited_neighbourhood
 from curvetrack.admm.network import CycleView, FaultSchedule, Links, NetworkSettings
-from curvetrack.swarm.bus import BLOCK, LOST, NOT_PARTNER, Inbox, Keys, decode, encode
+from curvetrack.swarm.bus import Inbox, Keys, put
+from curvetrack.swarm.messages import Broadcast, Consensus, Lost, NotPartner, Proposal, decode
 
 __all__ = ["ZenohLinks", "LinkStats"]
 
@@ -110,23 +111,21 @@ class ZenohLinks(Links):
         self._one_sided = settings.loss > 0 or bool(self.faults.faults)
 
     # -- messages --------------------------------------------------------------------------------
-    def _send(self, key: str, values) -> None:
+    def _send(self, key: str, message) -> None:
         self.stats.sent += 1
         self.stats.sent_cycle += 1
         dropped = self._silent or (self.settings.loss > 0 and self.rng.random() < self.settings.loss)
         if dropped:
             self.stats.lost += 1
             self.stats.lost_cycle += 1
-            if self.pace == 0:  # announced, so that nobody waits for it (module docstring)
-                self.session.put(key, LOST, express=True, congestion_control=BLOCK)
+            if self.pace == 0:  # announced, so that nobody waits for it (curvetrack.swarm.messages.Lost)
+                put(self.session, key, Lost())
             return
-        payload = encode(values)
-        self.stats.bytes_sent += len(payload)
-        self.session.put(key, payload, express=True, congestion_control=BLOCK)
+        self.stats.bytes_sent += put(self.session, key, message)
 
     def _round(self, kind: str, n: Optional[int], senders) -> dict:
-        """Wait for ``kind`` messages of this cycle (and iteration n) from ``senders``: {sender: values}
-        for those that came (a dropped one counts as not come)."""
+        """Wait for ``kind`` messages of this cycle (and iteration n) from ``senders``: {sender:
+        message} for those that came (a dropped one counts as not come)."""
         began = time.monotonic()
         index = 0 if kind == "bcast" else (1 if kind == "prop" else 2) + 2 * n
         closes = self._cycle_start + self.closes[index] if self.pace > 0 else began + self.deadline
@@ -142,18 +141,20 @@ class ZenohLinks(Links):
                   flush=True)
         out = {}
         for (_, _, _, j), payload in got.items():
+            message = decode(payload)
             # a sign of life is a message with data: not a dropped one, not a marker (which is
             # bookkeeping of one-sided sets, sent even by a silent robot)
-            self.heard[j] = self.heard[j] or payload not in (LOST, NOT_PARTNER)
-            if payload == NOT_PARTNER:
+            self.heard[j] = self.heard[j] or not isinstance(message, (Lost, NotPartner))
+            if isinstance(message, NotPartner):
                 self._absent.add(j)
-            elif payload:
-                out[j] = decode(payload)
+            elif not isinstance(message, Lost):
+                out[j] = message
         self.stats.received += len(got)
         self.stats.missing += sum(1 for j in senders if (kind, self.cycle, n, j) not in got and j in alive_now)
         if kind == "prop" and n == 0:  # markers of those this robot does not count, if any came early
             for j in list(alive_now - set(senders) - {self.robot}):
-                if self.inbox.take((kind, self.cycle, n, j)) == NOT_PARTNER:
+                early = self.inbox.take((kind, self.cycle, n, j))
+                if early is not None and isinstance(decode(early), NotPartner):
                     self._absent.add(j)
         return out
 
@@ -170,9 +171,9 @@ class ZenohLinks(Links):
         alive = self.alive() - {i}
         others = sorted(alive)
         for j in others:  # line 8: (x_ii, theta_ii) to every robot; those out of range ignore it
-            self._send(self.keys.bcast(k, i, j), np.concatenate([own, theta[0]]))
-        for j, values in self._round("bcast", None, others).items():
-            self.held_state[j], self.held_theta[j] = values[: self.d], values[self.d: self.d + 2]
+            self._send(self.keys.bcast(k, i, j), Broadcast(own, theta[0]))
+        for j, message in self._round("bcast", None, others).items():
+            self.held_state[j], self.held_theta[j] = message.state, message.theta
             self.held_cycle[j], self.known[j] = k, True
         # the links: the limited neighbourhood over what i knows (global index order, as in process)
         self.known[i] = False
@@ -214,16 +215,16 @@ class ZenohLinks(Links):
         slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
         for j in partners:  # theta_ij, y_ij: i -> j
             s = slot_of[j]
-            self._send(self.keys.prop(k, iteration, i, j), np.concatenate([theta[0, s], y[0, s]]))
+            self._send(self.keys.prop(k, iteration, i, j), Proposal(theta[0, s], y[0, s]))
         if iteration == 0 and self._one_sided:  # the others should not wait for i this cycle
             for j in sorted(self.alive() - set(partners) - {i}):
-                self.session.put(self.keys.prop(k, 0, i, j), NOT_PARTNER, express=True, congestion_control=BLOCK)
+                put(self.session, self.keys.prop(k, 0, i, j), NotPartner())
         incoming_theta, incoming_y = np.zeros_like(theta), np.zeros_like(y)
         arrived = np.zeros(view.nb.slots.shape, dtype=bool)
         incoming_theta[0, 0], incoming_y[0, 0], arrived[0, 0] = theta[0, 0], y[0, 0], True  # its own, to itself
-        for j, values in self._round("prop", iteration, partners).items():
+        for j, message in self._round("prop", iteration, partners).items():
             s = slot_of[j]
-            incoming_theta[0, s], incoming_y[0, s], arrived[0, s] = values[:2], values[2:4], True
+            incoming_theta[0, s], incoming_y[0, s], arrived[0, s] = message.theta, message.y, True
         return incoming_theta, incoming_y, arrived
 
     def consensus(self, view, z, iteration):
@@ -231,12 +232,12 @@ class ZenohLinks(Links):
         partners = self._partners(view)
         slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
         for j in partners:  # z_i: i -> j
-            self._send(self.keys.z(k, iteration, i, j), z[0])
+            self._send(self.keys.z(k, iteration, i, j), Consensus(z[0]))
         received = np.zeros(view.nb.slots.shape + (2,))
         came = np.zeros(view.nb.slots.shape, dtype=bool)
         received[0, 0] = z[0]
-        for j, values in self._round("z", iteration, partners).items():
-            received[0, slot_of[j]], came[0, slot_of[j]] = values[:2], True
+        for j, message in self._round("z", iteration, partners).items():
+            received[0, slot_of[j]], came[0, slot_of[j]] = message.z, True
         return received, came
 
     def end(self) -> None:

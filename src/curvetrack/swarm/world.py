@@ -1,176 +1,255 @@
-"""The world process of a swarm run: the true plant of every robot
-(:class:`~curvetrack.sim.dmpc.DmpcWorld`, the code the in-process simulator runs), its
-measured states sent to the agents each cycle, their thetas received and applied, and the
-record — the same trace as ``curvetrack run`` plus ``network.json``.
+"""The world of a swarm run: the true plant of every robot (:class:`~curvetrack.sim.dmpc.DmpcWorld`,
+the code the in-process simulator runs), its measured states sent to the agents each cycle,
+their thetas received and applied, and the record — the same trace as ``curvetrack run`` plus
+``network.json``.
 
 At ``pace`` > 0 a cycle lasts ``mpc.dt / pace`` of wall time: a theta not in by then is a
 missed cycle (the robot keeps its last theta). At ``pace`` = 0 the world waits for every live
 agent. An agent whose liveliness token goes (its process died) is stopped where it is from
-that cycle on, and the time is recorded.
+that cycle on, and the time is recorded. An agent of another message version is refused when
+it joins (:class:`~curvetrack.swarm.messages.Join`).
 """
 
 from __future__ import annotations
 
 import json
+import secrets
 import time
 from typing import Callable, Optional
 
 import numpy as np
 
 from curvetrack.experiments.metrics import percentiles_ms
-from curvetrack.swarm.bus import (
-    BLOCK,
-    EndpointError,
-    Inbox,
-    Keys,
-    Liveliness,
-    check_endpoint,
-    claimed,
-    decode,
-    encode,
-    open_session,
-)
+from curvetrack.swarm import SwarmError, check_swarm
+from curvetrack.swarm.bus import EndpointError, Inbox, Keys, Liveliness, check_endpoint, claimed, open_session, put
+from curvetrack.swarm.messages import MessageError, State, Welcome, decode
 
-__all__ = ["WorldError", "run_world"]
+__all__ = ["WorldError", "World", "run_name"]
+
+WAITING_NOTE_S = 5.0  # how often the world says whom it still waits for
 
 
-class WorldError(Exception):
+class WorldError(SwarmError):
     """A one-line refusal or failure of the world (exit 2)."""
 
 
-def run_world(settings, config, listen: str, run: str, pace: float = 0.0, wait: float = 60.0,
-              progress: Optional[Callable[[int, int], None]] = None, should_stop: Optional[Callable[[], bool]] = None,
-              echo: Callable[[str], None] = lambda _: None, agent_timeout: float = 60.0):
-    """Run the world of a validated ``kind = "dmpc"`` scenario (``config`` its built blocks) at
-    ``listen`` until every cycle is done (or ``should_stop()``); returns (trace, network report)."""
-    from curvetrack.sim.dmpc import DmpcWorld
+def run_name(stem: str, unique: bool = True) -> str:
+    """A run name (key expressions) from a scenario's name: letters, digits, '-', '_'."""
+    base = "".join(c if c.isalnum() or c in "-_" else "-" for c in stem)[:40] or "run"
+    return f"{base}-{secrets.token_hex(3)}" if unique else base
 
-    try:
-        check_endpoint(listen, "--listen")
-        keys = Keys(run)
-    except EndpointError as error:
-        raise WorldError(str(error)) from None
-    count, dt = config.initial_positions.shape[0], config.ocp.dt
-    try:
-        session = open_session(listen=[listen])
-    except Exception as error:  # zenoh.ZError: the endpoint cannot be bound
-        raise WorldError(f"--listen: cannot listen on {listen}: {str(error).splitlines()[0]}") from None
-    try:
+
+class _Record:
+    """What the world records of the agents' thetas, cycle by cycle."""
+
+    def __init__(self, count: int):
+        self.solve = {"cycle": [], "robot": [], "iteration": [], "time": [], "success": []}
+        self.fallbacks = self.missed = self.sent = 0
+        self.latencies: list[float] = []
+        self.lost_rows: list[np.ndarray] = []
+        self.agent_cycle_s: list[float] = []
+        self.count = count
+
+    def cycle(self, k: int, got: dict, theta: np.ndarray, wanted: int) -> np.ndarray:
+        """Apply the thetas that came in cycle k (robots in order); their neighbour counts."""
+        counts, lost = np.zeros(self.count, dtype=int), np.zeros(self.count, dtype=int)
+        for robot, message in sorted(got.items()):
+            theta[robot] = message.theta
+            counts[robot], lost[robot] = message.neighbours, message.lost
+            self.fallbacks += message.fell_back
+            self.sent += message.sent
+            self.agent_cycle_s.append(message.cycle_time_s)
+            solves = len(message.solve_times_s)
+            for key, values in (("cycle", [k] * solves), ("robot", [robot] * solves), ("iteration", range(solves)),
+                                ("time", message.solve_times_s.tolist()), ("success", message.solve_success.tolist())):
+                self.solve[key] += list(values)
+        self.missed += wanted - len(got)
+        self.lost_rows.append(lost)
+        return counts
+
+
+class World:
+    """The world of a validated distributed ``kind = "dmpc"`` scenario, listening at ``listen``
+    under the run name ``run``; :meth:`simulate` is a simulator for
+    :func:`~curvetrack.experiments.runner.execute`, :attr:`network` its report afterwards."""
+
+    def __init__(self, settings, listen: str, run: str, pace: float = 0.0, wait: float = 60.0,
+                 echo: Callable[[str], None] = lambda _: None, agent_timeout: float = 60.0):
+        check_swarm(settings)
+        try:
+            self.listen, self.keys = check_endpoint(listen, "--listen"), Keys(run)
+        except EndpointError as error:
+            raise WorldError(str(error)) from None
+        self.run, self.pace, self.wait, self.echo, self.agent_timeout = run, pace, wait, echo, agent_timeout
+        self.network: dict = {}
+
+    def files(self) -> dict:
+        """The files the world adds to the run's directory."""
+        return {"network.json": self.network}
+
+    def simulate(self, settings, config, progress=None, should_stop=None):
+        """Run every cycle with the agents (until ``should_stop()``); returns the trace."""
+        try:
+            session = open_session(listen=[self.listen])
+        except Exception as error:  # zenoh.ZError: the endpoint cannot be bound
+            raise WorldError(f"--listen: cannot listen on {self.listen}: {str(error).splitlines()[0]}") from None
+        try:
+            return self._simulate(session, config, progress, should_stop or (lambda: False))
+        except MessageError as error:
+            raise WorldError(f"world: {error}") from None
+        finally:
+            session.close()
+
+    def _simulate(self, session, config, progress, should_stop):
+        keys, count = self.keys, config.count
         if claimed(session, keys.alive_world(), timeout=0.3):
-            raise WorldError(f"--run: a world of run {run!r} is already running")
-        inbox = Inbox(keys)
-        agents = Liveliness(session, f"{keys.root}/alive/agent", inbox.notify)
-        ready = Liveliness(session, f"{keys.root}/alive/ready", inbox.notify)
-        held = [session.declare_subscriber(f"{keys.root}/k/*/theta/*", inbox.handler),  # noqa: F841 - kept declared
-                session.declare_subscriber(f"{keys.root}/report/*", inbox.handler),
-                session.liveliness().declare_token(keys.alive_world())]
-        began = time.monotonic()
-        while len(ready()) < count:  # every agent hears every other (swarm.agent._handshake)
-            if time.monotonic() - began > wait:
-                raise WorldError(f"--wait: only {len(ready())} of {count} agents were ready within {wait:g} s "
-                                 f"({len(agents())} appeared)")
-            if should_stop is not None and should_stop():
+            raise WorldError(f"--run: a world of run {self.run!r} is already running")
+        self.inbox = Inbox(keys)
+        self.agents = Liveliness(session, f"{keys.root}/alive/agent", self.inbox.notify)
+        self.ready = Liveliness(session, f"{keys.root}/alive/ready", self.inbox.notify)
+        self.session = session
+        self._held = [session.declare_subscriber(f"{keys.root}/k/*/theta/*", self.inbox.handler),
+                      session.declare_subscriber(f"{keys.root}/report/*", self.inbox.handler),
+                      session.declare_subscriber(f"{keys.root}/join/*", self._on_join),
+                      session.liveliness().declare_token(keys.alive_world())]
+        self._refused: list[str] = []
+        self.started_agents()
+        self._wait_for_agents(count, should_stop)
+        world, record, wall, interrupted = self._cycles(config, progress, should_stop)
+        session.put(keys.stop(), b"")  # the run is over
+        reports = self._reports()
+        self.network = self._network_report(record, config, reports)
+        return self._trace(world, record, wall, interrupted, _presumed_dead(reports, count))
+
+    def started_agents(self) -> None:
+        """Called once the world listens: a launcher starts its agents here (:mod:`~curvetrack.swarm.launch`)."""
+
+    def _on_join(self, sample) -> None:
+        """A Zenoh callback: welcome a joining agent, or note that it speaks another version."""
+        payload = bytes(sample.payload.to_bytes()) if hasattr(sample.payload, "to_bytes") else bytes(sample.payload)
+        try:
+            robot = decode(payload).robot
+        except MessageError as error:
+            self._refused.append(f"an agent ({str(sample.key_expr).rsplit('/', 1)[-1]}): {error}")
+            self.inbox.notify()
+            return
+        put(self.session, self.keys.welcome(robot), Welcome(robot))
+
+    def _wait_for_agents(self, count: int, should_stop) -> None:
+        """Until every agent is ready (each hears every other: :meth:`Agent.handshake`), saying
+        every :data:`WAITING_NOTE_S` whom it still waits for."""
+        began = noted = time.monotonic()
+        while len(self.ready()) < count:
+            if self._refused:
+                raise WorldError(f"world: refused {self._refused[0]}")
+            now = time.monotonic()
+            if now - began > self.wait:
+                raise WorldError(f"--wait: only {len(self.ready())} of {count} agents were ready within {self.wait:g} s "
+                                 f"({len(self.agents())} appeared)")
+            if now - noted > WAITING_NOTE_S:
+                absent = sorted(set(range(count)) - self.agents())
+                self.echo(f"world: {len(self.ready())} of {count} agents ready; waiting for "
+                          + (f"agents {_listed(absent)} to appear" if absent else "the handshake to finish"))
+                noted = now
+            if should_stop():
                 raise KeyboardInterrupt
             time.sleep(0.05)
-        echo(f"world: {count} agents connected in {time.monotonic() - began:.1f} s")
+        self.echo(f"world: {count} agents connected in {time.monotonic() - began:.1f} s")
 
-        world = DmpcWorld(config)
-        theta = np.tile(np.asarray(config.ocp.theta_d, dtype=float), (count, 1))
-        solve = {"cycle": [], "robot": [], "iteration": [], "time": [], "success": []}
-        fallbacks, missed, latencies, lost_rows, crashes = 0, 0, [], [], []
-        sent_total = 0
-        stopped_at: dict[int, float] = {}
-        start = time.perf_counter()
-        interrupted = False
+    def _cycles(self, config, progress, should_stop):
+        """Every cycle: states out, thetas in, the plant advanced: (world, record, wall time,
+        interrupted)."""
+        from curvetrack.sim.dmpc import DmpcWorld
+
+        world, record = DmpcWorld(config), _Record(config.count)
+        theta = np.tile(np.asarray(config.ocp.theta_d, dtype=float), (config.count, 1))
+        self._stopped_at, self.crashes, self._clock = {}, [], time.monotonic()
+        start, interrupted = time.perf_counter(), False
         try:
-            clock = time.monotonic()
             for k in range(config.cycles):
-                # at real time cycle k starts k periods after the first (no drift from the sleeps),
-                # or now if the world is behind, and the schedule goes on from there
-                cycle_began = time.monotonic()
-                if pace > 0 and cycle_began - (clock + k * dt / pace) > 0.1 * dt / pace:
-                    clock = cycle_began - k * dt / pace
-                scheduled = clock + k * dt / pace if pace > 0 else cycle_began
-                alive = agents()
-                for robot in range(count):
-                    if robot not in alive and robot not in stopped_at:
-                        stopped_at[robot] = k * dt
-                        world.stopped_from[robot] = k * dt
-                        crashes.append({"robot": robot, "stopped_at_t": k * dt,
-                                        "noticed_unix_s": agents.died.get(robot)})
-                        echo(f"world: agent {robot} is gone; its robot stops at t = {k * dt:g} s")
-                measured = world.measure()
-                for robot in sorted(alive):  # with the time since the cycle began, for the agents' round schedule
-                    sent = np.append(measured[robot], time.monotonic() - scheduled)
-                    session.put(keys.state(k, robot), encode(sent), express=True, congestion_control=BLOCK)
-                deadline = scheduled + dt / pace if pace > 0 else cycle_began + agent_timeout
-                wanted = {("theta", k, None, robot) for robot in alive}
-                stop = should_stop if should_stop is not None else (lambda: False)
-                got = inbox.wait(wanted, deadline, also=lambda: stop() or not alive.issubset(agents()))
-                if stop():  # Ctrl-C: this cycle is dropped, the finished ones are saved
-                    interrupted = True
+                if not self._cycle(world, record, k, theta, config.ocp.dt, should_stop):
+                    interrupted = True  # Ctrl-C: this cycle is dropped, the finished ones are saved
                     break
-                latencies.append(time.monotonic() - cycle_began)
-                counts = np.zeros(count, dtype=int)
-                lost = np.zeros(count, dtype=int)
-                for (_, _, _, robot), payload in got.items():
-                    values = decode(payload)
-                    theta[robot] = values[:2]
-                    counts[robot], fallbacks = int(values[2]), fallbacks + int(values[3])
-                    sent_total += int(values[4])
-                    lost[robot] = int(values[5])
-                    solves = int(values[7])
-                    times, success = values[8:8 + solves], values[8 + solves:8 + 2 * solves]
-                    solve["cycle"] += [k] * solves
-                    solve["robot"] += [robot] * solves
-                    solve["iteration"] += list(range(solves))
-                    solve["time"] += times.tolist()
-                    solve["success"] += (success > 0.5).tolist()
-                missed += len(wanted) - len(got)
-                lost_rows.append(lost)
-                world.advance(theta.copy(), counts)
                 if progress is not None:
                     progress(world.completed, config.cycles)
-                if should_stop is not None and should_stop():
-                    interrupted = world.completed < config.cycles
-                    break
-                if pace > 0:
-                    time.sleep(max(0.0, clock + (k + 1) * dt / pace - time.monotonic()))
         except KeyboardInterrupt:
             interrupted = True
-        wall = time.perf_counter() - start
-        session.put(keys.stop(), b"")
-        reports: dict[int, dict] = {}
-        wanted_reports = {("report", None, None, robot) for robot in agents()}
-        for (_, _, _, robot), payload in inbox.wait(wanted_reports, time.monotonic() + 3.0).items():
-            reports[robot] = json.loads(payload.decode())
-        done = world.completed
-        presumed = np.full(count, np.nan)
-        for report in reports.values():
-            for robot, t in report.get("presumed_dead", {}).items():
-                robot = int(robot)
-                presumed[robot] = t if np.isnan(presumed[robot]) else min(presumed[robot], t)
-        trace = world.trace(
-            wall, interrupted,
-            solve_cycle=np.asarray(solve["cycle"], dtype=int), solve_robot=np.asarray(solve["robot"], dtype=int),
-            solve_iteration=np.asarray(solve["iteration"], dtype=int),
-            solve_time_s=np.asarray(solve["time"], dtype=float),
-            solve_success=np.asarray(solve["success"], dtype=bool),
-            solve_status=["success" if ok else "failure" for ok in solve["success"]], solve_batched=False,
-            fallbacks=fallbacks, cycle_time_s=np.asarray(latencies[:done], dtype=float),
-            messages_sent=sent_total, messages_lost=np.array(lost_rows[:done], dtype=int).reshape(done, count),
-            presumed_dead=presumed,
-        )
-        messages = sum(r["sent"] for r in reports.values())
-        network = {
-            "run": run, "listen": listen, "pace": pace, "cycles": done, "robots": count,
-            "cycle_latency_ms": {key: value for key, value in percentiles_ms(latencies[:done]).items() if key != "mean"},
-            "missed_thetas": int(missed),
-            "messages_per_cycle": messages / done if done else None,
+        return world, record, time.perf_counter() - start, interrupted
+
+    def _cycle(self, world, record: _Record, k: int, theta: np.ndarray, dt: float, should_stop) -> bool:
+        """Cycle k; False when a stop was asked for before its thetas were in."""
+        pace = self.pace
+        began = time.monotonic()
+        # at real time cycle k starts k periods after the first (no drift from the sleeps), or
+        # now if the world is behind, and the schedule goes on from there
+        if pace > 0 and began - (self._clock + k * dt / pace) > 0.1 * dt / pace:
+            self._clock = began - k * dt / pace
+        scheduled = self._clock + k * dt / pace if pace > 0 else began
+        alive = self._notice_deaths(world, k, dt)
+        measured = world.measure()
+        for robot in sorted(alive):  # with the time since the cycle began, for the agents' round schedule
+            put(self.session, self.keys.state(k, robot), State(measured[robot], time.monotonic() - scheduled))
+        deadline = scheduled + dt / pace if pace > 0 else began + self.agent_timeout
+        wanted = {("theta", k, None, robot) for robot in alive}
+        got = self.inbox.wait(wanted, deadline, also=lambda: should_stop() or not alive.issubset(self.agents()))
+        if should_stop():
+            return False
+        record.latencies.append(time.monotonic() - began)
+        counts = record.cycle(k, {key[3]: decode(payload) for key, payload in got.items()}, theta, len(wanted))
+        world.advance(theta.copy(), counts)
+        if pace > 0:
+            time.sleep(max(0.0, self._clock + (k + 1) * dt / pace - time.monotonic()))
+        return True
+
+    def _notice_deaths(self, world, k: int, dt: float) -> set[int]:
+        """The live agents; a robot whose agent is gone stops where it is from cycle k."""
+        alive = self.agents()
+        for robot in range(world.count):
+            if robot not in alive and robot not in self._stopped_at:
+                self._stopped_at[robot] = world.stopped_from[robot] = k * dt
+                self.crashes.append({"robot": robot, "stopped_at_t": k * dt, "noticed_unix_s": self.agents.died.get(robot)})
+                self.echo(f"world: agent {robot} is gone; its robot stops at t = {k * dt:g} s")
+        return alive
+
+    def _reports(self) -> dict[int, dict]:
+        wanted = {("report", None, None, robot) for robot in self.agents()}
+        got = self.inbox.wait(wanted, time.monotonic() + 3.0)
+        return {robot: json.loads(payload.decode()) for (_, _, _, robot), payload in got.items()}
+
+    def _trace(self, world, record: _Record, wall: float, interrupted: bool, presumed_dead: np.ndarray):
+        from curvetrack.dmpc.strategy import SolveLog
+
+        done, count = world.completed, world.count
+        solve = record.solve
+        log = SolveLog(solve["cycle"], solve["robot"], solve["iteration"], solve["time"], solve["success"],
+                       ["success" if ok else "failure" for ok in solve["success"]])
+        return world.trace(wall, interrupted, **log.record(), fallbacks=record.fallbacks,
+                           cycle_time_s=np.asarray(record.latencies[:done], dtype=float), messages_sent=record.sent,
+                           messages_lost=np.array(record.lost_rows[:done], dtype=int).reshape(done, count),
+                           presumed_dead=presumed_dead)
+
+    def _network_report(self, record: _Record, config, reports: dict[int, dict]) -> dict:
+        done, count = len(record.lost_rows), config.count
+        spread = lambda values: {k: v for k, v in percentiles_ms(values).items() if k != "mean"}  # noqa: E731
+        return {
+            "run": self.run, "listen": self.listen, "pace": self.pace, "cycles": done, "robots": count,
+            "cycle_latency_ms": spread(record.latencies[:done]), "agent_cycle_ms": spread(record.agent_cycle_s),
+            "missed_thetas": int(record.missed),
+            "messages_per_cycle": sum(r["sent"] for r in reports.values()) / done if done else None,
             "bytes_per_cycle": sum(r["bytes_sent"] for r in reports.values()) / done if done else None,
-            "crashes": crashes,
+            "crashes": self.crashes,
             "agents": {str(robot): reports.get(robot, {"crashed": True}) for robot in range(count)},
         }
-        return trace, network
-    finally:
-        session.close()
+
+
+def _presumed_dead(reports: dict[int, dict], count: int) -> np.ndarray:
+    """Per robot, when an agent first presumed it dead [s] (nan: none did)."""
+    presumed = np.full(count, np.nan)
+    for report in reports.values():
+        for robot, t in report.get("presumed_dead", {}).items():
+            presumed[int(robot)] = t if np.isnan(presumed[int(robot)]) else min(presumed[int(robot)], t)
+    return presumed
+
+
+def _listed(robots: list[int]) -> str:
+    return ", ".join(map(str, robots[:12])) + (", ..." if len(robots) > 12 else "")

@@ -23,7 +23,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from curvetrack.storage import atomic_path  # noqa: E402
 
-__all__ = ["animate", "AnimationError", "frame_times"]
+__all__ = ["animate", "check_options", "AnimationError", "frame_times"]
 
 SIZE = (8.0, 6.0)  # inches, at DPI: 800 x 600 pixels (whole multiples of 8, as the encoder wants)
 DPI = 100
@@ -40,23 +40,24 @@ def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
     return np.minimum(np.arange(count) * speed / fps, duration)
 
 
-def animate(directory: Path, out: Optional[Path] = None, fps: float = 20.0, speed: float = 1.0,
-            colour: Literal["distance", "theta"] = "distance", links: bool = True,
-            progress: Optional[Callable[[int, int], None]] = None) -> Path:
-    """Write the animation of the run in ``directory`` (default ``directory/animation.mp4``)."""
-    from curvetrack.experiments.result import RunDirectoryError, RunResult
-
+def check_options(target: Path, fps: float, speed: float) -> None:
+    """:class:`AnimationError` (one line) for a frame rate or speed that is not positive, or a file
+    that is not .mp4 or .gif."""
     if not (np.isfinite(fps) and fps > 0):
         raise AnimationError(f"--fps: must be positive (got {fps:g})")
     if not (np.isfinite(speed) and speed > 0):
         raise AnimationError(f"--speed: must be positive (got {speed:g})")
-    target = Path(out) if out is not None else Path(directory) / "animation.mp4"
-    if target.suffix.lower() not in (".mp4", ".gif"):
-        raise AnimationError(f"--out: {target.name}: give a .mp4 or .gif file")
-    try:
-        result = RunResult.load(directory)
-    except RunDirectoryError as error:
-        raise AnimationError(str(error)) from None
+    if Path(target).suffix.lower() not in (".mp4", ".gif"):
+        raise AnimationError(f"--out: {Path(target).name}: give a .mp4 or .gif file")
+
+
+def animate(result, target: Path, fps: float = 20.0, speed: float = 1.0,
+            colour: Literal["distance", "theta"] = "distance", links: bool = True,
+            progress: Optional[Callable[[int, int], None]] = None) -> Path:
+    """Write the animation of a loaded run (:class:`~curvetrack.experiments.result.RunResult`)
+    to ``target`` (.mp4 or .gif)."""
+    target = Path(target)
+    check_options(target, fps, speed)
     t = np.asarray(result.t, dtype=float)
     times = frame_times(float(t[-1] - t[0]), fps, speed) + t[0]
     samples = np.clip(np.searchsorted(t, times + 1e-9, side="right") - 1, 0, len(t) - 1)
@@ -103,8 +104,8 @@ class _Scene:
         self.position = np.asarray(result.position, dtype=float)
         self.t = np.asarray(result.t, dtype=float)
         self.W = np.asarray(result.arrays["W"], dtype=float) if "W" in result.arrays else None
-        self.contacts = {tuple(p): result.metrics.get("first_contact_s", {}).get(f"{p[0]}-{p[1]}", 0.0)
-                         for p in result.metrics.get("collision_pairs", [])}
+        self.contacts = {tuple(p): result.metrics.first_contact_s.get(f"{p[0]}-{p[1]}", 0.0)
+                         for p in result.metrics.collision_pairs}
         self.trail = max(1, int(round(TRAIL_S / max(np.median(np.diff(self.t)) if len(self.t) > 1 else 1.0, 1e-9))))
         finite = self.position[np.isfinite(self.position).all(axis=2)]
         self.lo, self.hi = finite.min(axis=0) - 1.0, finite.max(axis=0) + 1.0
@@ -126,7 +127,7 @@ class _Scene:
 class _Planar(_Scene):
     def __init__(self, result, colour, links):
         super().__init__(result, colour, links)
-        from curvetrack.plots import contour_lines, curve_distance
+        from curvetrack.views.plots import contour_lines, curve_distance
 
         ax = self.ax = self.fig.add_subplot()
         expr = result.scenario.get("resolved", {}).get("curve_expr")
@@ -198,8 +199,8 @@ class _Spatial(_Scene):
         self.curve, self.curve_times, self.curve_lines = None, np.zeros(1), []
         if "curve" in scenario and "alpha1" in scenario["curve"]:
             from curvetrack.curves.spatial import space_curve_from_expressions
-            from curvetrack.experiments.html import CURVE_SAMPLES
-            from curvetrack.plots import curve_points_3d
+            from curvetrack.views.html import CURVE_SAMPLES
+            from curvetrack.views.plots import curve_points_3d
 
             curve = space_curve_from_expressions(scenario["curve"]["alpha1"], scenario["curve"]["alpha2"])
             self.curve_times = np.linspace(self.t[0], self.t[-1], CURVE_SAMPLES)

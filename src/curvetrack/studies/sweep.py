@@ -27,6 +27,7 @@ reports only those; the old ones stay on disk.
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import itertools
 import json
@@ -39,7 +40,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from curvetrack.experiments.budget import BudgetError, check_budget
-from curvetrack.experiments.kind import Experiment, experiment_for
+from curvetrack.experiments.kind import Experiment, Row, experiment_for
 from curvetrack.scenario.load import (
     ScenarioError,
     apply_overrides,
@@ -50,7 +51,8 @@ from curvetrack.scenario.load import (
 )
 from curvetrack.storage import write_csv_atomic, write_json_atomic, write_npz_atomic
 
-__all__ = ["SweepSpec", "Trial", "load_sweep", "run_sweep", "run_trial", "check_scheduler"]
+__all__ = ["SweepSpec", "Trial", "SweepResult", "SweepDirectoryError", "load_sweep", "run_sweep", "run_trial",
+           "check_scheduler"]
 
 
 class _Series(BaseModel):
@@ -159,7 +161,7 @@ def run_trial(scenario: dict) -> tuple[dict, dict[str, np.ndarray]]:
 
     settings = validate(scenario)
     result = run_scenario(settings)
-    return result.metrics, experiment_for(settings.kind).trial_arrays(result)
+    return result.metrics.to_json(), experiment_for(settings.kind).trial_arrays(result)
 
 
 def _trial_paths(out: Path, trial: Trial) -> tuple[Path, Path]:
@@ -207,19 +209,29 @@ def run_sweep(
     echo: Callable[[str], None] = print,
     failures: list[str] | None = None,
 ) -> str:
-    """Run the trials not yet stored under ``out``; then write the table and figures.
+    """Run the trials not yet stored under ``out``; then write the tables and figures.
 
-    Returns the collisions table as text; a trial that raised is described in ``failures`` (if
-    given) and at the end of the text, and is not stored, so the next run retries it.
+    Connects to the cluster first (``scheduler``: a running dask scheduler, else a local cluster
+    of ``workers`` processes): an address that does not answer as a dask scheduler is refused
+    (:class:`ScenarioError`) before ``out`` is created. Returns the configuration table as
+    text; a trial that raised is described in ``failures`` (if given) and at the end of the text,
+    and is not stored, so the next run retries it.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     pending = [trial for trial in spec.trials if not _trial_paths(out, trial)[0].exists()]
-    done = len(spec.trials) - len(pending)
-    echo(f"sweep {spec.name}: {len(spec.trials)} trials, {done} already stored, {len(pending)} to run -> {out}/")
     failures = [] if failures is None else failures
+    cluster = client = None
     if pending:
-        done = _run_pending(spec, pending, out, scheduler, workers, progress, failures, done)
+        cluster, client = _connect(scheduler, workers)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        done = len(spec.trials) - len(pending)
+        echo(f"sweep {spec.name}: {len(spec.trials)} trials, {done} already stored, {len(pending)} to run -> {out}/")
+        if pending:
+            _run_pending(client, spec, pending, out, progress, failures, done)
+    finally:
+        if client is not None:
+            _close(client, cluster)
     summary = summarize(spec, out)
     for line in failures:
         summary += f"\nFAILED (will be retried on the next run): {line}"
@@ -246,51 +258,79 @@ def _start_cluster(workers: int):
         signal.signal(signal.SIGINT, previous)
 
 
-def _run_pending(spec, pending, out, scheduler, workers, progress, failures, done) -> int:
-    """Submit the pending trials, store each as it finishes; Ctrl-C (KeyboardInterrupt) stops
-    the cluster quietly and propagates, every finished trial already stored."""
+SCHEDULER_TIMEOUT_S = 10.0
+
+
+def _connect(scheduler: str | None, workers: int):
+    """(local cluster or None, client). A ``scheduler`` address where something listens but no
+    dask scheduler answers (a web server, a silent port) is refused in one line within
+    :data:`SCHEDULER_TIMEOUT_S`: dask's client may otherwise wait, or read the other side's bytes
+    as a message length and try to allocate exabytes."""
+    import threading
+
+    from distributed import Client
+
+    if scheduler is None:
+        cluster = _start_cluster(workers)
+        return cluster, Client(cluster, timeout=SCHEDULER_TIMEOUT_S)
+    outcome: dict = {}
+
+    def connect() -> None:
+        try:
+            outcome["client"] = Client(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        except BaseException as error:  # noqa: BLE001 - MemoryError included: any failure is a refusal
+            outcome["error"] = error
+
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(SCHEDULER_TIMEOUT_S + 2.0)
+    if "client" in outcome:
+        return None, outcome["client"]
+    error = outcome.get("error")
+    why = f"{type(error).__name__}" if error is not None else f"no answer in {SCHEDULER_TIMEOUT_S + 2.0:g} s"
+    raise ScenarioError(f"--scheduler {scheduler}: something listens there, but not a dask scheduler ({why})")
+
+
+def _close(client, cluster) -> None:
+    """Close the client and the local cluster; their complaints while they shut down (cancelled
+    trials after a Ctrl-C, a worker's heartbeat meeting the closed scheduler) are expected and
+    say nothing about the trials."""
     import logging
 
-    from distributed import Client, as_completed
-
-    cluster = _start_cluster(workers) if scheduler is None else None
+    quiet = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
+    levels = [logger.level for logger in quiet]
+    for logger in quiet:
+        logger.setLevel(logging.CRITICAL + 1)
     try:
-        client = Client(scheduler if scheduler is not None else cluster, timeout=10)
-    except (OSError, TimeoutError) as error:
+        client.close()
         if cluster is not None:
             cluster.close()
-        raise ScenarioError(f"--scheduler {scheduler}: cannot connect ({type(error).__name__})") from None
-    try:
-        futures = {client.submit(run_trial, trial.scenario, pure=False,
-                                 key=f"trial-{trial.configuration}-{trial.index}-{trial.digest}"): trial
-                   for trial in pending}
+    finally:
+        for logger, level in zip(quiet, levels):
+            logger.setLevel(level)
+
+
+def _run_pending(client, spec, pending, out, progress, failures, done) -> int:
+    """Submit the pending trials, store each as it finishes; Ctrl-C (KeyboardInterrupt)
+    propagates, every finished trial already stored."""
+    from distributed import as_completed
+
+    futures = {client.submit(run_trial, trial.scenario, pure=False,
+                             key=f"trial-{trial.configuration}-{trial.index}-{trial.digest}"): trial
+               for trial in pending}
+    if progress:
+        progress(done, len(spec.trials))
+    for future in as_completed(futures):
+        trial = futures[future]
+        try:
+            metrics, arrays = future.result()
+        except Exception as error:  # noqa: BLE001 - one trial's failure must not stop the sweep
+            failures.append(f"{trial.configuration} trial {trial.index}: {type(error).__name__}: {error}")
+        else:
+            _store(out, trial, metrics, arrays)
+        done += 1
         if progress:
             progress(done, len(spec.trials))
-        for future in as_completed(futures):
-            trial = futures[future]
-            try:
-                metrics, arrays = future.result()
-            except Exception as error:  # noqa: BLE001 - one trial's failure must not stop the sweep
-                failures.append(f"{trial.configuration} trial {trial.index}: {type(error).__name__}: {error}")
-            else:
-                _store(out, trial, metrics, arrays)
-            done += 1
-            if progress:
-                progress(done, len(spec.trials))
-    finally:
-        # The cluster's complaints while it shuts down (cancelled trials after a Ctrl-C, a worker's
-        # heartbeat meeting the closed scheduler) are expected and say nothing about the trials.
-        quiet = [logging.getLogger(name) for name in ("distributed", "tornado", "asyncio")]
-        levels = [logger.level for logger in quiet]
-        for logger in quiet:
-            logger.setLevel(logging.CRITICAL + 1)
-        try:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-        finally:
-            for logger, level in zip(quiet, levels):
-                logger.setLevel(level)
     return done
 
 
@@ -299,66 +339,138 @@ def _group_label(key: str, value) -> str:
     return f"Δ = {value} s" if key == "mpc.horizon" else f"{key.split('.')[-1]} = {value}"
 
 
-def summarize(spec: SweepSpec, out: Path) -> str:
-    """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
-    plots; returns the configuration table as text. The columns are the kind's."""
-    from curvetrack.plots import boxplot_grouped, boxplot_groups
-
+def _collect(spec: SweepSpec, out: Path) -> tuple[dict, dict, dict]:
+    """The stored trials of every configuration: (their results.csv rows, their typed rows of the
+    kind, their kept arrays), by configuration."""
     experiment = spec.experiment
-    rows, arrays = {}, {}
+    rows, typed, arrays = {}, {}, {}
     for trial in spec.trials:
         json_path, npz_path = _trial_paths(out, trial)
         if not json_path.exists():
             continue
         record = json.loads(json_path.read_text(encoding="utf-8"))
+        row = experiment.trial_row.of(experiment.metrics.from_json(record["metrics"]))
         labels = {k.split(".")[-1] if k != "series" else k: v for k, v in trial.labels.items()}
         rows.setdefault(trial.configuration, []).append({
             "configuration": trial.configuration, **labels, "trial": trial.index, "seed": record.get("seed"),
-            **experiment.sweep_row(record["metrics"])})
+            **row.model_dump()})
+        typed.setdefault(trial.configuration, []).append(row)
         with np.load(npz_path) as data:
             arrays.setdefault(trial.configuration, []).append({k: data[k] for k in data.files})
+    return rows, typed, arrays
+
+
+def summarize(spec: SweepSpec, out: Path) -> str:
+    """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
+    plots; returns the configuration table as text. The columns are the kind's."""
+    from curvetrack.views.tables import text_table
+
+    experiment = spec.experiment
+    rows, typed, arrays = _collect(spec, out)
     every = [row for mine in rows.values() for row in mine]
     if every:
         write_csv_atomic(out / "results.csv", every)
     configurations = list(dict.fromkeys(trial.configuration for trial in spec.trials))
     expected = {c: sum(1 for t in spec.trials if t.configuration == c) for c in configurations}
-    table = [{"configuration": c, "trials_done": len(rows.get(c, [])), "trials": expected[c],
-              **experiment.sweep_summary(rows.get(c, []), arrays.get(c, []))} for c in configurations]
-    write_csv_atomic(out / "collisions.csv", table)
+    table = [experiment.configuration_row(configuration=c, trials_done=len(typed.get(c, [])), trials=expected[c],
+                                          **experiment.summarise(typed.get(c, []), arrays.get(c, [])))
+             for c in configurations]
+    write_csv_atomic(out / "collisions.csv", [row.model_dump() for row in table])
     write_json_atomic(out / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
                                            "configurations": configurations})
-    # Box plots, one figure per series and measure (the dissertation's a/b and c/d panels). With
-    # a grid of two keys, in its layout: grouped by the second key (Delta), coloured by the first
-    # (the scheme), each box noted with its trials with a collision.
-    summaries = {r["configuration"]: r for r in table}
+    _draw_boxes(spec, out, {row.configuration: row for row in table}, typed, arrays)
+    headers = [column.header for column in experiment.configuration_columns]
+    cells = [[str(column.value(row)) for column in experiment.configuration_columns] for row in table]
+    return text_table(headers, cells) + f"\nwrote {out}/results.csv, collisions.csv, box_*.png"
+
+
+def _draw_boxes(spec: SweepSpec, out: Path, summaries: dict, typed: dict, arrays: dict) -> None:
+    """Box plots, one figure per series and measure (the dissertation's a/b and c/d panels). With a
+    grid of two keys, in its layout: grouped by the second key (Delta), coloured by the first (the
+    scheme), each box noted with its trials with a collision."""
+    from curvetrack.views.plots import boxplot_grouped, boxplot_groups
+
     labels = {t.configuration: t.labels for t in spec.trials}
+    configurations = list(summaries)
     for series in dict.fromkeys(t.labels["series"] for t in spec.trials):
-        mine = [c for c in configurations if c in rows and c.startswith(f"series={series}")]
-        if not mine:
-            continue
-        label = lambda c: c.replace(f"series={series}_", "").replace("_", "\n")  # noqa: E731
-        for box in experiment.sweep_boxes:
-            groups = [(c, np.asarray(box.collect(rows[c], arrays[c]), dtype=float)) for c in mine]
+        mine = [c for c in configurations if c in typed and c.startswith(f"series={series}")]
+        for box in spec.experiment.sweep_boxes if mine else ():
+            groups = [(c, np.asarray(box.collect(typed[c], arrays[c]), dtype=float)) for c in mine]
             groups = [(c, values[np.isfinite(values)]) for c, values in groups]
             if not any(len(values) for _, values in groups):
                 continue
             path, title = out / f"box_{box.name}_{series}.png", f"{spec.name} ({', '.join(filter(None, (series, box.note)))})"
-            if len(spec.grid_keys) == 2:
-                first, second = spec.grid_keys
-                collided = lambda c: (f"{summaries[c]['trials_with_collision']}/{summaries[c]['trials_done']} collided"  # noqa: E731
-                                      if "trials_with_collision" in summaries[c] else "")
-                boxplot_grouped([(_group_label(second, labels[c][second]), str(labels[c][first]), values,
-                                  collided(c)) for c, values in groups], box.label, path, log=box.log, title=title,
-                                group_title="prediction horizon" if second == "mpc.horizon" else second,
-                                colour_title=first.split(".")[-1])
-            else:
-                boxplot_groups([(label(c), values) for c, values in groups if len(values)], box.label, path,
-                               log=box.log, title=title)
-    columns = experiment.sweep_columns()
-    header = f"{'configuration':<48} {'done':>9}" + "".join(f" {c.header:>14}" for c in columns)
-    lines = [header, "-" * len(header)]
-    for r in table:
-        lines.append(f"{r['configuration']:<48} {r['trials_done']:>4}/{r['trials']:<4}"
-                     + "".join(f" {str(c.value(r)):>14}" for c in columns))
-    lines.append(f"wrote {out}/results.csv, collisions.csv, box_*.png")
-    return "\n".join(lines)
+            if len(spec.grid_keys) != 2:
+                boxplot_groups([(c.replace(f"series={series}_", "").replace("_", "\n"), values)
+                                for c, values in groups if len(values)], box.label, path, log=box.log, title=title)
+                continue
+            first, second = spec.grid_keys
+            noted = [(_group_label(second, labels[c][second]), str(labels[c][first]), values,
+                      f"{summaries[c].trials_with_collision}/{summaries[c].trials_done} collided") for c, values in groups]
+            boxplot_grouped(noted, box.label, path, log=box.log, title=title,
+                            group_title="prediction horizon" if second == "mpc.horizon" else second,
+                            colour_title=first.split(".")[-1])
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """A finished (or partly finished) sweep read back from its directory: ``name``, ``kind``,
+    ``grid`` (its keys), ``trials`` (results.csv: a dict per trial) and ``configurations``
+    (collisions.csv: the kind's typed rows)."""
+
+    name: str
+    kind: str
+    grid: tuple[str, ...]
+    trials: tuple[dict, ...]
+    configurations: tuple[Row, ...]
+    directory: Path
+
+    @classmethod
+    def load(cls, directory: str | Path) -> "SweepResult":
+        """:class:`SweepDirectoryError` (one line) for a directory that is not a sweep's."""
+        directory = Path(directory)
+        needed = [directory / name for name in ("collisions.csv", "results.csv")]
+        if not all(p.is_file() for p in needed):
+            raise SweepDirectoryError(f"{directory}: neither a run (metrics.json) nor a sweep (collisions.csv, "
+                                      "results.csv)")
+        try:
+            meta = json.loads((directory / "sweep.json").read_text(encoding="utf-8")) \
+                if (directory / "sweep.json").exists() else {}
+            experiment = experiment_for(meta.get("kind", "dmpc"))
+            trials = tuple(_read_csv(directory / "results.csv"))
+            rows = tuple(experiment.configuration_row.from_csv(row) for row in _read_csv(directory / "collisions.csv"))
+        except (OSError, ValueError, KeyError, csv.Error, ValidationError) as error:
+            raise SweepDirectoryError(f"{directory}: damaged sweep ({type(error).__name__})") from None
+        return cls(name=str(meta.get("name", directory.name)), kind=experiment.kind, grid=tuple(meta.get("grid", ())),
+                   trials=trials, configurations=rows, directory=directory)
+
+    def table(self) -> tuple[list[str], list[list[str]]]:
+        """The configuration table of the kind: (headers, rows of cells)."""
+        columns = experiment_for(self.kind).configuration_columns
+        return [c.header for c in columns], [[str(c.value(row)) for c in columns] for row in self.configurations]
+
+    def to_pandas(self, table: str = "trials"):
+        """A :class:`pandas.DataFrame` of the trials (results.csv: a row per trial, numbers as
+        numbers) or, ``table="configurations"``, of collisions.csv."""
+        import pandas as pd
+
+        if table == "configurations":
+            return pd.DataFrame([row.model_dump() for row in self.configurations])
+        if table != "trials":
+            raise ValueError(f"table: {table!r} is not 'trials' or 'configurations'")
+        return pd.read_csv(self.directory / "results.csv")
+
+    def report(self, out: str | Path) -> Path:
+        """Write the sweep's self-contained HTML page (:mod:`curvetrack.views.html`) to ``out``."""
+        from curvetrack.views.html import sweep_page
+
+        return sweep_page(self, Path(out))
+
+
+class SweepDirectoryError(ValueError):
+    """A directory that is not a readable sweep; ``str(error)`` is one line saying why."""
+
+
+def _read_csv(path: Path) -> list[dict]:
+    with open(path, encoding="utf-8", newline="") as handle:
+        return list(csv.DictReader(handle))

@@ -28,15 +28,20 @@ __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_
 
 
 class RunResult(Protocol):
-    """What the figures read of a run (:class:`curvetrack.experiments.result.RunResult` is one)."""
+    """What the figures read of a run (:class:`curvetrack.experiments.result.RunResult` is one):
+    its scenario (scenario.json), typed metrics and arrays."""
 
     scenario: dict
-    metrics: dict
+    metrics: object
     arrays: dict
     solves: dict
     t: np.ndarray
     position: np.ndarray
     W: np.ndarray
+
+
+def _g(value, spec: str = ".3g") -> str:
+    return "-" if value is None else format(value, spec)
 
 
 def _save(fig, path: Path) -> Path:
@@ -93,7 +98,7 @@ def plot_trajectories(result: RunResult, path: Path) -> Path:
         ax.plot(position[0, i, 0], position[0, i, 1], "o", mfc="none", color=c, ms=6)
         ax.add_patch(plt.Circle(position[-1, i], radius, color=c, alpha=0.6))
     m = result.metrics
-    ax.set_title(f"{m['robots']} robots, {m['mode']}: collisions {m['collisions']}, W(t_f) = {m['W_final']:.3g}")
+    ax.set_title(f"{m.robots} robots, {m.mode}: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal")
@@ -306,8 +311,8 @@ def _quad_errors(result: RunResult, path: Path) -> Path:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("position error [m]")
     m = result.metrics
-    steady = "-" if m["rms_position_error_steady_m"] is None else f"{m['rms_position_error_steady_m']:.4f} m"
-    ax.set_title(f"RMS {m['rms_position_error_m']:.4f} m; after {m['steady_from_s']:g} s {steady}", fontsize=10)
+    steady = "-" if m.rms_position_error_steady_m is None else f"{m.rms_position_error_steady_m:.4f} m"
+    ax.set_title(f"RMS {_g(m.rms_position_error_m, '.4f')} m; after {m.steady_from_s:g} s {steady}", fontsize=10)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -331,7 +336,7 @@ def _quad_inputs(result: RunResult, path: Path) -> Path:
 def plot_cascade_run(result: RunResult, directory: Path) -> list[Path]:
     """Figures of a cascade run: trajectories_3d.png (the curve at t = 0 and t_f), W.png, inputs.png."""
     m = result.metrics
-    title = f"{m['robots']} quadrotors: collisions {m['collisions']}, W(t_f) = {m['W_final']:.3g}"
+    title = f"{m.robots} quadrotors: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}"
     return [_quad_trajectories(result, directory / "trajectories_3d.png", _curve_at_both_ends(result), title),
             _quad_W(result, directory / "W.png"), _quad_inputs(result, directory / "inputs.png")]
 
@@ -340,7 +345,7 @@ def plot_tracking_run(result: RunResult, directory: Path) -> list[Path]:
     """Figures of a tracking run: trajectories_3d.png (with the reference), states.png,
     tracking_error.png, inputs.png."""
     m = result.metrics
-    title = f"tracking ({'robust' if m['robust'] else 'nominal'}): RMS error {m['rms_position_error_m']:.3f} m"
+    title = f"tracking ({'robust' if m.robust else 'nominal'}): RMS error {_g(m.rms_position_error_m, '.3f')} m"
     return [_quad_trajectories(result, directory / "trajectories_3d.png", _reference(result), title),
             _quad_states(result, directory / "states.png"), _quad_errors(result, directory / "tracking_error.png"),
             _quad_inputs(result, directory / "inputs.png")]

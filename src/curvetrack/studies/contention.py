@@ -47,7 +47,7 @@ def busy_processes(count: int, limit_s: float = 600.0) -> Iterator[list[int]]:
 
 def _workloads(quick: bool):
     """name -> (prepare(threads) -> run() -> seconds of the timed part, what it measures)."""
-    from curvetrack.experiments.bench import _scaled_dmpc
+    from curvetrack.studies.bench import _scaled_dmpc
     from curvetrack.experiments.cascade import build_cascade_config
     from curvetrack.dmpc import compose
     from curvetrack.mpc.fast import FastBackend
@@ -56,10 +56,10 @@ def _workloads(quick: bool):
     from curvetrack.sim.dmpc import simulate_dmpc
     from curvetrack.sim.engines import CompiledEngine
 
-    base = "scenarios/dmpc-distributed-small.toml"
+    base = "dmpc-distributed-small"  # the shipped scenarios
     small = compose(load_scenario(base, ['mpc.solver="fast"', f"duration={2.0 if quick else 10.0}"]))
     large = compose(_scaled_dmpc(base, 200 if quick else 1000, 2 if quick else 3))
-    quad = build_cascade_config(load_scenario("scenarios/quad-8.toml", [f"duration={2.0 if quick else 30.0}"]))
+    quad = build_cascade_config(load_scenario("quad-8", [f"duration={2.0 if quick else 30.0}"]))
 
     def dmpc(config, per_cycle: bool):
         def prepare(threads):

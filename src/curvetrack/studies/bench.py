@@ -201,7 +201,7 @@ def machine() -> dict:
 
 def run_bench(quick: bool = False, echo: Callable[[str], None] = lambda _: None) -> dict:
     """Everything, or (``quick``) a seconds-long smoke version with the same shape."""
-    dmpc_base, quad_base = "scenarios/dmpc-distributed-small.toml", "scenarios/quad-8.toml"
+    dmpc_base, quad_base = "dmpc-distributed-small", "quad-8"  # the shipped scenarios
     start = time.perf_counter()
     echo("solvers (recorded local problems, both backends):")
     solvers = bench_solvers(dmpc_base, duration=0.5 if quick else 10.0, echo=echo)
@@ -242,3 +242,22 @@ def bench_table(report: dict) -> str:
                         [[n, f"{c['s_per_cycle']:.4f}", f"{c['per_robot_ms']:.3f}", f"{c['mean_neighbours']:.2f}"]
                          for n, c in report["dmpc_cycle"].items()]))
     return "\n\n".join(parts)
+
+
+def bench_report(quick: bool = False, contention: bool = False, echo: Callable[[str], None] = lambda _: None
+                 ) -> tuple[dict, str]:
+    """``curvetrack bench``: (the report, its tables as text): the speed figures, or
+    (``contention``) the kernels under competing processes."""
+    if contention:
+        from curvetrack.studies.contention import contention_table, run_contention
+
+        report = {"machine": machine(), "quick": quick, "contention": run_contention(quick=quick, echo=echo)}
+        info = report["machine"]
+        head = (f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; default: up "
+                f"to {report['contention']['default_threads_idle']} threads, as many as other processes leave cores free")
+        return report, head + "\n" + contention_table(report["contention"])
+    report = run_bench(quick=quick, echo=echo)
+    info = report["machine"]
+    head = (f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; bench took "
+            f"{report['bench_wall_s']:.0f} s")
+    return report, head + "\n" + bench_table(report)

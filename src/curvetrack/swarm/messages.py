@@ -1,0 +1,171 @@
+"""The swarm's messages, typed: one dataclass and one codec per kind.
+
+Every payload is ``[version (1 byte)][kind (1 byte)][body]``, the body little-endian float64
+values in the order each class lists its fields (counts as floats, a trailing array's length
+before it where there is one). :func:`encode` and :func:`decode` are the only code that reads or
+writes a payload; :func:`decode` refuses, in one line (:class:`MessageError`), a payload of
+another :data:`VERSION` — a world and an agent of different curvetrack versions refuse each
+other at their first exchange (:class:`Join`, :class:`Welcome`) — and one that is malformed.
+
+| kind | from → to | body |
+|---|---|---|
+| :class:`State` | world → agent i | i's measured state (d), then s since the world's cycle began |
+| :class:`Broadcast` | agent i → agent j | x_ii (d), theta_ii (2) (Algorithm 4.1, line 8) |
+| :class:`Proposal` | agent i → agent j | theta_ij (2), y_ij (2) (lines 10-11) |
+| :class:`Consensus` | agent j → agent i | z_j (2) (line 12) |
+| :class:`Lost` | agent i → agent j | none: a message its injected loss dropped (sent at ``--pace 0`` only, so that nobody waits for it) |
+| :class:`NotPartner` | agent i → agent j | none: "I do not count you as a partner this cycle" (one-sided neighbour sets) |
+| :class:`Theta` | agent i → world | theta_i (2), neighbours, fell back (0/1), messages sent and lost this cycle, the cycle's wall time [s], S, S solve times [s], S successes (0/1) |
+| :class:`Hello` | agent i → agent j | none: repeated until the run starts, so that every pair's link is up |
+| :class:`Join` | agent i → world | i: the agent's first word to the world, repeated until welcomed |
+| :class:`Welcome` | world → agent i | i: the world's answer (its version in the header) |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import ClassVar
+
+import numpy as np
+
+__all__ = ["VERSION", "MessageError", "State", "Broadcast", "Proposal", "Consensus", "Lost", "NotPartner", "Theta",
+           "Hello", "Join", "Welcome", "encode", "decode"]
+
+VERSION = 1
+
+
+class MessageError(ValueError):
+    """A payload that is not a message of this version; ``str(error)`` is one line."""
+
+
+def _floats(array) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype="<f8").ravel()
+
+
+@dataclass(frozen=True)
+class _Message:
+    CODE: ClassVar[int]
+    SIZES: ClassVar[tuple] = ()  # each field's count of values, in order (None: the rest)
+
+    def body(self) -> np.ndarray:
+        """The float64 values after the header."""
+        return np.concatenate([_floats(getattr(self, f.name)) for f in fields(self)]) if fields(self) else np.zeros(0)
+
+    @classmethod
+    def from_body(cls, values: np.ndarray) -> "_Message":
+        fixed = sum(n for n in cls.SIZES if n is not None)
+        if len(values) < fixed or (None not in cls.SIZES and len(values) != fixed):
+            raise MessageError(f"a malformed {cls.__name__} message ({len(values)} values)")
+        parts, at = [], 0
+        for f, size in zip(fields(cls), cls.SIZES):
+            size = len(values) - fixed if size is None else size
+            part = values[at:at + size]
+            parts.append(int(part[0]) if f.type == "int" else float(part[0]) if f.type == "float" else part.copy())
+            at += size
+        return cls(*parts)
+
+
+@dataclass(frozen=True)
+class State(_Message):
+    CODE: ClassVar[int] = 1
+    SIZES: ClassVar[tuple] = (None, 1)
+    state: np.ndarray
+    since_cycle_start: float
+
+
+@dataclass(frozen=True)
+class Broadcast(_Message):
+    CODE: ClassVar[int] = 2
+    SIZES: ClassVar[tuple] = (None, 2)
+    state: np.ndarray
+    theta: np.ndarray
+
+
+@dataclass(frozen=True)
+class Proposal(_Message):
+    CODE: ClassVar[int] = 3
+    SIZES: ClassVar[tuple] = (2, 2)
+    theta: np.ndarray
+    y: np.ndarray
+
+
+@dataclass(frozen=True)
+class Consensus(_Message):
+    CODE: ClassVar[int] = 4
+    SIZES: ClassVar[tuple] = (2,)
+    z: np.ndarray
+
+
+@dataclass(frozen=True)
+class Lost(_Message):
+    CODE: ClassVar[int] = 5
+
+
+@dataclass(frozen=True)
+class NotPartner(_Message):
+    CODE: ClassVar[int] = 6
+
+
+@dataclass(frozen=True)
+class Theta(_Message):
+    CODE: ClassVar[int] = 7
+    theta: np.ndarray
+    neighbours: int
+    fell_back: int
+    sent: int
+    lost: int
+    cycle_time_s: float
+    solve_times_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    solve_success: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def body(self):
+        head = [*self.theta, self.neighbours, self.fell_back, self.sent, self.lost, self.cycle_time_s,
+                len(self.solve_times_s)]
+        return np.concatenate([_floats(head), _floats(self.solve_times_s), _floats(self.solve_success)])
+
+    @classmethod
+    def from_body(cls, values):
+        if len(values) < 8 or len(values) != 8 + 2 * int(values[7]):
+            raise MessageError(f"a malformed {cls.__name__} message ({len(values)} values)")
+        solves = int(values[7])
+        return cls(values[:2].copy(), int(values[2]), int(values[3]), int(values[4]), int(values[5]), float(values[6]),
+                   values[8:8 + solves].copy(), values[8 + solves:] > 0.5)
+
+
+@dataclass(frozen=True)
+class Hello(_Message):
+    CODE: ClassVar[int] = 8
+
+
+@dataclass(frozen=True)
+class Join(_Message):
+    CODE: ClassVar[int] = 9
+    SIZES: ClassVar[tuple] = (1,)
+    robot: int
+
+
+@dataclass(frozen=True)
+class Welcome(Join):
+    CODE: ClassVar[int] = 10
+
+
+_KINDS = {kind.CODE: kind for kind in (State, Broadcast, Proposal, Consensus, Lost, NotPartner, Theta, Hello, Join,
+                                       Welcome)}
+
+
+def encode(message: _Message, version: int = VERSION) -> bytes:
+    """The payload of ``message`` (``version``: this one's; another only to test a refusal)."""
+    return bytes([version, message.CODE]) + message.body().tobytes()
+
+
+def decode(payload: bytes) -> _Message:
+    """The message of a payload; :class:`MessageError` for another version or a malformed one."""
+    if len(payload) < 2 or (len(payload) - 2) % 8:
+        raise MessageError(f"a malformed message ({len(payload)} bytes)")
+    if payload[0] != VERSION:
+        raise MessageError(f"a message of version {payload[0]} came, this curvetrack speaks version {VERSION}: run the "
+                           "world and every agent from the same curvetrack")
+    kind = _KINDS.get(payload[1])
+    if kind is None:
+        raise MessageError(f"a message of unknown kind {payload[1]}")
+    return kind.from_body(np.frombuffer(payload, dtype="<f8", offset=2))
