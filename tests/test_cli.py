@@ -50,14 +50,14 @@ def test_every_scenario_runs_a_few_cycles_headless(path, tmp_path):
 
 
 def test_demo_is_the_distributed_small_scenario():
-    """The same settings but the solver: the file names the reference, Ipopt; the demo takes the
-    default, "auto" ("fast" where a C compiler is present)."""
+    """The demo runs the shipped file; the file is Sec. 5.2's defaults on the small curve, with
+    the default solver "auto" ("fast" where a C compiler is present)."""
     from_file = load_scenario(SMALL)
-    demo = DmpcScenario.model_validate({"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0,
-                                        "curve": {"expr": NAMED_CURVES["quartic-small"]}})
-    assert from_file.mpc.solver == "ipopt" and demo.mpc.solver == "auto"
-    exclude = {"name": True, "description": True, "mpc": {"solver"}}
-    assert demo.model_dump(exclude=exclude) == from_file.model_dump(exclude=exclude)
+    defaults = DmpcScenario.model_validate({"kind": "dmpc", "name": "demo", "seed": 1, "duration": 40.0,
+                                            "curve": {"expr": NAMED_CURVES["quartic-small"]}})
+    assert from_file.mpc.solver == "auto"
+    exclude = {"name": True, "description": True}
+    assert defaults.model_dump(exclude=exclude) == from_file.model_dump(exclude=exclude)
 
 
 def test_set_overrides_reach_the_run(tmp_path):
@@ -151,8 +151,9 @@ def test_ctrl_c_saves_the_finished_cycles(tmp_path):
     import time
 
     out = tmp_path / "o"
-    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", SMALL, "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", SMALL, "--out", str(out), "--set",
+                             'mpc.solver="ipopt"'], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     assert "curvetrack: running" in proc.stderr.readline()  # the first cycle is done, the handler installed
     time.sleep(3)
     os.killpg(proc.pid, signal.SIGINT)

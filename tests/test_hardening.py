@@ -266,7 +266,7 @@ def test_a_ctrl_c_while_building_ends_the_run_at_once_and_writes_nothing(tmp_pat
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "curvetrack.cli", "run", str(ROOT / "scenarios" /
                              "dmpc-centralized-si-exp.toml"), "--set", "robots.count=40", "--set",
-                             "robots.start_box=[-20, 20, -20, 20]", "--out", str(out)],
+                             "robots.start_box=[-20, 20, -20, 20]", "--set", 'mpc.solver="ipopt"', "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(2.5)
     assert proc.poll() is None, proc.communicate()
@@ -318,7 +318,7 @@ def test_the_estimate_grows_with_what_drives_it():
         settings = load_scenario(path, list(sets))
         return experiment_for(settings.kind).estimate(settings)
 
-    small = budget(SMALL)
+    small = budget(SMALL, 'mpc.solver="ipopt"')
     assert 2e8 < small.memory_bytes < 1e9 and 1 < small.seconds < 300  # Ipopt, 40 s: measured 61 s
     assert budget(SMALL, "duration=4000.0").memory_bytes > 2.5 * small.memory_bytes
     assert budget(SMALL, 'mpc.solver="fast"').seconds < small.seconds / 10
