@@ -18,7 +18,9 @@ import argparse
 import csv
 import math
 import statistics
+
 from pathlib import Path
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 METHODS = {  # series label after the dynamics -> what the table calls it
     "law": "law alone (θ_d)",
@@ -115,12 +117,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("sweep", type=Path, help="the sweep's output directory (results.csv)")
     parser.add_argument("--figures", type=Path, default=None, help="write the box plots into this directory")
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    rows = load(args.sweep)
-    print(table(rows))
-    if args.figures is not None:
-        for path in figures(rows, args.figures):
-            print(f"wrote {path}")
+    with published("baselines", args.docs):
+        rows = load(args.sweep)
+        print(table(rows))
+        if args.figures is not None:
+            for path in figures(rows, args.figures):
+                print(f"wrote {path}")
 
 
 if __name__ == "__main__":

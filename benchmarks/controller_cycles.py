@@ -15,12 +15,13 @@ import argparse
 
 import numpy as np
 
-from curvetrack.dmpc import DistributedMpc, DmpcController
-from curvetrack.dmpc import compose
+from curvetrack.dmpc import DistributedMpc, DmpcController, compose
 from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.problem import build_local_problem
 from curvetrack.scenario.load import load_scenario
+
 from curvetrack.sim.dmpc import simulate_dmpc
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 class _Lazy(dict):
@@ -61,15 +62,17 @@ def case(solver: str, lazy: bool, budget: float | None, duration: float) -> dict
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=20.0)
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    print(f"12 robots, small curve, {args.duration:g} s; cycle times in ms")
-    print(f"{'case':<34} {'median':>8} {'max':>8} {'max/med':>8} {'first':>8} {'>0.1 s':>8} {'stops':>6} {'W(t_f)':>8}")
-    for solver, lazy, budget in (("fast", True, None), ("fast", False, None), ("ipopt", True, None),
-                                 ("ipopt", False, None), ("ipopt", False, 0.08)):
-        r = case(solver, lazy, budget, args.duration)
-        name = f"{solver}, {'lazy' if lazy else 'built up front'}" + (f", budget {budget:g} s" if budget else "")
-        print(f"{name:<34} {r['median_ms']:8.2f} {r['max_ms']:8.2f} {r['ratio']:8.2f} {r['first_ms']:8.2f} "
-              f"{r['over_100ms']:>4}/{r['cycles']:<3} {r['budget_stops']:>6} {r['W_final']:8.3g}")
+    with published("controller-cycles", args.docs):
+        print(f"12 robots, small curve, {args.duration:g} s; cycle times in ms")
+        print(f"{'case':<34} {'median':>8} {'max':>8} {'max/med':>8} {'first':>8} {'>0.1 s':>8} {'stops':>6} {'W(t_f)':>8}")
+        for solver, lazy, budget in (("fast", True, None), ("fast", False, None), ("ipopt", True, None),
+                                     ("ipopt", False, None), ("ipopt", False, 0.08)):
+            r = case(solver, lazy, budget, args.duration)
+            name = f"{solver}, {'lazy' if lazy else 'built up front'}" + (f", budget {budget:g} s" if budget else "")
+            print(f"{name:<34} {r['median_ms']:8.2f} {r['max_ms']:8.2f} {r['ratio']:8.2f} {r['first_ms']:8.2f} "
+                  f"{r['over_100ms']:>4}/{r['cycles']:<3} {r['budget_stops']:>6} {r['W_final']:8.3g}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ from curvetrack.dmpc import compose
 from curvetrack.mpc.backends import IpoptBackend
 from curvetrack.mpc.fast import FastBackend
 from curvetrack.scenario.load import load_scenario
+
 from curvetrack.sim.dmpc import simulate_dmpc
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 def main() -> None:
@@ -47,4 +49,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    with published("distributed20-sensitivity", parser.parse_args().docs):
+        main()

@@ -30,7 +30,9 @@ from curvetrack.curves.planar import curve_from_expression
 from curvetrack.dynamics.planar import make_dynamics
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.fast import FastBackend, _model_functions
+
 from curvetrack.mpc.problem import OcpSettings, build_local_problem, rollout_positions
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 def compiled(function: ca.Function, work: Path) -> tuple[ca.Function, float]:
@@ -98,4 +100,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    with published("fast-candidates", parser.parse_args().docs):
+        main()

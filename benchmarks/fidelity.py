@@ -24,6 +24,7 @@ alpha^2 >= 0.01); the median W(t_f); the closest any two robots came.
 from __future__ import annotations
 
 import argparse
+import shutil
 import csv
 import json
 import math
@@ -32,7 +33,9 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
+
 from pathlib import Path
+from _pages import IMAGES, published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 ROOT = Path(__file__).resolve().parents[1]
 STUDIES = {name: ROOT / "sweeps" / f"{name}.toml" for name in ("fig5-12", "fig5-14", "centralized")}
@@ -251,25 +254,30 @@ def main() -> None:
     parser.add_argument("--studies", action="store_true",
                         help="run the three studies alone (defaults) and print their tables beside the text "
                              "(with --table: print only)")
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    chosen = [e for e in EXPERIMENTS if args.only in e.name]
-    if args.studies:
-        studies = [e for e in EXPERIMENTS if e.name.endswith("-defaults")]
-        for e in studies if not args.table else ():
-            print(f"{e.name:<28} {run(e, args.out, args.workers):7.1f} s", flush=True)
-        for e in studies:
-            print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
-        print(closest_table([e for e in studies if e.study != "centralized"], args.out))
-        return
-    if args.list:
-        for e in chosen:
-            print(f"{e.name:<28} {e.study:<12} {e.reading}")
-        return
-    if not args.table:
-        for e in chosen:
-            seconds = run(e, args.out, args.workers)
-            print(f"{e.name:<28} {seconds:7.1f} s", flush=True)
-    print(table(chosen, args.out))
+    with published("fidelity-studies" if args.studies else "fidelity-experiments", args.docs):
+        chosen = [e for e in EXPERIMENTS if args.only in e.name]
+        if args.studies:
+            studies = [e for e in EXPERIMENTS if e.name.endswith("-defaults")]
+            for e in studies if not args.table else ():
+                print(f"{e.name:<28} {run(e, args.out, args.workers):7.1f} s", flush=True)
+            for e in studies:
+                print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
+                if args.docs:  # the study's box plots beside its table
+                    for figure in sorted((args.out / e.name).glob("box_*.png")):
+                        shutil.copy(figure, IMAGES / f"{e.study}-{figure.name}")
+            print(closest_table([e for e in studies if e.study != "centralized"], args.out))
+            return
+        if args.list:
+            for e in chosen:
+                print(f"{e.name:<28} {e.study:<12} {e.reading}")
+            return
+        if not args.table:
+            for e in chosen:
+                seconds = run(e, args.out, args.workers)
+                print(f"{e.name:<28} {seconds:7.1f} s", flush=True)
+        print(table(chosen, args.out))
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ import numpy as np
 
 from curvetrack.experiments.runner import run_scenario
 from curvetrack.scenario import load_scenario
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 def shipped_start() -> None:
@@ -51,11 +52,17 @@ def sweep(directory: Path) -> None:
 
 
 if __name__ == "__main__":
-    print("1. the shipped start")
-    shipped_start()
-    directory = Path(sys.argv[1] if len(sys.argv) > 1 else "runs/quad-figure-eight-starts")
-    if (directory / "results.csv").exists():
-        print(f"2. the sweep in {directory}")
-        sweep(directory)
-    else:
-        print(f"2. no sweep in {directory}: run curvetrack sweep sweeps/quad-figure-eight-starts.toml first")
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("sweep", nargs="?", type=Path, default=Path("runs/quad-figure-eight-starts"))
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    args = parser.parse_args()
+    with published("figure-eight-start", args.docs):
+        print("1. the shipped start")
+        shipped_start()
+        if (args.sweep / "results.csv").exists():
+            print(f"2. the sweep in {args.sweep}")
+            sweep(args.sweep)
+        else:
+            print(f"2. no sweep in {args.sweep}: run curvetrack sweep quad-figure-eight-starts first")

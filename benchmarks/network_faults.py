@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import os
+
 from concurrent.futures import ProcessPoolExecutor
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 CASES = {
     "no loss": [],
@@ -52,17 +54,19 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=40.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    jobs = [(system, case, positions, args.duration, args.seed) for system in SYSTEMS for case in CASES
-            for positions in ("messages", "sensed")
-            if positions == "messages" or case in ("crash", "silent", "stuck")]
-    print("| system | case | positions | colliding pairs | closest [m] | W(t_f) | messages lost | robot 0 presumed dead [s] |")
-    print("|---|---|---|---|---|---|---|---|")
-    with ProcessPoolExecutor(args.workers) as pool:
-        for system, case, positions, collisions, closest, W, lost, dead in pool.map(run, jobs):
-            dead_text = "-" if dead != dead else f"{dead:.1f}"
-            print(f"| {system} | {case} | {positions} | {collisions} | {closest:.3f} | {W:.3g} | {lost:.1%} | {dead_text} |",
-                  flush=True)
+    with published("network-faults", args.docs):
+        jobs = [(system, case, positions, args.duration, args.seed) for system in SYSTEMS for case in CASES
+                for positions in ("messages", "sensed")
+                if positions == "messages" or case in ("crash", "silent", "stuck")]
+        print("| system | case | positions | colliding pairs | closest [m] | W(t_f) | messages lost | robot 0 presumed dead [s] |")
+        print("|---|---|---|---|---|---|---|---|")
+        with ProcessPoolExecutor(args.workers) as pool:
+            for system, case, positions, collisions, closest, W, lost, dead in pool.map(run, jobs):
+                dead_text = "-" if dead != dead else f"{dead:.1f}"
+                print(f"| {system} | {case} | {positions} | {collisions} | {closest:.3f} | {W:.3g} | {lost:.1%} | {dead_text} |",
+                      flush=True)
 
 
 if __name__ == "__main__":

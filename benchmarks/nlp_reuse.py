@@ -14,14 +14,16 @@ import numpy as np
 
 from curvetrack.curves import named_curve
 from curvetrack.dynamics import make_dynamics
-from curvetrack.experiments.dmpc import sample_positions
+from curvetrack.starts import sample_positions
 from curvetrack.fields import ParameterizedFieldLaw
+
 from curvetrack.mpc import (
     IpoptBackend,
     OcpSettings,
     build_central_problem,
     build_local_problem,
 )
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 def measure(build, params, n_theta, repeats=20):
@@ -53,4 +55,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    with published("nlp-reuse", parser.parse_args().docs):
+        main()

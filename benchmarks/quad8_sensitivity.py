@@ -17,7 +17,9 @@ import numpy as np
 from curvetrack.experiments.cascade import build_cascade_config
 from curvetrack.scenario.load import load_scenario
 from curvetrack.sim.cascade import simulate_cascade
+
 from curvetrack.sim.engines import CompiledEngine, MappedEngine
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
 def main() -> None:
@@ -40,4 +42,9 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    with published("quad8-sensitivity", parser.parse_args().docs):
+        main()

@@ -20,7 +20,9 @@ import sys
 import tempfile
 import time
 from html import unescape
+
 from pathlib import Path
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 CLI = [sys.executable, "-c", "import sys; from curvetrack.cli import main; main(sys.argv[1:])"]
 RUNS = {"demo": ["demo"], "dmpc-distributed-20": ["run", "scenarios/dmpc-distributed-20.toml", "--set", 'mpc.solver="fast"'],
@@ -40,40 +42,42 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--loads", type=int, default=2)
     parser.add_argument("--animate", action="store_true")
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    browser = shutil.which("chromium") or shutil.which("chromium-browser")
-    if browser is None:
-        sys.exit("needs Chromium: apt-get install chromium")
-    with tempfile.TemporaryDirectory() as root:
-        pages = {}
-        for name, argv in RUNS.items():
-            out = Path(root) / name
-            subprocess.run([*CLI, *argv, "--out", str(out), *(["-q"] if argv[0] == "run" else [])], check=True,
-                           stdout=subprocess.DEVNULL)
-            pages[name] = out
-        sweep = Path(root) / "sweep"
-        subprocess.run([*CLI, "sweep", "sweeps/fig5-12.toml", "--trials", "2", "--set", "duration=5.0", "--set",
-                        'mpc.solver="fast"', "--out", str(sweep)], check=True, stdout=subprocess.DEVNULL)
-        subprocess.run([*CLI, "report", str(sweep)], check=True, stdout=subprocess.DEVNULL)
-        pages["fig5-12 --trials 2"] = sweep
-        print("| report | size | first frame drawn | script errors |" + (" MP4 at 10 fps |" if args.animate else ""))
-        print("|---|---|---|---|" + ("---|" if args.animate else ""))
-        for name, directory in pages.items():
-            page = directory / "report.html"
-            loads = [load(browser, page) for _ in range(args.loads)]
-            firsts = [f for f, _ in loads if f is not None]
-            shown = f"{min(firsts)}–{max(firsts)} ms" if firsts else "-"
-            errors = "none" if all(e == "" for _, e in loads) else "; ".join(e for _, e in loads if e)
-            row = f"| {name} | {page.stat().st_size / 1e6:.2f} MB | {shown} | {errors} |"
-            if args.animate:
-                if name in RUNS:
-                    began = time.perf_counter()
-                    subprocess.run([*CLI, "animate", str(directory), "--fps", "10"], check=True, stdout=subprocess.DEVNULL)
-                    movie = directory / "animation.mp4"
-                    row += f" {time.perf_counter() - began:.0f} s, {movie.stat().st_size / 1e6:.2f} MB |"
-                else:
-                    row += " - |"
-            print(row, flush=True)
+    with published("report-pages", args.docs):
+        browser = shutil.which("chromium") or shutil.which("chromium-browser")
+        if browser is None:
+            sys.exit("needs Chromium: apt-get install chromium")
+        with tempfile.TemporaryDirectory() as root:
+            pages = {}
+            for name, argv in RUNS.items():
+                out = Path(root) / name
+                subprocess.run([*CLI, *argv, "--out", str(out), *(["-q"] if argv[0] == "run" else [])], check=True,
+                               stdout=subprocess.DEVNULL)
+                pages[name] = out
+            sweep = Path(root) / "sweep"
+            subprocess.run([*CLI, "sweep", "sweeps/fig5-12.toml", "--trials", "2", "--set", "duration=5.0", "--set",
+                            'mpc.solver="fast"', "--out", str(sweep)], check=True, stdout=subprocess.DEVNULL)
+            subprocess.run([*CLI, "report", str(sweep)], check=True, stdout=subprocess.DEVNULL)
+            pages["fig5-12 --trials 2"] = sweep
+            print("| report | size | first frame drawn | script errors |" + (" MP4 at 10 fps |" if args.animate else ""))
+            print("|---|---|---|---|" + ("---|" if args.animate else ""))
+            for name, directory in pages.items():
+                page = directory / "report.html"
+                loads = [load(browser, page) for _ in range(args.loads)]
+                firsts = [f for f, _ in loads if f is not None]
+                shown = f"{min(firsts)}–{max(firsts)} ms" if firsts else "-"
+                errors = "none" if all(e == "" for _, e in loads) else "; ".join(e for _, e in loads if e)
+                row = f"| {name} | {page.stat().st_size / 1e6:.2f} MB | {shown} | {errors} |"
+                if args.animate:
+                    if name in RUNS:
+                        began = time.perf_counter()
+                        subprocess.run([*CLI, "animate", str(directory), "--fps", "10"], check=True, stdout=subprocess.DEVNULL)
+                        movie = directory / "animation.mp4"
+                        row += f" {time.perf_counter() - began:.0f} s, {movie.stat().st_size / 1e6:.2f} MB |"
+                    else:
+                        row += " - |"
+                print(row, flush=True)
 
 
 if __name__ == "__main__":

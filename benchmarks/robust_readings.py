@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from curvetrack.experiments.runner import run_scenario
 from curvetrack.scenario import load_scenario
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 FIGURE_EIGHT = "scenarios/quad-figure-eight.toml"
 UNLIMITED = ["plant.max_rotor_force=1000.0", "plant.torque_limits=[400.0, 400.0, 42.5]",
@@ -35,15 +36,20 @@ def report(label: str, overrides: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    print("1. limits removed (x100), yaw matched at the start, 60 s")
-    for acceleration in ("model", "measured"):
-        for rate in (100.0, 1000.0):
-            for robust in ("true", "false"):
-                report(f"acceleration {acceleration}, controller {rate:g} Hz, robust {robust}",
-                       UNLIMITED + ["duration=60.0", f'controller.acceleration="{acceleration}"',
-                                    f"controller.robust={robust}", f"simulation.controller_rate={rate}"])
-    print("2. as shipped (limits on, pi/2 initial yaw error), 80 s, robust")
-    for acceleration in ("model", "measured"):
-        for windup in ("true", "false"):
-            report(f"acceleration {acceleration}, anti_windup {windup}",
-                   [f'controller.acceleration="{acceleration}"', f"controller.anti_windup={windup}"])
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    with published("robust-readings", parser.parse_args().docs):
+        print("1. limits removed (x100), yaw matched at the start, 60 s")
+        for acceleration in ("model", "measured"):
+            for rate in (100.0, 1000.0):
+                for robust in ("true", "false"):
+                    report(f"acceleration {acceleration}, controller {rate:g} Hz, robust {robust}",
+                           UNLIMITED + ["duration=60.0", f'controller.acceleration="{acceleration}"',
+                                        f"controller.robust={robust}", f"simulation.controller_rate={rate}"])
+        print("2. as shipped (limits on, pi/2 initial yaw error), 80 s, robust")
+        for acceleration in ("model", "measured"):
+            for windup in ("true", "false"):
+                report(f"acceleration {acceleration}, anti_windup {windup}",
+                       [f'controller.acceleration="{acceleration}"', f"controller.anti_windup={windup}"])

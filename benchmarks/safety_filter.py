@@ -19,6 +19,8 @@ import time
 import numpy as np
 
 from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
+
 
 
 def crowd(rng, n):
@@ -30,38 +32,40 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--counts", type=int, nargs="+", default=[12, 100, 1000, 10000])
     parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    rng = np.random.default_rng(0)
-    speed, acceleration = default_bounds(1.0, 2.0)
-    print("| command | robots | exact: median / p95 [us per robot] | ProxQP: median / p95 [us per robot] | ratio |"
-          " robots changed | max difference |")
-    print("|---|---|---|---|---|---|---|")
-    for command, bound in (("velocity", speed), ("acceleration", acceleration)):
-        settings = SafetySettings(filter="cbf")
-        exact = SafetyFilter(settings, 0.3, 1.5, bound, command=command, threads=1)
-        reference = SafetyFilter(settings.model_copy(update={"solver": "proxsuite"}), 0.3, 1.5, bound, command=command,
-                                 threads=1)
-        for n in args.counts:
-            p, v, u = crowd(rng, n)
-            repeats = max(10, min(args.repeats, int(args.repeats * 100 / n)))
-            fast, slow = [], []
-            block = 10  # interleaved in blocks, so that neither solver runs on the other's cache
-            for _ in range(max(1, repeats // block)):
-                for _ in range(block):
-                    began = time.perf_counter()
-                    a = exact(p, u, v, step=0.01)
-                    fast.append(time.perf_counter() - began)
-                for _ in range(block):
-                    began = time.perf_counter()
-                    b = reference(p, u, v, step=0.01)
-                    slow.append(time.perf_counter() - began)
-            both = (a.status < 2) & (b.status < 2)
-            difference = float(np.max(np.abs(a.command[both] - b.command[both]))) if both.any() else 0.0
-            fast_us, slow_us = 1e6 * np.asarray(fast) / n, 1e6 * np.asarray(slow) / n
-            print(f"| {command} | {n} | {np.median(fast_us):.2f} / {np.percentile(fast_us, 95):.2f} | "
-                  f"{np.median(slow_us):.1f} / {np.percentile(slow_us, 95):.1f} | "
-                  f"{np.median(slow_us) / np.median(fast_us):.0f}x | {a.interventions} of {n} | {difference:.1e} |",
-                  flush=True)
+    with published("safety-filter", args.docs):
+        rng = np.random.default_rng(0)
+        speed, acceleration = default_bounds(1.0, 2.0)
+        print("| command | robots | exact: median / p95 [us per robot] | ProxQP: median / p95 [us per robot] | ratio |"
+              " robots changed | max difference |")
+        print("|---|---|---|---|---|---|---|")
+        for command, bound in (("velocity", speed), ("acceleration", acceleration)):
+            settings = SafetySettings(filter="cbf")
+            exact = SafetyFilter(settings, 0.3, 1.5, bound, command=command, threads=1)
+            reference = SafetyFilter(settings.model_copy(update={"solver": "proxsuite"}), 0.3, 1.5, bound, command=command,
+                                     threads=1)
+            for n in args.counts:
+                p, v, u = crowd(rng, n)
+                repeats = max(10, min(args.repeats, int(args.repeats * 100 / n)))
+                fast, slow = [], []
+                block = 10  # interleaved in blocks, so that neither solver runs on the other's cache
+                for _ in range(max(1, repeats // block)):
+                    for _ in range(block):
+                        began = time.perf_counter()
+                        a = exact(p, u, v, step=0.01)
+                        fast.append(time.perf_counter() - began)
+                    for _ in range(block):
+                        began = time.perf_counter()
+                        b = reference(p, u, v, step=0.01)
+                        slow.append(time.perf_counter() - began)
+                both = (a.status < 2) & (b.status < 2)
+                difference = float(np.max(np.abs(a.command[both] - b.command[both]))) if both.any() else 0.0
+                fast_us, slow_us = 1e6 * np.asarray(fast) / n, 1e6 * np.asarray(slow) / n
+                print(f"| {command} | {n} | {np.median(fast_us):.2f} / {np.percentile(fast_us, 95):.2f} | "
+                      f"{np.median(slow_us):.1f} / {np.percentile(slow_us, 95):.1f} | "
+                      f"{np.median(slow_us) / np.median(fast_us):.0f}x | {a.interventions} of {n} | {difference:.1e} |",
+                      flush=True)
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from curvetrack.swarm.bus import Keys, free_port, open_session
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 SMALL = "scenarios/dmpc-distributed-small.toml"
 FAST = ["--set", 'mpc.solver="fast"']
@@ -94,6 +95,7 @@ def loss(out: Path) -> str:
 
 PING = """
 import sys, threading, time
+
 from curvetrack.swarm.bus import BLOCK, open_session
 endpoint = sys.argv[1]
 session = open_session(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
@@ -130,14 +132,16 @@ def round_trip() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-loss", action="store_true", help="Leave out the 40 s loss runs.")
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as directory:
-        out = Path(directory)
-        print(same_result(out), flush=True)
-        print(killed(out), flush=True)
-        if not args.skip_loss:
-            print(loss(out), flush=True)
-    print(round_trip(), flush=True)
+    with published("swarm-checks", args.docs):
+        with tempfile.TemporaryDirectory() as directory:
+            out = Path(directory)
+            print(same_result(out), flush=True)
+            print(killed(out), flush=True)
+            if not args.skip_loss:
+                print(loss(out), flush=True)
+        print(round_trip(), flush=True)
 
 
 if __name__ == "__main__":

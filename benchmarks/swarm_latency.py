@@ -17,7 +17,9 @@ import json
 import subprocess
 import sys
 import tempfile
+
 from pathlib import Path
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 SCENARIO = {4: ("scenarios/dmpc-distributed-small.toml", ["robots.count=4"]),
             12: ("scenarios/dmpc-distributed-small.toml", []),
@@ -46,17 +48,19 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--counts", type=int, nargs="+", default=[4, 12, 20])
     parser.add_argument("--paces", type=float, nargs="+", default=[1.0, 0.0])
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    print("| agents | pace | cycle latency median / p95 / max [ms] | thetas missing the period | messages per cycle |"
-          " bytes per cycle | messages past their round's deadline | collisions |")
-    print("|---|---|---|---|---|---|---|---|")
-    for pace in args.paces:
-        for count in args.counts:
-            r = run(count, pace, args.duration)
-            lat = r["latency"]
-            missed = f"{r['missed']} of {r['count'] * r['cycles']}" if pace > 0 else "-"
-            print(f"| {count} | {pace:g} | {lat['median']:.1f} / {lat['p95']:.1f} / {lat['max']:.1f} | {missed} | "
-                  f"{r['messages']:.0f} | {r['bytes']:.0f} | {r['late_rounds']} | {r['collisions']} |", flush=True)
+    with published("swarm-latency", args.docs):
+        print("| agents | pace | cycle latency median / p95 / max [ms] | thetas missing the period | messages per cycle |"
+              " bytes per cycle | messages past their round's deadline | collisions |")
+        print("|---|---|---|---|---|---|---|---|")
+        for pace in args.paces:
+            for count in args.counts:
+                r = run(count, pace, args.duration)
+                lat = r["latency"]
+                missed = f"{r['missed']} of {r['count'] * r['cycles']}" if pace > 0 else "-"
+                print(f"| {count} | {pace:g} | {lat['median']:.1f} / {lat['p95']:.1f} / {lat['max']:.1f} | {missed} | "
+                      f"{r['messages']:.0f} | {r['bytes']:.0f} | {r['late_rounds']} | {r['collisions']} |", flush=True)
 
 
 if __name__ == "__main__":

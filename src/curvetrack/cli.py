@@ -18,6 +18,7 @@ import typer
 from curvetrack.codegen import CompileError
 from curvetrack.console import Interrupts, Progress
 from curvetrack.params import ScenarioError
+from curvetrack.scenario.load import load_scenario
 
 app = typer.Typer(
     help="Multi-robot curve tracking with collision avoidance: run the dissertation's experiments and your own.",
@@ -86,26 +87,21 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
     return memory, max_time
 
 
-def _load(scenario: str, sets: List[str]):
-    """(the validated scenario, the stem of its file) of a path or a shipped name."""
-    from curvetrack.scenario.library import resolve
-    from curvetrack.scenario.load import load_scenario
-
-    path = resolve(scenario, "scenario")
-    return load_scenario(path, sets), path.stem
-
-
-def _execute(settings, out: str, label: str, plots: bool = True, report: bool = True, quiet: bool = False,
-             memory=None, seconds=None, **world):
-    """A whole run (:func:`curvetrack.experiments.runner.execute`) with a progress bar and Ctrl-C
-    handling; exit 130 if interrupted (what was finished is saved)."""
+def _execute(scenario: str, sets: List[str], out: str, label: str, plots: bool = True, report: bool = True,
+             quiet: bool = False, memory=None, seconds=None, world=None):
+    """A whole run (:func:`curvetrack.experiments.runner.execute`) of the scenario (a file or a
+    shipped name) with its overrides, a progress bar and Ctrl-C handling; exit 130 if interrupted
+    (what was finished is saved). ``world(settings)``: a swarm's world that simulates the run."""
     from curvetrack.experiments.runner import NothingFinished, execute
 
+    settings = load_scenario(scenario, sets)
+    place = world(settings) if world is not None else None
+    simulation = {} if place is None else {"simulate": place.simulate, "extra": place.files}
     with Interrupts(announce=not quiet) as interrupts, Progress(label) as progress:
         try:
             result = execute(settings, out, plots=plots, report=report, max_memory=memory, max_time=seconds,
                              warn=_warn, progress=interrupts.progress(progress), should_stop=interrupts,
-                             saving=interrupts.saving, **world)
+                             saving=interrupts.saving, **simulation)
         except NothingFinished:
             typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
             raise typer.Exit(code=130) from None
@@ -114,7 +110,7 @@ def _execute(settings, out: str, label: str, plots: bool = True, report: bool = 
         raise typer.Exit(code=130)
     if interrupts.requested:  # Ctrl-C while saving, after the last cycle: the run is complete and saved
         raise typer.Exit(code=130)
-    return result
+    return result, place
 
 
 def _written(out, plots: bool, report: bool, extra: str = "") -> str:
@@ -130,10 +126,10 @@ def run(
 ) -> None:
     """Run one scenario; write metrics.json, trajectory.npz, the plots and report.html into --out."""
     memory, seconds = _limits(max_memory, max_time)
+    stem = Path(scenario).stem
+    out_dir = str(Path("runs") / stem) if out is None else out
     try:
-        settings, stem = _load(scenario, set_)
-        out_dir = str(Path("runs") / stem) if out is None else out
-        result = _execute(settings, out_dir, stem, plots, report, quiet, memory, seconds)
+        result, _ = _execute(scenario, set_, out_dir, stem, plots, report, quiet, memory, seconds)
     except _user_errors() as error:
         _fail(str(error))
     if quiet:
@@ -149,8 +145,7 @@ def demo(out: Annotated[str, typer.Option("--out", "-o", help="Output directory.
     dmpc-distributed-small scenario."""
     typer.echo("curvetrack demo: 12 robots, distributed MPC (ADMM, 5 iterations), small quartic curve, 40 s")
     try:
-        settings, _ = _load("dmpc-distributed-small", ['name="demo"'])
-        result = _execute(settings, out, "demo")
+        result, _ = _execute("dmpc-distributed-small", ['name="demo"'], out, "demo")
     except _user_errors() as error:
         _fail(str(error))
     typer.echo(result.summary())
@@ -236,12 +231,12 @@ def swarm(
     The world integrates the plants, sends each robot its measured state every cycle, applies the thetas the agents send back and records the run (the files of 'run', plus network.json); each agent is its robot's part of Algorithm 4.1, talking to its neighbours directly. Ctrl-C stops every process within about 2 s and saves the finished cycles."""
     from curvetrack.swarm.launch import Swarm
 
+    stem = Path(scenario).stem
+    out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
+    echo = (lambda _: None) if quiet else _say
     try:
-        settings, stem = _load(scenario, set_)
-        out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
-        place = Swarm(settings, stem, pace, wait, echo=(lambda _: None) if quiet else _say)
-        result = _execute(settings, out_dir, f"{stem} (swarm)", plots, report, quiet, simulate=place.simulate,
-                          extra=place.files)
+        result, place = _execute(scenario, set_, out_dir, f"{stem} (swarm)", plots, report, quiet,
+                                 world=lambda settings: Swarm(settings, stem, pace, wait, echo=echo))
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
@@ -281,13 +276,13 @@ def world(
     from curvetrack.swarm.world import World, run_name
 
     echo = (lambda _: None) if quiet else _say
+    stem = Path(scenario).stem
+    out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
     try:
         check_endpoint(listen, "--listen")
-        settings, stem = _load(scenario, set_)
-        out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
-        place = World(settings, listen, run or run_name(stem, unique=False), pace, wait, echo=echo)
-        result = _execute(settings, out_dir, f"{stem} (world)", plots, report, quiet, simulate=place.simulate,
-                          extra=place.files)
+        name = run or run_name(stem, unique=False)
+        result, place = _execute(scenario, set_, out_dir, f"{stem} (world)", plots, report, quiet,
+                                 world=lambda settings: World(settings, listen, name, pace, wait, echo=echo))
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
@@ -315,8 +310,9 @@ def agent(
 
     try:
         check_endpoint(connect, "--connect")
-        settings, stem = _load(scenario, set_)
-        report = run_agent(settings, robot, connect, run or run_name(stem, unique=False), pace, wait, listen=listen,
+        settings = load_scenario(scenario, set_)
+        report = run_agent(settings, robot, connect, run or run_name(Path(scenario).stem, unique=False), pace, wait,
+                           listen=listen,
                            echo=(lambda _: None) if quiet else _say)
     except _user_errors() as error:
         _fail(str(error))

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from typing import Callable, Optional
 
+import casadi as ca
 import numpy as np
 from scipy.optimize import minimize
 
-__all__ = ["first_non_finite", "zero_set_problem", "search_region"]
+from curvetrack.params import ScenarioError
+
+__all__ = ["first_non_finite", "zero_set_problem", "search_region", "check_planar_curve", "check_space_curve"]
 
 
 def first_non_finite(*values: np.ndarray) -> Optional[int]:
@@ -71,3 +74,44 @@ def zero_set_problem(alpha: Callable[[np.ndarray], np.ndarray], region, resoluti
             return None
     bounds = ", ".join(f"{v:g}" for v in region)
     return f"has no zero in [{bounds}] (alpha {'> 0' if sign > 0 else '< 0'} there): the curve is empty"
+
+
+def check_planar_curve(curve, positions: np.ndarray, box=None) -> None:
+    """Refuse (:class:`~curvetrack.params.ScenarioError`, ``curve.expr``) a curve the robots
+    cannot be guided to: alpha constant, alpha or its gradient not finite at a start, or no zero
+    set near the starts."""
+    xy = ca.SX.sym("xy", 2)
+    if not ca.depends_on(curve.alpha_sx(xy), xy):
+        raise ScenarioError("curve.expr: alpha is constant (it must depend on x or y)")
+    robot = first_non_finite(curve.alpha(positions), curve.gradient(positions))
+    if robot is not None:
+        where = ", ".join(f"{v:g}" for v in positions[robot])
+        raise ScenarioError(f"curve.expr: alpha or its gradient is not finite at robot {robot}'s start ({where})")
+    problem = zero_set_problem(curve.alpha, search_region(positions, box))
+    if problem:
+        raise ScenarioError(f"curve.expr: alpha {problem}")
+
+
+def check_space_curve(curve, positions: np.ndarray, box=None) -> None:
+    """Refuse (:class:`ScenarioError`, ``curve.alpha1``) a curve the vehicles cannot be guided to:
+    alpha1 constant in x, y; the surfaces, gradients or time derivatives not finite at a start
+    (t = 0); or alpha1 with no zero near the starts at t = 0 (the curve is empty there)."""
+    if _constant_in_xy(curve):
+        raise ScenarioError("curve.alpha1: alpha1 is constant in x and y (its zero set is no cylinder)")
+    values = curve.evaluate(positions, 0.0)
+    vehicle = first_non_finite(values.alpha, values.gradient, values.dalpha_dt)
+    if vehicle is not None:
+        where = ", ".join(f"{v:g}" for v in positions[vehicle])
+        raise ScenarioError(f"curve.alpha1: the surfaces or their derivatives are not finite at vehicle {vehicle}'s "
+                            f"start ({where}) at t = 0")
+    region = search_region(positions[:, :2], None if box is None else box[:4])
+    problem = zero_set_problem(lambda xy: curve.evaluate(np.column_stack([xy, np.zeros(len(xy))]), 0.0).alpha[:, 0],
+                               region)
+    if problem:
+        raise ScenarioError(f"curve.alpha1: alpha1 at t = 0 {problem}")
+
+
+def _constant_in_xy(curve) -> bool:
+    x, y, z, t = (ca.SX.sym(n) for n in "xyzt")
+    alpha1 = curve.alpha1.to_casadi({"x": x, "y": y, "z": z, "t": t})
+    return not ca.depends_on(alpha1, ca.vertcat(x, y))

@@ -13,12 +13,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-import casadi as ca
 import numpy as np
 
 from curvetrack.admm.agent import AdmmSettings
 from curvetrack.admm.network import Fault, NetworkSettings
-from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
+from curvetrack.curves.checks import check_planar_curve
 from curvetrack.curves.planar import curve_from_expression
 from curvetrack.dmpc.strategy import ControllerLimits, DmpcLoop
 from curvetrack.dynamics.planar import ClosedLoopPlant, PlantIntegration
@@ -26,11 +25,10 @@ from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import SolverSettings
 from curvetrack.mpc.costs import AvoidanceSettings
 from curvetrack.mpc.problem import OcpSettings
-from curvetrack.params import ScenarioError
-from curvetrack.safety import SafetyFilter, SafetySettings, default_bounds
+from curvetrack.safety import SafetyFilter, command_bound, make_filter
 from curvetrack.starts import sample_positions
 
-__all__ = ["DmpcBlocks", "compose", "check_curve", "safety_filter", "NOISE_STREAM"]
+__all__ = ["DmpcBlocks", "compose", "NOISE_STREAM"]
 
 NOISE_STREAM = 1_000_003  # the noise's seed is the scenario's plus this: a stream apart from the starts'
 
@@ -89,8 +87,9 @@ def compose(scenario) -> DmpcBlocks:
     else:
         positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
                                      robots.separation)
-    check_curve(law.curve, positions, robots.start_box)
+    check_planar_curve(law.curve, positions, robots.start_box)
     avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius, eps_e=scenario.eps_e)
+    bound = command_bound(scenario.safety, plant.command_kind, mpc.theta_max, robots.kv)
     return DmpcBlocks(
         plant=plant, initial_positions=positions, duration=scenario.duration,
         ocp=OcpSettings.pick(mpc, avoidance=avoidance), loop=DmpcLoop.pick(mpc), admm=AdmmSettings.pick(mpc),
@@ -98,42 +97,6 @@ def compose(scenario) -> DmpcBlocks:
         integration=PlantIntegration.pick(scenario.simulation), seed=scenario.seed + NOISE_STREAM,
         max_neighbours=mpc.max_neighbours, time_budget=mpc.time_budget, network=scenario.network,
         faults=tuple(scenario.fault), network_seed=scenario.seed,
-        safety=safety_filter(scenario.safety, robots, mpc.theta_max, plant.command_kind),
+        safety=make_filter(scenario.safety, robots.radius, robots.range, bound, plant.command_kind),
         baseline_theta=scenario.baseline.theta, solver=SolverSettings.pick(mpc),
     )
-
-
-def check_curve(curve, positions: np.ndarray, box=None) -> None:
-    """Refuse (:class:`~curvetrack.params.ScenarioError`, ``curve.expr``) a curve the robots
-    cannot be guided to: alpha constant, alpha or its gradient not finite at a start, or no zero
-    set near the starts."""
-    xy = ca.SX.sym("xy", 2)
-    if not ca.depends_on(curve.alpha_sx(xy), xy):
-        raise ScenarioError("curve.expr: alpha is constant (it must depend on x or y)")
-    robot = first_non_finite(curve.alpha(positions), curve.gradient(positions))
-    if robot is not None:
-        where = ", ".join(f"{v:g}" for v in positions[robot])
-        raise ScenarioError(f"curve.expr: alpha or its gradient is not finite at robot {robot}'s start ({where})")
-    problem = zero_set_problem(curve.alpha, search_region(positions, box))
-    if problem:
-        raise ScenarioError(f"curve.expr: alpha {problem}")
-
-
-def safety_filter(safety: SafetySettings, robots, theta_max: float, command: str):
-    """The planar safety filter of ``[safety]`` (None when ``filter = "none"``) for robots of
-    radius and range ``robots``, on commands of kind ``command`` ("velocity" or "acceleration"),
-    bounded by ``max_speed`` / ``max_acceleration`` (default :func:`~curvetrack.safety.default_bounds`
-    of theta_max and kv)."""
-    if not safety.active:
-        return None
-    speed, acceleration = default_bounds(theta_max, robots.kv)
-    if command == "velocity":
-        bound = safety.max_speed if safety.max_speed is not None else speed
-    else:
-        bound = safety.max_acceleration if safety.max_acceleration is not None else acceleration
-    settings = SafetySettings.pick(safety)
-    if safety.filter == "orca":
-        from curvetrack.safety.orca import OrcaFilter
-
-        return OrcaFilter(settings, radius=robots.radius, comm_range=robots.range, bound=bound, command=command, dim=2)
-    return SafetyFilter(settings, radius=robots.radius, comm_range=robots.range, bound=bound, command=command, dim=2)

@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 
 from curvetrack.controllers.backstepping import IntegralBackstepping
-from curvetrack.curves.checks import first_non_finite, search_region, zero_set_problem
+from curvetrack.curves.checks import check_space_curve
 from curvetrack.curves.spatial import space_curve_from_expressions
 from curvetrack.curves.trajectory import reference_from_expressions
 from curvetrack.dynamics.disturbance import ForceDisturbance
@@ -17,7 +17,7 @@ from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import BoxPlot, Column, ConfigurationRow, Experiment, Row, configuration_name, fmt, median, register
 from curvetrack.experiments.metrics import CascadeMetrics, QuadMetrics, TrackingMetrics, quad_metrics
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
-from curvetrack.safety import SafetyFilter, SafetySettings
+from curvetrack.safety import make_filter
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.params import ScenarioError
 from curvetrack.starts import perturb, sample_positions
@@ -32,7 +32,7 @@ from curvetrack.sim.cascade import (
 from curvetrack.sim.engines import make_engine
 
 __all__ = ["CASCADE", "TRACKING", "CascadeExperiment", "TrackingExperiment", "build_cascade_config",
-           "build_tracking_config", "check_space_curve"]
+           "build_tracking_config"]
 
 
 def _common(scenario: QuadScenario) -> dict:
@@ -58,40 +58,11 @@ def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
     check_space_curve(curve, positions, robots.start_box)
     field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots))
-    safety = None
-    if scenario.safety.active:  # the filter of the planar robots, in 3-D on the field's velocities
-        bound = scenario.safety.max_speed if scenario.safety.max_speed is not None else robots.v_max
-        safety = SafetyFilter(SafetySettings.pick(scenario.safety), radius=robots.radius, comm_range=robots.range,
-                              bound=bound, command="velocity", dim=3)
+    # the filter of the planar robots, in 3-D on the field's velocities
+    bound = scenario.safety.max_speed if scenario.safety.max_speed is not None else robots.v_max
+    safety = make_filter(scenario.safety, robots.radius, robots.range, bound, "velocity", dim=3)
     return CascadeConfig(guidance=FieldGuidance(field_law, len(positions), safety=safety), initial_positions=positions,
                          initial_yaw=robots.yaw, radius=robots.radius, curve=curve, **_common(scenario))
-
-
-def check_space_curve(curve, positions: np.ndarray, box=None) -> None:
-    """Refuse (:class:`ScenarioError`, ``curve.alpha1``) a curve the vehicles cannot be guided to:
-    alpha1 constant in x, y; the surfaces, gradients or time derivatives not finite at a start
-    (t = 0); or alpha1 with no zero near the starts at t = 0 (the curve is empty there)."""
-    if _constant_in_xy(curve):
-        raise ScenarioError("curve.alpha1: alpha1 is constant in x and y (its zero set is no cylinder)")
-    values = curve.evaluate(positions, 0.0)
-    vehicle = first_non_finite(values.alpha, values.gradient, values.dalpha_dt)
-    if vehicle is not None:
-        where = ", ".join(f"{v:g}" for v in positions[vehicle])
-        raise ScenarioError(f"curve.alpha1: the surfaces or their derivatives are not finite at vehicle {vehicle}'s "
-                            f"start ({where}) at t = 0")
-    region = search_region(positions[:, :2], None if box is None else box[:4])
-    problem = zero_set_problem(lambda xy: curve.evaluate(np.column_stack([xy, np.zeros(len(xy))]), 0.0).alpha[:, 0],
-                               region)
-    if problem:
-        raise ScenarioError(f"curve.alpha1: alpha1 at t = 0 {problem}")
-
-
-def _constant_in_xy(curve) -> bool:
-    import casadi as ca
-
-    x, y, z, t = (ca.SX.sym(n) for n in "xyzt")
-    alpha1 = curve.alpha1.to_casadi({"x": x, "y": y, "z": z, "t": t})
-    return not ca.depends_on(alpha1, ca.vertcat(x, y))
 
 
 def build_tracking_config(scenario: TrackingScenario) -> CascadeConfig:

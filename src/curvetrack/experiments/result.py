@@ -105,8 +105,9 @@ class RunResult:
         return pd.DataFrame(columns)
 
     # -- persistence -------------------------------------------------------------------------
-    def save(self, directory: str | Path, plots: bool = True) -> list[Path]:
-        """Write metrics.json, trajectory.npz, solves.npz, scenario.json and (``plots``) the figures.
+    def save(self, directory: str | Path, plots: bool = True, extra: Optional[dict] = None) -> list[Path]:
+        """Write metrics.json, trajectory.npz, solves.npz, scenario.json, the ``extra`` JSON files
+        ({name: data}, e.g. a swarm's network.json) and (``plots``) the figures.
 
         Data first, figures last: a plotting problem never costs the numbers.
         """
@@ -118,6 +119,8 @@ class RunResult:
             write_npz_atomic(directory / "solves.npz", **self.solves)
         write_json_atomic(directory / "scenario.json", self.scenario)
         write_json_atomic(directory / "metrics.json", self.metrics.to_json())
+        for name, data in (extra or {}).items():
+            write_json_atomic(directory / name, data)
         written = [directory / name for name in DATA_FILES if name != "solves.npz" or self.solves]
         if plots:
             written += self.plot(directory)

@@ -12,7 +12,7 @@ from curvetrack.experiments.budget import check_budget
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.result import RunResult
 from curvetrack.params import ScenarioError
-from curvetrack.storage import prepare_output, write_json_atomic
+from curvetrack.storage import prepare_output
 
 __all__ = ["prepare_scenario", "run_scenario", "result_of", "execute", "NothingFinished"]
 
@@ -31,12 +31,17 @@ def prepare_scenario(settings, max_memory: Optional[float] = None, max_time: Opt
     (:func:`~curvetrack.experiments.budget.check_budget`), and the build (which checks the
     curve at the resolved starts). Returns the built configuration for :func:`run_scenario`;
     ``warn`` gets the preflight's warnings (a fallback to a slower solver)."""
+    return _prepare(settings, max_memory, max_time, warn)[1]
+
+
+def _prepare(settings, max_memory, max_time, warn):
+    """(the kind's experiment, the built configuration): :func:`prepare_scenario`."""
     experiment = experiment_for(settings.kind)
     for warning in experiment.preflight(settings) or ():
         warn(warning)
     check_budget(experiment.estimate(settings), max_memory, max_time)
     try:
-        return experiment.build(settings)
+        return experiment, experiment.build(settings)
     except ValidationError as error:  # a block's own rule on a value derived from the settings
         first = error.errors()[0]
         where = ".".join(str(part) for part in first["loc"]) or error.title
@@ -50,16 +55,18 @@ def run_scenario(settings, progress: Progress = None, should_stop: Stop = None, 
     configuration, simulate (with the kind's simulator, or ``simulate(settings, config, progress,
     should_stop)``, e.g. a swarm's world), measure."""
     experiment = experiment_for(settings.kind)
-    if config is None:
-        config = prepare_scenario(settings)
+    config = _prepare(settings, None, None, lambda _: None)[1] if config is None else config
     trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
-    return result_of(settings, config, trace)
+    return _result(experiment, settings, config, trace)
 
 
 def result_of(settings, config, trace) -> RunResult:
     """The :class:`RunResult` of a trace of ``settings`` (built as ``config``), however it was run
     (in this process, or by a swarm's world)."""
-    experiment = experiment_for(settings.kind)
+    return _result(experiment_for(settings.kind), settings, config, trace)
+
+
+def _result(experiment, settings, config, trace) -> RunResult:
     scenario = settings.model_dump(mode="json")
     scenario["resolved"] = experiment.resolved(settings, config)
     return RunResult(scenario=scenario, metrics=experiment.measure(settings, trace), arrays=experiment.arrays(trace),
@@ -77,21 +84,19 @@ def execute(settings, out: str | Path, plots: bool = True, report: bool = True, 
     an earlier run's is removed). ``saving()`` is called when the run ends and saving begins (a
     Ctrl-C is then only remembered). :class:`NothingFinished` when it stopped before its first
     step finished (nothing is written)."""
-    directory = prepare_output(out, create=False)  # checked now; save() creates it
-    config = prepare_scenario(settings, max_memory, max_time, warn=warn)
-    result = run_scenario(settings, progress=progress, should_stop=should_stop, config=config, simulate=simulate)
+    directory = Path(prepare_output(out, create=False))  # checked now; save() creates it
+    experiment, config = _prepare(settings, max_memory, max_time, warn)
+    trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
+    result = _result(experiment, settings, config, trace)
     saving()
     if result.metrics.interrupted and not result.metrics.duration:
         raise NothingFinished
-    result.save(directory, plots=plots)
-    for name, data in (extra() if extra is not None else {}).items():
-        write_json_atomic(Path(directory) / name, data)
-    target = Path(directory) / "report.html"
-    if not report:
-        target.unlink(missing_ok=True)
-        return result
-    try:
-        result.report(target)
-    except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
-        warn(f"report.html not written ({type(error).__name__}: {error})")
+    result.save(directory, plots=plots, extra=extra() if extra is not None else {})
+    if report:
+        try:
+            result.report(directory / "report.html")
+        except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
+            warn(f"report.html not written ({type(error).__name__}: {error})")
+    else:
+        (directory / "report.html").unlink(missing_ok=True)
     return result

@@ -3,7 +3,14 @@ barrier certificates (:mod:`curvetrack.safety.barrier`) and the batched QPs that
 (:mod:`curvetrack.safety.filter`)."""
 
 from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs
-from curvetrack.safety.filter import FilterCounts, FilterResult, SafetyFilter, default_bounds
+from curvetrack.safety.filter import (
+    FilterCounts,
+    FilterResult,
+    SafetyFilter,
+    command_bound,
+    default_bounds,
+    make_filter,
+)
 
 __all__ = ["SafetySettings", "barrier_row", "neighbour_pairs", "SafetyFilter", "FilterResult", "FilterCounts",
-           "default_bounds"]
+           "default_bounds", "make_filter", "command_bound"]

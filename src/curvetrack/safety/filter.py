@@ -29,7 +29,7 @@ import numpy as np
 from curvetrack.codegen import CompileError, Mapped, compile_library, default_threads, threads_for
 from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs
 
-__all__ = ["SafetyFilter", "FilterResult", "default_bounds", "FilterCounts"]
+__all__ = ["SafetyFilter", "FilterResult", "default_bounds", "FilterCounts", "make_filter", "command_bound"]
 
 _DRIVER = Path(__file__).with_name("filter_driver.c")
 Command = Literal["velocity", "acceleration"]
@@ -67,6 +67,31 @@ class FilterCounts:
         self.interventions += result.interventions
         self.infeasible += result.infeasible
         self.steps += len(result.status)
+
+
+def make_filter(settings: SafetySettings, radius: float, comm_range: float, bound: float, command: Command = "velocity",
+                dim: int = 2):
+    """The filter ``settings.filter`` names (None for "none"): :class:`SafetyFilter` (barrier
+    certificates) or, for "orca", :class:`~curvetrack.safety.orca.OrcaFilter`, for robots of
+    ``radius`` within ``comm_range`` of each other, commands of kind ``command`` bounded by
+    ``bound`` per component."""
+    if not settings.active:
+        return None
+    settings = SafetySettings.pick(settings)
+    if settings.filter == "orca":
+        from curvetrack.safety.orca import OrcaFilter
+
+        return OrcaFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim)
+    return SafetyFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim)
+
+
+def command_bound(settings: SafetySettings, command: Command, theta_max: float, kv: float) -> float:
+    """The box on each component of a planar robot's command: ``max_speed`` (velocity commands)
+    or ``max_acceleration`` (acceleration commands), by default :func:`default_bounds`."""
+    speed, acceleration = default_bounds(theta_max, kv)
+    if command == "velocity":
+        return settings.max_speed if settings.max_speed is not None else speed
+    return settings.max_acceleration if settings.max_acceleration is not None else acceleration
 
 
 def default_bounds(theta_max: float, kv: float) -> tuple[float, float]:
