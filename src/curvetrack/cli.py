@@ -43,9 +43,10 @@ Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only the outpu
 Report = Annotated[bool, typer.Option("--report/--no-report",
                                       help="Write report.html (a self-contained page: player, figures, metrics).")]
 MaxMemory = Annotated[Optional[str], typer.Option(
-    "--max-memory", help="Refuse a run estimated to need more memory, e.g. 8G [default: 3/4 of the memory available].")]
+    "--max-memory", help="Refuse a run estimated to need more memory, e.g. 8G.",
+    show_default="3/4 of the memory available")]
 MaxTime = Annotated[Optional[float], typer.Option(
-    "--max-time", help="Refuse a run estimated (roughly) to take longer, in seconds [default: no limit].")]
+    "--max-time", help="Refuse a run estimated (roughly) to take longer, in seconds.", show_default="no limit")]
 Pace = Annotated[float, typer.Option("--pace", min=0.0, max=1000.0, help=(
     "1: real time (a cycle lasts mpc.dt); 0: as fast as the agents answer (the world waits for every live agent)."))]
 RunName = Annotated[Optional[str], typer.Option("--run", help="Run name in the key expressions (world and agents give "
@@ -178,11 +179,12 @@ def sweep(
     set_: Annotated[List[str], typer.Option("--set", help="Override KEY=VALUE in every trial's scenario (not a key of "
                                             "the grid); repeatable.")] = [],
     trials: Annotated[Optional[int], typer.Option("--trials", min=1, help="Cap the trials per configuration.")] = None,
-    max_memory: Annotated[Optional[str], typer.Option("--max-memory", help=(
-        "Refuse a trial estimated to need more memory, e.g. 8G [default: 3/4 of the memory available, shared by the "
-        "workers]."))] = None,
-    max_time: Annotated[Optional[float], typer.Option("--max-time", help=(
-        "Refuse a trial estimated (roughly) to take longer, in seconds [default: no limit]."))] = None,
+    max_memory: Annotated[Optional[str], typer.Option(
+        "--max-memory", help="Refuse a trial estimated to need more memory, e.g. 8G.",
+        show_default="3/4 of the memory available, shared by the workers")] = None,
+    max_time: Annotated[Optional[float], typer.Option(
+        "--max-time", help="Refuse a trial estimated (roughly) to take longer, in seconds.",
+        show_default="no limit")] = None,
 ) -> None:
     """Monte Carlo study of any scenario kind (DMPC, cascade, tracking) on dask.distributed; resumable: finished trials are kept and skipped.
 

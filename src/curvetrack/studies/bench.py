@@ -255,9 +255,9 @@ def bench_report(quick: bool = False, contention: bool = False, echo: Callable[[
         info = report["machine"]
         head = (f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; default: up "
                 f"to {report['contention']['default_threads_idle']} threads, as many as other processes leave cores free")
-        return report, head + "\n" + contention_table(report["contention"])
+        return report, head + "\n\n" + contention_table(report["contention"])
     report = run_bench(quick=quick, echo=echo)
     info = report["machine"]
     head = (f"machine: {info.get('cpu', info['machine'])}, {info['cpus']} CPUs, Python {info['python']}; bench took "
             f"{report['bench_wall_s']:.0f} s")
-    return report, head + "\n" + bench_table(report)
+    return report, head + "\n\n" + bench_table(report)

@@ -37,8 +37,9 @@
         ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.stroke(); ctx.fillText(String(+v.toFixed(3)), a[0] + 2, a[1] - 3); }
       for (v = Math.ceil(lo[1] / step) * step; v <= hi[1]; v += step) { a = project([lo[0], v]); b = project([hi[0], v]);
         ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.stroke(); ctx.fillText(String(+v.toFixed(3)), a[0] + 2, a[1] - 3); }
-      var corner = project([lo[0], lo[1]]); ctx.fillStyle = "#333"; ctx.fillText("x [m] →", corner[0] + 40, corner[1] - 16);
-      ctx.fillText("y [m] ↑", corner[0] + 4, corner[1] - 40);
+      var right = project([hi[0], lo[1]]), top = project([lo[0], hi[1]]), xl = "x [m] →"; ctx.fillStyle = "#333";
+      ctx.fillText(xl, right[0] - ctx.measureText(xl).width - 4, right[1] - 16);  // clear of the tick labels
+      ctx.fillText("y [m] ↑", top[0] + 24, top[1] + 40);  // below the time and W line
     } else {
       var o = [lo[0], lo[1], lo[2]], len = niceStep(Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2])) * 2;
       ["x", "y", "z"].forEach(function (name, c) { var e = o.slice(); e[c] += len; var p = project(o), q = project(e);
