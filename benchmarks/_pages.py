@@ -46,8 +46,9 @@ class _Tee(io.TextIOBase):
 
 
 @contextlib.contextmanager
-def published(name: str, enabled: bool) -> Iterator[None]:
-    """Print as usual; with ``enabled``, also write what was printed to docs/_generated/NAME.md."""
+def published(name: str, enabled: bool, text: bool = False) -> Iterator[None]:
+    """Print as usual; with ``enabled``, also write what was printed to docs/_generated/NAME.md
+    (``text``: as a block of plain text, for output that is not Markdown)."""
     if not enabled:
         yield
         return
@@ -63,7 +64,8 @@ def published(name: str, enabled: bool) -> Iterator[None]:
     today = datetime.date.today().isoformat()
     GENERATED.mkdir(parents=True, exist_ok=True)
     target = GENERATED / f"{name}.md"
+    body = captured.getvalue().strip()
+    body = f"```text\n{body}\n```" if text else body
     target.write_text(f"<!-- written by `{command}` on {today}: edit the script, not this file -->\n\n"
-                      f"*Measured with `{command}` on {today} ({machine()}).*\n\n{captured.getvalue().strip()}\n",
-                      encoding="utf-8")
+                      f"*Measured with `{command}` on {today} ({machine()}).*\n\n{body}\n", encoding="utf-8")
     print(f"wrote {target.relative_to(ROOT)}")

@@ -18,6 +18,7 @@ import argparse
 import csv
 import math
 import statistics
+import sys
 
 from pathlib import Path
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
@@ -124,7 +125,7 @@ def main() -> None:
         print(table(rows))
         if args.figures is not None:
             for path in figures(rows, args.figures):
-                print(f"wrote {path}")
+                print(f"wrote {path}", file=sys.stderr)
 
 
 if __name__ == "__main__":

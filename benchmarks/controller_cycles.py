@@ -64,7 +64,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=20.0)
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    with published("controller-cycles", args.docs):
+    with published("controller-cycles", args.docs, text=True):
         print(f"12 robots, small curve, {args.duration:g} s; cycle times in ms")
         print(f"{'case':<34} {'median':>8} {'max':>8} {'max/med':>8} {'first':>8} {'>0.1 s':>8} {'stops':>6} {'W(t_f)':>8}")
         for solver, lazy, budget in (("fast", True, None), ("fast", False, None), ("ipopt", True, None),

@@ -261,7 +261,7 @@ def main() -> None:
         if args.studies:
             studies = [e for e in EXPERIMENTS if e.name.endswith("-defaults")]
             for e in studies if not args.table else ():
-                print(f"{e.name:<28} {run(e, args.out, args.workers):7.1f} s", flush=True)
+                print(f"{e.name:<28} {run(e, args.out, args.workers):7.1f} s", file=sys.stderr, flush=True)
             for e in studies:
                 print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
                 if args.docs:  # the study's box plots beside its table
@@ -276,7 +276,7 @@ def main() -> None:
         if not args.table:
             for e in chosen:
                 seconds = run(e, args.out, args.workers)
-                print(f"{e.name:<28} {seconds:7.1f} s", flush=True)
+                print(f"{e.name:<28} {seconds:7.1f} s", file=sys.stderr, flush=True)
         print(table(chosen, args.out))
 
 

@@ -58,7 +58,7 @@ if __name__ == "__main__":
     parser.add_argument("sweep", nargs="?", type=Path, default=Path("runs/quad-figure-eight-starts"))
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    with published("figure-eight-start", args.docs):
+    with published("figure-eight-start", args.docs, text=True):
         print("1. the shipped start")
         shipped_start()
         if (args.sweep / "results.csv").exists():

@@ -59,5 +59,5 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
-    with published("nlp-reuse", parser.parse_args().docs):
+    with published("nlp-reuse", parser.parse_args().docs, text=True):
         main()

@@ -46,5 +46,5 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
-    with published("quad8-sensitivity", parser.parse_args().docs):
+    with published("quad8-sensitivity", parser.parse_args().docs, text=True):
         main()

@@ -2,6 +2,7 @@
 
     python benchmarks/reference.py --only 5.1 [--docs]    # the cascade: 12 runs, under a minute
     python benchmarks/reference.py --only 5.2 [--docs]    # the DMPC with Ipopt: 13 runs, about 15 min
+    python benchmarks/reference.py --only 5.2 --solver fast [--docs]   # the same with the fast backend, ~30 s
     python benchmarks/reference.py --sweeps [--docs]      # and the figure-eight start studies (~6 min)
 
 Sec. 5.2: every shipped ``dmpc-*`` scenario of the text (the centralized four, the distributed
@@ -26,15 +27,14 @@ from curvetrack.views.tables import markdown_table
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 ROOT = Path(__file__).resolve().parents[1]
-IPOPT = ['mpc.solver="ipopt"']
-SEC_5_2 = {name: (name, IPOPT) for name in (
+SEC_5_2 = {name: (name, []) for name in (
     "dmpc-centralized-si-exp", "dmpc-centralized-si-set", "dmpc-centralized-di-exp", "dmpc-centralized-di-set",
     "dmpc-distributed-small", "dmpc-distributed-big", "dmpc-distributed-20", "dmpc-noise", "dmpc-star")}
 SEC_5_2.update({
-    "dmpc-distributed-20, double": ("dmpc-distributed-20", IPOPT + ['robots.dynamics="double"']),
-    "dmpc-star, double": ("dmpc-star", IPOPT + ['robots.dynamics="double"']),
-    "dmpc-noise, -18 dB": ("dmpc-noise", IPOPT + ["noise.power_db=-18"]),
-    "dmpc-noise, -13 dB": ("dmpc-noise", IPOPT + ["noise.power_db=-13"]),
+    "dmpc-distributed-20, double": ("dmpc-distributed-20", ['robots.dynamics="double"']),
+    "dmpc-star, double": ("dmpc-star", ['robots.dynamics="double"']),
+    "dmpc-noise, -18 dB": ("dmpc-noise", ["noise.power_db=-18"]),
+    "dmpc-noise, -13 dB": ("dmpc-noise", ["noise.power_db=-13"]),
 })
 READINGS = ("measured", "model")
 
@@ -46,8 +46,10 @@ def _run(out: Path, scenario: str, sets: list[str]) -> Path:
     return out
 
 
-def sec_5_2(out: Path) -> str:
-    runs = [(Path(name), ct.load(_run(out / name.replace(", ", "_").replace(" ", ""), scenario, sets)))
+def sec_5_2(out: Path, solver: str = "ipopt") -> str:
+    tag = "" if solver == "ipopt" else f"-{solver}"
+    runs = [(Path(name), ct.load(_run(out / (name.replace(", ", "_").replace(" ", "") + tag), scenario,
+                                      [*sets, f'mpc.solver="{solver}"'])))
             for name, (scenario, sets) in SEC_5_2.items()]
     return ct.markdown(runs)
 
@@ -113,16 +115,20 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "reference")
     parser.add_argument("--only", choices=("5.1", "5.2"), help="one section only")
     parser.add_argument("--sweeps", action="store_true", help="the figure-eight start studies instead")
+    parser.add_argument("--solver", choices=("ipopt", "fast"), default="ipopt",
+                        help="Sec. 5.2's solver (default: the dissertation's, Ipopt)")
     parser.add_argument("--docs", action="store_true", help="also write the tables to docs/_generated/")
     args = parser.parse_args()
     if args.sweeps:
         with published("reference-figure-eight-sweeps", args.docs):
             print(sweeps(args.out))
         return
-    for section, tabulate in (("5.1", sec_5_1), ("5.2", sec_5_2)):
-        if args.only in (None, section):
-            with published(f"reference-{section.replace('.', '-')}", args.docs):
-                print(tabulate(args.out))
+    if args.only in (None, "5.1"):
+        with published("reference-5-1", args.docs):
+            print(sec_5_1(args.out))
+    if args.only in (None, "5.2"):
+        with published("reference-5-2" + ("" if args.solver == "ipopt" else f"-{args.solver}"), args.docs):
+            print(sec_5_2(args.out, args.solver))
 
 
 if __name__ == "__main__":

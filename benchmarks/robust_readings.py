@@ -40,7 +40,7 @@ if __name__ == "__main__":
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
-    with published("robust-readings", parser.parse_args().docs):
+    with published("robust-readings", parser.parse_args().docs, text=True):
         print("1. limits removed (x100), yaw matched at the start, 60 s")
         for acceleration in ("model", "measured"):
             for rate in (100.0, 1000.0):

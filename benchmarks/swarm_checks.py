@@ -134,7 +134,7 @@ def main() -> None:
     parser.add_argument("--skip-loss", action="store_true", help="Leave out the 40 s loss runs.")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
     args = parser.parse_args()
-    with published("swarm-checks", args.docs):
+    with published("swarm-checks", args.docs, text=True):
         with tempfile.TemporaryDirectory() as directory:
             out = Path(directory)
             print(same_result(out), flush=True)
