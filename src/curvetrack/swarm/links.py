@@ -169,30 +169,49 @@ class ZenohLinks(Links):
         self._absent = set()
         own = np.asarray(measured, dtype=float)[0]
         alive = self.alive() - {i}
-        others = sorted(alive)
-        for j in others:  # line 8: (x_ii, theta_ii) to every robot; those out of range ignore it
-            self._send(self.keys.bcast(k, i, j), Broadcast(own, theta[0]))
+        self._exchange_states(own, theta[0], sorted(alive))
+        neighbours, truncated = self._link(own, comm_range, max_neighbours)
+        dead = self._presumed_dead(alive)
+        return self._view(own, theta[0], neighbours, dead, truncated)
+
+    def _exchange_states(self, own: np.ndarray, theta_own: np.ndarray, others: list[int]) -> None:
+        """Line 8: (x_ii, theta_ii) to every live robot (those out of range ignore it), and theirs held."""
+        k, i = self.cycle, self.robot
+        for j in others:
+            self._send(self.keys.bcast(k, i, j), Broadcast(own, theta_own))
         for j, message in self._round("bcast", None, others).items():
             self.held_state[j], self.held_theta[j] = message.state, message.theta
             self.held_cycle[j], self.known[j] = k, True
-        # the links: the limited neighbourhood over what i knows (global index order, as in process)
+
+    def _link(self, own: np.ndarray, comm_range: float, max_neighbours: int) -> tuple[np.ndarray, bool]:
+        """The limited neighbourhood over what i knows (global index order, as in process); robots out
+        of range and not heard this cycle are forgotten."""
+        i = self.robot
         self.known[i] = False
-        ids = np.nonzero(self.known)[0]
-        order = np.sort(np.concatenate([ids, [i]]))
+        order = np.sort(np.concatenate([np.nonzero(self.known)[0], [i]]))
         positions = np.where((order == i)[:, None], own[:2], self.held_state[order, :2])
         nb_all, truncated = limited_neighbourhood(positions, comm_range, max_neighbours)
         me = int(np.nonzero(order == i)[0][0])
         neighbours = np.sort(order[nb_all.slots[me, 1: 1 + nb_all.counts[me]]])
         linked = np.zeros(self.count, dtype=bool)
         linked[neighbours] = True
-        self.known &= linked | (self.held_cycle == k)  # out of range and not heard now: forgotten
+        self.known &= linked | (self.held_cycle == self.cycle)
         self.linked = linked
+        return neighbours, bool(truncated[me])
+
+    def _presumed_dead(self, alive: set[int]) -> np.ndarray:
+        """Linked robots silent for ``timeout`` cycles, or whose liveliness token is gone."""
         silence = np.where(self.heard, 0, self.silence)
         gone = np.ones(self.count, dtype=bool)
         gone[list(alive)] = False
-        dead = linked & ((silence >= self.settings.timeout) | gone)
+        dead = self.linked & ((silence >= self.settings.timeout) | gone)
         for j in np.nonzero(dead)[0]:
-            self.stats.presumed_dead.setdefault(int(j), round(k * self.dt, 9))
+            self.stats.presumed_dead.setdefault(int(j), round(self.cycle * self.dt, 9))
+        return dead
+
+    def _view(self, own, theta_own, neighbours, dead, truncated: bool) -> CycleView:
+        """Robot i's one-row cycle view: itself in slot 0, its neighbours after it (the dead fixed)."""
+        i, k = self.robot, self.cycle
         m = 1 + len(neighbours)
         slots = np.concatenate([[i], neighbours])[None, :]
         reverse = -np.ones_like(slots)
@@ -200,11 +219,11 @@ class ZenohLinks(Links):
         nb = Neighbourhood(slots=slots, reverse=reverse, counts=np.array([len(neighbours)]))
         x0 = np.zeros((1, m, self.d))
         theta0 = np.zeros((1, m, 2))
-        x0[0, 0], theta0[0, 0] = own, theta[0]
+        x0[0, 0], theta0[0, 0] = own, theta_own
         x0[0, 1:], theta0[0, 1:] = self.held_state[neighbours], self.held_theta[neighbours]
         fixed = np.concatenate([[False], dead[neighbours]])[None, :]
         age = np.concatenate([[0], np.where(dead[neighbours], 0, k - self.held_cycle[neighbours])])[None, :]
-        return CycleView(nb, fixed, x0, theta0, np.array([True]), age, np.array([bool(truncated[me])]))
+        return CycleView(nb, fixed, x0, theta0, np.array([True]), age, np.array([truncated]))
 
     def _partners(self, view: CycleView) -> list[int]:
         return [int(j) for j in view.nb.slots[0, 1:][~view.fixed[0, 1:]]]
