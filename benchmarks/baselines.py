@@ -84,6 +84,25 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def filter_table(rows: list[dict]) -> str:
+    """What the safety filter did, per dynamics and method that has one: the robot-sub-steps whose
+    command it changed and those whose QP was infeasible (it brakes there), summed over the trials."""
+    lines = ["| dynamics | method | robot-sub-steps | changed | infeasible | most changed in one trial |",
+             "|---|---|---|---|---|---|"]
+    for dynamics in ("single", "double"):
+        for method in METHODS:
+            mine = [r for r in rows if r["dynamics"] == dynamics and r["method"] == method]
+            steps = sum(int(r["safety_steps"] or 0) for r in mine)
+            if not steps:
+                continue
+            changed = sum(int(r["safety_interventions"] or 0) for r in mine)
+            infeasible = sum(int(r["safety_infeasible"] or 0) for r in mine)
+            worst = max((int(r["safety_interventions"] or 0), int(r["safety_steps"] or 0)) for r in mine)
+            lines.append(f"| {dynamics} | {METHODS[method]} | {steps} | {changed} ({100 * changed / steps:.1f} %) | "
+                         f"{infeasible} ({100 * infeasible / steps:.1f} %) | {worst[0]} of {worst[1]} |")
+    return "\n".join(lines)
+
+
 def figures(rows: list[dict], out: Path) -> list[Path]:
     import numpy as np
 
@@ -123,6 +142,8 @@ def main() -> None:
     with published("baselines", args.docs):
         rows = load(args.sweep)
         print(table(rows))
+        print("\nThe safety filter's work (robots with ORCA or the barrier filter):\n")
+        print(filter_table(rows))
         if args.figures is not None:
             for path in figures(rows, args.figures):
                 print(f"wrote {path}", file=sys.stderr)

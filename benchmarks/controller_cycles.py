@@ -38,7 +38,7 @@ class _Lazy(dict):
 
 def case(solver: str, lazy: bool, budget: float | None, duration: float) -> dict:
     sets = [f'mpc.solver="{solver}"', f"duration={duration}"] + ([f"mpc.time_budget={budget}"] if budget else [])
-    scenario = load_scenario("scenarios/dmpc-distributed-small.toml", sets)
+    scenario = load_scenario("dmpc-distributed-small", sets)
     config = compose(scenario)
     backend = backend_for(scenario.mpc)
     if lazy:

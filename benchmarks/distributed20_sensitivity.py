@@ -24,14 +24,14 @@ from _pages import published  # noqa: E402 - benchmarks/ is on the path of its s
 
 
 def main() -> None:
-    config = compose(load_scenario("scenarios/dmpc-distributed-20.toml"))
+    config = compose(load_scenario("dmpc-distributed-20"))
     runs = [("fast", FastBackend()), ("fast, tol 1e-12, no step rule", FastBackend(tol=1e-12, step_tol=0.0)),
             ("fast, 1 thread", FastBackend(threads=1)), ("ipopt, tol 1e-8", IpoptBackend()),
             ("ipopt, tol 1e-10", IpoptBackend(tol=1e-10))]
     for label, backend in runs:
         trace = simulate_dmpc(config, backend)
         print(f"1. {label:<32} W(t_f) {trace.W[-1]:.4f}  collisions {len(trace.collision_pairs)}  "
-              f"closest {trace.min_pair_distance:.3f} m", flush=True)
+              f"closest {trace.closest_pair_distance:.3f} m", flush=True)
     recorder = RecordingBackend(FastBackend())
     simulate_dmpc(config, recorder)
     ipopt, fast, gaps = IpoptBackend(), FastBackend(), []

@@ -68,6 +68,8 @@ STARTS = (  # the starts' spacing ("a small safe distance": 2r + 0.2 m here)
     ("sep1.5", "min_separation = 1.5 (R)", ("robots.min_separation=1.5",)),
 )
 
+SHOWN = ("box_W_final", "box_solve_time")  # the box plots the fidelity and results pages show
+
 EXPERIMENTS = [
     # The three studies as shipped.
     *(Experiment(f"{study}-defaults", study, "defaults") for study in STUDIES),
@@ -266,6 +268,8 @@ def main() -> None:
                 print(f"{e.study}:\n\n{study_table(e, args.out)}\n")
                 if args.docs:  # the study's box plots beside its table
                     for figure in sorted((args.out / e.name).glob("box_*.png")):
+                        if not figure.name.startswith(SHOWN):
+                            continue
                         shutil.copy(figure, IMAGES / f"{e.study}-{figure.name}")
             print(closest_table([e for e in studies if e.study != "centralized"], args.out))
             return

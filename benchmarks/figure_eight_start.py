@@ -26,7 +26,7 @@ from _pages import published  # noqa: E402 - benchmarks/ is on the path of its s
 def shipped_start() -> None:
     for ramp in (0.0, 5.0):
         for robust in ("true", "false"):
-            result = run_scenario(load_scenario("scenarios/quad-figure-eight.toml",
+            result = run_scenario(load_scenario("quad-figure-eight",
                                                 [f"reference.ramp={ramp}", f"controller.robust={robust}"]))
             euler, m = result.arrays["euler"][:, 0], result.metrics
             tilt = np.degrees(np.arccos(np.clip(np.cos(euler[:, 0]) * np.cos(euler[:, 1]), -1.0, 1.0)))

@@ -42,7 +42,7 @@ def run(job: tuple[str, str, str, float, int]) -> tuple:
     system, case, positions, duration, seed = job
     sets = [*SYSTEMS[system], *CASES[case], f'network.positions="{positions}"', f"duration={duration}", f"seed={seed}",
             'mpc.solver="auto"']
-    scenario = load_scenario("scenarios/dmpc-distributed-small.toml", sets)
+    scenario = load_scenario("dmpc-distributed-small", sets)
     trace = simulate_dmpc(compose(scenario), backend_for(scenario.mpc))
     lost = trace.messages_lost.sum() / trace.messages_sent if trace.messages_sent else 0.0
     return (system, case, positions, len(trace.collision_pairs), float(trace.closest_pair_distance), float(trace.W[-1]),

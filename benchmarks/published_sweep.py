@@ -1,6 +1,6 @@
 """A finished sweep's configuration table and box plots, for the documentation.
 
-    python benchmarks/published_sweep.py NAME SWEEP_DIR     # docs/_generated/sweep-NAME.md, docs/img/NAME-box_*.png
+    python benchmarks/published_sweep.py NAME SWEEP_DIR     # docs/_generated/sweep-NAME.md, docs/img/NAME-box_W_final_*.png
 
 The table is the sweep kind's configuration table (the one ``curvetrack report --markdown``
 prints), from the sweep's own collisions.csv.
@@ -25,7 +25,7 @@ def main() -> None:
     sweep = ct.load(args.sweep)
     with published(f"sweep-{args.name}", True):
         print(markdown_table(*sweep.table()))
-    for figure in sorted(args.sweep.glob("box_*.png")):
+    for figure in sorted(args.sweep.glob("box_W_final_*.png")):  # the box plot the page shows
         shutil.copy(figure, IMAGES / f"{args.name}-{figure.name}")
 
 

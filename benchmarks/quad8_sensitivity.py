@@ -23,7 +23,7 @@ from _pages import published  # noqa: E402 - benchmarks/ is on the path of its s
 
 
 def main() -> None:
-    config = build_cascade_config(load_scenario("scenarios/quad-8.toml"))
+    config = build_cascade_config(load_scenario("quad-8"))
     moved = dataclasses.replace(config, initial_positions=config.initial_positions + 1e-12)
     runs = {
         "compiled engine": simulate_cascade(config, CompiledEngine()),

@@ -16,6 +16,7 @@ quad-8 runs, robust and nominal, with both readings of the controller's accelera
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -24,7 +25,7 @@ import numpy as np
 
 import curvetrack as ct
 from curvetrack.views.tables import markdown_table
-from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
+from _pages import IMAGES, published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 ROOT = Path(__file__).resolve().parents[1]
 SEC_5_2 = {name: (name, []) for name in (
@@ -37,6 +38,27 @@ SEC_5_2.update({
     "dmpc-noise, -13 dB": ("dmpc-noise", ["noise.power_db=-13"]),
 })
 READINGS = ("measured", "model")
+# The figures the results pages show: docs/img/NAME <- the run's own figure.
+FIGURES = {
+    "5.1": {"quad-figure-eight-robust-error.png": "quad-figure-eight-robust-measured/tracking_error.png",
+            "quad-figure-eight-nominal-error.png": "quad-figure-eight-nominal-measured/tracking_error.png",
+            "quad-figure-eight-robust-3d.png": "quad-figure-eight-robust-measured/trajectories_3d.png",
+            "quad-figure-eight-robust-inputs.png": "quad-figure-eight-robust-measured/inputs.png",
+            "quad-4-3d.png": "quad-4-robust-measured/trajectories_3d.png", "quad-4-W.png": "quad-4-robust-measured/W.png",
+            "quad-8-3d.png": "quad-8-robust-measured/trajectories_3d.png", "quad-8-W.png": "quad-8-robust-measured/W.png"},
+    "5.2": {"demo-trajectories.png": "dmpc-distributed-small/trajectories.png",
+            "demo-W.png": "dmpc-distributed-small/W.png", "demo-solve-time.png": "dmpc-distributed-small/solve_time.png",
+            "centralized-si-set.png": "dmpc-centralized-si-set/trajectories.png",
+            "distributed-20.png": "dmpc-distributed-20/trajectories.png", "star.png": "dmpc-star/trajectories.png"},
+    "sweeps": {"quad-figure-eight-starts-robust.png": "quad-figure-eight-starts/box_rms_error_steady_robust.png"},
+}
+
+
+def publish_figures(part: str, out: Path) -> None:
+    """Copy the part's run figures the results pages show into docs/img/."""
+    for name, source in FIGURES[part].items():
+        shutil.copy(out / source, IMAGES / name)
+        print(f"wrote docs/img/{name}", file=sys.stderr)
 
 
 def _run(out: Path, scenario: str, sets: list[str]) -> Path:
@@ -122,13 +144,19 @@ def main() -> None:
     if args.sweeps:
         with published("reference-figure-eight-sweeps", args.docs):
             print(sweeps(args.out))
+        if args.docs:
+            publish_figures("sweeps", args.out)
         return
     if args.only in (None, "5.1"):
         with published("reference-5-1", args.docs):
             print(sec_5_1(args.out))
+        if args.docs:
+            publish_figures("5.1", args.out)
     if args.only in (None, "5.2"):
         with published("reference-5-2" + ("" if args.solver == "ipopt" else f"-{args.solver}"), args.docs):
             print(sec_5_2(args.out, args.solver))
+        if args.docs and args.solver == "ipopt":  # the dissertation's stack: its solve times are Fig. 5.9b's
+            publish_figures("5.2", args.out)
 
 
 if __name__ == "__main__":

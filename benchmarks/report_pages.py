@@ -25,8 +25,8 @@ from pathlib import Path
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 CLI = [sys.executable, "-c", "import sys; from curvetrack.cli import main; main(sys.argv[1:])"]
-RUNS = {"demo": ["demo"], "dmpc-distributed-20": ["run", "scenarios/dmpc-distributed-20.toml", "--set", 'mpc.solver="fast"'],
-        "quad-4": ["run", "scenarios/quad-4.toml"], "quad-figure-eight": ["run", "scenarios/quad-figure-eight.toml"]}
+RUNS = {"demo": ["demo"], "dmpc-distributed-20": ["run", "dmpc-distributed-20", "--set", 'mpc.solver="fast"'],
+        "quad-4": ["run", "quad-4"], "quad-figure-eight": ["run", "quad-figure-eight"]}
 
 
 def load(browser: str, page: Path) -> tuple[int | None, str]:

@@ -19,7 +19,7 @@ from curvetrack.experiments.runner import run_scenario
 from curvetrack.scenario import load_scenario
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
-FIGURE_EIGHT = "scenarios/quad-figure-eight.toml"
+FIGURE_EIGHT = "quad-figure-eight"
 UNLIMITED = ["plant.max_rotor_force=1000.0", "plant.torque_limits=[400.0, 400.0, 42.5]",
              "plant.thrust_limits=[0.01, 4800.0]", "vehicle.yaw=1.5708"]
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -62,6 +63,13 @@ def table(none: Path, cbf: Path) -> str:
     return "\n".join(lines)
 
 
+def wall_times(none: Path, cbf: Path) -> str:
+    """The median loop wall time of a trial without and with the filter (the trials' wall_time_s)."""
+    none_s, cbf_s = (statistics.median(float(r["wall_time_s"]) for r in _csv(d / "results.csv")) for d in (none, cbf))
+    return (f"Median loop wall time of a 40-s trial: {none_s:.2f} s without the filter, {cbf_s:.2f} s with it "
+            "(the trials' `wall_time_s`, two sweep workers on a shared machine).")
+
+
 NOISE = ["noise.power_db=-13"]
 CASES = [  # (run, filter, scenario, overrides)
     ("dmpc-noise, −13 dB (σ = 0.22 m)", "none", "dmpc-noise", NOISE),
@@ -106,7 +114,8 @@ def main() -> None:
     sweeps = {study: [_sweep(study, f, args.trials, args.out) for f in ("none", "cbf")] for study in ("fig5-12", "fig5-14")}
     with published("safety-studies", args.docs):
         for study, (none, cbf) in sweeps.items():
-            print(f"{'Small' if study == 'fig5-12' else 'Big'} curve (`{study}`):\n\n{table(none, cbf)}\n")
+            print(f"{'Small' if study == 'fig5-12' else 'Big'} curve (`{study}`):\n\n{table(none, cbf)}\n\n"
+                  f"{wall_times(none, cbf)}\n")
     with published("safety-cases", args.docs):
         print(cases(args.out))
 

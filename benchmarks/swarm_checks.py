@@ -28,7 +28,7 @@ import numpy as np
 from curvetrack.swarm.bus import Keys, free_port, open_session
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
-SMALL = "scenarios/dmpc-distributed-small.toml"
+SMALL = "dmpc-distributed-small"
 FAST = ["--set", 'mpc.solver="fast"']
 
 

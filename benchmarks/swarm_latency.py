@@ -21,13 +21,13 @@ import tempfile
 from pathlib import Path
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
-SCENARIO = {4: ("scenarios/dmpc-distributed-small.toml", ["robots.count=4"]),
-            12: ("scenarios/dmpc-distributed-small.toml", []),
-            20: ("scenarios/dmpc-distributed-20.toml", [])}
+SCENARIO = {4: ("dmpc-distributed-small", ["robots.count=4"]),
+            12: ("dmpc-distributed-small", []),
+            20: ("dmpc-distributed-20", [])}
 
 
 def run(count: int, pace: float, duration: float) -> dict:
-    path, sets = SCENARIO.get(count, ("scenarios/dmpc-distributed-small.toml", [f"robots.count={count}"]))
+    path, sets = SCENARIO.get(count, ("dmpc-distributed-small", [f"robots.count={count}"]))
     with tempfile.TemporaryDirectory() as out:
         arguments = ["swarm", path, "--out", out, "--no-plots", "-q", "--pace", str(pace), "--set",
                      f"duration={duration}", "--set", 'mpc.solver="fast"']
