@@ -19,6 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from curvetrack.experiments.kind import configuration_name
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,10 +38,6 @@ def _sweep(study: str, filter_: str, trials: int, out: Path) -> Path:
     return directory
 
 
-def _name(configuration: str) -> str:
-    return configuration.replace("series=", "").replace("_avoidance=", " ").replace("_horizon=", " Δ=").replace("_", " ")
-
-
 def table(none: Path, cbf: Path) -> str:
     closest = {}
     for tag, directory in (("none", none), ("cbf", cbf)):
@@ -53,7 +50,7 @@ def table(none: Path, cbf: Path) -> str:
     for a, b in zip(_csv(none / "collisions.csv"), _csv(cbf / "collisions.csv")):
         c = a["configuration"]
         steps = int(b["safety_steps"]) or 1
-        cells = [_name(c)]
+        cells = [configuration_name(c)]
         for tag, row in (("none", a), ("cbf", b)):
             cells += [f"{row['trials_with_collision']}/{row['trials_done']}", row["colliding_pairs"],
                       f"{closest[tag, c]:.3f}", f"{float(row['W_final_median']):.3g}"]

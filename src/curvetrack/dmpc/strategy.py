@@ -60,7 +60,7 @@ class CycleSolves:
 
     def then(self, robots, iteration: int, times, success, status, batched: bool) -> "CycleSolves":
         """These solves and one more batch of them (one ADMM iteration, or a central solve)."""
-        robots = [int(r) for r in robots]
+        robots = np.asarray(robots, dtype=int).tolist()
         return CycleSolves(self.robots + tuple(robots), self.iterations + (int(iteration),) * len(robots),
                            self.times + tuple(np.asarray(times, dtype=float).tolist()),
                            self.success + tuple(np.asarray(success, dtype=bool).tolist()),
@@ -196,7 +196,7 @@ class DmpcLoop(Params):
     ``"none"`` (no optimisation: every robot applies a fixed theta, the law alone — a baseline).
     ``central_repulsion``: the pairs whose repulsion the centralized problem sums,
     ``"neighbours"`` (j in Theta_i, within range R at the cycle's start, as (5.8) is written) or
-    ``"all"`` (every pair: a reading tried in docs/fidelity.md)."""
+    ``"all"`` (every pair: a reading tried in docs/explanation/fidelity.md)."""
 
     mode: str = "distributed"
     central_repulsion: CentralRepulsion = "neighbours"

@@ -54,16 +54,23 @@ def run_scenario(settings, progress: Progress = None, should_stop: Stop = None, 
     build it (:func:`prepare_scenario`, with the default limits) unless ``config`` is its built
     configuration, simulate (with the kind's simulator, or ``simulate(settings, config, progress,
     should_stop)``, e.g. a swarm's world), measure."""
-    experiment = experiment_for(settings.kind)
-    config = _prepare(settings, None, None, lambda _: None)[1] if config is None else config
-    trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
-    return _result(experiment, settings, config, trace)
+    if config is None:
+        experiment, config = _prepare(settings, None, None, lambda _: None)
+    else:
+        experiment = experiment_for(settings.kind)
+    return _run(experiment, settings, config, progress, should_stop, simulate)
 
 
 def result_of(settings, config, trace) -> RunResult:
     """The :class:`RunResult` of a trace of ``settings`` (built as ``config``), however it was run
     (in this process, or by a swarm's world)."""
     return _result(experiment_for(settings.kind), settings, config, trace)
+
+
+def _run(experiment, settings, config, progress: Progress, should_stop: Stop, simulate) -> RunResult:
+    """Simulate the built ``config`` (the kind's simulator, or ``simulate``) and measure the trace."""
+    trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
+    return _result(experiment, settings, config, trace)
 
 
 def _result(experiment, settings, config, trace) -> RunResult:
@@ -86,8 +93,7 @@ def execute(settings, out: str | Path, plots: bool = True, report: bool = True, 
     step finished (nothing is written)."""
     directory = Path(prepare_output(out, create=False))  # checked now; save() creates it
     experiment, config = _prepare(settings, max_memory, max_time, warn)
-    trace = (simulate or experiment.simulate)(settings, config, progress=progress, should_stop=should_stop)
-    result = _result(experiment, settings, config, trace)
+    result = _run(experiment, settings, config, progress, should_stop, simulate)
     saving()
     if result.metrics.interrupted and not result.metrics.duration:
         raise NothingFinished

@@ -1,4 +1,4 @@
-"""``curvetrack bench``: the speed figures of the README, measured side by side in one run.
+"""``curvetrack bench``: the speed figures of docs/explanation/speed.md, measured side by side in one run.
 
 1. **Solvers.** Run short distributed DMPC scenarios (both avoidance schemes, both dynamics)
    with the fast backend while recording every local problem as it was handed to the backend
@@ -39,6 +39,7 @@ from curvetrack.scenario.load import load_scenario, validate
 from curvetrack.sim.cascade import simulate_cascade
 from curvetrack.sim.dmpc import simulate_dmpc
 from curvetrack.sim.engines import CompiledEngine, MappedEngine
+from curvetrack.views.tables import markdown_table
 
 __all__ = ["RecordingBackend", "bench_solvers", "bench_quadrotors", "bench_dmpc_scaling", "run_bench", "machine"]
 
@@ -214,13 +215,8 @@ def run_bench(quick: bool = False, echo: Callable[[str], None] = lambda _: None)
             "bench_wall_s": time.perf_counter() - start}
 
 
-def _table(header: list[str], rows: list[list]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    return "\n".join(lines + ["| " + " | ".join(str(v) for v in row) + " |" for row in rows])
-
-
 def bench_table(report: dict) -> str:
-    """The README's tables (Markdown) from a bench report."""
+    """The speed page's tables (Markdown) from a bench report."""
 
     solver_rows = [
         [label, str(c["problems"]), f"{c['ipopt']['median_ms']:.3f}", f"{c['ipopt']['p95_ms']:.3f}",
@@ -231,14 +227,14 @@ def bench_table(report: dict) -> str:
         for label, c in report["solvers"].items()
     ]
     threads = next(iter(report["solvers"].values()))["fast"]["threads"] if report["solvers"] else 1
-    parts = [_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms",
+    parts = [markdown_table(["dynamics, avoidance", "problems", "Ipopt median ms", "Ipopt p95 ms",
                      f"fast median ms (up to {threads} threads, as many as cores are free)",
                      "fast p95 ms", "ratio", "fast 1 thread median ms",
                      "ratio 1 thread", "max rel. cost gap", "failures Ipopt / fast"], solver_rows)]
-    parts.append(_table(["quadrotors", "real-time factor, compiled engine", "real-time factor, mapped engine (no compiler)"],
+    parts.append(markdown_table(["quadrotors", "real-time factor, compiled engine", "real-time factor, mapped engine (no compiler)"],
                         [[n, f"{q['real_time_factor']:.1f}x", f"{q['real_time_factor_mapped']:.1f}x"]
                          for n, q in report["quadrotors"].items()]))
-    parts.append(_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],
+    parts.append(markdown_table(["robots", "s per MPC cycle", "ms per robot", "mean neighbours"],
                         [[n, f"{c['s_per_cycle']:.4f}", f"{c['per_robot_ms']:.3f}", f"{c['mean_neighbours']:.2f}"]
                          for n, c in report["dmpc_cycle"].items()]))
     return "\n\n".join(parts)

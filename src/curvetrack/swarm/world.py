@@ -19,6 +19,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from curvetrack.dmpc.strategy import CycleSolves, SolveLog
 from curvetrack.experiments.metrics import percentiles_ms
 from curvetrack.swarm import SwarmError, check_swarm
 from curvetrack.swarm.bus import EndpointError, Inbox, Keys, Liveliness, check_endpoint, claimed, open_session, put
@@ -43,7 +44,7 @@ class _Record:
     """What the world records of the agents' thetas, cycle by cycle."""
 
     def __init__(self, count: int):
-        self.solve = {"cycle": [], "robot": [], "iteration": [], "time": [], "success": []}
+        self.log = SolveLog()
         self.fallbacks = self.missed = self.sent = 0
         self.latencies: list[float] = []
         self.lost_rows: list[np.ndarray] = []
@@ -59,10 +60,10 @@ class _Record:
             self.fallbacks += message.fell_back
             self.sent += message.sent
             self.agent_cycle_s.append(message.cycle_time_s)
-            solves = len(message.solve_times_s)
-            for key, values in (("cycle", [k] * solves), ("robot", [robot] * solves), ("iteration", range(solves)),
-                                ("time", message.solve_times_s.tolist()), ("success", message.solve_success.tolist())):
-                self.solve[key] += list(values)
+            success = message.solve_success.tolist()
+            self.log.add(k, CycleSolves((robot,) * len(success), tuple(range(len(success))),
+                                        tuple(message.solve_times_s.tolist()), tuple(success),
+                                        tuple("success" if ok else "failure" for ok in success)))
         self.missed += wanted - len(got)
         self.lost_rows.append(lost)
         return counts
@@ -217,13 +218,8 @@ class World:
         return {robot: json.loads(payload.decode()) for (_, _, _, robot), payload in got.items()}
 
     def _trace(self, world, record: _Record, wall: float, interrupted: bool, presumed_dead: np.ndarray):
-        from curvetrack.dmpc.strategy import SolveLog
-
         done, count = world.completed, world.count
-        solve = record.solve
-        log = SolveLog(solve["cycle"], solve["robot"], solve["iteration"], solve["time"], solve["success"],
-                       ["success" if ok else "failure" for ok in solve["success"]])
-        return world.trace(wall, interrupted, **log.record(), fallbacks=record.fallbacks,
+        return world.trace(wall, interrupted, **record.log.record(), fallbacks=record.fallbacks,
                            cycle_time_s=np.asarray(record.latencies[:done], dtype=float), messages_sent=record.sent,
                            messages_lost=np.array(record.lost_rows[:done], dtype=int).reshape(done, count),
                            presumed_dead=presumed_dead)
