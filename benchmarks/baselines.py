@@ -1,4 +1,4 @@
-"""The table and figures of README "When the MPC pays off", from a run of sweeps/baselines.toml.
+"""The table and figures of "When the MPC pays off" (docs/explanation/baselines.md), from a run of the sweep baselines.
 
     curvetrack sweep sweeps/baselines.toml                       # 660 trials, into runs/baselines
     .venv/bin/python benchmarks/baselines.py runs/baselines      # the table (markdown)

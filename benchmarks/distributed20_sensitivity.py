@@ -1,4 +1,4 @@
-"""Why dmpc-distributed-20 ends at W(t_f) 117.23 with Ipopt and 117.41 with fast (README "Speed"), ~5 min.
+"""Why dmpc-distributed-20 ends at W(t_f) 117.23 with Ipopt and 117.41 with fast (docs/explanation/speed.md), ~5 min.
 
     .venv/bin/python benchmarks/distributed20_sensitivity.py
 

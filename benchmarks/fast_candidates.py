@@ -1,4 +1,4 @@
-"""The candidates measured before choosing the fast backend's method (README "Speed"), ~4 min.
+"""The candidates measured before choosing the fast backend's method (docs/explanation/speed.md), ~4 min.
 
     .venv/bin/python benchmarks/fast_candidates.py
 

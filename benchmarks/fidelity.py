@@ -1,4 +1,4 @@
-"""The experiments behind README "Where we differ from the dissertation, and why" (issue 15).
+"""The experiments behind "Where we differ from the dissertation, and why" (docs/explanation/fidelity.md).
 
     .venv/bin/python benchmarks/fidelity.py                 # every experiment (about 1.5 h on two cores)
     .venv/bin/python benchmarks/fidelity.py --list          # their names
@@ -10,7 +10,7 @@ Each experiment is one of the three Monte Carlo studies (``sweeps/fig5-12.toml``
 ``sweeps/fig5-14.toml``, ``sweeps/centralized.toml``), restricted to the configurations it is
 about, at the study's own trial counts and seeds (trial k has seed 100 + k in every experiment, so
 the starts are the same), with one reading of the text changed by ``--set``. All run the fast
-backend (``mpc.solver = "fast"``; the README's spot check has it identical to Ipopt on these
+backend (``mpc.solver = "fast"``; the results page's spot check has it identical to Ipopt on these
 problems). The sweeps are resumable: a rerun only runs what is not stored under ``--out``
 (default ``runs/fidelity``).
 
@@ -205,7 +205,7 @@ def _text_for(study: str, label: str) -> str:
 
 
 def study_table(experiment: Experiment, out: Path) -> str:
-    """A study's table as in the README: ours per configuration beside what the text says."""
+    """A study's table as on the fidelity page: ours per configuration beside what the text says."""
     path = out / experiment.name / "collisions.csv"
     if not path.exists():
         return f"({experiment.name}: not run)"

@@ -1,4 +1,4 @@
-"""The figures behind README "Lost vehicles: the fragile figure-eight start", ~10 s.
+"""The figures behind "Lost vehicles: the fragile figure-eight start" (docs/explanation/results-5-1.md), ~10 s.
 
     .venv/bin/python benchmarks/figure_eight_start.py [SWEEP_OUT_DIR]
 

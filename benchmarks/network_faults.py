@@ -1,4 +1,4 @@
-"""The distributed MPC under lost messages and failing robots (docs/network.md): the 12-robot
+"""The distributed MPC under lost messages and failing robots (docs/explanation/network.md): the 12-robot
 small-curve scenario, 40 s, for each dynamics and avoidance scheme, with no loss, loss 0.2 and
 0.5, and robot 0 crashing, going silent or getting stuck at t = 10 s, with neighbours' states
 known from messages (Algorithm 4.1, line 8) and from the robots' own sensing.

@@ -1,4 +1,4 @@
-"""How reproducible the robust quad-8 run is (README Sec. 5.1), ~20 s.
+"""How reproducible the robust quad-8 run is (docs/explanation/results-5-1.md), ~20 s.
 
     .venv/bin/python benchmarks/quad8_sensitivity.py
 

@@ -1,5 +1,5 @@
-"""Sizes of the HTML reports and the time to their first frame in headless Chromium (the README's
-table in "Watching a run"), and, with --animate, how long an MP4 of each run takes to write.
+"""Sizes of the HTML reports and the time to their first frame in headless Chromium (the
+table of docs/how-to/watch.md), and, with --animate, how long an MP4 of each run takes to write.
 
     python benchmarks/report_pages.py [--loads 2] [--animate]
 

@@ -1,4 +1,4 @@
-"""The measurements behind README "Readings" for the cascade, rerun in one go (~20 s).
+"""The measurements behind the cascade's readings (docs/explanation/readings.md), rerun in one go (~20 s).
 
     .venv/bin/python benchmarks/robust_readings.py
 

@@ -1,4 +1,4 @@
-"""The swarm's figures in the README, reproduced: 12 robots on the small curve.
+"""The swarm's figures in docs/explanation/swarm.md, reproduced: 12 robots on the small curve.
 
     python benchmarks/swarm_checks.py [--skip-loss]
 

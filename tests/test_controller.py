@@ -162,7 +162,7 @@ def test_scaled_units_give_the_same_trajectories_in_scaled_units():
 
 def test_the_centralized_problem_sums_the_repulsion_over_neighbours_or_over_all_pairs():
     """``mpc.central_repulsion``: (5.8) as written sums over j in Theta_i (within range R); "all"
-    (a reading tried in docs/fidelity.md) over every pair. The mask the central NLP receives."""
+    (a reading tried in docs/explanation/fidelity.md) over every pair. The mask the central NLP receives."""
     positions = np.array([[0.0, 0.0], [1.0, 0.0], [5.0, 0.0], [5.0, 1.4], [-5.0, -5.0]])
     masks = {}
     for reading in ("neighbours", "all"):

@@ -1,5 +1,5 @@
 """The communication and fault model of the distributed MPC (curvetrack.admm.network,
-docs/network.md): lost and late messages, stale and dropped values, presumed-dead neighbours
+docs/explanation/network.md): lost and late messages, stale and dropped values, presumed-dead neighbours
 as fixed obstacles, crashed, silent and stuck robots."""
 
 from __future__ import annotations

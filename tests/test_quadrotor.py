@@ -72,7 +72,7 @@ def test_euler_angles_round_trip():
 
 
 def test_table_5_2_limits_agree_with_the_rotor_limit():
-    """4 x 12.2 = 48.8 N >= 48 N, l x 12.2 = 4.05 N m >= 4, 2 x 12.2 x k_tau/b = 0.437 N m >= 0.425 (docs/readings.md)."""
+    """4 x 12.2 = 48.8 N >= 48 N, l x 12.2 = 4.05 N m >= 4, 2 x 12.2 x k_tau/b = 0.437 N m >= 0.425 (docs/explanation/readings.md)."""
     assert 4 * PARAMS.max_rotor_force == pytest.approx(48.8)
     assert PARAMS.arm * PARAMS.max_rotor_force == pytest.approx(4.05, abs=0.01)
     assert 2 * PARAMS.max_rotor_force * PARAMS.yaw_factor == pytest.approx(0.437, abs=0.001)

@@ -2,7 +2,7 @@
 
 The text's equations (3.37)-(3.42) and (3.59) were damaged by the PDF extraction; this module
 re-derives them from the construction (each step's Lyapunov function), in the text's notation
-(docs/readings.md):
+(docs/explanation/readings.md):
 
     E1 = xi - xi_r                                  (3.16)
     z1 = xi' - phi1,  phi1 = xi_r' - k1 E1           (3.21), so E1' = -k1 E1 + z1
@@ -60,7 +60,7 @@ class BacksteppingGains(Params):
     """Gains and options of Sec. 3.3; the gains' defaults are (5.1) (the figure-eight, Sec. 5.1.1).
 
     ``zeta`` [N] is the magnitude and ``varsigma`` [s/m] the slope of gamma (3.66) ((5.1)/(5.4)
-    print both symbols as zeta: docs/readings.md). ``robust``: add gamma. ``acceleration``: where
+    print both symbols as zeta: docs/explanation/readings.md). ``robust``: add gamma. ``acceleration``: where
     the controller's xi'' and xi''' come from -- ``"model"`` (the nominal model and the measured
     states; b unknown) or ``"measured"`` (Remark 3.2: accelerations measured and the jerk
     estimated, so they include the external force b). ``anti_windup`` (not in the text): the yaw
@@ -294,7 +294,7 @@ class IntegralBackstepping:
 
     # -- NumPy conveniences: the symbolic functions over N vehicles ------------------------------
     def initial_state(self, count: int) -> ControllerState:
-        """Zero integrals, T = m g, T' = 0 (docs/readings.md)."""
+        """Zero integrals, T = m g, T' = 0 (docs/explanation/readings.md)."""
         return ControllerState(
             x_xi=np.zeros((count, 3)),
             x_psi=np.zeros(count),

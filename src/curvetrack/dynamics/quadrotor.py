@@ -4,7 +4,7 @@
 
 (the rigid-body Euler equation; the text of (2.1) prints "+ omega x I omega", while the
 controller's inversion (3.60) tau = I omega'_d + omega x I omega is the Newton-Euler form used
-here: docs/readings.md). Inputs: total thrust T [N] and body torques tau [N m]. Each rotor force
+here: docs/explanation/readings.md). Inputs: total thrust T [N] and body torques tau [N m]. Each rotor force
 is clipped to [0, f_max] and the applied T, tau are recomputed from the clipped forces.
 
 The plant is written once, symbolically, for one vehicle (state ``x`` (18,) = position,

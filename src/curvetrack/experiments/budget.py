@@ -6,7 +6,7 @@ at its peak (the recorded trajectories, the solve log, the built problems) and a
 time, from the settings alone; the CLI refuses a run whose memory estimate exceeds
 ``--max-memory`` (default: 3/4 of the memory available now) or whose time estimate exceeds
 ``--max-time`` (default: no limit), naming the key that drives it and the estimate. The
-constants below were measured on the development machine (docs/limits.md); the memory
+constants below were measured on the development machine (docs/reference/limits.md); the memory
 estimates are within a factor of about two, the time estimates within a factor of about five.
 """
 

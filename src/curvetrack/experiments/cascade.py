@@ -167,7 +167,7 @@ class _QuadExperiment(Experiment):
 
     def estimate(self, scenario) -> Budget:
         """Memory: every controller-rate sample of every vehicle (state, reference, wrench, ...);
-        time: the plant steps at the engine's typical cost plus the field updates (docs/limits.md)."""
+        time: the plant steps at the engine's typical cost plus the field updates (docs/reference/limits.md)."""
         rates = scenario.simulation
         vehicles = self.vehicles(scenario)
         samples = scenario.duration * rates.controller_rate + 1

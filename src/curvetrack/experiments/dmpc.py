@@ -125,7 +125,7 @@ class DmpcExperiment(Experiment):
     def estimate(self, scenario: DmpcScenario) -> Budget:
         """Memory: the recorded states (T x N), the solve log (a record per local solve) and the
         built problems (the centralized one grows with the robot pairs); time: the solves at the
-        backend's typical cost (docs/limits.md)."""
+        backend's typical cost (docs/reference/limits.md)."""
         robots, mpc = scenario.robots, scenario.mpc
         n, steps = robots.count, mpc.steps
         cycles = int(round(scenario.duration / mpc.dt))

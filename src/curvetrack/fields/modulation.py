@@ -4,7 +4,7 @@ Each robot slows the components of its field in which it yields to a neighbour: 
 to alpha1 = 0 (mu) and to alpha2 = 0 (lambda) yield to the neighbour closer to that surface,
 circulation (varrho) to the neighbour ahead along grad a1 x grad a2; the emergency stop
 (beta) halts both convergence terms and the feedforward near contact. Definition 3.7 is read
-as docs/readings.md corrects it: robot i yields to j (j is in Xi^i) when |alpha_k(xi_i)| > |alpha_k(xi_j)|,
+as docs/explanation/readings.md corrects it: robot i yields to j (j is in Xi^i) when |alpha_k(xi_i)| > |alpha_k(xi_j)|,
 resp. Lambda_ij < Lambda_ji, ties going to the smaller index (j < i).
 
 All work is over the (P,) arrays of directed neighbour pairs from a k-d tree; products over

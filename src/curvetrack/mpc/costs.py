@@ -21,7 +21,7 @@ ExponentialForm = Literal["4.23", "5.9"]
 def exponential_repulsion(d2, zeta: float, eps_e: float, form: ExponentialForm = "4.23"):
     """Scheme 1. (4.23): exp(-zeta (|d|^2 - eps_e)); (5.9) prints + eps_e instead.
 
-    With eps_e = (2r)^2 the (4.23) form is 1 at contact distance 2r (docs/readings.md); the (5.9) form
+    With eps_e = (2r)^2 the (4.23) form is 1 at contact distance 2r (docs/explanation/readings.md); the (5.9) form
     scales the whole term by exp(-2 zeta eps_e).
     """
     sign = -1.0 if form == "4.23" else 1.0

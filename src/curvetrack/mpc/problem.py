@@ -40,7 +40,7 @@ from curvetrack.params import (
 __all__ = ["OcpWeights", "OcpSettings", "ParametricProblem", "build_local_problem", "build_central_problem", "pair_index", "pair_mask"]
 
 Quadrature = Literal["left", "right"]
-MAX_STEPS = 100  # Euler steps over the horizon (docs/limits.md)
+MAX_STEPS = 100  # Euler steps over the horizon (docs/reference/limits.md)
 
 
 class OcpWeights(Params):

@@ -1,6 +1,6 @@
 """Decentralized safety barrier certificates (Wang, Ames & Egerstedt, IEEE T-RO 2017): the
 constraint that one neighbour j puts on robot i's command, written once as a CasADi function
-of the relative position and velocity (docs/safety.md).
+of the relative position and velocity (docs/explanation/safety.md).
 
 Robots i and j, dp = p_i - p_j, dv = v_i - v_j, D = r_i + r_j + margin. Each pair's constraint
 is shared between its two robots: robot i takes half, a . u_i <= b, and j the same with dp, dv
@@ -19,7 +19,7 @@ negated, so that the two halves add up to the pair's condition.
   ``a = -2 dp, b = (2 |dv|^2 + 4 gamma dp . dv + gamma^2 h) / 2``.
 
 The paper's class-K function is gamma h^3; here it is gamma h, so that gamma is a rate [1/s]
-in every case (a reading, docs/safety.md).
+in every case (a reading, docs/explanation/safety.md).
 """
 
 from __future__ import annotations

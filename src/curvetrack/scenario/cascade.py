@@ -154,7 +154,7 @@ class CascadeScenario(QuadScenario):
     curve: SpaceCurveSettings
     robots: QuadRobotSettings
     controller: ControllerSettings = ControllerSettings(**CASCADE_GAINS)
-    safety: SafetyTable = SafetyTable()  # the filter on the field's velocities, in 3-D (docs/safety.md)
+    safety: SafetyTable = SafetyTable()  # the filter on the field's velocities, in 3-D (docs/explanation/safety.md)
 
     @model_validator(mode="after")
     def _safety_margin(self):
@@ -188,7 +188,7 @@ class ReferenceSettings(Table):
     """``[reference]``: x, y, z as expressions of t; ``yaw`` "velocity" (atan2(y', x')) or an
     expression of t; ``ramp`` [s]: 0 (the dissertation) starts the reference where the text puts
     it, away from the vehicle; > 0 blends it in from the vehicle's start pose over that time
-    (docs/readings.md, "The figure-eight start")."""
+    (docs/explanation/readings.md, "The figure-eight start")."""
 
     x: Text
     y: Text

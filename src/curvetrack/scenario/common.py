@@ -68,7 +68,7 @@ class Starts:
 
 
 class SafetyTable(SafetySettings):
-    """``[safety]``: the safety filter between the guidance law and the plant (docs/safety.md)."""
+    """``[safety]``: the safety filter between the guidance law and the plant (docs/explanation/safety.md)."""
 
 
 def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float) -> None:

@@ -88,7 +88,7 @@ class RobotSettings(PlanarDynamics, Starts):
 
 class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, SolverSettings, AdmmSettings,
                   LawSettings):
-    """``[mpc]`` (defaults: Sec. 5.2; readings of ambiguous passages: docs/readings.md): the loop's
+    """``[mpc]`` (defaults: Sec. 5.2; readings of ambiguous passages: docs/explanation/readings.md): the loop's
     mode, the controller's limits (``max_neighbours``, ``time_budget``), the OCP's weights, the
     repulsion, the solver, ADMM, the law's convergence function."""
 
@@ -119,7 +119,7 @@ class SimulationSettings(PlantIntegration):
 
 class NetworkTable(NetworkSettings):
     """``[network]``: lost, late and stale messages and presumed-dead neighbours (distributed
-    mode; the reading of each key: :mod:`curvetrack.admm.network`, docs/network.md)."""
+    mode; the reading of each key: :mod:`curvetrack.admm.network`, docs/explanation/network.md)."""
 
 
 class ScaleSettings(Table):
@@ -134,7 +134,7 @@ class ScaleSettings(Table):
 # What each default scales by, from L (length), S (speed) and T = L / S (time), so that the
 # optimal theta of every problem is the unscaled one times S (the costs stay equal): the
 # deviation term is horizon * eta * dtheta^2, the repulsion dt * eta3 * (e^(...) or L^4 ...),
-# the ADMM term rho / 2 |theta - z|^2 (docs/limits.md has the table).
+# the ADMM term rho / 2 |theta - z|^2 (docs/reference/limits.md has the table).
 SCALED = {
     ("duration",): lambda L, S, T, scheme: T,
     ("robots", "radius"): lambda L, S, T, scheme: L,

@@ -3,12 +3,12 @@ controller's distributed cycle calls, for one robot in its own process (B = 1).
 
 What robot i knows of each other robot — its last state and theta, when it came, how many
 cycles it has been silent, whether it is alive (its liveliness token) — is kept here, per
-neighbour, with the rules of the in-process model (docs/network.md): states from the state
+neighbour, with the rules of the in-process model (docs/explanation/network.md): states from the state
 broadcasts (a stale one predicted forward by the controller), a robot out of range forgotten,
 a neighbour presumed dead after ``timeout`` silent cycles — or at once when its liveliness
 token goes, which is what Zenoh adds — and then avoided as a fixed obstacle. The rounds are
 synchronous: each waits for the messages it expects until all are in or its deadline passes
-(at real time on a schedule from the world's start of the cycle, docs/swarm.md; ``round_wait``
+(at real time on a schedule from the world's start of the cycle, docs/explanation/swarm.md; ``round_wait``
 as fast as the agents answer).
 Injected loss (``network.loss``, a ``"silent"`` fault) drops messages at the sender.
 """
@@ -34,7 +34,7 @@ DEBUG = bool(os.environ.get("CURVETRACK_DEBUG"))
 # The default schedule's shares of a cycle: the state broadcast (every agent sends to every other
 # at once, n - 1 messages each), a proposals round (it includes the neighbours' local solves) and
 # a z round. Measured as fast as the agents answer (12 agents, two cores): the rounds close at 13 ms,
-# then about 5 and 3 ms apart (docs/swarm.md).
+# then about 5 and 3 ms apart (docs/explanation/swarm.md).
 SCHEDULE_WEIGHTS = {"bcast": 4.0, "prop": 2.0, "z": 1.0}
 SCHEDULE_SHARE = 0.85  # of the cycle, for the rounds; the rest is for theta to reach the world
 
