@@ -188,7 +188,7 @@ def sweep(
 ) -> None:
     """Monte Carlo study of any scenario kind (DMPC, cascade, tracking) on dask.distributed; resumable: finished trials are kept and skipped.
 
-    A trial is identified by all its settings: a changed --set or sweep file runs new trials beside the old ones (which are kept, not reported). Writes results.csv (a row per trial), collisions.csv (a row per configuration: collisions, and lost vehicles for quadrotors) and box plots. Ctrl-C stops the sweep, keeps every finished trial and exits with 130. Exit status 1 if a trial failed (it is not stored, so the next run retries it). The shipped studies take minutes: fig5-12 about 4 min, fig5-14 about 3.5 min, baselines about 15 min on two cores.
+    A trial is identified by all its settings: a changed --set or sweep file runs new trials beside the old ones (which are kept, not reported). Writes results.csv (a row per trial), collisions.csv (a row per configuration: collisions, and lost vehicles for quadrotors) and box plots. Ctrl-C stops the sweep, keeps every finished trial and exits with 130. Exit status 1 if a trial failed (it is not stored, so the next run retries it). The shipped studies take minutes: fig5-12 about 4 min, fig5-14 about 3.5 min, baselines about 20 min on two cores.
     """  # noqa: E501 - one line per paragraph, as the help prints it
     from curvetrack.experiments.budget import default_max_memory
     from curvetrack.scenario.library import resolve
@@ -216,6 +216,66 @@ def sweep(
         raise typer.Exit(code=130) from None
     typer.echo(summary)
     if failures:
+        raise typer.Exit(code=1)
+
+
+@app.command()
+def tune(
+    scenario: Annotated[str, typer.Argument(help="A DMPC scenario (TOML, or a shipped name), e.g. dmpc-baseline.")],
+    trials: Annotated[int, typer.Option("--trials", help="Optuna trials to finish (a resumed study counts the "
+                                        "finished ones).")] = 40,
+    seeds: Annotated[int, typer.Option("--seeds", help="Runs per trial: the scenario's seed + 0, 1, ...")] = 6,
+    held_out: Annotated[int, typer.Option("--held-out", help="Seeds for the final evaluation of the chosen settings "
+                                          "(seed + 1000, ...); 0: none.")] = 10,
+    objective: Annotated[List[str], typer.Option(
+        "--objective", help="An objective (repeatable): time_to_W_below_1, W_final, on_curve, compute_ms.",
+        show_default="time_to_W_below_1, W_final, on_curve")] = [],
+    param: Annotated[List[str], typer.Option(
+        "--param", help="A setting to search (repeatable): KEY=LOW:HIGH, KEY=LOW:HIGH:log (whole numbers when both "
+        "are) or KEY=A|B|C.", show_default="the weights, the repulsion's reach, horizon, ADMM iterations, rho, reset")] = [],
+    across: Annotated[Optional[str], typer.Option(
+        "--across", help="Score every setting on each value of one key, e.g. "
+        "'curve.name=quartic-small|quartic-big|star'.")] = None,
+    out: Annotated[Optional[str], typer.Option("--out", "-o", help="Output directory.",
+                                               show_default="runs/tune-<scenario name>")] = None,
+    study: Annotated[Optional[str], typer.Option("--study", help="The study's SQLite file.",
+                                                 show_default="<out>/study.db")] = None,
+    set_: Sets = [],
+    workers: Annotated[int, typer.Option("--workers", min=1, max=1024, help="Worker processes of the local cluster.")] = 2,
+    sampler_seed: Annotated[int, typer.Option("--sampler-seed", help="Seed of Optuna's sampler (TPE).")] = 0,
+) -> None:
+    """Tune the MPC's weights and settings with Optuna: several objectives at once, collisions as a constraint.
+
+    Every trial runs the scenario on the same seeds (through the sweep machinery, on dask); the study is an SQLite file that resumes: run the same command again after Ctrl-C and no finished trial is repeated. When every trial is done, the chosen settings (the feasible Pareto trial with the most runs on the curve, then the earliest W < 1) are run on held-out seeds beside the scenario's own, and written: tune.json, chosen.toml (a scenario file), pareto.png and report.html. 40 trials of 6 seeds of dmpc-baseline take about 10 minutes on two cores.
+    """  # noqa: E501 - one line per paragraph, as the help prints it
+    from curvetrack.storage import prepare_output
+    from curvetrack.studies.tune import check_study, load_tune, run_tune
+
+    out_dir = None
+    try:
+        spec = load_tune(scenario, set_, objective, param, trials, seeds, held_out, across, sampler_seed)
+        out_dir = prepare_output(Path("runs") / f"tune-{Path(spec.source).stem}" if out is None else out, create=False)
+        study_path = Path(study) if study is not None else out_dir / "study.db"
+        check_study(spec, study_path)
+        with Progress(f"tune {spec.name}") as progress:
+            outcome = run_tune(spec, out_dir, study_path, workers=workers, echo=typer.echo, progress=progress)
+    except _user_errors() as error:
+        _fail(str(error))
+    except KeyboardInterrupt:
+        typer.echo(f"curvetrack: tune interrupted; every finished trial is kept in {out_dir}/ (run the same command "
+                   "again to resume)", err=True)
+        raise typer.Exit(code=130) from None
+    if outcome.chosen is None:
+        typer.echo("no feasible trial: every setting tried collided; nothing chosen")
+        raise typer.Exit(code=1)
+    typer.echo(f"chosen: trial {outcome.chosen}: " + ", ".join(f"{k} = {v}" for k, v in outcome.params.items()))
+    for label, score in (("tuning seeds", outcome.tuning), ("held-out seeds", outcome.held_out),
+                         ("base, held-out seeds", outcome.base_held_out)):
+        if score is not None:
+            typer.echo(f"  {label}: " + ", ".join(f"{k} {v:.4g}" for k, v in score.values.items())
+                       + f", collisions {score.collisions} in {score.runs} runs")
+    typer.echo(f"wrote {out_dir}/ (study.db, tune.json, chosen.toml, pareto.png, report.html)")
+    if outcome.failed:
         raise typer.Exit(code=1)
 
 

@@ -51,7 +51,7 @@ from curvetrack.scenario.load import (
 )
 from curvetrack.storage import write_csv_atomic, write_json_atomic, write_npz_atomic
 
-__all__ = ["SweepSpec", "Trial", "SweepResult", "SweepDirectoryError", "load_sweep", "run_sweep", "run_trial",
+__all__ = ["SweepSpec", "Trial", "SweepResult", "SweepDirectoryError", "load_sweep", "run_sweep", "run_trial", "run_trials", "stored_metrics",
            "check_scheduler"]
 
 
@@ -99,7 +99,7 @@ def _slug(labels: dict) -> str:
     return re.sub(r"[^A-Za-z0-9_.=\-]+", "_", "_".join(parts))
 
 
-def _digest(settings) -> str:
+def settings_digest(settings) -> str:
     """Of every validated setting of a trial (defaults included), so that a trial stored under
     other settings is never taken for this one."""
     text = json.dumps(settings.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
@@ -143,7 +143,7 @@ def load_sweep(path: str | Path, overrides: list[str] = (), max_trials: int | No
                 except (ScenarioError, BudgetError) as error:
                     raise ScenarioError(f"{path.name} [{_slug(labels)}]: {error}") from None
                 kinds.add(settings.kind)
-                trials.append(Trial(_slug(labels), labels, k, scenario, _digest(settings)))
+                trials.append(Trial(_slug(labels), labels, k, scenario, settings_digest(settings)))
     if len(kinds) > 1:
         raise ScenarioError(f"{path.name}: every trial must be of one kind (got {', '.join(sorted(kinds))})")
     return SweepSpec(name=spec.name or path.stem, grid_keys=grid_keys, trials=tuple(trials),
@@ -222,16 +222,16 @@ def run_sweep(
     failures = [] if failures is None else failures
     cluster = client = None
     if pending:
-        cluster, client = _connect(scheduler, workers)
+        cluster, client = connect(scheduler, workers)
     try:
         out.mkdir(parents=True, exist_ok=True)
         done = len(spec.trials) - len(pending)
         echo(f"sweep {spec.name}: {len(spec.trials)} trials, {done} already stored, {len(pending)} to run -> {out}/")
         if pending:
-            _run_pending(client, spec, pending, out, progress, failures, done)
+            run_trials(client, pending, out, progress, failures, done, len(spec.trials))
     finally:
         if client is not None:
-            _close(client, cluster)
+            close(client, cluster)
     summary = summarize(spec, out)
     for line in failures:
         summary += f"\nFAILED (will be retried on the next run): {line}"
@@ -261,7 +261,7 @@ def _start_cluster(workers: int):
 SCHEDULER_TIMEOUT_S = 10.0
 
 
-def _connect(scheduler: str | None, workers: int):
+def connect(scheduler: str | None, workers: int):
     """(local cluster or None, client). A ``scheduler`` address where something listens but no
     dask scheduler answers (a web server, a silent port) is refused in one line within
     :data:`SCHEDULER_TIMEOUT_S`: dask's client may otherwise wait, or read the other side's bytes
@@ -291,7 +291,7 @@ def _connect(scheduler: str | None, workers: int):
     raise ScenarioError(f"--scheduler {scheduler}: something listens there, but not a dask scheduler ({why})")
 
 
-def _close(client, cluster) -> None:
+def close(client, cluster) -> None:
     """Close the client and the local cluster; their complaints while they shut down (cancelled
     trials after a Ctrl-C, a worker's heartbeat meeting the closed scheduler) are expected and
     say nothing about the trials."""
@@ -310,16 +310,29 @@ def _close(client, cluster) -> None:
             logger.setLevel(level)
 
 
-def _run_pending(client, spec, pending, out, progress, failures, done) -> int:
-    """Submit the pending trials, store each as it finishes; Ctrl-C (KeyboardInterrupt)
-    propagates, every finished trial already stored."""
+def stored_metrics(out: Path, trial: Trial) -> Optional[dict]:
+    """The metrics of ``trial`` if it is stored under ``out`` (finished earlier), else None."""
+    json_path = _trial_paths(Path(out), trial)[0]
+    if not json_path.exists():
+        return None
+    return json.loads(json_path.read_text(encoding="utf-8"))["metrics"]
+
+
+def run_trials(client, pending, out: Path, progress=None, failures: Optional[list] = None, done: int = 0,
+               total: Optional[int] = None) -> int:
+    """Submit the ``pending`` trials to the dask ``client``, store each under ``out`` as it
+    finishes (a trial that raised is described in ``failures`` and not stored); Ctrl-C
+    (KeyboardInterrupt) propagates, every finished trial already stored. ``progress(done,
+    total)`` after each. Returns ``done`` plus the trials that finished."""
     from distributed import as_completed
 
     futures = {client.submit(run_trial, trial.scenario, pure=False,
                              key=f"trial-{trial.configuration}-{trial.index}-{trial.digest}"): trial
                for trial in pending}
+    total = len(pending) + done if total is None else total
+    failures = [] if failures is None else failures
     if progress:
-        progress(done, len(spec.trials))
+        progress(done, total)
     for future in as_completed(futures):
         trial = futures[future]
         try:
@@ -330,7 +343,7 @@ def _run_pending(client, spec, pending, out, progress, failures, done) -> int:
             _store(out, trial, metrics, arrays)
         done += 1
         if progress:
-            progress(done, len(spec.trials))
+            progress(done, total)
     return done
 
 

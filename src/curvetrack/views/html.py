@@ -28,7 +28,7 @@ import numpy as np
 
 from curvetrack.storage import atomic_path
 
-__all__ = ["run_page", "sweep_page", "readable", "MAX_FRAMES"]
+__all__ = ["run_page", "sweep_page", "tune_page", "readable", "MAX_FRAMES"]
 
 MAX_FRAMES = 1200
 CURVE_SAMPLES = 24  # times at which a moving (cascade) curve is drawn; the player shows the nearest
@@ -208,6 +208,41 @@ def sweep_page(sweep, target: Path) -> Path:
 <h2>Box plots</h2><div class="figures">{figures}</div>
 <h2>Trials</h2><div id="ct-trials">{_table(trials, keep)}</div>"""
     return _write(Path(target), _page(f"curvetrack sweep: {sweep.name}", body))
+
+
+def _score_cells(score: Optional[dict], objectives: list[str]) -> dict:
+    if score is None:
+        return {name: "-" for name in objectives} | {"collisions": "-", "runs": "-"}
+    return {name: readable(score["values"][name]) for name in objectives} | {"collisions": score["collisions"],
+                                                                            "runs": score["runs"]}
+
+
+def tune_page(summary: dict, target: Path, figures: list) -> Path:
+    """Write the report of a tuning study (the dict of tune.json) to ``target``: the Pareto front,
+    the chosen settings against the base scenario's on the held-out seeds, every trial."""
+    objectives = list(summary["objectives"])
+    chosen = summary.get("chosen")
+    pictures = "".join(_image(Path(p)) for p in figures)
+    texts = "".join(f"<li><b>{html.escape(n)}</b>: {html.escape(t)}</li>" for n, t in summary["objective_texts"].items())
+    compare = []
+    if chosen is not None:
+        compare.append({"settings": f"chosen (trial {chosen['number']}), tuning seeds",
+                        **_score_cells(chosen["tuning"], objectives)})
+        compare.append({"settings": "chosen, held-out seeds", **_score_cells(chosen["held_out"], objectives)})
+    compare.append({"settings": "base scenario, held-out seeds", **_score_cells(summary["base"]["held_out"],
+                                                                                 objectives)})
+    params = [{"setting": key, "chosen": readable(value), "base": readable(summary["base"]["params"].get(key))}
+              for key, value in (chosen["params"] if chosen else summary["base"]["params"]).items()]
+    trials = [{"trial": t["number"], **{n: readable(t["values"][n]) for n in objectives}, "collisions": t["collisions"],
+               **{k: readable(v) for k, v in t["params"].items()}} for t in summary["trials"]]
+    body = f"""<p class="summary">{summary['trials_finished']} trials of {summary['seeds']} seeds each;
+{'no feasible trial (every one collided)' if chosen is None else f"chosen: trial {chosen['number']}"}.</p>
+<ul>{texts}</ul>
+<h2>Pareto front</h2><div class="figures">{pictures}</div>
+<h2>Chosen against the base</h2>{_table(compare)}
+<h2>Settings</h2>{_table(params, ["setting", "chosen", "base"])}
+<h2>Trials</h2>{_table(trials)}"""
+    return _write(Path(target), _page(f"curvetrack tune: {summary['name']}", body))
 
 
 def _write(target: Path, text: str) -> Path:

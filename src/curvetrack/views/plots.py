@@ -24,7 +24,7 @@ from curvetrack.storage import atomic_path  # noqa: E402
 
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
            "boxplot_grouped",
-           "plot_cascade_run", "plot_tracking_run", "curve_points_3d"]
+           "plot_cascade_run", "plot_tracking_run", "curve_points_3d", "plot_pareto"]
 
 
 class RunResult(Protocol):
@@ -405,4 +405,34 @@ def boxplot_grouped(boxes: Sequence[tuple[str, str, np.ndarray, str]], ylabel: s
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3, axis="y")
+    return _save(fig, path)
+
+
+def plot_pareto(objectives: Sequence[str], rows: Sequence[Sequence[float]], front: set, chosen, path: Path) -> Path:
+    """A tuning study's trials (``rows``: trial number, one value per objective, collisions): the
+    first objective against each other one, feasible trials (no collision) in colour, the
+    feasible Pareto front (``front``: trial numbers) joined, the ``chosen`` trial starred."""
+    data = np.asarray(rows, dtype=float).reshape(len(rows), len(objectives) + 2)
+    numbers, values, collided = data[:, 0].astype(int), data[:, 1:-1], data[:, -1] > 0
+    others = list(range(1, len(objectives))) or [0]
+    fig, axes = plt.subplots(1, len(others), figsize=(5.2 * len(others), 4.2), squeeze=False)
+    on_front = np.isin(numbers, list(front))
+    for ax, k in zip(axes[0], others):
+        x, y = values[:, 0], values[:, k]
+        ax.scatter(x[collided], y[collided], marker="x", color="0.6", label="collided (infeasible)")
+        plain = ~collided & ~on_front
+        ax.scatter(x[plain], y[plain], color="tab:blue", alpha=0.6, label="feasible")
+        order = np.argsort(x[on_front])
+        ax.plot(x[on_front][order], y[on_front][order], "o-", color="tab:red", label="Pareto front")
+        if chosen is not None and chosen in numbers:
+            c = int(np.nonzero(numbers == chosen)[0][0])
+            ax.scatter([x[c]], [y[c]], marker="*", s=260, color="gold", edgecolor="black", zorder=5,
+                       label=f"chosen (trial {chosen})")
+        if objectives[k] == "W_final" and np.all(y > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel(objectives[0])
+        ax.set_ylabel(objectives[k])
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"{len(rows)} trials")
     return _save(fig, path)
