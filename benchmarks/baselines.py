@@ -1,6 +1,6 @@
 """The table and figures of "When the MPC pays off" (docs/explanation/baselines.md), from a run of the sweep baselines.
 
-    curvetrack sweep sweeps/baselines.toml                       # 660 trials, into runs/baselines
+    curvetrack sweep sweeps/baselines.toml                       # 1080 trials, into runs/baselines
     .venv/bin/python benchmarks/baselines.py runs/baselines      # the table (markdown)
     .venv/bin/python benchmarks/baselines.py runs/baselines --figures docs
 
@@ -32,6 +32,8 @@ METHODS = {  # series label after the dynamics -> what the table calls it
     "dmpc-exp": "DMPC, exponential",
     "dmpc-set": "DMPC, set-based",
     "dmpc-set-cbf": "DMPC, set-based + CBF",
+    "dmpc-tuned": "DMPC, tuned",
+    "dmpc-tuned-cbf": "DMPC, tuned + CBF",
 }
 CURVES = {"quartic-small": "small quartic", "quartic-big": "big quartic", "star": "star"}
 
@@ -103,7 +105,7 @@ def filter_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def figures(rows: list[dict], out: Path) -> list[Path]:
+def figures(rows: list[dict], out: Path, prefix: str = "baselines") -> list[Path]:
     import numpy as np
 
     from curvetrack.views.plots import boxplot_grouped
@@ -125,8 +127,8 @@ def figures(rows: list[dict], out: Path) -> list[Path]:
                     collided = sum(int(r["collisions"]) > 0 for r in mine)
                     boxes.append((f"{CURVES[curve]}, N = {count}", METHODS[method], values[np.isfinite(values)],
                                   f"{collided}/{len(mine)}" if key == "W_final" else ""))
-            path = out / f"baselines-{key}-{dynamics}.png"
-            boxplot_grouped(boxes, label, path, log=log, title=f"baselines, {dynamics} integrators"
+            path = out / f"{prefix}-{key}-{dynamics}.png"
+            boxplot_grouped(boxes, label, path, log=log, title=f"{prefix}, {dynamics} integrators"
                             + (" (under each box: trials with a collision)" if key == "W_final" else ""),
                             colour_title="method", palette_order=list(METHODS.values()))
             written.append(path)
@@ -138,14 +140,16 @@ def main() -> None:
     parser.add_argument("sweep", type=Path, help="the sweep's output directory (results.csv)")
     parser.add_argument("--figures", type=Path, default=None, help="write the box plots into this directory")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/ (the documentation includes it)")
+    parser.add_argument("--page", default="baselines", help="the generated page's name (docs/_generated/PAGE.md) and "
+                        "the figures' prefix")
     args = parser.parse_args()
-    with published("baselines", args.docs):
+    with published(args.page, args.docs):
         rows = load(args.sweep)
         print(table(rows))
         print("\nThe safety filter's work (robots with ORCA or the barrier filter):\n")
         print(filter_table(rows))
         if args.figures is not None:
-            for path in figures(rows, args.figures):
+            for path in figures(rows, args.figures, args.page):
                 print(f"wrote {path}", file=sys.stderr)
 
 

@@ -132,13 +132,13 @@ def test_time_to_w_below_one_and_the_compute_per_robot_and_cycle():
 
 
 def test_the_baseline_sweep_validates():
-    """sweeps/baselines.toml: 3 curves x 2 counts x 14 methods (ORCA with single integrators
+    """sweeps/baselines.toml: 3 curves x 2 counts x 18 methods (ORCA with single integrators
     only), 10 trials each, every trial's scenario valid."""
     from curvetrack.studies.sweep import load_sweep
 
     spec = load_sweep(ROOT / "sweeps" / "baselines.toml")
     configurations = {t.configuration for t in spec.trials}
-    assert len(configurations) == 84 and len(spec.trials) == 840
+    assert len(configurations) == 108 and len(spec.trials) == 1080
     assert {t.labels["curve.name"] for t in spec.trials} == {"quartic-small", "quartic-big", "star"}
     orca = [t for t in spec.trials if t.scenario.get("safety", {}).get("filter") == "orca"]
     assert orca and all(t.scenario["robots"]["dynamics"] == "single" for t in orca)

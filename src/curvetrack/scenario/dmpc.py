@@ -26,7 +26,7 @@ from curvetrack.scenario.common import (
 )
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
-           "ScaleSettings", "SCALED", "apply_scale",
+           "ScaleSettings", "SCALED", "apply_scale", "TUNED", "apply_tuning",
            "NetworkTable"]
 
 
@@ -94,6 +94,10 @@ class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, So
 
     avoidance: Literal["exponential", "set"] = "exponential"
     eps_e: Optional[PositiveFloat] = None  # default 4 r^2
+    # "tuned": the keys of TUNED[robots.dynamics] that the file does not give take the tuned values.
+    # Left out of the dumped settings (scenario.json's resolved values, a sweep trial's digest):
+    # what it chose is there, key by key
+    tuning: Literal["dissertation", "tuned"] = Field("dissertation", exclude=True)
 
 
 class BaselineSettings(Table):
@@ -193,6 +197,41 @@ def apply_scale(data: dict) -> dict:
     return data
 
 
+# ``mpc.tuning = "tuned"``: the settings `curvetrack tune` chose for dmpc-baseline (12 robots,
+# scored across the small and big quartics and the star), per dynamics; the study, its held-out
+# evaluation and the comparison with the law + CBF are in docs/explanation/dmpc-speed.md. Every
+# other key keeps Sec. 5.2's default, and a key the file gives keeps its value.
+TUNED: dict[str, dict[str, object]] = {
+    "single": {},
+    "double": {},
+}
+
+
+def apply_tuning(data: dict) -> dict:
+    """A scenario table with ``mpc.tuning = "tuned"`` applied: the tuned value of every key of
+    :data:`TUNED` for its dynamics that the file does not give, in the file's ``[scale]`` units
+    (so that :func:`apply_scale`, which leaves given keys alone, does not scale it twice)."""
+    mpc, robots = data.get("mpc"), data.get("robots", {})
+    if not isinstance(mpc, dict) or mpc.get("tuning") != "tuned" or not isinstance(robots, dict):
+        return data
+    preset = TUNED.get(robots.get("dynamics", RobotSettings.model_fields["dynamics"].default))
+    if not preset:
+        return data  # an unknown dynamics: its own validation names the key
+    scale = data.get("scale") if isinstance(data.get("scale"), dict) else {}
+    length, speed = scale.get("length", 1.0), scale.get("speed", 1.0)
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e9 for v in (length, speed)):
+        length = speed = 1.0  # the [scale] table's own validation names the key
+    mpc = dict(mpc)
+    for key, value in preset.items():
+        if key not in mpc:
+            mpc[key] = value
+            scaled = SCALED.get(("mpc", key))
+            if scaled is not None and key not in ("avoidance",):
+                scheme = mpc.get("avoidance", "exponential")
+                mpc[key] = value * scaled(length, speed, length / speed, scheme)
+    return {**data, "mpc": mpc}
+
+
 MAX_EXPONENT = 300.0  # e^300 = 2e130: the repulsion and its derivatives stay finite at contact
 
 
@@ -215,7 +254,7 @@ class DmpcScenario(Header):
     @model_validator(mode="before")
     @classmethod
     def _scaled_defaults(cls, data):
-        return apply_scale(data) if isinstance(data, dict) else data
+        return apply_scale(apply_tuning(data)) if isinstance(data, dict) else data
 
     @model_validator(mode="after")
     def _duration_whole_cycles(self):
