@@ -26,6 +26,7 @@ from curvetrack.studies.tune import (
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = str(ROOT / "scenarios" / "dmpc-distributed-small.toml")
+BASELINE = "dmpc-baseline"  # gives no mpc.avoidance: the tuned scheme applies
 TINY = ["duration=1.0", "robots.count=3"]
 SPACE = ["mpc.eta3=10:100:log", "mpc.admm_iterations=2:6"]
 
@@ -155,21 +156,21 @@ def test_a_study_of_another_scenario_is_refused(tmp_path, refused_in_one_line, r
 
 
 def test_tuned_settings_fill_only_what_the_file_does_not_give():
-    tuned = load_scenario(SMALL, ['mpc.tuning="tuned"'])
-    plain = load_scenario(SMALL)
+    tuned = load_scenario(BASELINE, ['mpc.tuning="tuned"'])
+    plain = load_scenario(BASELINE)
     for key, value in TUNED["single"].items():
         assert getattr(tuned.mpc, key) == pytest.approx(value) if isinstance(value, float) else getattr(tuned.mpc, key) == value
     assert tuned.mpc.theta_d == plain.mpc.theta_d
-    kept = load_scenario(SMALL, ['mpc.tuning="tuned"', "mpc.admm_iterations=7"])
+    kept = load_scenario(BASELINE, ['mpc.tuning="tuned"', "mpc.admm_iterations=7"])
     assert kept.mpc.admm_iterations == 7
-    double = load_scenario(SMALL, ['mpc.tuning="tuned"', 'robots.dynamics="double"'])
+    double = load_scenario(BASELINE, ['mpc.tuning="tuned"', 'robots.dynamics="double"'])
     for key, value in TUNED["double"].items():
         assert getattr(double.mpc, key) == pytest.approx(value) if isinstance(value, float) else getattr(double.mpc, key) == value
 
 
 def test_tuned_settings_are_scaled_once():
-    scaled = load_scenario(SMALL, ['mpc.tuning="tuned"', "scale.length=2.0", "scale.speed=0.5"])
-    unit = load_scenario(SMALL, ['mpc.tuning="tuned"'])
+    scaled = load_scenario(BASELINE, ['mpc.tuning="tuned"', "scale.length=2.0", "scale.speed=0.5"])
+    unit = load_scenario(BASELINE, ['mpc.tuning="tuned"'])
     assert scaled.mpc.horizon == pytest.approx(unit.mpc.horizon * 4.0)  # time unit L / S
     assert scaled.mpc.eps_s == pytest.approx(unit.mpc.eps_s * 2.0)
     assert scaled.mpc.admm_iterations == unit.mpc.admm_iterations
@@ -201,3 +202,17 @@ def test_a_trial_interrupted_mid_way_is_asked_again_with_the_same_settings(tmp_p
     again = [t for t in trials if t.user_attrs.get("asked_again") == running[0].number]
     assert len(again) == 1 and again[0].state.name == "COMPLETE" and again[0].params == running[0].params
     assert trials[running[0].number].state.name == "FAIL"
+
+
+@pytest.mark.parametrize("avoidance, reach", [("set", "mpc.eps_s"), ("exponential", "mpc.zeta")])
+def test_the_default_space_holds_the_dissertation_settings(avoidance, reach):
+    spec = load_tune(SMALL, [f'mpc.avoidance="{avoidance}"'], trials=1, seeds=1, held_out=0)
+    assert reach in [p.key for p in spec.space]
+    base = spec.base_values()
+    assert all(p.holds(base[p.key]) for p in spec.space), base  # so a new study's trial 0 is Sec. 5.2's
+
+
+def test_tuned_settings_of_another_scheme_are_refused_in_one_line(tmp_path, refused_in_one_line):
+    out = tmp_path / "out"
+    refused_in_one_line(["run", SMALL, "--out", str(out), "--set", 'mpc.tuning="tuned"', "--set",
+                         'mpc.avoidance="exponential"'], "mpc.tuning", out)

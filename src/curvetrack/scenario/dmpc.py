@@ -202,8 +202,16 @@ def apply_scale(data: dict) -> dict:
 # evaluation and the comparison with the law + CBF are in docs/explanation/dmpc-speed.md. Every
 # other key keeps Sec. 5.2's default, and a key the file gives keeps its value.
 TUNED: dict[str, dict[str, object]] = {
-    "single": {},
-    "double": {},
+    "single": {  # study runs/tune-single: 30 trials x 3 seeds x 3 curves; trial 27
+        "avoidance": "set", "eta1": 1.200976777302053, "eta2": 0.9874537197331168, "eta3": 187.69653263788155,
+        "eps_s": 0.05308907835713046, "horizon": 1.0, "admm_iterations": 10, "rho": 10.601135930455364,
+        "admm_reset": "previous",
+    },
+    "double": {  # study runs/tune-double: 30 trials x 3 seeds x 3 curves; trial 29
+        "avoidance": "set", "eta1": 6.417026363871303, "eta2": 0.3260339805961564, "eta3": 200.9287829369748,
+        "eps_s": 0.16504276495392484, "horizon": 1.0, "admm_iterations": 11, "rho": 3.455209974643211,
+        "admm_reset": "zero",
+    },
 }
 
 
@@ -271,6 +279,10 @@ class DmpcScenario(Header):
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        tuned_scheme = TUNED.get(self.robots.dynamics, {}).get("avoidance")
+        if self.mpc.tuning == "tuned" and tuned_scheme is not None and self.mpc.avoidance != tuned_scheme:
+            raise ValueError(f'mpc.tuning: the tuned settings were chosen for mpc.avoidance = "{tuned_scheme}" (not '
+                             f'"{self.mpc.avoidance}"); leave mpc.avoidance out or set it to "{tuned_scheme}"')
         if self.safety.filter == "orca" and self.robots.dynamics == "double":
             raise ValueError('safety.filter: "orca" changes velocities (single integrators); with robots.dynamics = '
                              '"double" use "cbf"')

@@ -150,15 +150,18 @@ def parse_parameter(item: str) -> Parameter:
 
 def default_space(table: dict) -> tuple[Parameter, ...]:
     """The settings searched when no ``--param`` is given (a DMPC scenario): the weights, the
-    reach of the repulsion its scheme uses, the horizon, the ADMM iterations, penalty and reset."""
+    reach of the repulsion its scheme uses, the horizon (5, 10 or 15 cycles), the ADMM
+    iterations (3 to 12), penalty and reset. Longer horizons and more iterations are left out:
+    they multiply a run's compute (a 2 s horizon with 20 iterations made some runs 40 times
+    slower than Sec. 5.2's settings) without bringing the robots to the curve sooner."""
     mpc = table.get("mpc", {})
-    reach = (Parameter("mpc.eps_s", 0.02, 0.4) if mpc.get("avoidance", "exponential") == "set"
-             else Parameter("mpc.zeta", 2.0, 60.0, log=True))
+    reach = (Parameter("mpc.eps_s", 0.05, 0.3) if mpc.get("avoidance", "exponential") == "set"
+             else Parameter("mpc.zeta", 3.0, 40.0, log=True))
     dt = float(mpc.get("dt", 0.1))
-    horizons = tuple(round(k * dt, 10) for k in (5, 10, 15, 20) if k * dt <= 2.0 + 1e-9) or (round(10 * dt, 10),)
-    return (Parameter("mpc.eta1", 0.1, 10.0, log=True), Parameter("mpc.eta2", 0.1, 10.0, log=True),
-            Parameter("mpc.eta3", 1.0, 1000.0, log=True), reach, Parameter("mpc.horizon", choices=horizons),
-            Parameter("mpc.admm_iterations", 3, 20, integer=True), Parameter("mpc.rho", 0.5, 16.0, log=True),
+    horizons = tuple(round(k * dt, 10) for k in (5, 10, 15))
+    return (Parameter("mpc.eta1", 0.3, 10.0, log=True), Parameter("mpc.eta2", 0.3, 10.0, log=True),
+            Parameter("mpc.eta3", 5.0, 500.0, log=True), reach, Parameter("mpc.horizon", choices=horizons),
+            Parameter("mpc.admm_iterations", 3, 12, integer=True), Parameter("mpc.rho", 1.0, 16.0, log=True),
             Parameter("mpc.admm_reset", choices=("zero", "previous")))
 
 
