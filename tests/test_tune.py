@@ -216,3 +216,14 @@ def test_tuned_settings_of_another_scheme_are_refused_in_one_line(tmp_path, refu
     out = tmp_path / "out"
     refused_in_one_line(["run", SMALL, "--out", str(out), "--set", 'mpc.tuning="tuned"', "--set",
                          'mpc.avoidance="exponential"'], "mpc.tuning", out)
+
+
+def test_across_several_keys_runs_every_combination():
+    spec = load_tune(BASELINE, TINY, params=SPACE, trials=1, seeds=2, held_out=0,
+                     across=["curve.name=quartic-small|star", "robots.count=2|3"])
+    runs = spec.runs(spec.base_values(), range(spec.seeds))
+    combos = {(r.scenario["curve"]["name"], r.scenario["robots"]["count"], r.scenario["seed"]) for r in runs}
+    assert len(runs) == len(combos) == 2 * 2 * 2
+    assert len({r.digest for r in runs}) == 8
+    with pytest.raises(ScenarioError, match="given twice"):
+        load_tune(BASELINE, TINY, params=SPACE, across=["robots.count=2|3", "robots.count=3|4"])

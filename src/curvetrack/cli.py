@@ -233,9 +233,9 @@ def tune(
     param: Annotated[List[str], typer.Option(
         "--param", help="A setting to search (repeatable): KEY=LOW:HIGH, KEY=LOW:HIGH:log (whole numbers when both "
         "are) or KEY=A|B|C.", show_default="the weights, the repulsion's reach, horizon, ADMM iterations, rho, reset")] = [],
-    across: Annotated[Optional[str], typer.Option(
-        "--across", help="Score every setting on each value of one key, e.g. "
-        "'curve.name=quartic-small|quartic-big|star'.")] = None,
+    across: Annotated[List[str], typer.Option(
+        "--across", help="Score every setting on each value of a key (repeatable: every combination), e.g. "
+        "'curve.name=quartic-small|quartic-big|star'.")] = [],
     out: Annotated[Optional[str], typer.Option("--out", "-o", help="Output directory.",
                                                show_default="runs/tune-<scenario name>")] = None,
     study: Annotated[Optional[str], typer.Option("--study", help="The study's SQLite file.",
@@ -246,7 +246,7 @@ def tune(
 ) -> None:
     """Tune the MPC's weights and settings with Optuna: several objectives at once, collisions as a constraint.
 
-    Every trial runs the scenario on the same seeds (through the sweep machinery, on dask); the study is an SQLite file that resumes: run the same command again after Ctrl-C and no finished trial is repeated. When every trial is done, the chosen settings (the feasible Pareto trial with the most runs on the curve, then the earliest W < 1) are run on held-out seeds beside the scenario's own, and written: tune.json, chosen.toml (a scenario file), pareto.png and report.html. 40 trials of 6 seeds of dmpc-baseline take about 10 minutes on two cores.
+    Every trial runs the scenario on the same seeds (through the sweep machinery, on dask); the study is an SQLite file that resumes: run the same command again after Ctrl-C and no finished trial is repeated. When every trial is done, the chosen settings (the feasible Pareto trial with the most runs on the curve, then the earliest W < 1) are run on held-out seeds beside the scenario's own, and written: tune.json, chosen.toml (a scenario file), pareto.png and report.html. 40 trials of 6 seeds of dmpc-distributed-small took 11 minutes on two busy cores.
     """  # noqa: E501 - one line per paragraph, as the help prints it
     from curvetrack.storage import prepare_output
     from curvetrack.studies.tune import check_study, load_tune, run_tune

@@ -5,7 +5,8 @@ A study belongs to one scenario (the base) and searches a space of its settings
 once (:data:`OBJECTIVES`): the time to W < 1, W(t_f) and how often every robot ends on the curve,
 by default), with collisions as a constraint (a setting under which any run collides is
 infeasible). Each Optuna trial is scored on the same ``seeds`` (the base seed + 0, 1, ...),
-optionally across several values of one key (``--across curve.name=quartic-small|star``); its
+optionally across the values of one or more keys (``--across curve.name=quartic-small|star``,
+repeatable: every combination); its
 runs are trials of the sweep machinery (:func:`~curvetrack.studies.sweep.run_trials`, dask), each
 stored as it finishes under ``trials/``. The study itself is an Optuna SQLite file
 (``study.db``): a study run again resumes, an interrupted Optuna trial is asked again with the same
@@ -21,6 +22,7 @@ with the chosen settings, and ``report.html`` shows the Pareto front.
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import re
@@ -207,8 +209,8 @@ def score_runs(metrics: list[dict], objectives: tuple[str, ...]) -> Score:
 class TuneSpec:
     """A validated study: the base scenario (``name``, raw ``table``, ``fingerprint`` of its
     validated settings), ``objectives``, the ``space``, ``trials`` to finish, ``seeds`` per
-    setting, ``held_out`` seeds for the final evaluation, and ``across`` (a key and its values:
-    every setting is run on each)."""
+    setting, ``held_out`` seeds for the final evaluation, and ``across`` (keys and their values:
+    every setting is run on each combination)."""
 
     name: str
     table: dict
@@ -218,7 +220,7 @@ class TuneSpec:
     trials: int
     seeds: int
     held_out: int
-    across: tuple[str, tuple] | None = None
+    across: tuple[tuple[str, tuple], ...] = ()
     sampler_seed: int = 0
     source: str = ""
 
@@ -230,7 +232,7 @@ class TuneSpec:
         """What a study file must match to be resumed with this spec."""
         return {"scenario": self.fingerprint, "objectives": list(self.objectives),
                 "space": [p.text() for p in self.space], "seeds": self.seeds,
-                "across": None if self.across is None else [self.across[0], [str(v) for v in self.across[1]]]}
+                "across": [[key, [str(v) for v in values]] for key, values in self.across] or None}
 
     def base_values(self) -> dict:
         """The base scenario's own value of each searched key (defaults included)."""
@@ -247,7 +249,8 @@ class TuneSpec:
         """The sweep trials that score ``values`` on ``seeds`` (offsets from the base seed)."""
         table = set_values(self.table, values)
         label = hashlib.sha256(json.dumps(values, sort_keys=True, default=str).encode()).hexdigest()[:10]
-        cases = [{}] if self.across is None else [{self.across[0]: v} for v in self.across[1]]
+        keys = [key for key, _ in self.across]
+        cases = [dict(zip(keys, combination)) for combination in itertools.product(*(v for _, v in self.across))]
         base_seed = int(self.table.get("seed", 0))
         trials = []
         for case in cases:
@@ -266,7 +269,7 @@ def _validate_key(table: dict, parameter: Parameter, probe) -> None:
 
 
 def load_tune(scenario: str | Path, overrides: list[str] = (), objectives: list[str] = (), params: list[str] = (),
-              trials: int = 40, seeds: int = 6, held_out: int = 10, across: Optional[str] = None,
+              trials: int = 40, seeds: int = 6, held_out: int = 10, across: list[str] = (),
               sampler_seed: int = 0) -> TuneSpec:
     """Read and validate everything a study needs; raises ScenarioError (one line) on bad input."""
     from curvetrack.scenario.library import resolve
@@ -295,12 +298,17 @@ def load_tune(scenario: str | Path, overrides: list[str] = (), objectives: list[
         probes = parameter.choices or (parameter.low, parameter.high)
         for probe in probes:
             _validate_key(table, parameter, int(probe) if parameter.integer else probe)
-    across_pair = _parse_across(across, table) if across else None
-    if across_pair is not None and across_pair[0] in keys:
-        raise ScenarioError(f"--across {across}: {across_pair[0]} is also searched (--param)")
+    if isinstance(across, str):
+        across = [across]
+    pairs = tuple(_parse_across(item, table) for item in across)
+    for item, (key, _) in zip(across, pairs):
+        if key in keys:
+            raise ScenarioError(f"--across {item}: {key} is also searched (--param)")
+    if len({key for key, _ in pairs}) < len(pairs):
+        raise ScenarioError("--across: a key is given twice")
     fingerprint = settings_digest(settings)
     return TuneSpec(name=str(table.get("name") or path.stem), table=table, fingerprint=fingerprint, objectives=names,
-                    space=space, trials=trials, seeds=seeds, held_out=held_out, across=across_pair,
+                    space=space, trials=trials, seeds=seeds, held_out=held_out, across=pairs,
                     sampler_seed=int(sampler_seed), source=str(path))
 
 
@@ -340,6 +348,8 @@ def check_study(spec: TuneSpec, path: Path) -> None:
     if theirs is None:
         raise ScenarioError(f"{path}: not a curvetrack study (no identity)")
     mine = spec.identity()
+    if theirs.get("across") and isinstance(theirs["across"][0], str):  # one key, as the first studies wrote it
+        theirs = {**theirs, "across": [theirs["across"]]}
     for key in ("scenario", "objectives", "space", "seeds", "across"):
         if theirs.get(key) != mine[key]:
             what = "another scenario (or other --set values)" if key == "scenario" else f"other {key}"
@@ -446,7 +456,7 @@ def run_tune(spec: TuneSpec, out: Path, study_path: Optional[Path] = None, worke
     failed: list[str] = []
     finished = lambda: len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))  # noqa: E731
     echo(f"tune {spec.name}: {spec.trials} trials of {spec.seeds} seeds"
-         f"{'' if spec.across is None else f' x {len(spec.across[1])} ' + spec.across[0]}, {finished()} finished, "
+         f"{''.join(f' x {len(values)} {key}' for key, values in spec.across)}, {finished()} finished, "
          f"study {study_path}")
     cluster, client = connect(scheduler, workers)
     try:
