@@ -71,6 +71,7 @@ nav:
       - Quadrotors on a moving curve: tutorials/quadrotors.md
   - How-to guides:
       - Run a Monte Carlo sweep: how-to/sweeps.md
+      - Tune the MPC's weights: how-to/tune.md
       - Watch a run (report, video): how-to/watch.md
       - Add the safety filter: how-to/safety-filter.md
       - Lose messages, fail robots: how-to/lossy-network.md
@@ -101,6 +102,7 @@ nav:
       - Where we differ, and why: explanation/differences.md
       - The fidelity experiments: explanation/fidelity.md
       - When the MPC pays off: explanation/baselines.md
+      - Why the DMPC was slow, and the tuned settings: explanation/dmpc-speed.md
       - The safety filter: explanation/safety.md
       - Lost messages and failing robots: explanation/network.md
       - The swarm's design: explanation/swarm.md
