@@ -227,3 +227,18 @@ def test_across_several_keys_runs_every_combination():
     assert len({r.digest for r in runs}) == 8
     with pytest.raises(ScenarioError, match="given twice"):
         load_tune(BASELINE, TINY, params=SPACE, across=["robots.count=2|3", "robots.count=3|4"])
+
+
+def test_a_chosen_setting_that_collides_on_held_out_seeds_is_warned_about(tmp_path, run_main, monkeypatch):
+    import curvetrack.studies.tune as tune
+
+    def outcome(spec, out, *args, **kwargs):
+        scores = {name: 1.0 for name in spec.objectives}
+        return tune.TuneOutcome(3, {"mpc.eta3": 20.0}, tune.Score(scores, 0, 1), tune.Score(scores, 2, 4),
+                                tune.Score(scores, 0, 4))
+
+    monkeypatch.setattr(tune, "run_tune", outcome)
+    code, out, err = run_main(["tune", SMALL, "--out", str(tmp_path / "t"), *sum((["--set", s] for s in TINY), []),
+                               *sum((["--param", p] for p in SPACE), [])])
+    assert code == 0 and "chosen: trial 3" in out
+    assert "collided on the held-out seeds (collisions 2 in 4 runs)" in err and len(err.strip().splitlines()) == 1

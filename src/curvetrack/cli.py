@@ -275,6 +275,9 @@ def tune(
             typer.echo(f"  {label}: " + ", ".join(f"{k} {v:.4g}" for k, v in score.values.items())
                        + f", collisions {score.collisions} in {score.runs} runs")
     typer.echo(f"wrote {out_dir}/ (study.db, tune.json, chosen.toml, pareto.png, report.html)")
+    if outcome.held_out is not None and outcome.held_out.collisions:
+        _warn(f"the chosen settings collided on the held-out seeds (collisions {outcome.held_out.collisions} in "
+              f"{outcome.held_out.runs} runs): score on more --seeds, or add safety.filter = \"cbf\"")
     if outcome.failed:
         raise typer.Exit(code=1)
 
