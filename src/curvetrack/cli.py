@@ -249,14 +249,13 @@ def tune(
     Every trial runs the scenario on the same seeds (through the sweep machinery, on dask); the study is an SQLite file that resumes: run the same command again after Ctrl-C and no finished trial is repeated. When every trial is done, the chosen settings (the feasible Pareto trial with the most runs on the curve, then the earliest W < 1) are run on held-out seeds beside the scenario's own, and written: tune.json, chosen.toml (a scenario file), pareto.png and report.html. 40 trials of 6 seeds of dmpc-distributed-small took 11 minutes on two busy cores.
     """  # noqa: E501 - one line per paragraph, as the help prints it
     from curvetrack.storage import prepare_output
-    from curvetrack.studies.tune import check_study, load_tune, run_tune
+    from curvetrack.studies.tune import load_tune, run_tune
 
     out_dir = None
     try:
         spec = load_tune(scenario, set_, objective, param, trials, seeds, held_out, across, sampler_seed)
         out_dir = prepare_output(Path("runs") / f"tune-{Path(spec.source).stem}" if out is None else out, create=False)
         study_path = Path(study) if study is not None else out_dir / "study.db"
-        check_study(spec, study_path)
         with Progress(f"tune {spec.name}") as progress:
             outcome = run_tune(spec, out_dir, study_path, workers=workers, echo=typer.echo, progress=progress)
     except _user_errors() as error:

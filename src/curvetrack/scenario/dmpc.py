@@ -26,7 +26,7 @@ from curvetrack.scenario.common import (
 )
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
-           "ScaleSettings", "SCALED", "apply_scale", "TUNED", "apply_tuning",
+           "ScaleSettings", "SCALED", "apply_scale", "TUNED",
            "NetworkTable"]
 
 
@@ -169,34 +169,6 @@ def _defaults() -> dict:
     return out
 
 
-def apply_scale(data: dict) -> dict:
-    """A scenario table with ``[scale]`` applied to every scaled key it does not give."""
-    scale = data.get("scale")
-    if not isinstance(scale, dict) or not scale:
-        return data
-    length, speed = scale.get("length", 1.0), scale.get("speed", 1.0)
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e9 for v in (length, speed)):
-        return data  # the [scale] table's own validation names the key
-    data = {key: (dict(value) if isinstance(value, dict) else value) for key, value in data.items()}
-    mpc = data.setdefault("mpc", {})
-    robots = data.setdefault("robots", {})
-    if not isinstance(mpc, dict) or not isinstance(robots, dict):
-        return data
-    scheme = mpc.get("avoidance", "exponential")
-    time_unit = length / speed
-    for path, default in _defaults().items():
-        table = data if len(path) == 1 else data[path[0]]
-        if path[-1] in table or default is None:
-            continue
-        factor = SCALED[path](length, speed, time_unit, scheme)
-        table[path[-1]] = [v * factor for v in default] if isinstance(default, tuple) else default * factor
-    if "min_separation" not in robots:
-        radius = robots.get("radius", RobotSettings.model_fields["radius"].default)
-        if isinstance(radius, (int, float)):
-            robots["min_separation"] = 2 * radius + 0.2 * length
-    return data
-
-
 # ``mpc.tuning = "tuned"``: the settings `curvetrack tune` chose for dmpc-baseline (12 robots,
 # scored across the small and big quartics and the star), per dynamics; the study, its held-out
 # evaluation and the comparison with the law + CBF are in docs/explanation/dmpc-speed.md. Every
@@ -215,29 +187,59 @@ TUNED: dict[str, dict[str, object]] = {
 }
 
 
-def apply_tuning(data: dict) -> dict:
-    """A scenario table with ``mpc.tuning = "tuned"`` applied: the tuned value of every key of
-    :data:`TUNED` for its dynamics that the file does not give, in the file's ``[scale]`` units
-    (so that :func:`apply_scale`, which leaves given keys alone, does not scale it twice)."""
-    mpc, robots = data.get("mpc"), data.get("robots", {})
-    if not isinstance(mpc, dict) or mpc.get("tuning") != "tuned" or not isinstance(robots, dict):
-        return data
-    preset = TUNED.get(robots.get("dynamics", RobotSettings.model_fields["dynamics"].default))
-    if not preset:
-        return data  # an unknown dynamics: its own validation names the key
-    scale = data.get("scale") if isinstance(data.get("scale"), dict) else {}
+def _units(scale) -> tuple[float, float] | None:
+    """(length, speed) of a ``[scale]`` table (1, 1 without one); None if either is not a valid
+    number (the table's own validation then names the key)."""
+    scale = scale if isinstance(scale, dict) else {}
     length, speed = scale.get("length", 1.0), scale.get("speed", 1.0)
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v <= 1e9 for v in (length, speed)):
-        length = speed = 1.0  # the [scale] table's own validation names the key
-    mpc = dict(mpc)
-    for key, value in preset.items():
-        if key not in mpc:
+        return None
+    return length, speed
+
+
+def _tuned(data: dict) -> dict:
+    """The :data:`TUNED` values for the table's dynamics if it asks for ``mpc.tuning = "tuned"``."""
+    mpc, robots = data.get("mpc"), data.get("robots", {})
+    if not isinstance(mpc, dict) or mpc.get("tuning") != "tuned" or not isinstance(robots, dict):
+        return {}
+    return TUNED.get(robots.get("dynamics", RobotSettings.model_fields["dynamics"].default), {})
+
+
+def apply_scale(data: dict) -> dict:
+    """A scenario table with ``[scale]`` and ``mpc.tuning`` applied to every key it does not give:
+    the key's default (Sec. 5.2's, or the tuned value with ``mpc.tuning = "tuned"``) in the
+    ``[scale]`` units."""
+    scaled = isinstance(data.get("scale"), dict) and bool(data["scale"])
+    tuned = _tuned(data)
+    units = _units(data.get("scale"))
+    if not (scaled or tuned) or units is None:
+        return data
+    length, speed = units
+    data = {key: (dict(value) if isinstance(value, dict) else value) for key, value in data.items()}
+    mpc = data.setdefault("mpc", {})
+    robots = data.setdefault("robots", {})
+    if not isinstance(mpc, dict) or not isinstance(robots, dict):
+        return data
+    for key, value in tuned.items():  # the tuned keys without a unit (the scheme first: eta3's unit follows it)
+        if ("mpc", key) not in SCALED and key not in mpc:
             mpc[key] = value
-            scaled = SCALED.get(("mpc", key))
-            if scaled is not None and key not in ("avoidance",):
-                scheme = mpc.get("avoidance", "exponential")
-                mpc[key] = value * scaled(length, speed, length / speed, scheme)
-    return {**data, "mpc": mpc}
+    scheme = mpc.get("avoidance", "exponential")
+    time_unit = length / speed
+    for path, default in _defaults().items():
+        table = data if len(path) == 1 else data[path[0]]
+        if path[0] == "mpc" and path[-1] in tuned:
+            default = tuned[path[-1]]
+        elif not scaled:
+            continue
+        if path[-1] in table or default is None:
+            continue
+        factor = SCALED[path](length, speed, time_unit, scheme)
+        table[path[-1]] = [v * factor for v in default] if isinstance(default, tuple) else default * factor
+    if scaled and "min_separation" not in robots:
+        radius = robots.get("radius", RobotSettings.model_fields["radius"].default)
+        if isinstance(radius, (int, float)):
+            robots["min_separation"] = 2 * radius + 0.2 * length
+    return data
 
 
 MAX_EXPONENT = 300.0  # e^300 = 2e130: the repulsion and its derivatives stay finite at contact
@@ -262,7 +264,7 @@ class DmpcScenario(Header):
     @model_validator(mode="before")
     @classmethod
     def _scaled_defaults(cls, data):
-        return apply_scale(apply_tuning(data)) if isinstance(data, dict) else data
+        return apply_scale(data) if isinstance(data, dict) else data
 
     @model_validator(mode="after")
     def _duration_whole_cycles(self):

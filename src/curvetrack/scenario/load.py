@@ -16,7 +16,8 @@ from pydantic import BaseModel, ValidationError
 
 from curvetrack.params import ScenarioError
 
-__all__ = ["ScenarioError", "read_toml", "apply_overrides", "set_values", "parse_override", "validate", "load_scenario"]
+__all__ = ["ScenarioError", "DOTTED_KEY", "read_toml", "apply_overrides", "set_values", "parse_override", "parse_value",
+           "validate", "load_scenario"]
 
 
 def _kinds() -> dict[str, type[BaseModel]]:
@@ -40,7 +41,19 @@ def read_toml(path: str | Path) -> dict[str, Any]:
 
 
 _BARE_WORD = re.compile(r"^[A-Za-z_][A-Za-z0-9_.\-]*$")
-_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+DOTTED_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def parse_value(text: str) -> Any:
+    """A TOML value as ``--set`` reads it: a bare word such as ``set`` is the string "set"
+    (``true``/``false`` stay booleans); ValueError for anything else."""
+    text = text.strip()
+    try:
+        return tomllib.loads(f"value = {text}")["value"]
+    except tomllib.TOMLDecodeError:
+        if _BARE_WORD.match(text):
+            return text
+        raise ValueError(f"{text!r} is not a TOML value (quote strings: '\"...\"')") from None
 
 
 def parse_override(item: str) -> tuple[str, Any]:
@@ -50,16 +63,12 @@ def parse_override(item: str) -> tuple[str, Any]:
         raise ScenarioError(f"--set {item}: expected KEY=VALUE")
     key, _, text = item.partition("=")
     key, text = key.strip(), text.strip()
-    if not _KEY.match(key):
+    if not DOTTED_KEY.match(key):
         raise ScenarioError(f"--set {key}: not a dotted key")
     try:
-        value = tomllib.loads(f"value = {text}")["value"]
-    except tomllib.TOMLDecodeError:
-        if _BARE_WORD.match(text):
-            value = text
-        else:
-            raise ScenarioError(f"--set {key}: {text!r} is not a TOML value (quote strings: '\"...\"')") from None
-    return key, value
+        return key, parse_value(text)
+    except ValueError as error:
+        raise ScenarioError(f"--set {key}: {error}") from None
 
 
 def set_values(data: Mapping[str, Any], values: Mapping[str, Any]) -> dict[str, Any]:

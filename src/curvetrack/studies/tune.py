@@ -33,7 +33,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from curvetrack.params import ScenarioError
-from curvetrack.scenario.load import apply_overrides, read_toml, set_values, validate
+from curvetrack.scenario.load import DOTTED_KEY, apply_overrides, parse_value, read_toml, set_values, validate
 from curvetrack.storage import write_json_atomic
 from curvetrack.studies.sweep import Trial, settings_digest, close, connect, run_trials, stored_metrics
 
@@ -112,13 +112,18 @@ def _number(text: str, item: str) -> float:
     return value
 
 
-def _choice(text: str):
-    import tomllib
-
+def _choices(text: str, option: str, item: str) -> tuple:
+    """The values of ``A|B|C``, each read as ``--set`` reads a value (a bare word is a string)."""
+    parts = [part.strip() for part in text.split("|")]
+    if any(part == "" for part in parts):
+        raise ScenarioError(f"{option} {item}: an empty choice")
     try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text  # a bare word is a string: mpc.admm_reset=zero|previous
+        values = tuple(parse_value(part) for part in parts)
+    except ValueError as error:
+        raise ScenarioError(f"{option} {item}: {error}") from None
+    if len(set(map(repr, values))) < len(values):
+        raise ScenarioError(f"{option} {item}: a choice is listed twice")
+    return values
 
 
 def parse_parameter(item: str) -> Parameter:
@@ -126,15 +131,10 @@ def parse_parameter(item: str) -> Parameter:
     ``KEY=A|B|C``; raises ScenarioError naming the problem."""
     key, sep, rest = item.partition("=")
     key = key.strip()
-    if not sep or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*", key) or not rest.strip():
+    if not sep or not DOTTED_KEY.match(key) or not rest.strip():
         raise ScenarioError(f"--param {item}: expected KEY=LOW:HIGH[:log] or KEY=A|B|C (a dotted scenario key)")
     if "|" in rest:
-        choices = tuple(_choice(part.strip()) for part in rest.split("|"))
-        if any(part.strip() == "" for part in rest.split("|")):
-            raise ScenarioError(f"--param {item}: an empty choice")
-        if len(set(map(repr, choices))) < len(choices):
-            raise ScenarioError(f"--param {item}: a choice is listed twice")
-        return Parameter(key, choices=choices)
+        return Parameter(key, choices=_choices(rest, "--param", item))
     parts = rest.split(":")
     if len(parts) not in (2, 3) or (len(parts) == 3 and parts[2].strip() != "log"):
         raise ScenarioError(f"--param {item}: expected KEY=LOW:HIGH[:log] or KEY=A|B|C")
@@ -293,13 +293,11 @@ def load_tune(scenario: str | Path, overrides: list[str] = (), objectives: list[
     if len(set(keys)) < len(keys):
         raise ScenarioError(f"--param: a key is searched twice ({', '.join(sorted(k for k in keys if keys.count(k) > 1))})")
     for parameter in space:
-        if parameter.key in ("seed", "kind") or parameter.key.split(".")[0] in ("kind",):
+        if parameter.key in ("seed", "kind"):
             raise ScenarioError(f"--param {parameter.text()}: the seed and kind are not settings to tune")
         probes = parameter.choices or (parameter.low, parameter.high)
         for probe in probes:
             _validate_key(table, parameter, int(probe) if parameter.integer else probe)
-    if isinstance(across, str):
-        across = [across]
     pairs = tuple(_parse_across(item, table) for item in across)
     for item, (key, _) in zip(across, pairs):
         if key in keys:
@@ -314,9 +312,9 @@ def load_tune(scenario: str | Path, overrides: list[str] = (), objectives: list[
 
 def _parse_across(item: str, table: dict) -> tuple[str, tuple]:
     key, sep, rest = item.partition("=")
-    if not sep or not rest.strip():
+    if not sep or not DOTTED_KEY.match(key.strip()) or not rest.strip():
         raise ScenarioError(f"--across {item}: expected KEY=A|B|C")
-    values = tuple(_choice(part.strip()) for part in rest.split("|"))
+    values = _choices(rest, "--across", item)
     for value in values:
         try:
             validate(set_values(table, {key.strip(): value}))
@@ -405,11 +403,12 @@ class TuneOutcome:
     failed: list[str] = field(default_factory=list)
 
 
-def _evaluate(client, spec: TuneSpec, values: dict, seeds: range, out: Path, failures: list, progress=None):
+def _evaluate(client, spec: TuneSpec, values: dict, seeds: range, out: Path, failures: list):
+    """The score of ``values`` on ``seeds``: the runs not stored yet are run; None if one failed."""
     runs = spec.runs(values, seeds)
     pending = [run for run in runs if stored_metrics(out, run) is None]
     if pending:
-        run_trials(client, pending, out, progress, failures)
+        run_trials(client, pending, out, failures=failures)
     metrics = [stored_metrics(out, run) for run in runs]
     if any(m is None for m in metrics):
         return None
@@ -530,7 +529,8 @@ def _conclude(client, spec: TuneSpec, study, out: Path, failed: list[str]) -> Tu
 
 def _summary(spec, complete, best, params, chosen_score, held_score, base_values, base_score) -> dict:
     return {
-        "name": spec.name, "scenario": spec.source, "base_scenario": spec.table, "identity": spec.identity(), "objectives": list(spec.objectives),
+        "name": spec.name, "scenario": spec.source, "base_scenario": spec.table, "identity": spec.identity(),
+        "objectives": list(spec.objectives),
         "objective_texts": {n: OBJECTIVES[n].text for n in spec.objectives}, "trials_finished": len(complete),
         "seeds": spec.seeds, "held_out_seeds": spec.held_out, "held_out_offset": HELD_OUT_OFFSET,
         "across": spec.identity()["across"],
