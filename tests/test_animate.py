@@ -58,3 +58,23 @@ def test_bad_animation_input_is_refused_in_one_line_and_nothing_is_written(args,
     assert sorted(p.name for p in runs["dmpc"].iterdir()) == before
     code, _, err = run_main(["animate", str(tmp_path)])
     assert code == 2 and "metrics.json" in err and list(tmp_path.iterdir()) == []
+
+
+def test_a_moving_obstacle_is_drawn_where_it_is_at_every_frame(tmp_path, run_main):
+    from curvetrack.experiments.result import RunResult
+    from curvetrack.views.animate import _Planar
+
+    out = tmp_path / "moving"
+    code, _, err = run_main(["run", "scenarios/dmpc-moving-obstacle.toml", "--out", str(out), "-q", "--no-report",
+                             "--no-plots", "--set", "duration=4.0", "--set", "robots.count=3"])
+    assert code == 0, err
+    scene = _Planar(RunResult.load(out), "distance", True)
+    try:
+        for k in (0, len(scene.t) // 2, len(scene.t) - 1):
+            scene.frame(k)
+            # the outline: 48 points round the circle (the first repeated at the end), closed once more by the patch
+            drawn = np.asarray(scene.obstacle_patches[0].get_xy())[:-2].mean(axis=0)
+            t = scene.t[k]
+            assert np.allclose(drawn, [2.5 * np.cos(0.13 * t + 3.1416), 0.3 * np.sin(0.1 * t)], atol=1e-9)
+    finally:
+        scene.close()

@@ -7,7 +7,7 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "curvetrack"
-ORDER = ["params", "codegen", "storage", "starts", "curves", "safety", "fields", "views", "dynamics", "controllers",
+ORDER = ["params", "codegen", "storage", "starts", "curves", "obstacles", "safety", "fields", "views", "dynamics", "controllers",
          "mpc", "admm", "dmpc", "sim", "scenario", "experiments", "studies", "swarm", "console", "cli", "__init__"]
 
 

@@ -17,6 +17,7 @@ RECORD = ROOT / "tests" / "data" / "refusals.json"
 
 STAR, SMALL = "scenarios/dmpc-star.toml", "scenarios/dmpc-distributed-small.toml"
 QUAD, EIGHT = "scenarios/quad-4.toml", "scenarios/quad-figure-eight.toml"
+OBST = "scenarios/dmpc-obstacles.toml"
 
 
 def _run(scenario: str, *sets: str, extra: tuple[str, ...] = ()) -> list[str]:
@@ -119,6 +120,25 @@ CASES = [
     ("animate colour", ["animate", "nowhere", "--colour", "bogus"]),
     ("example rho", ["example", "admm", "--rho", "0", "--out", "out"]),
     ("unknown command", ["bogus"]),
+    # obstacles (docs/explanation/obstacles.md)
+    ("robot starting inside an obstacle", _run(OBST, "robots.count=2", "robots.positions=[[1.2, 0.1], [-3, -3]]")),
+    ("robot touching an obstacle", _run(OBST, "robots.count=2", "robots.positions=[[1.8, 0.0], [-3, -3]]")),
+    ("polygon not convex", _run(OBST, 'obstacle=[{shape = "polygon", vertices = [[0, 0], [2, 2], [2, 0], [0, 2]]}]')),
+    ("polygon intersecting itself", _run(OBST, 'obstacle=[{shape = "polygon", vertices = [[3, 0], [-2.43, 1.76], '
+                                                '[0.93, -2.85], [0.93, 2.85], [-2.43, -1.76]]}]')),
+    ("polygon of two vertices", _run(OBST, 'obstacle=[{shape = "polygon", vertices = [[0, 0], [1, 0]]}]')),
+    ("obstacle radius zero", _run(OBST, 'obstacle=[{shape = "circle", center = [3, 3], radius = 0}]')),
+    ("obstacle radius negative", _run(OBST, 'obstacle=[{shape = "circle", center = [3, 3], radius = -1}]')),
+    ("obstacle path not finite at 0", _run(OBST, 'obstacle=[{shape = "circle", radius = 0.3, path = ["1/t", "0"]}]')),
+    ("obstacle path refused", _run(OBST, 'obstacle=[{shape = "circle", radius = 0.3, path = ["__import__(t)", "0"]}]')),
+    ("obstacle unknown shape", _run(OBST, 'obstacle=[{shape = "hexagon", center = [3, 3], radius = 1}]')),
+    ("obstacle 3-D in the plane", _run(OBST, 'obstacle=[{shape = "sphere", center = [3, 3, 0], radius = 1}]')),
+    ("obstacle planar in 3-D", _run(QUAD, 'obstacle=[{shape = "circle", center = [3, 3], radius = 1}]')),
+    ("obstacle key of another shape", _run(OBST, 'obstacle=[{shape = "circle", center = [3, 3], radius = 1, '
+                                                  'size = [1, 1, 1]}]')),
+    ("obstacles mode unknown", _run(OBST, 'mpc.obstacles="bogus"')),
+    ("orca with a moving obstacle", _run(OBST, 'safety.filter="orca"', 'obstacle=[{shape = "circle", radius = 0.3, '
+                                                                      'path = ["3 + t", "3"]}]')),
 ]
 
 

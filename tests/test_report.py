@@ -142,3 +142,23 @@ def test_the_browser_check_sees_console_messages_and_script_errors(tmp_path):
                     'console.log("hello"); undefinedFunction();</script></body></html>')
     _, _, errors, console = open_page(page)
     assert "undefinedFunction" in errors and any("hello" in line for line in console)
+
+
+def test_a_report_draws_the_obstacles_where_they_are(tmp_path, run_main):
+    """The moving obstacle's drawn centre, read back at three frames, is its path's value then."""
+    need_browser()
+    out = tmp_path / "moving"
+    code, _, err = run_main(["run", "scenarios/dmpc-moving-obstacle.toml", "--out", str(out), "-q",
+                             "--set", "duration=6.0", "--set", "robots.count=4"])
+    assert code == 0, err
+    trajectory = np.load(out / "trajectory.npz")
+    frames = frames_of(len(trajectory["t"]))
+    drawn = {}
+    for k in (0, len(frames) // 2, len(frames) - 1):
+        _, state, errors, console = open_page(out / "report.html", f"#frame={k}")
+        assert errors.strip() == "" and console == [], (errors, console)
+        t = trajectory["t"][frames[k]]
+        expected = [2.5 * np.cos(0.13 * t + 3.1416), 0.3 * np.sin(0.1 * t)]
+        assert np.allclose(state["obstacles"][0], expected, atol=6e-4)
+        drawn[k] = state["obstacles"][0]
+    assert not np.allclose(drawn[0], drawn[len(frames) - 1])  # it moved with the slider

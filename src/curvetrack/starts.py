@@ -41,9 +41,12 @@ def packing_bound(count: int, box, min_separation: float) -> int | None:
     return int(density * volume / ball) + 1
 
 
-def sample_positions(rng: np.random.Generator, count: int, box, min_separation: float, attempts: int = 200) -> np.ndarray:
+def sample_positions(rng: np.random.Generator, count: int, box, min_separation: float, attempts: int = 200,
+                     clear=None) -> np.ndarray:
     """``count`` points uniform in ``box`` = (xmin, xmax, ymin, ymax[, zmin, zmax]), pairwise at
-    least ``min_separation`` apart (sequential rejection sampling, seeded).
+    least ``min_separation`` apart (sequential rejection sampling, seeded); with ``clear``, a
+    function of candidates (C, dim) -> (C,) bool, only the candidates it accepts (clear of the
+    obstacles: the same draws as without it wherever it accepts them all).
 
     Linear in ``count``: a candidate is compared only with the points in the neighbouring cells
     of a grid of cell size ``min_separation``; a count that cannot fit in the box at all is
@@ -63,7 +66,10 @@ def sample_positions(rng: np.random.Generator, count: int, box, min_separation: 
     for _ in range(attempts):
         candidates = rng.uniform(low, high, size=(max(4 * (count - placed), 16), dim))
         keys = np.floor((candidates - low) / cell).astype(np.int64)
-        for candidate, key in zip(candidates, map(tuple, keys)):
+        allowed = np.ones(len(candidates), dtype=bool) if clear is None else np.asarray(clear(candidates), dtype=bool)
+        for candidate, key, ok in zip(candidates, map(tuple, keys), allowed):
+            if not ok:
+                continue
             if min_separation > 0:
                 near = [k for o in offsets for k in grid.get(tuple(a + b for a, b in zip(key, o)), ())]
                 if near and np.min(np.sum((points[near] - candidate) ** 2, axis=1)) < limit:
@@ -73,8 +79,9 @@ def sample_positions(rng: np.random.Generator, count: int, box, min_separation: 
             placed += 1
             if placed == count:
                 return points
+    beside = " clear of the obstacles" if clear is not None else ""
     raise ScenarioError(
-        f"robots.count: cannot place {count} robots {min_separation:g} m apart in the start box {list(box)}"
+        f"robots.count: cannot place {count} robots {min_separation:g} m apart{beside} in the start box {list(box)}"
     )
 
 

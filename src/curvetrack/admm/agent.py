@@ -164,6 +164,9 @@ class AgentBatch:
     z: np.ndarray  # (B, M, 2) consensus values z_j as last received
     rho: float
     fixed: np.ndarray | None = None  # (B, M) bool: slots held at theta = 0 (neighbours presumed dead)
+    # each agent's own obstacles this cycle: centres over the horizon (B, O, K+1, 2) and which it
+    # knows (B, O); part of its local problem, never of a message (None: no obstacles)
+    obstacles: tuple | None = None
 
     @property
     def mask(self) -> np.ndarray:
@@ -217,19 +220,20 @@ def start_cycle(
 ProblemFor = Callable[[int], ParametricProblem]
 
 
-def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor, fixed=None) -> tuple[list, list]:
+def local_groups(x0, y, z, theta, counts, problem_for: ProblemFor, fixed=None, obstacles=None) -> tuple[list, list]:
     """Agents grouped by neighbour count: ([(problem, params (B_n, n_param), theta0 (B_n, 2m)[, bounds]), ...],
-    [member indices, ...]) with ``params = [x0, y, z]`` of slots 0..n (the local problem's layout);
-    with ``fixed`` (B, M), each group carries per-agent bounds (lb = ub = 0 at fixed slots)."""
+    [member indices, ...]) with ``params = [x0, y, z]`` of slots 0..n (the local problem's layout),
+    then the agent's ``obstacles`` (centres, known) when there are any; with ``fixed`` (B, M),
+    each group carries per-agent bounds (lb = ub = 0 at fixed slots)."""
     groups, members_of = [], []
     for n in np.unique(counts):
         members = np.nonzero(counts == n)[0]
         m = n + 1
-        params = np.concatenate(
-            [x0[members, :m].reshape(len(members), -1), y[members, :m].reshape(len(members), -1),
-             z[members, :m].reshape(len(members), -1)],
-            axis=1,
-        )
+        blocks = [x0[members, :m].reshape(len(members), -1), y[members, :m].reshape(len(members), -1),
+                  z[members, :m].reshape(len(members), -1)]
+        if obstacles is not None:
+            blocks += [obstacles[0][members].reshape(len(members), -1), obstacles[1][members].reshape(len(members), -1)]
+        params = np.concatenate(blocks, axis=1)
         problem = problem_for(int(n))
         group = (problem, params, theta[members, :m].reshape(len(members), -1))
         if fixed is not None:
@@ -259,11 +263,13 @@ def propose(
     vectorised = getattr(backend, "solve_agents", None)
     if vectorised is not None:  # all agents, padded to the widest neighbourhood, in one call
         extra = {} if agents.fixed is None else {"fixed": agents.fixed}
+        if agents.obstacles is not None:
+            extra["obstacles"] = agents.obstacles
         whole = vectorised(problem_for, agents.x0, agents.y, agents.z, agents.theta, agents.counts, **extra)
         members_and_results = [(np.arange(batch), whole)]
     else:
         groups, members_of = local_groups(agents.x0, agents.y, agents.z, agents.theta, agents.counts, problem_for,
-                                          agents.fixed)
+                                          agents.fixed, agents.obstacles)
         members_and_results = list(zip(members_of, solve_groups(backend, groups)))
     for members, result in members_and_results:
         m = result.theta.shape[1] // 2

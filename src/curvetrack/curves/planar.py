@@ -16,7 +16,7 @@ import numpy as np
 from curvetrack.codegen import Mapped
 from curvetrack.curves.expr import Expression, parse
 
-__all__ = ["Curve2D", "PlanarCurve", "curve_from_expression"]
+__all__ = ["zero_set", "Curve2D", "PlanarCurve", "curve_from_expression"]
 
 
 @runtime_checkable
@@ -85,3 +85,17 @@ def curve_from_expression(text: str, name: str | None = None) -> PlanarCurve:
     """A planar curve from user text such as ``"x**2 + y**2 - 4"`` (variables x, y)."""
     expression = parse(text, variables=("x", "y"))
     return PlanarCurve(name=name or text, expression=expression)
+
+
+def zero_set(curve, bounds: tuple[float, float, float, float], resolution: int = 300) -> list[np.ndarray]:
+    """The curve alpha(x, y) = 0 inside ``bounds`` = (xmin, xmax, ymin, ymax) as (M, 2)
+    polylines (marching squares on a ``resolution``-square grid, contourpy)."""
+    import contourpy
+
+    xs = np.linspace(bounds[0], bounds[1], resolution)
+    ys = np.linspace(bounds[2], bounds[3], resolution)
+    with np.errstate(all="ignore"):
+        alpha = curve.alpha(np.stack(np.meshgrid(xs, ys), axis=-1))
+    alpha = np.ma.masked_invalid(alpha)
+    lines = contourpy.contour_generator(xs, ys, alpha).lines(0.0)
+    return [np.asarray(line) for line in lines if len(line) > 1]

@@ -17,7 +17,7 @@ import numpy as np
 from curvetrack.codegen import Mapped
 from curvetrack.curves.expr import Expression, ExpressionError, parse
 
-__all__ = ["Curve3D", "SurfaceValues", "SpaceCurve", "space_curve_from_expressions"]
+__all__ = ["Curve3D", "SurfaceValues", "SpaceCurve", "space_curve_from_expressions", "curve_points"]
 
 VARIABLES = ("x", "y", "z", "t")
 
@@ -112,3 +112,19 @@ def space_curve_from_expressions(alpha1: str, alpha2: str, name: str | None = No
         [ca.vertcat(alphas, ca.reshape(gradient.T, 6, 1), dalpha_dt)],
     )
     return SpaceCurve(name=name or f"{alpha1} ; {alpha2}", alpha1=first, alpha2=second, sigma=sigma, _function=function)
+
+
+def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float],
+                 resolution: int = 300) -> list[np.ndarray]:
+    """Points of Gamma(t) (3.3) as (M, 3) polylines: the zero set of alpha1 on an xy grid inside
+    ``bounds`` (contourpy), lifted onto alpha2 = 0 (z = the surface's height there)."""
+    import contourpy
+
+    xs = np.linspace(bounds[0], bounds[1], resolution)
+    ys = np.linspace(bounds[2], bounds[3], resolution)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    with np.errstate(all="ignore"):
+        alpha1 = np.ma.masked_invalid(curve.alpha(grid, t)[:, 0].reshape(gx.shape))
+    lines = [np.asarray(line) for line in contourpy.contour_generator(xs, ys, alpha1).lines(0.0) if len(line) > 1]
+    return [np.column_stack([line, curve.height(line, t)]) for line in lines]

@@ -23,8 +23,9 @@ from curvetrack.dmpc.strategy import ControllerLimits, DmpcLoop
 from curvetrack.dynamics.planar import ClosedLoopPlant, PlantIntegration
 from curvetrack.fields.planar import ParameterizedFieldLaw
 from curvetrack.mpc.backends import SolverSettings
-from curvetrack.mpc.costs import AvoidanceSettings
+from curvetrack.mpc.costs import AvoidanceSettings, ObstacleTerms
 from curvetrack.mpc.problem import OcpSettings
+from curvetrack.obstacles import Obstacles, build_obstacles
 from curvetrack.safety import SafetyFilter, command_bound, make_filter
 from curvetrack.starts import sample_positions
 
@@ -60,6 +61,7 @@ class DmpcBlocks:
     safety: Optional[SafetyFilter] = None  # the safety filter between the law and the plant (None: none)
     baseline_theta: Optional[tuple[float, float]] = None  # mode "none": the theta applied (None: theta_d)
     solver: SolverSettings = SolverSettings()  # the backend that solves the problems
+    obstacles: Obstacles = Obstacles()  # the [[obstacle]] tables (none by default); ocp.obstacles their OCP terms
 
     @property
     def count(self) -> int:
@@ -82,21 +84,29 @@ def compose(scenario) -> DmpcBlocks:
     law = ParameterizedFieldLaw(curve_from_expression(scenario.curve.text, name=scenario.curve.name),
                                 convergence=mpc.convergence)
     plant = robots.build(law)
+    obstacles = build_obstacles(scenario.obstacle, scenario.obstacles, 2)
     if robots.positions is not None:
         positions = np.asarray(robots.positions, dtype=float)
-    else:
+    else:  # seeded starts keep half the separation clear of every obstacle (as of every other robot's centre)
         positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
-                                     robots.separation)
+                                     robots.separation, clear=obstacles.clear(robots.separation / 2))
     check_planar_curve(law.curve, positions, robots.start_box)
     avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius, eps_e=scenario.eps_e)
     bound = command_bound(scenario.safety, plant.command_kind, mpc.theta_max, robots.kv)
+    terms = {}
+    if len(obstacles):
+        terms["obstacle_terms"] = ObstacleTerms(
+            mode=mpc.obstacles, eta=scenario.obstacles.eta if scenario.obstacles.eta is not None else mpc.eta3,
+            margin=scenario.obstacles.margin, vertices=tuple(tuple(map(tuple, b.vertices)) for b in obstacles.bodies),
+            radii=tuple(b.radius for b in obstacles.bodies))
     return DmpcBlocks(
-        plant=plant, initial_positions=positions, duration=scenario.duration,
-        ocp=OcpSettings.pick(mpc, avoidance=avoidance), loop=DmpcLoop.pick(mpc), admm=AdmmSettings.pick(mpc),
+        plant=plant, initial_positions=positions, duration=scenario.duration, obstacles=obstacles,
+        ocp=OcpSettings.pick(mpc, avoidance=avoidance, **terms), loop=DmpcLoop.pick(mpc), admm=AdmmSettings.pick(mpc),
         comm_range=robots.range, radius=robots.radius, noise_sigma=scenario.noise.sigma,
         integration=PlantIntegration.pick(scenario.simulation), seed=scenario.seed + NOISE_STREAM,
         max_neighbours=mpc.max_neighbours, time_budget=mpc.time_budget, network=scenario.network,
         faults=tuple(scenario.fault), network_seed=scenario.seed,
-        safety=make_filter(scenario.safety, robots.radius, robots.range, bound, plant.command_kind),
+        safety=make_filter(scenario.safety, robots.radius, robots.range, bound, plant.command_kind,
+                           obstacles=obstacles),
         baseline_theta=scenario.baseline.theta, solver=SolverSettings.pick(mpc),
     )

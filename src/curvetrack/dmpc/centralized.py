@@ -19,8 +19,9 @@ class CentralizedMpc(ThetaStrategy):
     solve where it has one (Ipopt's ``max_wall_time``)."""
 
     def __init__(self, plant, count: int, ocp: OcpSettings, backend, comm_range: float,
-                 central_repulsion: str = "neighbours", time_budget=None):
+                 central_repulsion: str = "neighbours", time_budget=None, obstacles=None):
         self.plant, self.ocp, self.backend = plant, ocp, backend
+        self.obstacles = obstacles if obstacles is not None and len(obstacles) else None
         self.rows, self.comm_range, self.central_repulsion = int(count), float(comm_range), central_repulsion
         self.problem = build_central_problem(plant, ocp, self.rows)
         if time_budget is not None and getattr(backend, "max_wall_time", False) is None:
@@ -32,7 +33,7 @@ class CentralizedMpc(ThetaStrategy):
     @classmethod
     def from_blocks(cls, blocks, backend, links) -> "CentralizedMpc":
         return cls(blocks.plant, blocks.count, blocks.ocp, backend, blocks.comm_range, blocks.loop.central_repulsion,
-                   blocks.time_budget)
+                   blocks.time_budget, blocks.obstacles)
 
     @classmethod
     def footprint(cls, count, steps, neighbours, solver, admm_iterations) -> Footprint:
@@ -48,7 +49,11 @@ class CentralizedMpc(ThetaStrategy):
         rows, cols, counts = neighbour_counts(measured, self.comm_range)
         if self.central_repulsion == "all":
             rows, cols = np.triu_indices(n, 1)
-        params = np.concatenate([measured.ravel(), pair_mask(n, rows, cols)])[None]
+        blocks = [measured.ravel(), pair_mask(n, rows, cols)]
+        if self.obstacles is not None:
+            centres, known = self.obstacles.horizon(measured[:, :2], cycle * self.ocp.dt, self.ocp.dt, self.ocp.steps)
+            blocks += [centres[0].ravel(), known.ravel()]
+        params = np.concatenate(blocks)[None]
         result = self.backend.solve(self.problem, params, theta.reshape(1, -1))
         solves = CycleSolves().then([-1], 0, result.solve_time_s, result.success, result.status, result.batched)
         if not result.success[0]:

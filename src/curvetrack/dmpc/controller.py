@@ -37,8 +37,9 @@ class DmpcController:
     ``truncated`` (robot-cycles that lost a neighbour to ``max_neighbours``) and
     ``last_counts`` (each robot's neighbours in the last cycle)."""
 
-    def __init__(self, strategy: ThetaStrategy, plant, safety=None, network=None):
+    def __init__(self, strategy: ThetaStrategy, plant, safety=None, network=None, dt: float = 0.1):
         self.strategy, self.plant, self.law = strategy, plant, plant.law
+        self.dt = float(dt)  # the cycle [s]: where moving obstacles are between cycles
         self.safety = safety  # applied by velocity() and command(); the simulator applies it at every sub-step
         self.network = network
         self.last_filter = None  # the last FilterResult of velocity() / command()
@@ -61,7 +62,7 @@ class DmpcController:
         backend = backend if backend is not None else backend_for(blocks.solver)
         carrier = links if links is not None else network if network is not None else PerfectLinks()
         strategy = strategy_for(blocks.loop.mode).from_blocks(blocks, backend, carrier)
-        return cls(strategy, blocks.plant, safety=blocks.safety, network=network)
+        return cls(strategy, blocks.plant, safety=blocks.safety, network=network, dt=blocks.ocp.dt)
 
     @classmethod
     def from_scenario(cls, scenario, backend: Optional[SolverBackend] = None,
@@ -72,19 +73,24 @@ class DmpcController:
         return cls.from_blocks(compose(scenario), backend, links)
 
     # -- between cycles -------------------------------------------------------------------------
-    def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None) -> np.ndarray:
+    def _time(self, t: Optional[float]) -> float:
+        """``t``, or the start of the cycle under way (the last :meth:`step`'s)."""
+        return float(t) if t is not None else max(self.cycle - 1, 0) * self.dt
+
+    def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None, t: Optional[float] = None) -> np.ndarray:
         """The law's velocity kappa (N, 2) at ``positions`` (single integrators: the command),
         through the safety filter when the controller has one (on these measured positions of all
-        N robots; each robot's answer depends only on its neighbours within range)."""
+        N robots; each robot's answer depends only on its neighbours within range; ``t`` [s]: where
+        moving obstacles are, default the start of the cycle under way)."""
         positions = np.asarray(positions, dtype=float)
         kappa = self.law.velocity(positions, self.theta if theta is None else theta)
         if self.safety is None:
             return kappa
-        self.last_filter = self.safety(positions, kappa)
+        self.last_filter = self.safety(positions, kappa, t=self._time(t))
         return self.last_filter.command
 
     def command(self, positions: np.ndarray, velocities: np.ndarray, theta: Optional[np.ndarray] = None,
-                step: Optional[float] = None) -> np.ndarray:
+                step: Optional[float] = None, t: Optional[float] = None) -> np.ndarray:
         """Double integrators (5.12): the acceleration (N, 2) J(kappa) v - k_v (v - kappa), through
         the safety filter when the controller has one (``step`` [s]: how long it is held, for the
         filter's braking fallback)."""
@@ -95,7 +101,7 @@ class DmpcController:
         acceleration = self.plant.command(states, self.theta if theta is None else np.asarray(theta, float))
         if self.safety is None:
             return acceleration
-        self.last_filter = self.safety(positions, acceleration, velocities, step=step)
+        self.last_filter = self.safety(positions, acceleration, velocities, step=step, t=self._time(t))
         return self.last_filter.command
 
     # -- one cycle -------------------------------------------------------------------------------

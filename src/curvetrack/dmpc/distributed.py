@@ -16,6 +16,7 @@ completed iteration.
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Optional
 
 import numpy as np
@@ -43,8 +44,9 @@ class DistributedMpc(ThetaStrategy):
 
     def __init__(self, plant, count: int, ocp: OcpSettings, admm: AdmmSettings, backend, comm_range: float,
                  links: Optional[Links] = None, max_neighbours: Optional[int] = None,
-                 time_budget: Optional[float] = None):
+                 time_budget: Optional[float] = None, obstacles=None):
         self.plant, self.ocp, self.admm, self.backend = plant, ocp, admm, backend
+        self.obstacles = obstacles if obstacles is not None and len(obstacles) else None
         self.comm_range, self.time_budget = float(comm_range), time_budget
         self.links = links if links is not None else PerfectLinks()
         self.rows = int(count) if self.links.rows is None else len(self.links.rows)
@@ -58,7 +60,7 @@ class DistributedMpc(ThetaStrategy):
     @classmethod
     def from_blocks(cls, blocks, backend, links) -> "DistributedMpc":
         return cls(blocks.plant, blocks.count, blocks.ocp, blocks.admm, backend, blocks.comm_range, links,
-                   blocks.max_neighbours, blocks.time_budget)
+                   blocks.max_neighbours, blocks.time_budget, blocks.obstacles)
 
     @classmethod
     def footprint(cls, count, steps, neighbours, solver, admm_iterations) -> Footprint:
@@ -78,6 +80,9 @@ class DistributedMpc(ThetaStrategy):
         if self.links.stale_states == "predict" and view.age.any():
             x0 = self._predicted(x0, view.theta0, view.age)
         agents = start_cycle(view.nb.slots, x0, view.theta0, self.ocp.rho, self.admm.admm_reset, view.fixed)
+        if self.obstacles is not None:  # each agent's own obstacles, from its own state: no message
+            agents = replace(agents, obstacles=self.obstacles.horizon(x0[:, 0, :2], cycle * self.ocp.dt, self.ocp.dt,
+                                                                      self.ocp.steps))
         agents, own_z, any_success, solves, stopped = self._iterate(view, agents, theta, started, should_stop)
         self.links.end()
         applied = applied_theta(agents, own_z, self.admm.apply, self.ocp.theta_max)

@@ -17,7 +17,9 @@ from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import BoxPlot, Column, ConfigurationRow, Experiment, Row, configuration_name, fmt, median, register
 from curvetrack.experiments.metrics import CascadeMetrics, QuadMetrics, TrackingMetrics, quad_metrics
 from curvetrack.fields.cascade import FieldSettings, ModulatedField
+from curvetrack.obstacles import build_obstacles
 from curvetrack.safety import make_filter
+from curvetrack.scenario.common import check_obstacles
 from curvetrack.scenario.cascade import CascadeScenario, QuadScenario, TrackingScenario
 from curvetrack.params import ScenarioError
 from curvetrack.starts import perturb, sample_positions
@@ -50,19 +52,28 @@ def _common(scenario: QuadScenario) -> dict:
 def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
     robots = scenario.robots
     rng = np.random.default_rng(scenario.seed)
+    obstacles = build_obstacles(scenario.obstacle, scenario.obstacles, 3)
     if robots.positions is not None:
         positions = np.asarray(robots.positions, dtype=float)
-    else:
-        positions = sample_positions(rng, robots.count, robots.start_box, robots.separation)
+    else:  # seeded starts keep half the separation clear of every obstacle
+        positions = sample_positions(rng, robots.count, robots.start_box, robots.separation,
+                                     clear=obstacles.clear(robots.separation / 2))
     positions = perturb(rng, positions, robots.start_perturbation)
+    if len(obstacles) and robots.start_perturbation > 0:  # moved starts: still clear
+        try:
+            check_obstacles(scenario.obstacle, 3, 0.0, 1.0, robots.radius, positions)
+        except ValueError as error:
+            raise ScenarioError(f"robots.start_perturbation: {error}") from None
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
     check_space_curve(curve, positions, robots.start_box)
-    field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots))
+    field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots),
+                               obstacles=obstacles if len(obstacles) else None)
     # the filter of the planar robots, in 3-D on the field's velocities
     bound = scenario.safety.max_speed if scenario.safety.max_speed is not None else robots.v_max
-    safety = make_filter(scenario.safety, robots.radius, robots.range, bound, "velocity", dim=3)
+    safety = make_filter(scenario.safety, robots.radius, robots.range, bound, "velocity", dim=3, obstacles=obstacles)
     return CascadeConfig(guidance=FieldGuidance(field_law, len(positions), safety=safety), initial_positions=positions,
-                         initial_yaw=robots.yaw, radius=robots.radius, curve=curve, **_common(scenario))
+                         initial_yaw=robots.yaw, radius=robots.radius, curve=curve, obstacles=obstacles,
+                         **_common(scenario))
 
 
 def build_tracking_config(scenario: TrackingScenario) -> CascadeConfig:
@@ -242,8 +253,14 @@ class CascadeExperiment(_QuadExperiment):
 
     def summary(self, m: CascadeMetrics) -> str:
         closest = fmt(m.min_pair_distance, ".3f") + (" m" if m.min_pair_distance is not None else "")
+        obstacles = ""
+        if m.min_obstacle_distance is not None:
+            blocked = "" if m.curve_blocked is None else f", curve blocked {100 * m.curve_blocked:.0f} %"
+            obstacles = (f", obstacle contacts {m.obstacle_collisions} (closest {m.min_obstacle_distance:.3f} m centre to "
+                         f"surface){blocked}")
         return (f"{m.robots} quadrotors, {m.duration:g} s ({self._controller(m)}): collisions {m.collisions}, "
-                f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}, {_lost_text(m)}, {self._speed(m)}")
+                f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}{obstacles}, {_lost_text(m)}, "
+                f"{self._speed(m)}")
 
     def trial_arrays(self, result) -> dict:
         return {"t": result.t, "W": result.W, "min_pair_distance": result.arrays["min_pair_distance"]}

@@ -38,6 +38,9 @@ class DmpcTrial(Row):
     safety_interventions: int = 0
     safety_infeasible: int = 0
     safety_steps: int = 0
+    obstacle_collisions: int = 0
+    min_obstacle_distance: Optional[float] = None
+    curve_blocked: Optional[float] = None
 
     @classmethod
     def of(cls, m: DmpcMetrics) -> "DmpcTrial":
@@ -56,6 +59,9 @@ class DmpcConfiguration(ConfigurationRow):
     safety_interventions: int = 0
     safety_infeasible: int = 0
     safety_steps: int = 0
+    trials_with_obstacle_contact: int = 0
+    obstacle_collisions: int = 0
+    min_obstacle_distance: Optional[float] = None
 
 
 def _solve_ms(arrays: list[dict]) -> np.ndarray:
@@ -159,9 +165,12 @@ class DmpcExperiment(Experiment):
                             scenario.mpc.solver)
 
     def arrays(self, trace: DmpcTrace) -> dict:
-        return {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
-                "W": trace.W, "min_pair_distance": trace.min_pair_distance, "neighbour_count": trace.neighbour_counts,
-                "messages_lost": trace.messages_lost}
+        arrays = {"t": trace.t, "position": trace.position, "velocity": trace.velocity, "theta": trace.theta,
+                  "W": trace.W, "min_pair_distance": trace.min_pair_distance, "neighbour_count": trace.neighbour_counts,
+                  "messages_lost": trace.messages_lost}
+        if len(trace.obstacle_closest):  # with obstacles: per sample, the closest centre-to-surface distance
+            arrays.update(min_obstacle_distance=trace.min_obstacle_distance, curve_blocked=trace.curve_blocked)
+        return arrays
 
     def solves(self, trace: DmpcTrace) -> dict:
         return {"cycle": trace.solve_cycle, "robot": trace.solve_robot, "iteration": trace.solve_iteration,
@@ -185,8 +194,12 @@ class DmpcExperiment(Experiment):
         if m.safety_steps:
             safety = (f", safety filter changed {share(m.safety_interventions, m.safety_steps)} of commands "
                       f"({m.safety_infeasible} infeasible)")
+        obstacles = ""
+        if m.min_obstacle_distance is not None:
+            obstacles = (f", obstacle contacts {m.obstacle_collisions} (closest {m.min_obstacle_distance:.3f} m centre to "
+                         f"surface), curve blocked {100 * m.curve_blocked:.0f} %")
         return (f"{m.robots} robots, {m.duration:g} s ({m.mode}, {solver}): collisions {m.collisions}, "
-                f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}, {solves}{network}{safety}, "
+                f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}, {solves}{network}{safety}{obstacles}, "
                 f"loop wall time {m.wall_time_s:.1f} s")
 
     def trial_arrays(self, result) -> dict:
@@ -202,7 +215,10 @@ class DmpcExperiment(Experiment):
             "solve_time_median_ms": float(np.median(times)) if len(times) else None,
             **{key: sum(getattr(r, key) for r in rows) for key in ("solver_failures", "messages_sent", "messages_lost",
                                                                  "safety_interventions", "safety_infeasible",
-                                                                 "safety_steps")},
+                                                                 "safety_steps", "obstacle_collisions")},
+            "trials_with_obstacle_contact": sum(1 for r in rows if r.obstacle_collisions > 0),
+            "min_obstacle_distance": min((r.min_obstacle_distance for r in rows if r.min_obstacle_distance is not None),
+                                         default=None),
         }
 
 

@@ -81,6 +81,18 @@ class Metrics(_Record):
     safety_interventions: int = 0
     safety_infeasible: int = 0
     safety_steps: int = 0
+    # obstacles (docs/explanation/obstacles.md), checked at every integration step: (robot, obstacle)
+    # pairs ever in contact (a robot's centre closer than its radius to the surface, or inside), the
+    # closest a robot's centre came to an obstacle's surface [m] (None: no obstacles) overall and per
+    # obstacle, and the share of the curve a robot on it could not occupy (mean over the samples, and
+    # the largest)
+    obstacle_collisions: int = 0
+    obstacle_collision_pairs: list[tuple[int, int]] = []
+    obstacle_first_contact_s: dict[str, float] = {}
+    min_obstacle_distance: Optional[float] = None
+    min_obstacle_distance_per_obstacle: list[Optional[float]] = []
+    curve_blocked: Optional[float] = None
+    curve_blocked_max: Optional[float] = None
 
     def to_json(self) -> dict:
         """metrics.json (non-finite floats as they are; the writer makes them null)."""
@@ -200,7 +212,25 @@ def _shared(trace, duration: float, simulated: float) -> dict:
             "robots": trace.robots, "wall_time_s": float(trace.wall_time_s),
             "real_time_factor": simulated / float(trace.wall_time_s) if trace.wall_time_s > 0 else None,
             "field_fallbacks": int(trace.field_fallbacks), "safety_interventions": int(trace.safety_interventions),
-            "safety_infeasible": int(trace.safety_infeasible), "safety_steps": int(trace.safety_steps)}
+            "safety_infeasible": int(trace.safety_infeasible), "safety_steps": int(trace.safety_steps),
+            **_obstacle_metrics(trace)}
+
+
+def _obstacle_metrics(trace) -> dict:
+    """The obstacle keys of a trace (nothing without obstacles)."""
+    closest = np.asarray(getattr(trace, "obstacle_closest", np.zeros(0)), dtype=float)
+    if not len(closest):
+        return {}
+    pairs = [tuple(map(int, p)) for p in trace.obstacle_collision_pairs]
+    finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731
+    blocked = getattr(trace, "curve_blocked", None)
+    blocked = None if blocked is None or not len(blocked) else np.asarray(blocked, dtype=float)
+    return {"obstacle_collisions": len(pairs), "obstacle_collision_pairs": pairs,
+            "obstacle_first_contact_s": dict(trace.obstacle_first_contact_s),
+            "min_obstacle_distance": finite(closest.min()),
+            "min_obstacle_distance_per_obstacle": [finite(v) for v in closest],
+            "curve_blocked": None if blocked is None else float(np.mean(blocked)),
+            "curve_blocked_max": None if blocked is None else float(np.max(blocked))}
 
 
 def dmpc_metrics(trace, duration: float, solver: str, mode: str, solver_requested: str) -> DmpcMetrics:

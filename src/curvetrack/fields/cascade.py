@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 
 from curvetrack.curves.spatial import Curve3D
-from curvetrack.fields.modulation import Modulation, ModulationSettings, modulate
+from curvetrack.fields.modulation import Modulation, ModulationSettings, collision_distance, emergency_stop, modulate
 from curvetrack.fields.spatial import combine, field_terms, saturate
 from curvetrack.params import PositiveFloat
 
@@ -39,6 +39,7 @@ class ModulatedField:
 
     curve: Curve3D
     settings: FieldSettings = FieldSettings()
+    obstacles: object = None  # curvetrack.obstacles.Obstacles (3-D): participants that never yield
 
     def command(self, positions: np.ndarray, t: float) -> FieldCommand:
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -48,6 +49,35 @@ class ModulatedField:
         else:
             ones = np.ones(len(positions))
             modulation = Modulation(ones, ones, ones, ones, np.zeros(len(positions), dtype=int))
+        near = None
+        if self.obstacles is not None and len(self.obstacles):
+            near = self._obstacle_factors(positions, t)
         raw = combine(terms, modulation.mu, modulation.lam, modulation.varrho, modulation.iota)
+        if near is not None:
+            raw = _without_approach(near, raw)
         velocity = saturate(raw, self.settings.v_max)
         return FieldCommand(velocity, raw, terms.surfaces.alpha, modulation)
+
+    def _obstacle_factors(self, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Each obstacle as a participant of the modulation that never yields (Sec. 6.2's
+        extension, docs/explanation/obstacles.md): to a robot it is a neighbour whose centre lies
+        where its surface is nearest, as far beyond it as a robot's augmented radius, so (3.8)-(3.9)
+        give delta and delta* of the distance s + r~ (s: the signed distance of the robot's centre
+        from the surface); their product (N, O) (1 beyond range R) and the outward normals (N, O, 3)."""
+        signed, normal = self.obstacles.distances(positions, t)
+        equivalent = signed + self.settings.augmented_radius
+        factor = np.abs(collision_distance(equivalent, self.settings)) * np.abs(emergency_stop(equivalent, self.settings))
+        return np.where(signed <= self.settings.range, factor, 1.0), normal
+
+
+def _without_approach(near: tuple[np.ndarray, np.ndarray], velocity: np.ndarray) -> np.ndarray:
+    """What is left of the approach: the velocity's component along each obstacle's inward normal
+    multiplied by delta delta* (0 within r~ + epsilon of the surface); the rest — along the
+    surface, away from it — kept, so that converging to the curve goes round an obstacle in the way
+    and no robot is held against one. Obstacles in turn (a few), never a loop over robots."""
+    factor, normal = near
+    out = np.array(velocity, dtype=float)
+    for o in range(factor.shape[1]):
+        approach = np.minimum(np.einsum("nk,nk->n", normal[:, o], out), 0.0)
+        out -= ((1.0 - factor[:, o]) * approach)[:, None] * normal[:, o]
+    return out

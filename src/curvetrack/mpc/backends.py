@@ -49,6 +49,8 @@ class IpoptBackend:
         entry = self._solvers.get(id(problem))
         if entry is None or entry[0] is not problem:
             nlp = {"x": problem.theta, "p": problem.param, "f": problem.cost}
+            if problem.constraints is not None:  # g >= 0 (the obstacles' hard constraints)
+                nlp["g"] = problem.constraints
             options = {
                 "ipopt.print_level": 0,
                 "ipopt.sb": "yes",
@@ -84,7 +86,9 @@ class IpoptBackend:
         for b in range(count):
             start = time.perf_counter()
             try:
-                out = solver(x0=np.clip(theta0[b], lower[b], upper[b]), p=params[b], lbx=lower[b], ubx=upper[b])
+                bounds_g = {} if problem.constraints is None else {"lbg": 0.0, "ubg": np.inf}
+                out = solver(x0=np.clip(theta0[b], lower[b], upper[b]), p=params[b], lbx=lower[b], ubx=upper[b],
+                             **bounds_g)
                 stats = solver.stats()
                 iterations[b] = stats.get("iter_count", -1)
                 theta[b] = np.clip(np.asarray(out["x"]).ravel(), lower[b], upper[b])  # Ipopt relaxes bounds by ~1e-8

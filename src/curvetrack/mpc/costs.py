@@ -12,9 +12,11 @@ import casadi as ca
 
 from curvetrack.params import NonNegativeFloat, Params, PositiveFloat
 
-__all__ = ["AvoidanceSettings", "RepulsionConstants", "repulsion", "exponential_repulsion", "set_repulsion"]
+__all__ = ["AvoidanceSettings", "RepulsionConstants", "repulsion", "exponential_repulsion", "set_repulsion",
+           "ObstacleTerms", "obstacle_penalty", "ObstacleMode"]
 
 Avoidance = Literal["exponential", "set"]
+ObstacleMode = Literal["cost", "constraint"]
 ExponentialForm = Literal["4.23", "5.9"]
 
 
@@ -56,3 +58,36 @@ def repulsion(d2, settings: AvoidanceSettings):
     if settings.scheme == "exponential":
         return exponential_repulsion(d2, settings.zeta, settings.eps_e, settings.exponential_form)
     return set_repulsion(d2, 2 * settings.radius, settings.eps_s)
+
+
+class ObstacleTerms(Params):
+    """The obstacles in each robot's OCP (the dissertation's Sec. 6.2): their cores and growth
+    radii (:mod:`curvetrack.obstacles.geometry`: a circle is a one-vertex core grown by its
+    radius, a polygon its vertices), fixed for the run; where they are over the horizon and
+    which robot knows which are the problem's parameters.
+
+    ``mode = "cost"``: eta dt sum_k phi(D_k) added to the robot's stage cost, phi the avoidance
+    scheme's form with the obstacle in place of the neighbour — (4.23)
+    exp(-zeta (D - (r + R_o)^2)), 1 at contact, or (4.29) [(r + R_o + eps_s)^2 - D]_+^2 — where D
+    is the squared distance from the robot's predicted centre to the core. ``"constraint"``:
+    D_k >= (r + R_o + margin)^2 at every predicted step k = 1..K, a hard constraint (Ipopt's
+    constraints; the fast backend's augmented Lagrangian)."""
+
+    mode: ObstacleMode = "cost"
+    eta: NonNegativeFloat = 50.0
+    margin: NonNegativeFloat = 0.05
+    vertices: tuple[tuple[tuple[float, float], ...], ...] = ()  # per obstacle, its core (V_o, 2) about its centre
+    radii: tuple[float, ...] = ()  # per obstacle, R_o
+
+    @property
+    def count(self) -> int:
+        return len(self.radii)
+
+
+def obstacle_penalty(D, grown: float, avoidance: AvoidanceSettings):
+    """phi(D) of one obstacle of growth radius ``grown`` (R_o) for the ``"cost"`` mode (the
+    scheme of ``avoidance``, its constants and the robots' radius): see :class:`ObstacleTerms`."""
+    reach = avoidance.radius + grown
+    if avoidance.scheme == "exponential":
+        return ca.exp(-avoidance.zeta * (D - reach**2))
+    return ca.fmax((reach + avoidance.eps_s) ** 2 - D, 0) ** 2

@@ -43,7 +43,7 @@ from curvetrack.mpc.solution import BatchSolution
 
 __all__ = ["FastBackend", "CompileError", "STATUS", "require_sources"]
 
-STATUS = ("converged", "max_iter", "line_search_failed", "non_finite", "alloc_failed")
+STATUS = ("converged", "max_iter", "line_search_failed", "non_finite", "alloc_failed", "infeasible")
 _DRIVER = Path(__file__).with_name("fast_driver.c")
 
 
@@ -79,7 +79,9 @@ def _model_functions(dynamics) -> list[ca.Function]:
     return [ca.Function("ct_f", [x, theta], [f]), ca.Function("ct_fderiv", [x, theta], [flat])]
 
 
-_ARGS = {"ct_solve": 17, "ct_cost": 14, "ct_solve_local": 14}
+_ARGS = {"ct_solve": 23, "ct_cost": 20, "ct_solve_local": 20}
+AL_MU0 = 100.0  # the augmented Lagrangian's first penalty (obstacle constraints)
+AL_TOL = 1e-6  # m^2: the largest violation of D >= T accepted (about 1e-6 m in distance)
 
 
 def _load(path: Path) -> ctypes.CDLL:
@@ -106,6 +108,36 @@ class _Layout:
     qc: float
     pairs: np.ndarray  # (P, 2)
     weight: float  # of each pair (times the central mask)
+    obstacles: tuple = ()  # (oints, oreal, onv, overt): the obstacles' fixed part (fast_driver.c)
+
+    @property
+    def obstacle_count(self) -> int:
+        return int(self.obstacles[0][0])
+
+
+def _obstacle_layout(settings) -> tuple:
+    """The driver's fixed obstacle arrays (oints, oreal, onv, overt) of an OCP's settings (all
+    zero without obstacles)."""
+    terms = settings.obstacle_terms
+    if terms is None or terms.count == 0:
+        return (np.zeros(6, dtype=np.int32), np.zeros(4), np.zeros(1, dtype=np.int32), np.zeros(2))
+    avoid, K = settings.avoidance, settings.steps
+    V = max(len(v) for v in terms.vertices)
+    overt = np.zeros((terms.count, V, 2))
+    for o, vertices in enumerate(terms.vertices):
+        overt[o, : len(vertices)] = vertices
+    onv = np.array([len(v) for v in terms.vertices], dtype=np.int32)
+    reach = avoid.radius + np.asarray(terms.radii, dtype=float)
+    if terms.mode == "constraint":
+        mode, threshold, steps = 2, (reach + terms.margin) ** 2, (1, K + 1)
+    else:
+        mode = 1
+        threshold = reach**2 if avoid.scheme == "exponential" else (reach + avoid.eps_s) ** 2
+        steps = (0, K) if settings.quadrature == "left" else (1, K + 1)
+    scheme = 0 if avoid.scheme == "exponential" else 1
+    oints = np.array([terms.count, V, mode, scheme, *steps], dtype=np.int32)
+    oreal = np.array([terms.eta * settings.dt, avoid.zeta, AL_MU0, AL_TOL, *threshold])
+    return (oints, oreal, onv, overt)
 
 
 def _layout(problem: ParametricProblem) -> _Layout:
@@ -138,7 +170,8 @@ def _layout(problem: ParametricProblem) -> _Layout:
     else:
         scheme, zeta, cexp, cset = 1, 0.0, 0.0, (2 * avoid.radius + avoid.eps_s) ** 2
     ks, ke = (0, K) if settings.quadrature == "left" else (1, K + 1)
-    return _Layout(kind, m, d, (K, ks, ke, scheme), (settings.dt, zeta, cexp, cset), qa, qb, qc, pairs, weight)
+    return _Layout(kind, m, d, (K, ks, ke, scheme), (settings.dt, zeta, cexp, cset), qa, qb, qc, pairs, weight,
+                   _obstacle_layout(settings))
 
 
 @dataclass
@@ -158,9 +191,16 @@ class _Packed:
     ub: np.ndarray
     theta0: np.ndarray
     rows: list  # per group, its rows in the pack
+    ocen: np.ndarray  # (B, O, K+1, 2) the obstacles' centres over the horizon
+    ow: np.ndarray  # (B, M, O) which robot knows which obstacle
+    obstacles: tuple  # the fixed part (_obstacle_layout)
 
     def pointers(self, *names: str) -> list[int]:
         return [getattr(self, name).ctypes.data for name in names]
+
+    def obstacle_pointers(self) -> list[int]:
+        """oints, oreal, onv, overt, ocen, ow: the driver's last six arguments."""
+        return [a.ctypes.data for a in (*self.obstacles, self.ocen, self.ow)]
 
 
 def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max_iter: int, threads: int = 1) -> _Packed:
@@ -175,6 +215,8 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
     lb, ub, theta0 = np.zeros((total, 2 * M)), np.zeros((total, 2 * M)), np.zeros((total, 2 * M))
     qc, mb = np.zeros(total), np.zeros(total, dtype=np.int32)
     pairs, pw = np.zeros((total, P, 2), dtype=np.int32), np.zeros((total, P))
+    O, K = first.obstacle_count, first.ints[0]
+    ocen, ow = np.zeros((total, max(O, 1), K + 1, 2)), np.zeros((total, M, max(O, 1)))
     rows, at = [], 0
     for group, layout, count in zip(groups, layouts, counts):
         problem, params, start = group[:3]
@@ -183,6 +225,15 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
         m, n, sl = layout.m, 2 * layout.m, slice(at, at + count)
         x0[sl, :m] = params[:, : m * d].reshape(count, m, d)
         qa[sl, :n], qb[sl, :n], qc[sl] = layout.qa, layout.qb, layout.qc
+        width = O * (K + 1) * 2  # the obstacle parameters at the end: centres, then who knows which
+        tail = params[:, params.shape[1] - width - O * (1 if layout.kind == "local" else m):] if O else None
+        if O:
+            params = params[:, : params.shape[1] - tail.shape[1]]
+            ocen[sl, :O] = tail[:, :width].reshape(count, O, K + 1, 2)
+            if layout.kind == "local":
+                ow[sl, 0, :O] = tail[:, width:]
+            else:
+                ow[sl, :m, :O] = tail[:, width:].reshape(count, m, O)
         if layout.kind == "local":  # + y (theta - z) + rho / 2 |theta - z|^2
             rho = problem.settings.rho
             y, z = params[:, m * d : m * d + n], params[:, m * d + n :]
@@ -199,7 +250,7 @@ def _pack(groups: list, layouts: list[_Layout], tol: float, step_tol: float, max
         at += count
     ints = np.array([M, d, *first.ints, P, max_iter, threads], dtype=np.int32)
     opts = np.array([*first.opts, tol, step_tol])
-    return _Packed(ints, opts, mb, x0, qa, qb, qc, pairs, pw, lb, ub, theta0, rows)
+    return _Packed(ints, opts, mb, x0, qa, qb, qc, pairs, pw, lb, ub, theta0, rows, ocen, ow, first.obstacles)
 
 
 @dataclass
@@ -255,7 +306,8 @@ class FastBackend:
         for index, group in enumerate(groups):
             problem = group[0]
             layout = self._layout(problem)
-            calls.setdefault((id(self._library(problem)), layout.ints, layout.opts, layout.kind), []).append(index)
+            key = (id(self._library(problem)), layout.ints, layout.opts, layout.kind, id(problem.settings.obstacle_terms))
+            calls.setdefault(key, []).append(index)
         out: list = [None] * len(groups)
         for members in calls.values():
             subset = [groups[i] for i in members]
@@ -271,6 +323,7 @@ class FastBackend:
             library.ct_solve(
                 total, *pack.pointers("ints", "opts", "mb", "x0", "qa", "qb", "qc", "pairs", "pw", "lb", "ub", "theta0"),
                 theta.ctypes.data, cost.ctypes.data, status.ctypes.data, iterations.ctypes.data,
+                *pack.obstacle_pointers(),
             )
             per_solve = (time.perf_counter() - start) / max(total, 1)
             for index, rows in zip(members, pack.rows):
@@ -281,11 +334,12 @@ class FastBackend:
                 out[index] = BatchSolution(sol, val, (code == 0) & finite, names, np.full(len(val), per_solve), True, its)
         return out
 
-    def solve_agents(self, problem_for, x0, y, z, theta0, counts, fixed=None) -> BatchSolution:
+    def solve_agents(self, problem_for, x0, y, z, theta0, counts, fixed=None, obstacles=None) -> BatchSolution:
         """All ADMM agents of one iteration in one call, without grouping: slot-aligned x0 (B, M, d),
         y, z, theta0 (B, M, 2) and neighbour counts (B,) (slots past counts[b] are padding).
         Agent b solves ``problem_for(counts[b])``; returns theta as (B, 2M) (padding untouched).
-        ``fixed`` (B, M) bool: slots whose theta is held at 0 (lb = ub = 0: a fixed obstacle)."""
+        ``fixed`` (B, M) bool: slots whose theta is held at 0 (lb = ub = 0: a fixed obstacle).
+        ``obstacles``: (centres (B, O, K+1, 2), known (B, O)), each agent's own obstacles."""
         start = time.perf_counter()
         count, M = x0.shape[0], x0.shape[1]
         problem = problem_for(M - 1)
@@ -302,8 +356,14 @@ class FastBackend:
         theta = np.zeros((count, 2 * M))
         cost = np.empty(count)
         status, iterations = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
+        fixed_part = layout.obstacles
+        O, K = layout.obstacle_count, layout.ints[0]
+        ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
+        if O and obstacles is not None:
+            ocen[:, :O] = obstacles[0]
+            ow[:, 0, :O] = obstacles[1]
         library.ct_solve_local(count, *(a.ctypes.data for a in (ints, opts, local, mb, held, *arrays, theta, cost, status,
-                                                                iterations)))
+                                                                iterations, *fixed_part, ocen, ow)))
         finite = np.all(np.isfinite(theta), axis=1) & np.isfinite(cost)
         names = tuple(STATUS[c] if ok else f"{STATUS[c]} (non-finite)" for c, ok in zip(status.tolist(), finite))
         per_solve = (time.perf_counter() - start) / max(count, 1)
@@ -318,6 +378,6 @@ class FastBackend:
         cost, grad, hess = np.empty(count), np.empty((count, n)), np.empty((count, n, n))
         library.ct_cost(
             count, *pack.pointers("ints", "opts", "mb", "x0", "qa", "qb", "qc", "pairs", "pw", "theta0"),
-            cost.ctypes.data, grad.ctypes.data, hess.ctypes.data,
+            cost.ctypes.data, grad.ctypes.data, hess.ctypes.data, *pack.obstacle_pointers(),
         )
         return cost, grad, hess

@@ -15,6 +15,16 @@
  * with phi(D) = cexp exp(-zeta D) (scheme 0) or max(cset - D, 0)^2 (scheme 1). The local
  * problem (4.9) and the central problem (5.8) are both of this form (see fast.py).
  *
+ * Obstacles (mpc/costs.py ObstacleTerms): O convex cores (V_o vertices about a centre that moves
+ * over the horizon, c_o,k); D_r,o,k the squared distance from p_r,k to core o at c_o,k (0 inside),
+ * its gradient and Hessian from the closest point (an edge's interior: 2 n n'; a vertex: 2 I).
+ * "cost" mode adds  sum_r sum_o w_r,o eta dt sum_k phi_o(D_r,o,k)  with phi_o(D) =
+ * exp(-zeta (D - T_o)) or max(T_o - D, 0)^2 (T_o per obstacle); "constraint" mode solves
+ * min F s.t. D_r,o,k >= T_o (k = 1..K, where w_r,o != 0) by an augmented Lagrangian: the inner
+ * problem adds mu/2 max(0, lambda/mu + T_o - D)^2 per term and is this same projected Newton;
+ * lambda <- max(0, lambda + mu (T_o - D)), mu x 10 when the worst violation did not fall to a
+ * quarter; done when the inner solve converged and the worst violation is at most ctol.
+ *
  * Method: projected Newton with an epsilon-active set on the box (Bertsekas 1982), exact
  * Hessian of the free variables, modified Cholesky (diagonal shift) when it is not positive
  * definite, Armijo backtracking along the projection arc. Converged when the projected
@@ -28,7 +38,7 @@ CT_GENERATED(ct_fderiv)
 #include <stdio.h>
 #endif
 
-enum { CT_CONVERGED = 0, CT_MAX_ITER = 1, CT_LINE_SEARCH = 2, CT_NON_FINITE = 3, CT_ALLOC = 4 };
+enum { CT_CONVERGED = 0, CT_MAX_ITER = 1, CT_LINE_SEARCH = 2, CT_NON_FINITE = 3, CT_ALLOC = 4, CT_INFEASIBLE = 5 };
 
 typedef struct {
     int m, M, d, K, ks, ke, scheme, P; /* m: robots of the current instance, M: the batch's stride */
@@ -44,6 +54,15 @@ typedef struct {
     double* w;
     /* state buffers (d), (d*2), (d*3) x 2 */
     double *x, *J, *S, *xn, *Jn, *Sn;
+    /* obstacles: count, vertex stride, mode (0 none, 1 cost, 2 constraint), scheme, steps [k0, k1) */
+    int O, V, omode, oscheme, ok0, ok1;
+    const int* onv;        /* (O,) vertices of each core */
+    const double* overt;   /* (O, V, 2) about the centre */
+    const double* othr;    /* (O,) T_o */
+    const double* ocen;    /* this instance's centres (O, K+1, 2) */
+    const double* ow;      /* this instance's weights (M, O): 0 = not known */
+    double oeta, ozeta, mu, mu0, ctol;
+    double* lam;           /* (M, O, K+1) the augmented Lagrangian's multipliers */
 } Ctx;
 
 static int work_size(casadi_int* iw, casadi_int* w) {
@@ -129,6 +148,106 @@ static inline void penalty(const Ctx* c, double D, double* phi, double* d1, doub
     }
 }
 
+/* Squared distance D from (px, py) to core o centred at cen, its gradient gD (2) and Hessian HD
+ * (2x2, row-major) in the position; 0 inside the core (obstacles/geometry.py core_distance). */
+static double core_distance(const Ctx* c, int o, const double* cen, double px, double py, double* gD, double* HD) {
+    const int nv = c->onv[o];
+    const double* v = c->overt + (size_t)o * c->V * 2;
+    const double rx = px - cen[0], ry = py - cen[1];
+    if (nv == 1) {
+        const double dx = rx - v[0], dy = ry - v[1];
+        gD[0] = 2 * dx; gD[1] = 2 * dy;
+        HD[0] = 2; HD[1] = 0; HD[2] = 0; HD[3] = 2;
+        return dx * dx + dy * dy;
+    }
+    double best = INFINITY, bx = 0, by = 0, nx = 0, ny = 0;
+    int inside = 1, interior = 0;
+    for (int e = 0; e < nv; ++e) {
+        const double ax = v[2 * e], ay = v[2 * e + 1];
+        const int f = e + 1 < nv ? e + 1 : 0;
+        const double ex = v[2 * f] - ax, ey = v[2 * f + 1] - ay;
+        const double relx = rx - ax, rely = ry - ay;
+        const double len2 = ex * ex + ey * ey;
+        double t = (relx * ex + rely * ey) / len2;
+        t = t < 0 ? 0 : (t > 1 ? 1 : t);
+        const double dx = relx - t * ex, dy = rely - t * ey, d2 = dx * dx + dy * dy;
+        if (ex * rely - ey * relx < 0) inside = 0;
+        if (d2 < best) {
+            best = d2; bx = dx; by = dy;
+            interior = t > 0 && t < 1;
+            const double len = sqrt(len2);
+            nx = ey / len; ny = -ex / len;
+        }
+    }
+    if (inside) {
+        gD[0] = gD[1] = 0; HD[0] = HD[1] = HD[2] = HD[3] = 0;
+        return 0.0;
+    }
+    gD[0] = 2 * bx; gD[1] = 2 * by;
+    if (interior) { HD[0] = 2 * nx * nx; HD[1] = HD[2] = 2 * nx * ny; HD[3] = 2 * ny * ny; }
+    else { HD[0] = 2; HD[1] = 0; HD[2] = 0; HD[3] = 2; }
+    return best;
+}
+
+/* The obstacles' terms at the rolled-out positions (c->pos; with sens, c->jac and c->sec too),
+ * added to F, g, H. With worst != NULL (constraint mode), no derivatives: the worst violation
+ * max(0, T - D), and with update the multipliers lambda <- max(0, lambda + mu (T - D)). */
+static double obstacle_terms(Ctx* c, int sens, double* g, double* H, double* worst, int update) {
+    const int m = c->m, n = 2 * m, K = c->K, O = c->O;
+    double F = 0.0;
+    for (int r = 0; r < m; ++r)
+        for (int o = 0; o < O; ++o) {
+            const double w = c->ow[(size_t)r * O + o];
+            if (w == 0.0) continue;
+            const double thr = c->othr[o];
+            const double* pr = c->pos + (size_t)r * (K + 1) * 2;
+            for (int k = c->ok0; k < c->ok1; ++k) {
+                double gD[2], HD[4];
+                const double D = core_distance(c, o, c->ocen + ((size_t)o * (K + 1) + k) * 2, pr[2 * k], pr[2 * k + 1],
+                                               gD, HD);
+                double* lam = c->lam + ((size_t)r * O + o) * (K + 1) + k;
+                if (worst) {
+                    const double gap = thr - D;
+                    if (gap > *worst) *worst = gap;
+                    if (update) { const double next = *lam + c->mu * gap; *lam = next > 0 ? next : 0.0; }
+                    continue;
+                }
+                double phi, d1, d2, W;
+                if (c->omode == 2) {
+                    const double u = *lam / c->mu + thr - D;
+                    if (u > 0) { phi = 0.5 * c->mu * u * u; d1 = -c->mu * u; d2 = c->mu; } else { phi = d1 = d2 = 0; }
+                    W = w;
+                } else if (c->oscheme == 0) {
+                    const double e = exp(-c->ozeta * (D - thr));
+                    phi = e; d1 = -c->ozeta * e; d2 = c->ozeta * c->ozeta * e;
+                    W = w * c->oeta;
+                } else {
+                    const double u = thr - D;
+                    if (u > 0) { phi = u * u; d1 = -2 * u; d2 = 2; } else { phi = d1 = d2 = 0; }
+                    W = w * c->oeta;
+                }
+                F += W * phi;
+                if (!sens || (d1 == 0.0 && d2 == 0.0)) continue;
+                const double* J = c->jac + ((size_t)r * (K + 1) + k) * 4; /* [c][a] */
+                const double* S = c->sec + ((size_t)r * (K + 1) + k) * 6; /* [c][s] */
+                double gr[2];
+                for (int a = 0; a < 2; ++a) gr[a] = gD[0] * J[a] + gD[1] * J[2 + a];
+                const int off = 2 * r;
+                for (int a = 0; a < 2; ++a) {
+                    g[off + a] += W * d1 * gr[a];
+                    for (int b = 0; b < 2; ++b) {
+                        const int s = a + b;
+                        double inner = gD[0] * S[s] + gD[1] * S[3 + s];
+                        for (int p = 0; p < 2; ++p)
+                            for (int q = 0; q < 2; ++q) inner += HD[2 * p + q] * J[2 * p + a] * J[2 * q + b];
+                        H[n * (off + a) + off + b] += W * (d2 * gr[a] * gr[b] + d1 * inner);
+                    }
+                }
+            }
+        }
+    return F;
+}
+
 /* Cost at th (2m,); with g, H (2m, 2m) also their exact values. */
 static double evaluate(Ctx* c, const double* th, double* g, double* H) {
     const int m = c->m, n = 2 * m, K = c->K, sens = g != NULL;
@@ -186,6 +305,7 @@ static double evaluate(Ctx* c, const double* th, double* g, double* H) {
             }
         }
     }
+    if (c->O > 0 && c->omode > 0) F += obstacle_terms(c, sens, g, H, NULL, 0);
     return F;
 }
 
@@ -305,23 +425,74 @@ done:
     return status;
 }
 
+/* solve_one, or with obstacle constraints (omode 2) the augmented Lagrangian around it (the
+ * header); *iterations counts the inner iterations of every round. */
+static int solve_instance(Ctx* c, const double* th0, const double* lb, const double* ub, double tol, double step_tol,
+                          int max_iter, double* th, double* cost, int* iterations) {
+    if (c->O == 0 || c->omode != 2) return solve_one(c, th0, lb, ub, tol, step_tol, max_iter, th, cost, iterations);
+    memset(c->lam, 0, sizeof(double) * (size_t)c->m * c->O * (c->K + 1));
+    c->mu = c->mu0;
+    double previous = INFINITY, worst = INFINITY;
+    int status = CT_MAX_ITER, total = 0;
+    const double* start = th0;
+    for (int round = 0; round < 40; ++round) {
+        int its = 0;
+        status = solve_one(c, start, lb, ub, tol, step_tol, max_iter, th, cost, &its);
+        total += its;
+        start = th;
+        if (status == CT_NON_FINITE || status == CT_ALLOC) break;
+        evaluate(c, th, NULL, NULL); /* the rollout at th */
+        worst = 0.0;
+        obstacle_terms(c, 0, NULL, NULL, &worst, 0);
+        if (worst <= c->ctol && status == CT_CONVERGED) break;
+        obstacle_terms(c, 0, NULL, NULL, &(double){0.0}, 1);
+        if (worst > 0.25 * previous) c->mu *= 10.0;
+        previous = worst;
+        if (c->mu > 1e14) break;
+    }
+    *iterations = total;
+    if (status == CT_CONVERGED && !(worst <= c->ctol)) status = CT_INFEASIBLE;
+    c->omode = 0; /* the objective itself, without the penalty terms */
+    *cost = evaluate(c, th, NULL, NULL);
+    c->omode = 2;
+    return status;
+}
+
+/* Point the context at the obstacles (oints: O, V, mode, scheme, k0, k1; oreal: eta dt, zeta,
+ * mu0, ctol, T (O)). */
+static void obstacles_setup(Ctx* c, const int* oints, const double* oreal, const int* onv, const double* overt) {
+    c->O = oints[0]; c->V = oints[1]; c->omode = oints[2]; c->oscheme = oints[3]; c->ok0 = oints[4]; c->ok1 = oints[5];
+    c->oeta = oreal[0]; c->ozeta = oreal[1]; c->mu0 = oreal[2]; c->ctol = oreal[3]; c->othr = oreal + 4;
+    c->onv = onv; c->overt = overt; c->ocen = NULL; c->ow = NULL; c->lam = NULL;
+}
+
 /* Set up the context of one batch; returns its memory (free() it), NULL on failure. */
 static double* setup(Ctx* c, const int* ints, const double* opts, casadi_int** iw) {
     const int m = ints[0], d = ints[1], K = ints[2];
+    const size_t multipliers = (size_t)m * (c->O > 0 ? c->O : 0) * (K + 1);
     casadi_int siw, sw;
     work_size(&siw, &sw);
     c->m = m; c->M = m; c->d = d; c->K = K; c->ks = ints[3]; c->ke = ints[4]; c->scheme = ints[5]; c->P = ints[6];
     c->dt = opts[0]; c->zeta = opts[1]; c->cexp = opts[2]; c->cset = opts[3];
     const size_t fd_size = (size_t)d + d * d + d * 2 + d * d * d + d * d * 2 + d * 4;
-    const size_t doubles = (size_t)m * (K + 1) * 12 + d + fd_size + sw + 2 * (d + 2 * d + 3 * d);
+    const size_t doubles = (size_t)m * (K + 1) * 12 + d + fd_size + sw + 2 * (d + 2 * d + 3 * d) + multipliers;
     double* mem = malloc(sizeof(double) * doubles);
     *iw = malloc(sizeof(casadi_int) * (siw > 0 ? siw : 1));
     if (!mem || !*iw) { free(mem); free(*iw); *iw = NULL; return NULL; }
     c->pos = mem; c->jac = c->pos + (size_t)m * (K + 1) * 2; c->sec = c->jac + (size_t)m * (K + 1) * 4;
     c->f = c->sec + (size_t)m * (K + 1) * 6; c->fd = c->f + d; c->w = c->fd + fd_size;
     c->x = c->w + sw; c->J = c->x + d; c->S = c->J + 2 * d; c->xn = c->S + 3 * d; c->Jn = c->xn + d; c->Sn = c->Jn + 2 * d;
+    c->lam = c->Sn + 3 * d;
+    if (multipliers) memset(c->lam, 0, sizeof(double) * multipliers);
+    c->mu = c->mu0;
     c->iw = *iw;
     return mem;
+}
+
+static void select_obstacles(Ctx* c, int b, const double* ocen, const double* ow) {
+    if (c->O == 0) return;
+    c->ocen = ocen + (size_t)b * c->O * (c->K + 1) * 2;
+    c->ow = ow + (size_t)b * c->M * c->O;
 }
 
 static void select_instance(Ctx* c, int b, const int* mb, const double* x0, const double* qa, const double* qb,
@@ -343,7 +514,8 @@ static void select_instance(Ctx* c, int b, const int* mb, const double* x0, cons
  * Outputs theta (B, 2M) (entries past 2 mb[b] untouched), cost, status, iterations. */
 int ct_solve(int B, const int* ints, const double* opts, const int* mb, const double* x0, const double* qa,
              const double* qb, const double* qc, const int* pairs, const double* pw, const double* lb,
-             const double* ub, const double* theta0, double* theta, double* cost, int* status, int* iterations) {
+             const double* ub, const double* theta0, double* theta, double* cost, int* status, int* iterations,
+             const int* oints, const double* oreal, const int* onv, const double* overt, const double* ocen, const double* ow) {
     const size_t N = 2 * (size_t)ints[0];
     const int max_iter = ints[7], threads = ints[8] > 0 ? ints[8] : 1;
     int failed = 0;
@@ -353,6 +525,7 @@ int ct_solve(int B, const int* ints, const double* opts, const int* mb, const do
     {
         Ctx c;
         casadi_int* iw;
+        obstacles_setup(&c, oints, oreal, onv, overt);
         double* mem = setup(&c, ints, opts, &iw);
 #ifdef _OPENMP
 #pragma omp for schedule(dynamic, 2)
@@ -360,7 +533,8 @@ int ct_solve(int B, const int* ints, const double* opts, const int* mb, const do
         for (int b = 0; b < B; ++b) {
             if (!mem) { status[b] = CT_ALLOC; failed = 1; continue; }
             select_instance(&c, b, mb, x0, qa, qb, qc, pairs, pw);
-            status[b] = solve_one(&c, theta0 + b * N, lb + b * N, ub + b * N, opts[4], opts[5], max_iter,
+            select_obstacles(&c, b, ocen, ow);
+            status[b] = solve_instance(&c, theta0 + b * N, lb + b * N, ub + b * N, opts[4], opts[5], max_iter,
                                   theta + b * N, cost + b, iterations + b);
         }
         free(mem);
@@ -376,7 +550,7 @@ int ct_solve(int B, const int* ints, const double* opts, const int* mb, const do
  * Builds F = deviation + sum_s w phi + y (theta - z) + rho/2 |theta - z|^2 per agent and solves. */
 int ct_solve_local(int B, const int* ints, const double* opts, const double* local, const int* mb, const int* fixed,
                    const double* x0, const double* y, const double* z, const double* theta0, double* theta,
-                   double* cost, int* status, int* iterations) {
+                   double* cost, int* status, int* iterations, const int* oints, const double* oreal, const int* onv, const double* overt, const double* ocen, const double* ow) {
     const int M = ints[0], max_iter = ints[7], threads = ints[8] > 0 ? ints[8] : 1;
     const size_t N = 2 * (size_t)M;
     const int P = M > 1 ? M - 1 : 1;
@@ -391,6 +565,7 @@ int ct_solve_local(int B, const int* ints, const double* opts, const double* loc
     {
         Ctx c;
         casadi_int* iw;
+        obstacles_setup(&c, oints, oreal, onv, overt);
         double* mem = setup(&c, localints, opts, &iw);
         double* buf = malloc(sizeof(double) * (4 * N + P));
         int* pairs = malloc(sizeof(int) * 2 * P);
@@ -416,7 +591,8 @@ int ct_solve_local(int B, const int* ints, const double* opts, const double* loc
             c.m = mb[b];
             c.x0 = x0 + (size_t)b * M * c.d;
             c.qa = qa; c.qb = qb; c.qc = qc; c.pairs = pairs; c.pw = pw;
-            status[b] = solve_one(&c, theta0 + b * N, lb, ub, opts[4], opts[5], max_iter, theta + b * N, cost + b,
+            select_obstacles(&c, b, ocen, ow);
+            status[b] = solve_instance(&c, theta0 + b * N, lb, ub, opts[4], opts[5], max_iter, theta + b * N, cost + b,
                                   iterations + b);
         }
         free(mem);
@@ -430,14 +606,17 @@ int ct_solve_local(int B, const int* ints, const double* opts, const double* loc
 /* The cost, its exact gradient (B, 2M) and Hessian (B, 2M, 2M; leading 2mb block) at theta. */
 int ct_cost(int B, const int* ints, const double* opts, const int* mb, const double* x0, const double* qa,
             const double* qb, const double* qc, const int* pairs, const double* pw, const double* theta, double* cost,
-            double* grad, double* hess) {
+            double* grad, double* hess, const int* oints, const double* oreal, const int* onv, const double* overt, const double* ocen, const double* ow) {
     const size_t N = 2 * (size_t)ints[0];
     Ctx c;
     casadi_int* iw;
+    obstacles_setup(&c, oints, oreal, onv, overt);
+    if (c.omode == 2) c.omode = 0; /* constraints are not part of the cost */
     double* mem = setup(&c, ints, opts, &iw);
     if (!mem) return 1;
     for (int b = 0; b < B; ++b) {
         select_instance(&c, b, mb, x0, qa, qb, qc, pairs, pw);
+        select_obstacles(&c, b, ocen, ow);
         cost[b] = evaluate(&c, theta + b * N, grad + b * N, hess + b * N * N);
     }
     free(mem);

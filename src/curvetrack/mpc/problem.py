@@ -13,6 +13,12 @@ trajectories are determined by theta and the initial states).
   mask (N(N-1)/2,)]``, where mask[pair] = 1 if the pair are neighbours this cycle, so the
   same NLP serves every cycle.
 
+With O obstacles (``settings.obstacle_terms``, :class:`~curvetrack.mpc.costs.ObstacleTerms`) both
+carry two more parameter blocks: the obstacles' centres over the horizon ``(O, K+1, 2)`` (a moving
+obstacle predicted at t0 + k dt) and which robot knows which, ``known`` (O,) for robot i's local
+problem (its neighbours' obstacle terms are theirs: no new messages) or (N, O) for the central
+one. A hard-constraint problem (``mode = "constraint"``) has ``constraints`` g >= 0.
+
 The horizon integral is a sum of ``dt * stage cost`` over the K = horizon/dt Euler steps,
 evaluated at steps 0..K-1 (``quadrature = "left"``, the usual CasADi transcription) or 1..K
 (``"right"``, every evaluated state depends on theta).
@@ -21,14 +27,15 @@ evaluated at steps 0..K-1 (``quadrature = "left"``, the usual CasADi transcripti
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, Optional
 
 import casadi as ca
 import numpy as np
 from pydantic import model_validator
 
 from curvetrack.dynamics.planar import euler_step_sx
-from curvetrack.mpc.costs import AvoidanceSettings, repulsion
+from curvetrack.mpc.costs import AvoidanceSettings, ObstacleTerms, obstacle_penalty, repulsion
+from curvetrack.obstacles.geometry import core_distance_sx
 from curvetrack.params import (
     FiniteFloat,
     NonNegativeFloat,
@@ -80,6 +87,11 @@ class OcpSettings(OcpWeights):
     """Everything that shapes the OCP: the weights and the avoidance term."""
 
     avoidance: AvoidanceSettings = AvoidanceSettings()
+    obstacle_terms: Optional[ObstacleTerms] = None  # None: no obstacles (the problems of Ch. 4 as they are)
+
+    @property
+    def obstacle_count(self) -> int:
+        return 0 if self.obstacle_terms is None else self.obstacle_terms.count
 
 
 @dataclass(frozen=True)
@@ -97,6 +109,7 @@ class ParametricProblem:
     lb: np.ndarray
     ub: np.ndarray
     dynamics: object = field(default=None, compare=False, repr=False)  # the closed-loop model rolled out
+    constraints: Optional[ca.SX] = field(default=None, compare=False, repr=False)  # g(theta, p) >= 0 (or None)
 
     @property
     def key(self) -> tuple:
@@ -143,6 +156,35 @@ def _pair_repulsion(path_i: list[ca.SX], path_j: list[ca.SX], settings: OcpSetti
     return settings.eta3 * total
 
 
+def _obstacle_terms(paths: list[list[ca.SX]], known: ca.SX, centres: ca.SX, settings: OcpSettings
+                    ) -> tuple[ca.SX, list[ca.SX]]:
+    """The obstacles' cost of the robots whose predicted ``paths`` are given (robot s's row of
+    ``known`` (S, O) says which it knows) and, in the constraint mode, their constraints."""
+    terms, K = settings.obstacle_terms, settings.steps
+    cost, constraints = 0, []
+    for s, path in enumerate(paths):
+        for o in range(terms.count):
+            core = np.asarray(terms.vertices[o], dtype=float)
+            flag = known[s, o]
+            at = lambda k: centres[(o * (K + 1) + k) * 2 : (o * (K + 1) + k) * 2 + 2]  # noqa: E731
+            if terms.mode == "cost":
+                total = 0
+                for k in _stage_indices(settings):
+                    total += settings.dt * obstacle_penalty(core_distance_sx(path[k], core, at(k)), terms.radii[o],
+                                                            settings.avoidance)
+                cost += terms.eta * flag * total
+            else:
+                least = (settings.avoidance.radius + terms.radii[o] + terms.margin) ** 2
+                constraints += [flag * (core_distance_sx(path[k], core, at(k)) - least) for k in range(1, K + 1)]
+    return cost, constraints
+
+
+def _obstacle_symbols(settings: OcpSettings, robots: int) -> tuple[ca.SX, ca.SX]:
+    """The obstacle parameters: centres (O (K+1) 2,) and known (robots, O)."""
+    count = settings.obstacle_count
+    return ca.SX.sym("centres", count * (settings.steps + 1) * 2), ca.SX.sym("known", robots, count)
+
+
 def _bounds(n_robots: int, theta_max: float) -> tuple[np.ndarray, np.ndarray]:
     return -theta_max * np.ones(2 * n_robots), theta_max * np.ones(2 * n_robots)
 
@@ -162,7 +204,13 @@ def build_local_problem(dynamics, settings: OcpSettings, n_neighbours: int) -> P
     residual = theta - z
     cost += ca.dot(y, residual) + settings.rho / 2 * ca.sumsqr(residual)
     lb, ub = _bounds(m, settings.theta_max)
-    return ParametricProblem("local", n_neighbours, settings, theta, ca.vertcat(x0, y, z), cost, lb, ub, dynamics)
+    param, constraints = ca.vertcat(x0, y, z), None
+    if settings.obstacle_count:
+        centres, known = _obstacle_symbols(settings, 1)
+        extra, g = _obstacle_terms(paths[:1], known, centres, settings)
+        cost += extra
+        param, constraints = ca.vertcat(param, centres, ca.vec(known)), (ca.vertcat(*g) if g else None)
+    return ParametricProblem("local", n_neighbours, settings, theta, param, cost, lb, ub, dynamics, constraints)
 
 
 def pair_index(n_robots: int) -> tuple[np.ndarray, np.ndarray]:
@@ -195,4 +243,11 @@ def build_central_problem(dynamics, settings: OcpSettings, n_robots: int) -> Par
     for p, (i, j) in enumerate(zip(rows, cols)):
         cost += 2 * mask[p] * _pair_repulsion(paths[i], paths[j], settings)
     lb, ub = _bounds(n_robots, settings.theta_max)
-    return ParametricProblem("central", n_robots, settings, theta, ca.vertcat(x0, mask), cost, lb, ub, dynamics)
+    param, constraints = ca.vertcat(x0, mask), None
+    if settings.obstacle_count:
+        centres, known = _obstacle_symbols(settings, n_robots)
+        extra, g = _obstacle_terms(paths, known, centres, settings)
+        cost += extra
+        # known (N, O) row-major, as the fast backend reads it
+        param, constraints = ca.vertcat(param, centres, ca.vec(known.T)), (ca.vertcat(*g) if g else None)
+    return ParametricProblem("central", n_robots, settings, theta, param, cost, lb, ub, dynamics, constraints)

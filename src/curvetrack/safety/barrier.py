@@ -20,6 +20,17 @@ negated, so that the two halves add up to the pair's condition.
 
 The paper's class-K function is gamma h^3; here it is gamma h, so that gamma is a rate [1/s]
 in every case (a reading, docs/explanation/safety.md).
+
+Obstacles (:func:`obstacle_rows`) do not cooperate: robot i takes the whole condition. With s
+the signed distance of i's centre from the obstacle's surface, n its outward normal, D = r_i +
+margin, w = v_i - v_o the velocity relative to the obstacle's, a_o its acceleration:
+
+- velocity commands: h = s - D, dh/dt = n . (u_i - v_o) >= -gamma h:  ``a = -n, b = gamma h - n . v_o``;
+- ``"braking"``: h = sqrt(2 a_max (s - D)) + n . w (only the robot brakes), dh/dt >= -gamma h with
+  the term (dn/dt) . w >= 0 left out (it is >= 0 for a convex body: the distance is convex), so
+  the constraint is sufficient: ``a = -n, b = gamma h + a_max n . w / sqrt(2 a_max (s - D)) - n . a_o``;
+- ``"second-order"``: h = s - D, h'' + 2 gamma h' + gamma^2 h >= 0 with h'' >= n . (u_i - a_o):
+  ``a = -n, b = 2 gamma n . w + gamma^2 h - n . a_o``.
 """
 
 from __future__ import annotations
@@ -30,7 +41,7 @@ import casadi as ca
 
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
-__all__ = ["SafetySettings", "Barrier", "barrier_row", "neighbour_pairs"]
+__all__ = ["SafetySettings", "Barrier", "barrier_row", "neighbour_pairs", "obstacle_rows"]
 
 Barrier = Literal["braking", "second-order"]
 GAP_FLOOR = 1e-9  # m: |dp| - D is kept above this inside the braking barrier's square root
@@ -89,6 +100,25 @@ def barrier_row(dim: int, command: Literal["velocity", "acceleration"], barrier:
     else:
         raise ValueError(f"unknown barrier {barrier!r}")
     return ca.Function("barrier_row", [dp, dv, prm], [a, b])
+
+
+def obstacle_rows(signed, normal, relative, obstacle_acceleration, command: Literal["velocity", "acceleration"],
+                  barrier: Barrier, distance: float, gamma: float, a_max: float):
+    """The obstacles' constraints a . u_i <= b on N robots' commands (module docstring):
+    ``signed`` (N, O) centre-to-surface distances, ``normal`` (N, O, dim), ``relative`` (N, O, dim)
+    the velocity relative to the obstacle's (velocity commands: the obstacle's velocity itself),
+    ``obstacle_acceleration`` (O, dim); ``distance`` = r + margin. Returns a (N, O, dim), b (N, O)."""
+    import numpy as np
+
+    a = -normal
+    if command == "velocity":
+        return a, gamma * (signed - distance) - np.einsum("nok,nok->no", normal, relative)
+    closing = np.einsum("nok,nok->no", normal, relative)
+    pushed = np.einsum("nok,ok->no", normal, obstacle_acceleration)
+    if barrier == "braking":
+        root = np.sqrt(2 * a_max * np.maximum(signed - distance, GAP_FLOOR))
+        return a, gamma * (root + closing) + a_max * closing / root - pushed
+    return a, 2 * gamma * closing + gamma**2 * (signed - distance) - pushed
 
 
 def neighbour_pairs(positions, comm_range: float):

@@ -27,7 +27,7 @@ from typing import Literal, Optional
 import numpy as np
 
 from curvetrack.codegen import CompileError, Mapped, compile_library, default_threads, threads_for
-from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs
+from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs, obstacle_rows
 
 __all__ = ["SafetyFilter", "FilterResult", "default_bounds", "FilterCounts", "make_filter", "command_bound"]
 
@@ -70,7 +70,7 @@ class FilterCounts:
 
 
 def make_filter(settings: SafetySettings, radius: float, comm_range: float, bound: float, command: Command = "velocity",
-                dim: int = 2):
+                dim: int = 2, obstacles=None):
     """The filter ``settings.filter`` names (None for "none"): :class:`SafetyFilter` (barrier
     certificates) or, for "orca", :class:`~curvetrack.safety.orca.OrcaFilter`, for robots of
     ``radius`` within ``comm_range`` of each other, commands of kind ``command`` bounded by
@@ -81,8 +81,10 @@ def make_filter(settings: SafetySettings, radius: float, comm_range: float, boun
     if settings.filter == "orca":
         from curvetrack.safety.orca import OrcaFilter
 
-        return OrcaFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim)
-    return SafetyFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim)
+        return OrcaFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim,
+                          obstacles=obstacles)
+    return SafetyFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim,
+                        obstacles=obstacles)
 
 
 def command_bound(settings: SafetySettings, command: Command, theta_max: float, kv: float) -> float:
@@ -117,8 +119,11 @@ class SafetyFilter:
     command: Command = "velocity"
     dim: int = 2
     threads: int = field(default_factory=default_threads)
+    obstacles: object = None  # curvetrack.obstacles.Obstacles: their barriers too (module barrier.py)
 
     def __post_init__(self):
+        if self.obstacles is not None and not len(self.obstacles):
+            self.obstacles = None
         if self.dim not in (2, 3):
             raise ValueError("the safety filter works in 2 or 3 dimensions")
         self.distance = 2.0 * self.radius + self.settings.margin
@@ -138,21 +143,22 @@ class SafetyFilter:
             else:
                 self._library.ct_safety_filter.argtypes = (
                     [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 4 + [ctypes.c_double, ctypes.c_double]
-                    + [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3)
+                    + [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3 + [ctypes.c_int] + [ctypes.c_void_p] * 3)
 
     # -- the filter --------------------------------------------------------------------------------
     def __call__(self, positions: np.ndarray, commands: np.ndarray, velocities: Optional[np.ndarray] = None,
-                 step: Optional[float] = None) -> FilterResult:
+                 step: Optional[float] = None, t: float = 0.0) -> FilterResult:
         """Filter ``commands`` (N, dim) of robots at ``positions`` (N, dim) (measured) with
         ``velocities`` (N, dim; double integrators). ``step`` [s]: how long the command is held
-        (the braking fallback of an acceleration)."""
+        (the braking fallback of an acceleration); ``t`` [s]: where the moving obstacles are."""
         positions = np.ascontiguousarray(positions, dtype=float)
         commands = np.ascontiguousarray(commands, dtype=float)
         velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
+        extra = self.obstacle_constraints(positions, velocities, t)
         if self.solver == "exact":
-            out, status, counts = self._exact(positions, commands, velocities)
+            out, status, counts = self._exact(positions, commands, velocities, extra)
         else:
-            out, status, counts = self._reference(positions, commands, velocities)
+            out, status, counts = self._reference(positions, commands, velocities, extra)
         fallback = status >= 2
         if fallback.any():
             out[fallback] = self.brake(velocities[fallback], step)
@@ -168,15 +174,39 @@ class SafetyFilter:
             return -self.bound * np.divide(velocities, norm, out=np.zeros_like(velocities), where=norm > 0)
         return np.clip(-velocities / step, -self.bound, self.bound)
 
-    def _exact(self, positions, commands, velocities):
+    def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float):
+        """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,), the
+        obstacles within range of its surface first (None without obstacles)."""
+        if self.obstacles is None:
+            return None
+        n, dim = positions.shape
+        finite = np.all(np.isfinite(positions), axis=1)
+        safe = np.where(finite[:, None], positions, 0.0)
+        signed, normal = self.obstacles.distances(safe[:, : self.obstacles.dim], t)
+        if self.obstacles.dim < dim:  # planar obstacles under 3-D robots are not a case; keep shapes right
+            normal = np.concatenate([normal, np.zeros((n, len(self.obstacles), dim - self.obstacles.dim))], axis=2)
+        vo = self.obstacles.velocity(t)[None]
+        relative = vo.repeat(n, axis=0) if self.command == "velocity" else velocities[:, None, :] - vo
+        a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
+                             self.settings.barrier, self.radius + self.settings.margin, self.settings.gamma, self.bound)
+        near = (signed <= self.comm_range) & finite[:, None]
+        order = np.argsort(~near, axis=1, kind="stable")
+        a = np.ascontiguousarray(np.take_along_axis(a, order[..., None], axis=1))
+        b = np.ascontiguousarray(np.take_along_axis(b, order, axis=1))
+        return a, b, near.sum(axis=1).astype(np.int32)
+
+    def _exact(self, positions, commands, velocities, extra=None):
         n = positions.shape[0]
         out = np.empty_like(commands)
         status, counts = np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.int32)
         uses_velocity = self.command == "acceleration"
+        rows = 0 if extra is None else extra[1].shape[1]
+        ea, eb, ec = (None, None, None) if extra is None else (extra[0].ctypes.data, extra[1].ctypes.data,
+                                                               extra[2].ctypes.data)
         done = self._library.ct_safety_filter(
             n, self.dim, positions.ctypes.data, velocities.ctypes.data if uses_velocity else None, commands.ctypes.data,
             self.prm.ctypes.data, float(self.comm_range), float(self.bound), int(self.settings.neighbours),
-            threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data)
+            threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data, rows, ea, eb, ec)
         if done < 0:
             raise MemoryError("ct_safety_filter: out of memory")
         return out, status, counts
@@ -208,7 +238,7 @@ class SafetyFilter:
             a, b = np.zeros((0, self.dim)), np.zeros((0, 1))
         return src, dst, a.reshape(-1, self.dim), b.reshape(-1)
 
-    def _reference(self, positions, commands, velocities):
+    def _reference(self, positions, commands, velocities, extra=None):
         from proxsuite import proxqp
 
         n, dim = positions.shape
@@ -219,10 +249,18 @@ class SafetyFilter:
             finite &= np.all(np.isfinite(velocities), axis=1)
         src, _, a, b = self.constraints(positions, velocities)
         counts[:] = np.bincount(src, minlength=n)
+        if extra is not None:  # the obstacles' rows, after each robot's neighbour rows (as the exact solver)
+            valid = np.arange(extra[1].shape[1])[None, :] < extra[2][:, None]
+            robots = np.nonzero(valid)[0]
+            src = np.concatenate([src, robots])
+            a = np.concatenate([a, extra[0][valid]])
+            b = np.concatenate([b, extra[1][valid]])
+            order = np.argsort(src, kind="stable")
+            src, a, b = src[order], a[order], b[order]
         bad_row = ~(np.all(np.isfinite(a), axis=1) & np.isfinite(b))
         status[~finite] = 3
         status[np.unique(src[bad_row])] = 3
-        starts = np.concatenate([[0], np.cumsum(counts)])
+        starts = np.concatenate([[0], np.cumsum(np.bincount(src, minlength=n))])  # rows of each robot
         box = np.concatenate([np.eye(dim), -np.eye(dim)])
         # a robot whose command already meets its constraints keeps it exactly (as the exact solver)
         violated = np.zeros(n, dtype=bool)

@@ -14,13 +14,17 @@
  * whose projection u = u0 - G_S' lambda has lambda >= 0 and satisfies every constraint is the
  * optimum (the KKT conditions of a strictly convex problem). None: the problem is infeasible.
  *
+ * Extra rows (the obstacles': safety/barrier.py obstacle_rows) come in as ea (N, E, dim), eb (N, E)
+ * with ecount (N,) of them valid per robot (E = 0: none).
+ *
  * status (N): 0 u = u0 (no constraint active), 1 changed, 2 infeasible (u = u0, the caller
  * applies its fallback), 3 a non-finite input or constraint (likewise). counts (N): the
  * constraints from neighbours. Returns 0, or -1 if memory ran out. */
 #include "kernel.h"
 CT_GENERATED(barrier_row)
 
-#define CT_MAX_ROWS 128
+#define CT_MAX_ROWS 200
+#define CT_MAX_EXTRA 64 /* obstacle rows per robot */
 
 static unsigned long long cell_hash(const long long* c, int dim) {
     unsigned long long h = 1469598103934665603ULL;
@@ -117,9 +121,11 @@ static int solve_qp(const double* G, const double* h, int K, int dim, double* u)
 }
 
 int ct_safety_filter(int N, int dim, const double* p, const double* v, const double* u0, const double* prm,
-                     double range, double bound, int cap, int threads, double* u, int* status, int* counts) {
+                     double range, double bound, int cap, int threads, double* u, int* status, int* counts,
+                     int E, const double* ea, const double* eb, const int* ecount) {
     if (N <= 0) return 0;
-    if (cap > CT_MAX_ROWS - 6) cap = CT_MAX_ROWS - 6;
+    if (E > CT_MAX_EXTRA) E = CT_MAX_EXTRA;
+    if (cap > CT_MAX_ROWS - 6 - E) cap = CT_MAX_ROWS - 6 - E;
     /* the grid: cell coordinates per robot, robots sorted by bucket */
     size_t buckets = 1;
     while (buckets < 2 * (size_t)N) buckets <<= 1;
@@ -220,6 +226,15 @@ int ct_safety_filter(int N, int dim, const double* p, const double* v, const dou
                 h[K++] = b;
             }
             counts[i] = keep;
+            if (!finite) { status[i] = 3; continue; }
+            const int extra = E > 0 ? (ecount[i] < E ? ecount[i] : E) : 0;
+            for (int e = 0; e < extra; ++e) {
+                const double* row = ea + ((size_t)i * E + e) * dim;
+                int ok = isfinite(eb[(size_t)i * E + e]);
+                for (int k = 0; k < dim; ++k) { G[K * dim + k] = row[k]; ok &= isfinite(row[k]); }
+                if (!ok) { finite = 0; break; }
+                h[K++] = eb[(size_t)i * E + e];
+            }
             if (!finite) { status[i] = 3; continue; }
             for (int c = 0; c < dim; ++c) {
                 for (int k = 0; k < dim; ++k) { G[K * dim + k] = (k == c); G[(K + 1) * dim + k] = -(k == c); }

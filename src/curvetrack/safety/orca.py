@@ -28,7 +28,31 @@ import numpy as np
 from curvetrack.safety.barrier import SafetySettings
 from curvetrack.safety.filter import FilterResult
 
-__all__ = ["OrcaFilter"]
+__all__ = ["OrcaFilter", "orca_polygons"]
+
+CIRCLE_SIDES = 16  # a circle is given to RVO2 as the regular polygon around it
+
+
+def orca_polygons(obstacles, grow: float = 0.0) -> list[np.ndarray]:
+    """The static obstacles as RVO2 polygons (counter-clockwise), each grown by ``grow`` [m] (the
+    filter passes half the margin: RVO2 keeps the agent's radius r + margin / 2 from an edge, so a
+    robot keeps r + margin from the obstacle itself); a circle as the regular 16-gon
+    circumscribed about it."""
+    out = []
+    for k, body in enumerate(obstacles.bodies):
+        centre = obstacles.starts[k, :2]
+        if len(body.vertices) == 1:
+            angle = (np.arange(CIRCLE_SIDES) + 0.5) * 2 * np.pi / CIRCLE_SIDES
+            reach = (body.radius + grow) / np.cos(np.pi / CIRCLE_SIDES)
+            out.append(centre + reach * np.stack([np.cos(angle), np.sin(angle)], 1))
+            continue
+        v = body.vertices
+        edge = np.roll(v, -1, axis=0) - v
+        normal = np.stack([edge[:, 1], -edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1, keepdims=True)
+        before = np.roll(normal, 1, axis=0)  # the edge into each vertex
+        miter = (before + normal) / (1 + np.einsum("ij,ij->i", before, normal))[:, None]
+        out.append(centre + v + grow * miter)
+    return out
 
 ROUND_OFF = 1e-6  # m/s, relative to max(1, |v|): RVO2's single-precision arithmetic
 
@@ -45,6 +69,7 @@ class OrcaFilter:
     bound: float
     command: str = "velocity"
     dim: int = 2
+    obstacles: object = None  # curvetrack.obstacles.Obstacles, static: RVO2's own polygon obstacles
     _simulator: object = field(default=None, repr=False)
     _previous: Optional[np.ndarray] = field(default=None, repr=False)
     _step: Optional[float] = field(default=None, repr=False)
@@ -62,10 +87,14 @@ class OrcaFilter:
                                              tau, float(self.radius + self.settings.margin / 2), float(self.bound))
         for _ in range(n):
             self._simulator.add_agent((0.0, 0.0))
+        if self.obstacles is not None and len(self.obstacles):
+            for polygon in orca_polygons(self.obstacles, self.settings.margin / 2):
+                self._simulator.add_obstacle([tuple(map(float, v)) for v in polygon])
+            self._simulator.process_obstacles()
         self._previous, self._step = np.zeros((n, 2)), step
 
     def __call__(self, positions: np.ndarray, commands: np.ndarray, velocities: Optional[np.ndarray] = None,
-                 step: Optional[float] = None) -> FilterResult:
+                 step: Optional[float] = None, t: float = 0.0) -> FilterResult:
         """New velocities (N, 2) for the preferred ones ``commands`` of robots at ``positions``;
         ``step`` [s] is how long they are held (RVO2's time step; default 0.01 s)."""
         positions = np.asarray(positions, dtype=float)

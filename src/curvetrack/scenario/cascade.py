@@ -19,8 +19,8 @@ from curvetrack.dynamics.quadrotor import QuadrotorParams
 from curvetrack.fields.cascade import FieldSettings
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, SafetyTable, Starts, Table, Text, check_safety_margin,
-    expression
+    FiniteFloat, Header, Int, NonNegativeFloat, ObstaclesTable, ObstacleTable, PositiveFloat, SafetyTable, Starts, Table,
+    Text, check_obstacles, check_safety_margin, expression
 )
 from curvetrack.sim.cascade import LoopRates
 
@@ -155,10 +155,13 @@ class CascadeScenario(QuadScenario):
     robots: QuadRobotSettings
     controller: ControllerSettings = ControllerSettings(**CASCADE_GAINS)
     safety: SafetyTable = SafetyTable()  # the filter on the field's velocities, in 3-D (docs/explanation/safety.md)
+    obstacle: list[ObstacleTable] = Field([], max_length=64)  # [[obstacle]]: sphere, cylinder, box
+    obstacles: ObstaclesTable = ObstaclesTable()
 
     @model_validator(mode="after")
     def _safety_margin(self):
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        check_obstacles(self.obstacle, 3, self.duration, 0.1, self.robots.radius, self.robots.positions)
         if self.safety.filter == "orca":
             raise ValueError('safety.filter: "orca" is planar (RVO2); the cascade filters 3-D velocities: use "cbf"')
         if self.safety.active and self.safety.max_acceleration is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Optional
 
+import numpy as np
 from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
@@ -16,11 +17,12 @@ from curvetrack.params import (
     ScenarioError,
     StrictBool,
 )
+from curvetrack.obstacles import MAX_OBSTACLES, PLANAR, SPATIAL, ObstaclesSettings, ObstacleTable, build_obstacles
 from curvetrack.safety.barrier import SafetySettings
 from curvetrack.starts import packing_bound, perturb, sample_positions, starts_in_contact
 
 __all__ = ["Table", "Header", "Text", "Starts", "expression", "sample_positions", "packing_bound", "starts_in_contact", "perturb",
-           "ScenarioError", "SafetyTable", "check_safety_margin",
+           "ScenarioError", "SafetyTable", "check_safety_margin", "ObstacleTable", "ObstaclesTable", "check_obstacles",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]
 
 Text = Annotated[str, Field(strict=True, max_length=10000)]
@@ -76,3 +78,40 @@ def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float
     if safety.active and not 2 * radius + safety.margin < comm_range:
         raise ValueError(f"safety.margin: 2 radius + margin = {2 * radius + safety.margin:g} m must be less than "
                          f"robots.range = {comm_range:g} m")
+
+
+class ObstaclesTable(ObstaclesSettings):
+    """``[obstacles]``: what the robots know of the ``[[obstacle]]`` tables and how they keep
+    clear (docs/explanation/obstacles.md)."""
+
+
+def check_obstacles(tables: list, dim: int, duration: float, step: float, radius: float, positions=None) -> None:
+    """ValueError naming the key unless the ``[[obstacle]]`` tables suit a run in ``dim``
+    dimensions: their shapes, their paths finite over [0, duration] (sampled every ``step``),
+    and no given start inside or touching one (closer than ``radius`` to its surface)."""
+    if len(tables) > MAX_OBSTACLES:
+        raise ValueError(f"obstacle: {len(tables)} tables; at most {MAX_OBSTACLES}")
+    allowed = PLANAR if dim == 2 else SPATIAL
+    for k, table in enumerate(tables):
+        if table.shape not in allowed:
+            where = "in the plane" if dim == 2 else "in 3-D"
+            raise ValueError(f'obstacle.shape: item {k}: "{table.shape}" is not a shape {where} (use '
+                             f'{" or ".join(repr(a) for a in allowed)})')
+    if not tables:
+        return
+    obstacles = build_obstacles(tables, ObstaclesSettings(), dim)
+    times = np.arange(0.0, duration + step / 2, step)
+    for k, path in enumerate(obstacles.paths):
+        if path is None:
+            continue
+        centres = obstacles.centres(times)[:, k]
+        bad = ~np.all(np.isfinite(centres), axis=1)
+        if bad.any() or not np.all(np.isfinite(obstacles.velocity(0.0)[k])):
+            at = float(times[np.argmax(bad)]) if bad.any() else 0.0
+            raise ValueError(f"obstacle.path: item {k}: not finite at t = {at:g} s")
+    if positions is not None and len(positions):
+        signed = obstacles.distances(np.asarray(positions, dtype=float)[:, :dim], 0.0)[0]
+        robot, which = np.unravel_index(np.argmin(signed), signed.shape)
+        if signed[robot, which] < radius:
+            raise ValueError(f"robots.positions: robot {robot} starts inside or touching obstacle {which} (its centre "
+                             f"{signed[robot, which]:.3g} m from the surface, radius {radius:g} m)")

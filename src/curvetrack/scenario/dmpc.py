@@ -21,8 +21,8 @@ from curvetrack.mpc.costs import RepulsionConstants
 from curvetrack.mpc.problem import OcpWeights
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
-    FiniteFloat, Header, Int, NonNegativeFloat, PositiveFloat, SafetyTable, Starts, Table, Text, check_safety_margin,
-    expression
+    FiniteFloat, Header, Int, NonNegativeFloat, ObstaclesTable, ObstacleTable, PositiveFloat, SafetyTable, Starts, Table,
+    Text, check_obstacles, check_safety_margin, expression
 )
 
 __all__ = ["CurveSettings", "RobotSettings", "MpcSettings", "NoiseSettings", "SimulationSettings", "DmpcScenario",
@@ -94,6 +94,8 @@ class MpcSettings(DmpcLoop, ControllerLimits, OcpWeights, RepulsionConstants, So
 
     avoidance: Literal["exponential", "set"] = "exponential"
     eps_e: Optional[PositiveFloat] = None  # default 4 r^2
+    # the [[obstacle]] tables in each robot's OCP: a term of its stage cost, or hard constraints
+    obstacles: Literal["cost", "constraint"] = "cost"
     # "tuned": the keys of TUNED[robots.dynamics] that the file does not give take the tuned values.
     # Left out of the dumped settings (scenario.json's resolved values, a sweep trial's digest):
     # what it chose is there, key by key
@@ -260,6 +262,8 @@ class DmpcScenario(Header):
     fault: list[Fault] = []  # [[fault]] robot, at, kind
     safety: SafetyTable = SafetyTable()
     baseline: BaselineSettings = BaselineSettings()
+    obstacle: list[ObstacleTable] = Field([], max_length=64)  # [[obstacle]]
+    obstacles: ObstaclesTable = ObstaclesTable()
 
     @model_validator(mode="before")
     @classmethod
@@ -281,6 +285,9 @@ class DmpcScenario(Header):
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        check_obstacles(self.obstacle, 2, self.duration, self.mpc.dt, self.robots.radius, self.robots.positions)
+        if self.obstacle and self.safety.filter == "orca" and any(t.velocity or t.path for t in self.obstacle):
+            raise ValueError('safety.filter: "orca" (RVO2) knows static obstacles only; with a moving obstacle use "cbf"')
         tuned_scheme = TUNED.get(self.robots.dynamics, {}).get("avoidance")
         if self.mpc.tuning == "tuned" and tuned_scheme is not None and self.mpc.avoidance != tuned_scheme:
             raise ValueError(f'mpc.tuning: the tuned settings were chosen for mpc.avoidance = "{tuned_scheme}" (not '

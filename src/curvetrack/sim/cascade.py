@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Optional, Protocol
 
 import casadi as ca
@@ -30,7 +30,7 @@ from curvetrack.controllers.backstepping import (
     IntegralBackstepping,
     ReferenceJet,
 )
-from curvetrack.curves.spatial import Curve3D
+from curvetrack.curves.spatial import Curve3D, curve_points
 from curvetrack.curves.trajectory import TimeReference
 from curvetrack.dynamics.disturbance import ForceDisturbance
 from curvetrack.dynamics.quadrotor import (
@@ -42,8 +42,9 @@ from curvetrack.dynamics.quadrotor import (
 )
 from curvetrack.fields.cascade import ModulatedField
 from curvetrack.params import Params, PositiveFloat
+from curvetrack.obstacles import Obstacles, blocked_share
 from curvetrack.safety.filter import FilterCounts
-from curvetrack.sim.contacts import ContactLog
+from curvetrack.sim.contacts import ContactLog, ObstacleLog
 from curvetrack.sim.engines import CascadeEngine, CompiledEngine, MappedEngine
 from curvetrack.sim.trace import Trace
 
@@ -89,7 +90,7 @@ class FieldGuidance:
         self._velocity = np.where(finite[:, None], velocity, 0.0)
         self.fallbacks += int(np.count_nonzero(~finite))
         if self.safety is not None:  # on the measured positions, at each refresh
-            result = self.safety(state.position, self._velocity)
+            result = self.safety(state.position, self._velocity, t=t)
             self._velocity = result.command
             self.safety_counts.add(result)
         self._origin = state.position.copy()
@@ -180,6 +181,7 @@ class CascadeConfig:
     rates: LoopRates = LoopRates()
     radius: float = 0.3  # collision when centres are closer than 2 radius
     curve: Optional[Curve3D] = None  # for W (3.12) and alpha in the trace
+    obstacles: Optional[Obstacles] = None  # contacts and clearances logged at every plant step
 
     @property
     def periods(self) -> int:
@@ -213,6 +215,12 @@ class CascadeTrace(Trace):
     diverged_at: Optional[float] = None
     diverged: tuple[int, ...] = ()
     engine: str = ""
+    # obstacles (none: empty), as the DMPC trace's: per obstacle the closest centre-to-surface
+    # distance over every plant step, the (vehicle, obstacle) pairs in contact, their first times
+    obstacle_closest: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obstacle_collision_pairs: list = field(default_factory=list)
+    obstacle_first_contact_s: dict = field(default_factory=dict)
+    curve_blocked: np.ndarray = field(default_factory=lambda: np.zeros(0))  # share of Gamma(t) blocked, once a second
 
 
 def vehicle_period(controller: IntegralBackstepping, plant: Quadrotor, rates: LoopRates) -> ca.Function:
@@ -280,8 +288,13 @@ def simulate_cascade(
     wall = time.perf_counter() - started
     if progress is not None:
         progress(periods, periods)
-    return _trace(config, run.chunks, run.n, run.contacts, run.saturated, wall, run.interrupted, run.reference_fallbacks,
-                  run.controller_fallbacks, run.diverged_at, run.diverged, run.engine_name)
+    trace = _trace(config, run.chunks, run.n, run.contacts, run.saturated, wall, run.interrupted,
+                   run.reference_fallbacks, run.controller_fallbacks, run.diverged_at, run.diverged, run.engine_name)
+    if config.obstacles is not None and len(config.obstacles):
+        log = run.obstacle_log
+        trace = replace(trace, obstacle_closest=log.closest.copy(), obstacle_collision_pairs=log.pairs,
+                        obstacle_first_contact_s=log.first_contact_s, curve_blocked=_blocked(config, trace))
+    return trace
 
 
 class _CascadeRun:
@@ -298,6 +311,9 @@ class _CascadeRun:
         self.x, self.memory = state.pack(), self.controller.initial_state(self.n).pack()
         self.contacts = ContactLog(2 * config.radius)
         self.closest_since_sample = self.contacts.instant(state.position, 0.0)
+        self.obstacle_log = ObstacleLog(config.obstacles if config.obstacles is not None else Obstacles(dim=3),
+                                        config.radius)
+        self.obstacle_log.instant(state.position, 0.0)
         self.saturated = np.zeros(self.n, dtype=np.int64)
         self.chunks: list[dict] = []
         self.reference_fallbacks = self.controller_fallbacks = 0
@@ -343,6 +359,7 @@ class _CascadeRun:
         self.saturated += batch.saturated
         self.controller_fallbacks += batch.fallbacks
         closest = self.contacts.blocks(batch.positions, times[:done, None] + self.plant_steps[None, :])
+        self.obstacle_log.blocks(batch.positions, times[:done, None] + self.plant_steps[None, :])
         self.chunks.append({"t": times[:done], "x": batch.start_states, "reference": rows[:done],
                             "applied": batch.applied,
                             "closest": np.concatenate([[self.closest_since_sample], closest[:-1]])})
@@ -386,6 +403,21 @@ def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_
         field_fallbacks=int(getattr(config.guidance, "fallbacks", 0)),
         **_safety_counts(getattr(config.guidance, "safety_counts", None)),
     )
+
+
+def _blocked(config: CascadeConfig, trace: CascadeTrace) -> np.ndarray:
+    """The share of the curve Gamma(t) the obstacles block (a vehicle's centre on it closer than
+    its radius to a surface), once a second over the run: the curve inside the region the run
+    covers (vehicles and obstacles), 1 m wider."""
+    if config.curve is None or not len(trace.t):
+        return np.zeros(0)
+    finite = trace.position[np.all(np.isfinite(trace.position), axis=2)]
+    points = np.concatenate([finite[:, :2], config.obstacles.starts[:, :2]])
+    low, high = points.min(axis=0) - 1.0, points.max(axis=0) + 1.0
+    times = np.arange(0.0, float(trace.t[-1]) + 1e-9, 1.0)
+    bounds = (low[0], high[0], low[1], high[1])
+    return np.array([blocked_share(curve_points(config.curve, float(t), bounds, 200), config.obstacles, config.radius,
+                                   [t])[0] for t in times])
 
 
 def _safety_counts(counts: Optional[FilterCounts]) -> dict:

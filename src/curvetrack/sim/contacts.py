@@ -18,7 +18,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["DENSE", "DIRECT", "ContactLog", "block_closest"]
+__all__ = ["DENSE", "DIRECT", "ContactLog", "ObstacleLog", "block_closest"]
 
 DENSE = 64  # up to this many robots all pairs are cheaper than building a k-d tree
 DIRECT = 20000  # up to this many pair-steps per call every pair is checked at every step directly
@@ -82,12 +82,36 @@ def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np
     return distance.reshape(blocks, -1).min(axis=1), pairs[order], first[order]
 
 
-class ContactLog:
+class _FirstContacts:
+    """What both logs keep: each pair's first contact time, by the pair."""
+
+    def __init__(self):
+        self._first: dict[tuple[int, int], float] = {}
+
+    def blocks(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def instant(self, positions: np.ndarray, t: float) -> float:
+        """Log one instant, positions (N, d); returns its closest distance."""
+        return float(self.blocks(np.asarray(positions, dtype=float)[None, None], np.array([[t]]))[0])
+
+    @property
+    def pairs(self) -> list[tuple[int, int]]:
+        """The pairs ever in contact, sorted: (i, j), i < j, of robots; (robot, obstacle)."""
+        return sorted(self._first)
+
+    @property
+    def first_contact_s(self) -> dict[str, float]:
+        """"i-j" (or "robot-obstacle") -> the time of the pair's first contact [s], sorted by pair."""
+        return {f"{i}-{j}": self._first[(i, j)] for i, j in self.pairs}
+
+
+class ContactLog(_FirstContacts):
     """Every pair that came closer than ``contact``, with the time it first did."""
 
     def __init__(self, contact: float):
+        super().__init__()
         self.contact = contact
-        self._first: dict[tuple[int, int], float] = {}
 
     def blocks(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
         """Log the steps of B sample intervals, positions (B, S, N, d) at ``times`` (B, S) [s];
@@ -98,16 +122,37 @@ class ContactLog:
             self._first.setdefault((i, j), float(flat[index]))
         return closest
 
-    def instant(self, positions: np.ndarray, t: float) -> float:
-        """Log one instant, positions (N, d); returns its closest distance."""
-        return float(self.blocks(np.asarray(positions, dtype=float)[None, None], np.array([[t]]))[0])
 
-    @property
-    def pairs(self) -> list[tuple[int, int]]:
-        """The pairs i < j ever in contact, sorted."""
-        return sorted(self._first)
+class ObstacleLog(_FirstContacts):
+    """Robot-obstacle contacts and clearances at every integration step: a robot of radius
+    ``radius`` touches an obstacle when its centre is closer than ``radius`` to the obstacle's
+    surface (inside counts: the signed distance is negative there). Keeps the closest approach
+    per obstacle, per sample block, and each (robot, obstacle) pair's first contact time."""
 
-    @property
-    def first_contact_s(self) -> dict[str, float]:
-        """"i-j" -> the time of the pair's first contact [s], sorted by pair."""
-        return {f"{i}-{j}": self._first[(i, j)] for i, j in self.pairs}
+    def __init__(self, obstacles, radius: float):
+        super().__init__()
+        self.obstacles, self.radius = obstacles, radius
+        self.closest = np.full(len(obstacles), np.inf)  # (O,) [m], centre to surface
+
+    def blocks(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """Log the steps of B sample intervals, positions (B, S, N, dim) at ``times`` (B, S);
+        returns each interval's closest centre-to-surface distance (B,) (inf without obstacles)."""
+        blocks, steps, n = positions.shape[:3]
+        out = np.full(blocks, np.inf)
+        if not len(self.obstacles) or n == 0:
+            return out
+        flat_t = np.asarray(times, dtype=float).ravel()
+        flat = positions.reshape(blocks * steps, n, -1)[..., : self.obstacles.dim]
+        if self.obstacles.moving.any():
+            centres = self.obstacles.centres(flat_t)  # (T, O, dim)
+            signed = np.stack([self.obstacles.distances(flat[k], flat_t[k], centres[k])[0] for k in range(len(flat_t))])
+        else:  # static: every step's points at once
+            signed = self.obstacles.distances(flat.reshape(-1, flat.shape[-1]), 0.0)[0].reshape(len(flat_t), n, -1)
+        self.closest = np.minimum(self.closest, signed.min(axis=(0, 1)))
+        touching = signed < self.radius  # (T, N, O)
+        if touching.any():
+            hit = np.nonzero(touching.any(axis=0))
+            first = np.argmax(touching[:, hit[0], hit[1]], axis=0)
+            for robot, obstacle, index in zip(hit[0].tolist(), hit[1].tolist(), first.tolist()):
+                self._first.setdefault((robot, obstacle), float(flat_t[index]))
+        return signed.reshape(blocks, steps * n * len(self.obstacles)).min(axis=1)

@@ -19,12 +19,14 @@ from typing import Callable, Optional
 import numpy as np
 
 from curvetrack.admm.network import FaultSchedule
+from curvetrack.curves.planar import zero_set
 from curvetrack.dmpc.blocks import DmpcBlocks
 from curvetrack.dmpc.controller import DmpcController
 from curvetrack.dmpc.strategy import Stopped
 from curvetrack.mpc.solution import SolverBackend
+from curvetrack.obstacles import blocked_share
 from curvetrack.safety.filter import FilterCounts
-from curvetrack.sim.contacts import ContactLog
+from curvetrack.sim.contacts import ContactLog, ObstacleLog
 from curvetrack.sim.trace import Trace
 
 __all__ = ["DmpcTrace", "DmpcWorld", "simulate_dmpc"]
@@ -64,6 +66,13 @@ class DmpcTrace(Trace):
     safety_infeasible: int = 0  # robot-substeps the filter found infeasible: braked at the bound
     safety_steps: int = 0  # robot-substeps filtered (0: no filter)
     safety_time_s: float = 0.0  # wall time in the safety filter over the run
+    # obstacles (none: all empty): per sample the closest centre-to-surface distance (T,), per
+    # obstacle the closest (O,), the (robot, obstacle) pairs in contact and their first times
+    min_obstacle_distance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obstacle_closest: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    obstacle_collision_pairs: list = field(default_factory=list)
+    obstacle_first_contact_s: dict = field(default_factory=dict)
+    curve_blocked: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (T,) share of the curve blocked
 
 
 class DmpcWorld:
@@ -86,6 +95,8 @@ class DmpcWorld:
         self.min_distance = np.empty(cycles + 1)
         self.contacts = ContactLog(2 * config.radius)
         self.cycle_contacts = ContactLog(2 * config.radius)  # the same check at the cycle samples t = k dt only
+        self.obstacle_log = ObstacleLog(config.obstacles, config.radius)
+        self.min_obstacle = np.full(cycles + 1, np.inf)
         self.field_fallbacks = 0
         self.faults = FaultSchedule(config.faults, n)
         self.stopped_from = np.full(n, np.inf)  # robots stopped by the caller (a dead process), from this time
@@ -95,6 +106,7 @@ class DmpcWorld:
             self.velocities[0] = self.state[:, 2:4]
         self.min_distance[0] = self.contacts.instant(self.state[:, :2], 0.0)
         self.cycle_contacts.instant(self.state[:, :2], 0.0)
+        self.min_obstacle[0] = self.obstacle_log.instant(self.state[:, :2], 0.0)
         substeps = config.integration.substeps
         self._substep_times = (np.arange(substeps) + 1) * (config.ocp.dt / substeps)
         self.safety = FilterCounts()
@@ -121,11 +133,12 @@ class DmpcWorld:
         x, steps = state.copy(), []
         command = np.zeros((self.count, 2))
         fresh = safety.settings.measurement == "substep" and config.noise_sigma > 0
-        for _ in range(substeps):
+        start = self.completed * config.ocp.dt
+        for k in range(substeps):
             error = self._safety_rng.normal(0.0, config.noise_sigma, size=(self.count, 2)) if fresh else self._error
             wanted = plant.command(x, theta)
             started = time.perf_counter()
-            result = safety(x[:, :2] + error, wanted, x[:, 2:4] if x.shape[1] == 4 else None, step=h)
+            result = safety(x[:, :2] + error, wanted, x[:, 2:4] if x.shape[1] == 4 else None, step=h, t=start + k * h)
             self.safety_time_s += time.perf_counter() - started
             self.safety.add(result)
             command = result.command
@@ -170,10 +183,22 @@ class DmpcWorld:
                 steps[:, stopped, 2:4] = 0.0
         self.state = steps[-1]
         self.min_distance[cycle + 1] = self.contacts.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
+        self.min_obstacle[cycle + 1] = self.obstacle_log.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
         self.positions[cycle + 1] = self.state[:, :2]
         self.cycle_contacts.instant(self.positions[cycle + 1], (cycle + 1) * dt)
         self.velocities[cycle + 1] = velocity
         self.completed = cycle + 1
+
+    def _blocked(self, done: int) -> np.ndarray:
+        """The share of the curve blocked by the obstacles at each sample (empty without any): the
+        curve inside the region the run covers (robots, start box, obstacles), 1 m wider."""
+        obstacles = self.config.obstacles
+        if not len(obstacles):
+            return np.zeros(0)
+        points = np.concatenate([self.positions[: done + 1].reshape(-1, 2), obstacles.starts[:, :2]])
+        low, high = points.min(axis=0) - 1.0, points.max(axis=0) + 1.0
+        lines = zero_set(self.config.curve, (low[0], high[0], low[1], high[1]))
+        return blocked_share(lines, obstacles, self.config.radius, np.arange(done + 1) * self.config.ocp.dt)
 
     def trace(self, wall_time_s: float, interrupted: bool, **recorded) -> "DmpcTrace":
         """The record of the completed cycles, with what the controllers ``recorded`` (solve log,
@@ -198,6 +223,11 @@ class DmpcWorld:
             safety_infeasible=self.safety.infeasible,
             safety_steps=self.safety.steps,
             safety_time_s=self.safety_time_s,
+            min_obstacle_distance=self.min_obstacle[: done + 1],
+            obstacle_closest=self.obstacle_log.closest.copy(),
+            obstacle_collision_pairs=self.obstacle_log.pairs,
+            obstacle_first_contact_s=self.obstacle_log.first_contact_s,
+            curve_blocked=self._blocked(done),
             **recorded,
         )
 

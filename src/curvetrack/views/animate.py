@@ -154,6 +154,20 @@ class _Planar(_Scene):
                       for pair in self.contacts}
         for ring in self.rings.values():
             ax.add_patch(ring)
+        from curvetrack.views.plots import obstacles_of
+
+        self.obstacles = obstacles_of(result)
+        self.obstacle_centres = None if self.obstacles is None else self.obstacles.centres(self.t)  # (T, O, 2)
+        self.obstacle_patches = []
+        if self.obstacles is not None:  # where each is at every frame (moving ones move)
+            for k in range(len(self.obstacles)):
+                patch = plt.Polygon(self.obstacles.outline(k, self.obstacle_centres[0, k]), closed=True, fc="0.45",
+                                    ec="0.2", alpha=0.6, zorder=1)
+                ax.add_patch(patch)
+                self.obstacle_patches.append(patch)
+            reach = max(b.extent for b in self.obstacles.bodies)
+            self.lo = np.minimum(self.lo, self.obstacle_centres.min(axis=(0, 1)) - reach)
+            self.hi = np.maximum(self.hi, self.obstacle_centres.max(axis=(0, 1)) + reach)
         ax.set_xlim(self.lo[0], self.hi[0])
         ax.set_ylim(self.lo[1], self.hi[1])
         ax.set_aspect("equal")
@@ -168,6 +182,8 @@ class _Planar(_Scene):
 
     def frame(self, k: int) -> np.ndarray:
         p = self.position[k]
+        for m, patch in enumerate(self.obstacle_patches):
+            patch.set_xy(self.obstacles.outline(m, self.obstacle_centres[k, m]))
         for i, disc in enumerate(self.discs):
             ok = bool(np.all(np.isfinite(p[i])))
             disc.set_visible(ok)
@@ -211,6 +227,12 @@ class _Spatial(_Scene):
             for i in range(reference.shape[1]):
                 self.ax.plot(reference[:, i, 0], reference[:, i, 1], reference[:, i, 2], "k--", lw=1.0)
         self.drawn_curve = []
+        from curvetrack.views.plots import draw_obstacles_3d, obstacles_of
+
+        obstacles = obstacles_of(result)
+        self.obstacles, self.drawn_obstacles = obstacles, None
+        if obstacles is not None and not obstacles.moving.any():
+            draw_obstacles_3d(self.ax, obstacles, 0.0)  # static: drawn once
         n = self.position.shape[1]
         colours = plt.get_cmap("tab10")(np.arange(n) % 10)
         self.points = self.ax.scatter(self.position[0, :, 0], self.position[0, :, 1], self.position[0, :, 2],
@@ -225,6 +247,8 @@ class _Spatial(_Scene):
         self.text = self.ax.set_title("", fontsize=11)
 
     def frame(self, k: int) -> np.ndarray:
+        from curvetrack.views.plots import draw_obstacles_3d
+
         if self.curve_lines:
             index = int(np.argmin(np.abs(self.curve_times - self.t[k])))
             if index != getattr(self, "_index", None):
@@ -233,6 +257,13 @@ class _Spatial(_Scene):
                 self.drawn_curve = [self.ax.plot(s[:, 0], s[:, 1], s[:, 2], "k-", lw=1.2)[0]
                                     for s in self.curve_lines[index]]
                 self._index = index
+        if self.obstacles is not None and self.obstacles.moving.any():  # moving ones where they are now
+            if self.drawn_obstacles is not None:
+                for surface in self.drawn_obstacles:
+                    surface.remove()
+            before = list(self.ax.collections)
+            draw_obstacles_3d(self.ax, self.obstacles, float(self.t[k]))
+            self.drawn_obstacles = [c for c in self.ax.collections if c not in before]
         p = self.position[k]
         self.points._offsets3d = (p[:, 0], p[:, 1], p[:, 2])
         for i, trail in enumerate(self.trails):

@@ -101,7 +101,41 @@ def _player_data(result) -> dict:
         reference = np.asarray(result.arrays["reference_position"], dtype=float)
         data["curves"] = [[_rounded(reference[frames, i]) for i in range(reference.shape[1])]]
         data["curve_times"] = [0.0]
+    data.update(_obstacle_data(result, t[frames], dim))
     return data
+
+
+def _wireframe(obstacles, k: int) -> list:
+    """Obstacle k's outline about its centre: one closed polyline in the plane; in 3-D the
+    lines of a wireframe (rings and edges)."""
+    body = obstacles.bodies[k]
+    if obstacles.dim == 2:
+        return [_rounded(obstacles.outline(k, np.zeros(2)))]
+    ring = obstacles.outline(k, np.zeros(2), points=33)  # the footprint
+    if body.shape == "sphere":
+        a = np.linspace(0, 2 * np.pi, 33)
+        r = body.radius
+        return [_rounded(np.column_stack([r * np.cos(a), r * np.sin(a), 0 * a])),
+                _rounded(np.column_stack([r * np.cos(a), 0 * a, r * np.sin(a)])),
+                _rounded(np.column_stack([0 * a, r * np.cos(a), r * np.sin(a)]))]
+    h = body.half[2]
+    lines = [_rounded(np.column_stack([ring, np.full(len(ring), z)])) for z in (-h, h)]
+    corners = ring[:-1] if body.shape == "box" else ring[:-1:8]
+    lines += [_rounded(np.array([[x, y, -h], [x, y, h]])) for x, y in corners]
+    return lines
+
+
+def _obstacle_data(result, times: np.ndarray, dim: int) -> dict:
+    """The obstacles the player draws: each one's outline about its centre, the centres at every
+    frame (F, O, dim), their names, and the robot-obstacle contacts (nothing without obstacles)."""
+    from curvetrack.views.plots import obstacles_of
+
+    obstacles = obstacles_of(result)
+    if obstacles is None or obstacles.dim != dim:
+        return {"obstacles": []}
+    centres = obstacles.centres(times) if len(times) else np.zeros((0, len(obstacles), dim))
+    return {"obstacles": [{"name": obstacles.names[k], "lines": _wireframe(obstacles, k)} for k in range(len(obstacles))],
+            "obstacle_centres": _rounded(centres), "obstacle_contacts": result.metrics.obstacle_first_contact_s}
 
 
 def _decimation(shown: int, samples: int) -> str:

@@ -75,6 +75,16 @@
       D.curves[curveIndex(t)].forEach(function (line) { ctx.beginPath();
         line.forEach(function (p, j) { var q = project(p); if (j) ctx.lineTo(q[0], q[1]); else ctx.moveTo(q[0], q[1]); });
         ctx.stroke(); }); }
+    var centres = [];
+    (D.obstacles || []).forEach(function (o, m) {  // the obstacles where they are at this frame
+      var c = D.obstacle_centres[k][m]; centres.push(c);
+      ctx.strokeStyle = "#444"; ctx.fillStyle = "rgba(90,90,90,0.45)"; ctx.lineWidth = 1.2;
+      o.lines.forEach(function (line) { ctx.beginPath();
+        line.forEach(function (p, j) { var w = p.map(function (v, a) { return v + c[a]; }), q = project(w);
+          if (j) ctx.lineTo(q[0], q[1]); else ctx.moveTo(q[0], q[1]); });
+        if (D.dim === 2) ctx.fill(); ctx.stroke(); });
+      var mid = project(c); ctx.fillStyle = "#222"; ctx.font = "10px sans-serif";
+      ctx.fillText(o.name, mid[0] - ctx.measureText(o.name).width / 2, mid[1] + 3); });
     if (links.checked && D.range > 0) { ctx.strokeStyle = "rgba(60,90,200,0.35)"; ctx.lineWidth = 1;
       for (var i = 0; i < n; i++) for (var j = i + 1; j < n; j++) if (P[i][0] !== null && P[j][0] !== null && near(P[i], P[j]) <= D.range) {
         var a = project(P[i]), b = project(P[j]); ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.stroke(); } }
@@ -94,12 +104,17 @@
       var since = t - contact[key], touching = near(P[+ij[0]], P[+ij[1]]) < 2 * D.radius;
       if (!touching && !(since >= -1e-9 && since < 1.0)) return;
       ctx.beginPath(); ctx.arc((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, Math.max(8, D.radius * a[2] * 1.4), 0, 2 * Math.PI); ctx.stroke(); });
+    Object.keys(D.obstacle_contacts || {}).forEach(function (key) {  // a robot within a second of touching an obstacle
+      var robot = +key.split("-")[0], a = drawnAt[robot], since = t - D.obstacle_contacts[key];
+      if (!a || !(since >= -1e-9 && since < 1.0)) return;
+      ctx.strokeStyle = "#d00"; ctx.lineWidth = 2.5; ctx.beginPath();
+      ctx.arc(a[0], a[1], Math.max(8, D.radius * a[2] * 1.4), 0, 2 * Math.PI); ctx.stroke(); });
     drawLegend();
     ctx.fillStyle = "#000"; ctx.font = "14px sans-serif";
     ctx.fillText("t = " + t.toFixed(2) + " s" + (D.W ? "   W = " + Number(D.W[k]).toPrecision(4) : ""), 12, 20);
     label.textContent = "t = " + t.toFixed(2) + " s";
     state.textContent = JSON.stringify({frame: k, t: t, robots: n, position: P, drawn: drawnAt.length,
-                                        firstFrameMs: first});
+                                        firstFrameMs: first, obstacles: centres});
     document.body.dataset.frame = String(k);
   }
   function go(k) { frame = Math.max(0, Math.min(D.t.length - 1, k)); slider.value = String(frame); draw(); }

@@ -83,14 +83,51 @@ def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> 
         ax.plot(line[:, 0], line[:, 1], "k-", lw=1.5)
 
 
+def obstacles_of(result: RunResult):
+    """The run's obstacles rebuilt from its scenario (None without any)."""
+    from curvetrack.obstacles import ObstaclesSettings, ObstacleTable, build_obstacles
+
+    tables = result.scenario.get("obstacle") or []
+    if not tables:
+        return None
+    dim = 2 if result.scenario.get("kind", "dmpc") == "dmpc" else 3
+    settings = ObstaclesSettings.model_validate(result.scenario.get("obstacles") or {})
+    return build_obstacles([ObstacleTable.model_validate(t) for t in tables], settings, dim)
+
+
+def draw_obstacles(ax, obstacles, times) -> None:
+    """The obstacles on a planar axis (3-D ones: their footprint): filled where they are at the
+    last of ``times``, a moving one also dashed where it started and its centre's path dotted."""
+    if obstacles is None:
+        return
+    times = np.asarray(times, dtype=float)
+    ends = obstacles.centres([times[0], times[-1]])
+    path = obstacles.centres(np.linspace(times[0], times[-1], 200)) if obstacles.moving.any() else None
+    for k in range(len(obstacles)):
+        outline = obstacles.outline(k, ends[1, k])
+        ax.fill(outline[:, 0], outline[:, 1], color="0.45", alpha=0.55, lw=0, zorder=1)
+        ax.plot(outline[:, 0], outline[:, 1], color="0.25", lw=1.0, zorder=1)
+        if obstacles.moving[k]:
+            first = obstacles.outline(k, ends[0, k])
+            ax.plot(first[:, 0], first[:, 1], color="0.25", lw=0.8, ls="--", zorder=1)
+            ax.plot(path[:, k, 0], path[:, k, 1], color="0.25", lw=0.8, ls=":", zorder=1)
+        ax.annotate(obstacles.names[k], ends[1, k, :2], fontsize=7, ha="center", va="center", color="white", zorder=2)
+
+
 def plot_trajectories(result: RunResult, path: Path) -> Path:
     """Trajectories with the curve, start (o) and end (disc of the robot's radius) markers."""
     position = result.position
     radius = result.scenario["robots"]["radius"]
     lo = position.reshape(-1, 2).min(axis=0) - 0.5
     hi = position.reshape(-1, 2).max(axis=0) + 0.5
+    obstacles = obstacles_of(result)
+    if obstacles is not None:  # the obstacles in view too
+        reach = np.array([b.extent for b in obstacles.bodies])[:, None]
+        centres = obstacles.centres([result.t[0], result.t[-1]])[..., :2]
+        lo, hi = np.minimum(lo, (centres - reach).min(axis=(0, 1))), np.maximum(hi, (centres + reach).max(axis=(0, 1)))
     fig, ax = plt.subplots(figsize=(6.4, 6.0))
     _curve_contour(ax, result.scenario["resolved"]["curve_expr"], (lo[0], hi[0], lo[1], hi[1]))
+    draw_obstacles(ax, obstacles, result.t)
     colors = plt.cm.tab20(np.linspace(0, 1, max(position.shape[1], 2)))
     for i in range(position.shape[1]):
         c = colors[i % len(colors)]
@@ -98,7 +135,10 @@ def plot_trajectories(result: RunResult, path: Path) -> Path:
         ax.plot(position[0, i, 0], position[0, i, 1], "o", mfc="none", color=c, ms=6)
         ax.add_patch(plt.Circle(position[-1, i], radius, color=c, alpha=0.6))
     m = result.metrics
-    ax.set_title(f"{m.robots} robots, {m.mode}: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}")
+    title = f"{m.robots} robots, {m.mode}: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}"
+    if m.min_obstacle_distance is not None:
+        title += f"\nobstacle contacts {m.obstacle_collisions}, curve blocked {100 * m.curve_blocked:.0f} %"
+    ax.set_title(title)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal")
@@ -218,12 +258,38 @@ def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, flo
     return [np.column_stack([seg, curve.height(seg, t)]) for seg in segments if len(seg) > 1]
 
 
+def draw_obstacles_3d(ax, obstacles, t: float) -> None:
+    """3-D obstacles at time t as translucent surfaces (sphere, cylinder, box)."""
+    if obstacles is None:
+        return
+    centres = obstacles.centres([t])[0]
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(0, 1, 8))
+    for k, body in enumerate(obstacles.bodies):
+        c = centres[k]
+        if body.shape == "sphere":
+            phi = np.pi * v
+            x, y, z = (c[0] + body.radius * np.cos(u) * np.sin(phi), c[1] + body.radius * np.sin(u) * np.sin(phi),
+                       c[2] + body.radius * np.cos(phi))
+        elif body.shape == "cylinder":
+            x, y = c[0] + body.radius * np.cos(u), c[1] + body.radius * np.sin(u)
+            z = c[2] + body.half[2] * (2 * v - 1)
+        else:
+            square = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
+            edge = np.interp(np.linspace(0, 4, 24), np.arange(5), np.arange(5))
+            ring = np.stack([np.interp(edge, np.arange(5), square[:, 0]), np.interp(edge, np.arange(5), square[:, 1])])
+            x = c[0] + body.half[0] * np.tile(ring[0], (8, 1))
+            y = c[1] + body.half[1] * np.tile(ring[1], (8, 1))
+            z = c[2] + body.half[2] * (2 * v - 1)
+        ax.plot_surface(x, y, z, color="0.45", alpha=0.35, linewidth=0)
+
+
 def _quad_trajectories(result: RunResult, path: Path, draw_target, title: str) -> Path:
     """3-D trajectories (Figs. 5.1, 5.6a/c/e) over what ``draw_target(ax)`` draws (the curve, the reference)."""
     position = result.position
     fig = plt.figure(figsize=(7.0, 6.0))
     ax = fig.add_subplot(projection="3d")
     draw_target(ax)
+    draw_obstacles_3d(ax, obstacles_of(result), float(result.t[-1]) if len(result.t) else 0.0)
     colors = plt.cm.tab10(np.linspace(0, 1, 10))
     for i in range(position.shape[1]):
         c = colors[i % 10]

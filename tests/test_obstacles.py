@@ -1,0 +1,279 @@
+"""Obstacles (docs/explanation/obstacles.md), held against truth: the geometry against brute force
+on sampled boundaries, the three implementations of the core distance (NumPy, CasADi, the fast
+backend's C) against each other, the two OCP backends against each other with obstacles, the
+hard constraint against its definition, the safety filter's two QP solvers against each other
+and its guarantee against an integrated trajectory, and obstacles out of range against a run
+without them."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from curvetrack.dmpc.blocks import compose
+from curvetrack.experiments.runner import run_scenario
+from curvetrack.mpc.backends import IpoptBackend
+from curvetrack.mpc.fast import FastBackend
+from curvetrack.mpc.problem import build_central_problem, build_local_problem, pair_mask
+from curvetrack.obstacles import (
+    Body,
+    ObstacleTable,
+    blocked_share,
+    build_obstacles,
+    core_distance,
+    core_distance_sx,
+    surface_distance,
+)
+from curvetrack.safety.barrier import SafetySettings
+from curvetrack.safety.filter import SafetyFilter
+from curvetrack.scenario.load import load_scenario, validate
+from curvetrack.sim.contacts import ObstacleLog
+
+OBSTACLES = "scenarios/dmpc-obstacles.toml"
+
+
+def _convex(rng, count: int) -> np.ndarray:
+    angles = np.sort(rng.uniform(0, 2 * np.pi, count))
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1) * rng.uniform(0.5, 1.5)
+
+
+def _boundary(vertices: np.ndarray, per_edge: int = 4000) -> np.ndarray:
+    t = np.linspace(0, 1, per_edge, endpoint=False)[:, None]
+    return np.concatenate([a + t * (b - a) for a, b in zip(vertices, np.roll(vertices, -1, axis=0))])
+
+
+def test_core_distance_is_the_distance_to_the_boundary_outside_and_zero_inside():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        vertices = _convex(rng, int(rng.integers(3, 9)))
+        points = rng.uniform(-2.5, 2.5, size=(200, 2))
+        D, q, inside = core_distance(points, vertices)
+        edge = _boundary(vertices)
+        brute = np.min(np.sum((points[:, None] - edge[None]) ** 2, axis=2), axis=1)
+        assert np.allclose(np.sqrt(D[~inside]), np.sqrt(brute[~inside]), atol=2e-3)
+        assert np.all(D[inside] == 0)
+        # a point strictly inside a convex polygon is a convex combination: its sign test agrees
+        from matplotlib.path import Path
+
+        assert np.array_equal(inside, Path(vertices).contains_points(points, radius=-1e-12)) or \
+            np.mean(inside == Path(vertices).contains_points(points)) > 0.99
+
+
+def test_casadi_core_distance_is_the_numpy_one():
+    rng = np.random.default_rng(4)
+    p, offset = ca.SX.sym("p", 2), ca.SX.sym("c", 2)
+    for count in (1, 3, 5, 8):
+        vertices = _convex(rng, count) if count > 1 else np.zeros((1, 2))
+        f = ca.Function("D", [p, offset], [core_distance_sx(p, vertices, offset)])
+        centre = rng.normal(size=2)
+        points = rng.uniform(-2, 2, size=(100, 2)) + centre
+        expected = core_distance(points - centre, vertices)[0]
+        got = np.array([float(f(x, centre)) for x in points])
+        assert np.allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "cylinder", "box"])
+def test_3d_signed_distances_against_sampled_surfaces(shape):
+    rng = np.random.default_rng(5)
+    body = {"sphere": Body("sphere", radius=0.7), "cylinder": Body("cylinder", radius=0.5, half=np.array([0, 0, 1.0])),
+            "box": Body("box", half=np.array([0.4, 0.7, 0.3]))}[shape]
+    # the surface, sampled densely
+    u = rng.uniform(size=(200000, 2))
+    if shape == "sphere":
+        direction = rng.normal(size=(200000, 3))
+        surface = 0.7 * direction / np.linalg.norm(direction, axis=1, keepdims=True)
+    elif shape == "cylinder":
+        side = np.stack([0.5 * np.cos(2 * np.pi * u[:, 0]), 0.5 * np.sin(2 * np.pi * u[:, 0]), 2 * u[:, 1] - 1], 1)
+        r = 0.5 * np.sqrt(u[:, 1])
+        caps = np.stack([r * np.cos(2 * np.pi * u[:, 0]), r * np.sin(2 * np.pi * u[:, 0]), np.sign(u[:, 0] - 0.5)], 1)
+        surface = np.concatenate([side, caps])
+    else:
+        faces = rng.integers(0, 3, 200000)
+        surface = rng.uniform(-1, 1, size=(200000, 3)) * body.half
+        surface[np.arange(200000), faces] = np.sign(rng.uniform(-1, 1, 200000)) * body.half[faces]
+    points = rng.uniform(-2, 2, size=(300, 3))
+    signed, normal = surface_distance(points, body, np.zeros(3))
+    brute = np.min(np.linalg.norm(points[:, None] - surface[None, ::10], axis=2), axis=1)
+    assert np.allclose(np.abs(signed), brute, atol=0.05)
+    assert np.allclose(np.linalg.norm(normal, axis=1), 1.0)
+    # the normal is the distance's gradient
+    h = 1e-6
+    outside = signed > 0.05
+    moved = surface_distance(points[outside] + h * normal[outside], body, np.zeros(3))[0]
+    assert np.allclose((moved - signed[outside]) / h, 1.0, atol=1e-4)
+
+
+def _problem_inputs(blocks, m: int, rng):
+    d = blocks.plant.state_dim
+    x0 = np.zeros((m, d))
+    x0[:, :2] = np.array([[0.2, 0.0], [0.3, 0.6], [-0.6, 0.2], [-1.8, -0.8]])[:m]
+    if d == 4:
+        x0[:, 2:] = 0.3 * rng.normal(size=(m, 2))
+    return x0
+
+
+def _scenario(*sets):
+    return load_scenario(OBSTACLES, ["robots.count=4", 'obstacle=[{shape = "circle", center = [1.2, 0.0], radius = 0.4},'
+                                     '{shape = "polygon", vertices = [[-2.0, -2.0], [-1.0, -2.0], [-1.5, -1.0]],'
+                                     ' velocity = [0.2, 0.1]}]', *sets])
+
+
+@pytest.mark.parametrize("dynamics", ["single", "double"])
+@pytest.mark.parametrize("scheme", ["exponential", "set"])
+def test_fast_cost_is_the_casadi_cost_with_obstacles(dynamics, scheme):
+    blocks = compose(_scenario(f"robots.dynamics={dynamics}", f"mpc.avoidance={scheme}"))
+    rng = np.random.default_rng(6)
+    problem = build_local_problem(blocks.plant, blocks.ocp, 2)
+    x0 = _problem_inputs(blocks, 3, rng)
+    centres, known = blocks.obstacles.horizon(x0[:1, :2], 2.0, blocks.ocp.dt, blocks.ocp.steps)
+    params = np.concatenate([x0.ravel(), rng.normal(size=6) * 0.1, rng.normal(size=6) * 0.2, centres[0].ravel(),
+                             known[0]])
+    theta = rng.uniform(-1, 1, size=(8, 6))
+    fast = FastBackend().evaluate(problem, np.repeat(params[None], 8, axis=0), theta)
+    f = problem.cost_function()
+    grad = ca.Function("g", [problem.theta, problem.param], [ca.gradient(problem.cost, problem.theta)])
+    for k in range(8):
+        assert fast[0][k] == pytest.approx(float(f(theta[k], params)), rel=1e-12, abs=1e-12)
+        assert np.allclose(fast[1][k], np.asarray(grad(theta[k], params)).ravel(), rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("mode", ["cost", "constraint"])
+def test_ipopt_and_fast_agree_with_obstacles(mode):
+    rng = np.random.default_rng(7)
+    blocks = compose(_scenario(f"mpc.obstacles={mode}"))
+    ocp = blocks.ocp
+    x0 = _problem_inputs(blocks, 4, rng)
+    centres, known = blocks.obstacles.horizon(x0[:, :2], 0.0, ocp.dt, ocp.steps)
+    local = build_local_problem(blocks.plant, ocp, 1)
+    local_params = np.concatenate([x0[:2].ravel(), np.zeros(8), centres[0].ravel(), known[0]])[None]
+    central = build_central_problem(blocks.plant, ocp, 4)
+    central_params = np.concatenate([x0.ravel(), pair_mask(4, np.array([0, 0]), np.array([1, 2])), centres[0].ravel(),
+                                     known.ravel()])[None]
+    for problem, params in ((local, local_params), (central, central_params)):
+        start = np.full((1, problem.n_theta), 0.5)
+        reference, fast = IpoptBackend().solve(problem, params, start), FastBackend().solve(problem, params, start)
+        assert reference.success[0] and fast.success[0], (reference.status, fast.status)
+        assert np.allclose(reference.theta, fast.theta, atol=1e-6)
+        assert fast.cost[0] == pytest.approx(reference.cost[0], rel=1e-7)
+        if mode == "constraint":
+            g = ca.Function("g", [problem.theta, problem.param], [problem.constraints])
+            assert np.min(np.asarray(g(fast.theta[0], params[0]))) >= -1e-6
+
+
+def test_constraint_holds_where_the_cost_alone_lets_the_prediction_in():
+    """A robot heading at an obstacle on the curve: with the constraint every predicted centre
+    keeps r + R + margin from the obstacle's; both backends say infeasible when it cannot."""
+    blocks = compose(_scenario("mpc.obstacles=constraint", "robots.count=1", "robots.positions=[[0.3, 0.0]]"))
+    problem = build_local_problem(blocks.plant, blocks.ocp, 0)
+    g = ca.Function("g", [problem.theta, problem.param], [problem.constraints])
+
+    def params_at(x):
+        centres, known = blocks.obstacles.horizon(np.array([x]), 0.0, blocks.ocp.dt, blocks.ocp.steps)
+        return np.concatenate([x, [0, 0, 0, 0], centres[0].ravel(), known[0]])[None]
+
+    for backend in (IpoptBackend(), FastBackend()):
+        solved = backend.solve(problem, params_at([0.3, 0.0]), np.array([[1.0, 0.0]]))
+        assert solved.success[0] and np.min(np.asarray(g(solved.theta[0], params_at([0.3, 0.0])[0]))) >= -1e-6
+        stuck = backend.solve(problem, params_at([0.55, 0.0]), np.array([[0.5, 0.5]]))  # inside the margin already
+        assert not stuck.success[0]
+    assert FastBackend().solve(problem, params_at([0.55, 0.0]), np.array([[0.5, 0.5]])).status[0] == "infeasible"
+
+
+def _filters(command, barrier, obstacles):
+    made = [SafetyFilter(SafetySettings(filter="cbf", barrier=barrier, solver=solver), radius=0.3, comm_range=1.5,
+                         bound=1.4, command=command, obstacles=obstacles) for solver in ("exact", "proxsuite")]
+    return made
+
+
+@pytest.mark.parametrize("command, barrier", [("velocity", "braking"), ("acceleration", "braking"),
+                                              ("acceleration", "second-order")])
+def test_filter_solvers_agree_on_obstacle_rows(command, barrier):
+    obstacles = build_obstacles([ObstacleTable(shape="circle", center=[0, 0], radius=0.5),
+                                 ObstacleTable(shape="polygon", vertices=[[2, 0], [3, 0], [2.5, 1]], velocity=[0.1, 0])])
+    exact, reference = _filters(command, barrier, obstacles)
+    rng = np.random.default_rng(8)
+    changed = 0
+    for _ in range(150):
+        p = rng.uniform(-1.5, 3.5, size=(1, 2))
+        if obstacles.distances(p, 1.0)[0].min() < 0.4:
+            continue
+        u, v = rng.normal(size=(1, 2)), 0.5 * rng.normal(size=(1, 2))
+        a, b = exact(p, u, v, step=0.01, t=1.0), reference(p, u, v, step=0.01, t=1.0)
+        assert a.status[0] == b.status[0] or {a.status[0], b.status[0]} <= {0, 1}
+        if a.status[0] < 2:
+            assert np.allclose(a.command, b.command, atol=1e-7)
+        changed += a.status[0] == 1
+    assert changed > 20
+
+
+@pytest.mark.parametrize("shape", ["circle", "polygon", "moving"])
+def test_filter_keeps_a_single_integrator_out_of_an_obstacle(shape):
+    """Driven straight at it at full speed, integrated exactly between filter steps (held
+    velocity): never closer than r + margin - the sampling's creep."""
+    table = {"circle": dict(shape="circle", center=[0, 0], radius=0.5),
+             "polygon": dict(shape="polygon", vertices=[[-0.5, -0.5], [0.5, -0.5], [0.4, 0.6]]),
+             "moving": dict(shape="circle", radius=0.5, path=["0.3 * sin(t)", "0"])}[shape]
+    obstacles = build_obstacles([ObstacleTable(**table)])
+    exact, _ = _filters("velocity", "braking", obstacles)
+    for start in ([-3.0, 0.05], [0.1, 3.0], [2.5, -2.0]):
+        p, h, closest = np.array([start]), 0.01, np.inf
+        for k in range(600):
+            toward = -p / np.linalg.norm(p) * 1.4
+            u = exact(p, toward, step=h, t=k * h).command
+            for s in np.linspace(0, h, 5)[1:]:  # between steps, exactly
+                closest = min(closest, obstacles.distances(p + s * u, k * h + s)[0].min())
+            p = p + h * u
+        assert closest >= 0.3 + 0.05 - 0.02, closest
+        assert closest < 0.5  # it did go close: the barrier held it, not distance
+
+
+def test_obstacle_log_sees_a_contact_between_cycle_samples():
+    obstacles = build_obstacles([ObstacleTable(shape="circle", center=[0, 0], radius=0.2)])
+    log = ObstacleLog(obstacles, radius=0.3)
+    x = np.linspace(-1, 1, 11)  # one robot crossing; the cycle samples (ends) are far from it
+    positions = np.stack([x, np.full_like(x, 0.45)], axis=1)[None, :, None, :]
+    closest = log.blocks(positions, np.linspace(0, 1, 11)[None])
+    assert log.pairs == [(0, 0)] and closest[0] == pytest.approx(0.25)
+    assert log.first_contact_s["0-0"] == pytest.approx(0.4)  # |(-0.2, 0.45)| - 0.2 = 0.29 < 0.3
+
+
+def test_blocked_share_of_a_circle_is_the_analytic_arc():
+    lines = [np.stack([2 * np.cos(a), 2 * np.sin(a)], axis=1) for a in [np.linspace(0, 2 * np.pi, 20001)]]
+    for R in (0.2, 0.5, 1.0):
+        obstacles = build_obstacles([ObstacleTable(shape="circle", center=[2.0, 0.0], radius=R)])
+        share = blocked_share(lines, obstacles, 0.3, [0.0])[0]
+        assert share == pytest.approx(2 * np.arcsin((R + 0.3) / 4) / np.pi, abs=1e-4)
+
+
+def test_obstacles_out_of_range_change_nothing():
+    """Obstacles no robot ever senses: the same theta, cycle by cycle, as without them."""
+    base = ["robots.count=6", "duration=6.0", 'mpc.solver="fast"']
+    far = ['obstacle=[{shape = "circle", center = [30.0, 30.0], radius = 1.0}, {shape = "polygon", vertices = '
+           '[[-30, -30], [-29, -30], [-29.5, -29]]}]', "obstacles.sensing_range=2.0"]
+    for scheme in ("exponential", "set"):
+        with_them = run_scenario(load_scenario(OBSTACLES, [*base, *far, f"mpc.avoidance={scheme}"]))
+        without = run_scenario(load_scenario(OBSTACLES, [*base, "obstacle=[]", f"mpc.avoidance={scheme}"]))
+        assert np.array_equal(with_them.arrays["theta"], without.arrays["theta"])
+        assert with_them.metrics.min_obstacle_distance > 20 and without.metrics.min_obstacle_distance is None
+
+
+def test_seeded_starts_keep_clear_of_obstacles():
+    scenario = load_scenario(OBSTACLES, ["robots.count=40", 'obstacle=[{shape = "circle", center = [0.0, 1.0], '
+                                         'radius = 2.0}]'])
+    blocks = compose(scenario)
+    separation = scenario.robots.separation  # seeded starts keep half of it from every surface
+    assert blocks.obstacles.distances(blocks.initial_positions, 0.0)[0].min() >= separation / 2 - 1e-12
+
+
+def test_a_polygon_given_clockwise_is_the_same_obstacle():
+    ccw = build_obstacles([ObstacleTable(shape="polygon", vertices=[[0, 0], [2, 0], [1, 1.5]])])
+    cw = build_obstacles([ObstacleTable(shape="polygon", vertices=[[1, 1.5], [2, 0], [0, 0]])])
+    points = np.random.default_rng(9).uniform(-1, 3, size=(50, 2))
+    assert np.allclose(ccw.distances(points, 0.0)[0], cw.distances(points, 0.0)[0])
+
+
+def test_scenario_refuses_3d_shapes_in_the_plane():
+    with pytest.raises(Exception, match="not a shape in the plane"):
+        validate({"kind": "dmpc", "curve": {"name": "circle"},
+                  "obstacle": [{"shape": "box", "center": [0, 0, 0], "size": [1, 1, 1]}]})
