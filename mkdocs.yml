@@ -74,6 +74,7 @@ nav:
       - Tune the MPC's weights: how-to/tune.md
       - Watch a run (report, video): how-to/watch.md
       - Add the safety filter: how-to/safety-filter.md
+      - Put obstacles in the arena: how-to/obstacles.md
       - Lose messages, fail robots: how-to/lossy-network.md
       - One process per robot: how-to/swarm.md
       - Robots of another size or speed: how-to/other-robots.md
@@ -104,6 +105,7 @@ nav:
       - When the MPC pays off: explanation/baselines.md
       - Why the DMPC was slow, and the tuned settings: explanation/dmpc-speed.md
       - The safety filter: explanation/safety.md
+      - Obstacles: explanation/obstacles.md
       - Lost messages and failing robots: explanation/network.md
       - The swarm's design: explanation/swarm.md
       - Speed: explanation/speed.md

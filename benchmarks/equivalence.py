@@ -96,9 +96,13 @@ def main() -> None:
         print(f"wrote {args.record}")
         return
     before = json.loads(args.compare.read_text())
-    same = 0
+    same = new = 0
     for name, now in results.items():
-        then = before.get(name, {})
+        if name not in before:  # a scenario shipped since: nothing to compare it with
+            new += 1
+            print(f"{'new':9} {name}")
+            continue
+        then = before[name]
         changed = [part for part in ("trajectory", "solves") if then.get(part) != now.get(part)]
         # every metric of before with the same value (metrics added since are not compared)
         changed += [f"metrics.{key}" for key, value in then.get("metrics", {}).items()
@@ -106,8 +110,8 @@ def main() -> None:
         verdict = "DIFFERENT" if changed or "error" in now else "same"
         same += verdict == "same"
         print(f"{verdict:9} {name}" + ("" if verdict == "same" else f": {', '.join(changed) or now.get('error')}"))
-    print(f"{same} of {len(results)} runs bit for bit the same")
-    sys.exit(0 if same == len(results) else 1)
+    print(f"{same} of {len(results) - new} runs bit for bit the same" + (f" ({new} new)" if new else ""))
+    sys.exit(0 if same == len(results) - new else 1)
 
 
 if __name__ == "__main__":
