@@ -13,10 +13,13 @@ centre came to a surface (contact below 0.3 m), the trials with a collision betw
 and the robots off the curve at t_f, the share of the curve blocked, and the solver failures;
 beside them the same seeds without the obstacles.
 
---solve-time: the fast backend's median local solve time in closed loop, 12 robots of
-dmpc-obstacles, with the five obstacles of ``FIVE`` and without any, both schemes, single and double
-integrators, cost and constraint; runs alternated in one process (ratios in one run: the machine is
-shared), the median of each over its runs.
+--solve-time: the fast backend's median local solve time, 12 robots of dmpc-obstacles, with the
+five obstacles of ``FIVE`` and without any, both schemes, single and double integrators, cost and
+constraint. First in closed loop (each run's own trajectory; runs alternated in one process:
+ratios in one run, the machine is shared); then the same problems: the states of every cycle of
+the run with the five obstacles handed to two distributed MPCs built from it, one with the
+obstacles (every robot knowing all five) and one without, cycle by cycle in alternation, so that
+both solve the same agents with the same neighbours.
 
 --quad: quad-obstacles (a pillar through the curve) against quad-4, alone and with the barrier
 filter: contacts, the closest approach to the pillar, lost vehicles, W after the transient
@@ -89,8 +92,9 @@ def solve_times(repeats: int = 3, duration: float = 20.0) -> str:
 
     cases = [(dynamics, scheme, mode) for dynamics in ("single", "double") for scheme in ("exponential", "set")
              for mode in ("cost", "constraint")]
-    lines = ["| dynamics | avoidance | obstacles | median solve, none [ms] | median solve, five [ms] | ratio |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| dynamics | avoidance | obstacles | closed loop: none [ms] | five [ms] | ratio | "
+             "the same problems: none [ms] | five [ms] | ratio |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for dynamics, scheme, mode in cases:
         common = [f"robots.dynamics={dynamics}", f"mpc.avoidance={scheme}", f"mpc.obstacles={mode}",
                   f"duration={duration}", 'mpc.solver="fast"']
@@ -100,8 +104,39 @@ def solve_times(repeats: int = 3, duration: float = 20.0) -> str:
                 result = run_scenario(load_scenario(ROOT / "scenarios" / "dmpc-obstacles.toml", [*common, extra]))
                 times[label].append(result.metrics.solve_time_ms.median)
         none, five = statistics.median(times["none"]), statistics.median(times["five"])
-        lines.append(f"| {dynamics} | {scheme} | {mode} | {none:.4f} | {five:.4f} | {five / none:.2f} |")
+        same_none, same_five = same_problems(load_scenario(ROOT / "scenarios" / "dmpc-obstacles.toml", [*common, FIVE]))
+        lines.append(f"| {dynamics} | {scheme} | {mode} | {none:.4f} | {five:.4f} | {five / none:.2f} | "
+                     f"{same_none:.4f} | {same_five:.4f} | {same_five / same_none:.2f} |")
     return "\n".join(lines)
+
+
+def same_problems(scenario) -> tuple[float, float]:
+    """Median per-solve time [ms] of one distributed MPC without and one with the obstacles, on
+    the states of every cycle of the run with them (the same agents, neighbours and warm starts)."""
+    from dataclasses import replace
+
+    from curvetrack.dmpc.blocks import compose
+    from curvetrack.dmpc.distributed import DistributedMpc
+    from curvetrack.experiments.runner import run_scenario
+    from curvetrack.mpc.backends import backend_for
+    from curvetrack.obstacles import Obstacles
+
+    blocks = compose(scenario)
+    run = run_scenario(scenario, config=blocks)
+    bare = replace(blocks, obstacles=Obstacles(), ocp=blocks.ocp.replace(obstacle_terms=None))
+    made = {label: DistributedMpc.from_blocks(b, backend_for(b.solver), None) for label, b in
+            (("none", bare), ("five", blocks))}
+    position, theta = np.asarray(run.arrays["position"]), np.asarray(run.arrays["theta"])
+    velocity = np.asarray(run.arrays["velocity"])
+    times: dict = {"none": [], "five": []}
+    for cycle in range(len(theta)):
+        measured = position[cycle] if blocks.plant.state_dim == 2 else np.concatenate([position[cycle],
+                                                                                       velocity[cycle]], axis=1)
+        last = theta[cycle - 1] if cycle else np.tile(blocks.ocp.theta_d, (len(measured), 1))
+        for label in (("none", "five") if cycle % 2 else ("five", "none")):
+            step = made[label].step(cycle, measured, last)
+            times[label].extend(step.solves.times)
+    return 1e3 * float(np.median(times["none"])), 1e3 * float(np.median(times["five"]))
 
 
 def quad_table() -> str:

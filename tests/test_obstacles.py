@@ -18,6 +18,7 @@ from curvetrack.mpc.fast import FastBackend
 from curvetrack.mpc.problem import build_central_problem, build_local_problem, pair_mask
 from curvetrack.obstacles import (
     Body,
+    ObstaclesSettings,
     ObstacleTable,
     blocked_share,
     build_obstacles,
@@ -277,3 +278,98 @@ def test_scenario_refuses_3d_shapes_in_the_plane():
     with pytest.raises(Exception, match="not a shape in the plane"):
         validate({"kind": "dmpc", "curve": {"name": "circle"},
                   "obstacle": [{"shape": "box", "center": [0, 0, 0], "size": [1, 1, 1]}]})
+
+
+def test_orca_keeps_single_integrators_out_of_its_polygons():
+    """ORCA (RVO2) with the obstacles as its own polygons: robots driven straight at a disc and a
+    triangle stop at them (ORCA does not plan round), never closer than r to a surface."""
+    from curvetrack.safety.orca import OrcaFilter, orca_polygons
+
+    obstacles = build_obstacles([ObstacleTable(shape="circle", center=[0, 0], radius=0.5),
+                                 ObstacleTable(shape="polygon", vertices=[[2, -0.5], [3, -0.5], [2.5, 0.6]])])
+    polygons = orca_polygons(obstacles, 0.05)
+    assert np.all(obstacles.distances(polygons[0], 0.0)[0][:, 0] >= 0.05 - 1e-9)  # the 16-gon holds the disc
+    orca = OrcaFilter(SafetySettings(filter="orca"), radius=0.3, comm_range=1.5, bound=1.0, obstacles=obstacles)
+    p, h, closest = np.array([[-2.5, 0.05], [5.0, 0.02]]), 0.01, np.inf
+    for k in range(900):
+        goal = np.array([[5.0, 0.0], [-2.5, 0.0]])
+        wanted = (goal - p) / np.maximum(np.linalg.norm(goal - p, axis=1, keepdims=True), 1e-9)
+        u = orca(p, wanted, step=h).command
+        p = p + h * u
+        closest = min(closest, obstacles.distances(p, 0.0)[0].min())
+    assert 0.3 - 1e-3 <= closest < 0.45  # held at the obstacle, not kept away by distance
+
+
+def test_filter_keeps_3d_velocities_out_of_a_pillar_and_a_box():
+    obstacles = build_obstacles([ObstacleTable(shape="cylinder", center=[0, 0], radius=0.3, z=[-2, 2]),
+                                 ObstacleTable(shape="box", center=[2.0, 0.0, 0.0], size=[0.5, 0.5, 0.5])], dim=3)
+    exact = SafetyFilter(SafetySettings(filter="cbf"), radius=0.3, comm_range=1.4, bound=0.4, command="velocity",
+                         dim=3, obstacles=obstacles)
+    reference = SafetyFilter(SafetySettings(filter="cbf", solver="proxsuite"), radius=0.3, comm_range=1.4, bound=0.4,
+                             command="velocity", dim=3, obstacles=obstacles)
+    p, h, closest = np.array([[-2.0, 0.02, 0.5], [2.0, 2.0, 0.01]]), 0.01, np.inf
+    for k in range(1500):
+        target = np.array([[2.0, 0.0, 0.5], [2.0, -2.0, 0.0]])
+        wanted = 0.4 * (target - p) / np.maximum(np.linalg.norm(target - p, axis=1, keepdims=True), 1e-9)
+        a, b = exact(p, wanted, t=k * h), reference(p, wanted, t=k * h)
+        assert np.allclose(a.command, b.command, atol=1e-7)
+        p = p + h * a.command
+        closest = min(closest, obstacles.distances(p, 0.0)[0].min())
+    assert 0.3 + 0.05 - 0.01 <= closest < 0.5
+
+
+def test_the_cascade_field_never_heads_into_an_obstacle_near_it():
+    """Property over random positions: within r~ + epsilon of a surface the commanded velocity has
+    no inward component; beyond range R the obstacle changes nothing."""
+    from curvetrack.curves.spatial import space_curve_from_expressions
+    from curvetrack.fields.cascade import FieldSettings, ModulatedField
+
+    curve = space_curve_from_expressions("0.3*x**4 - 0.03*x**2*y**2 + 0.3*y**4 - 1", "z + 0.5*(y**2 + x**2) - 1")
+    obstacles = build_obstacles([ObstacleTable(shape="cylinder", center=[0.0, 1.35], radius=0.25, z=[-1, 3]),
+                                 ObstacleTable(shape="sphere", center=[1.3, 0.0, 0.1], radius=0.3)], dim=3)
+    settings = FieldSettings()
+    plain, guarded = ModulatedField(curve, settings), ModulatedField(curve, settings, obstacles=obstacles)
+    rng = np.random.default_rng(11)
+    points = rng.uniform([-2, -1, -1], [2, 3, 2], size=(4000, 3))
+    points = points[np.all(obstacles.distances(points, 0.0)[0] > 0.05, axis=1)]
+    for chunk in np.array_split(points, 40):  # robots far apart: no pair modulation between them
+        for p in chunk:
+            command = guarded.command(p[None], 0.0).velocity[0]
+            signed, normal = obstacles.distances(p[None], 0.0)
+            close = signed[0] <= settings.augmented_radius + settings.epsilon
+            assert np.all(normal[0][close] @ command >= -1e-12)
+            if np.all(signed[0] > settings.range):
+                assert np.array_equal(command, plain.command(p[None], 0.0).velocity[0])
+
+
+def test_quad_obstacles_flies_clear_of_the_pillar():
+    result = run_scenario(load_scenario("scenarios/quad-obstacles.toml", ["duration=12.0"]))
+    m = result.metrics
+    assert m.obstacle_collisions == 0 and m.lost_vehicles == 0 and m.collisions == 0
+    assert m.min_obstacle_distance > 0.3 and 0 < m.curve_blocked < 0.5
+
+
+@pytest.mark.parametrize("solver", ["fast", "ipopt"])
+def test_centralized_mode_keeps_out_of_obstacles(solver):
+    result = run_scenario(load_scenario(OBSTACLES, ["robots.count=4", 'mpc.mode="centralized"', f'mpc.solver="{solver}"',
+                                                    "mpc.obstacles=constraint", "duration=3.0",
+                                                    "robots.positions=[[0.45, -0.1], [-0.8, 1.2], [0.5, -1.0], [2.0, -1.6]]"]))
+    m = result.metrics
+    assert m.obstacle_collisions == 0 and m.solves == 30
+    assert m.min_obstacle_distance >= 0.3 + 0.05 - 0.01
+
+
+def test_the_horizon_holds_each_obstacle_where_it_will_be():
+    obstacles = build_obstacles([ObstacleTable(shape="circle", center=[1.0, 2.0], radius=0.3, velocity=[0.5, -0.25]),
+                                 ObstacleTable(shape="circle", radius=0.3, path=["cos(t)", "sin(2 * t)"]),
+                                 ObstacleTable(shape="circle", center=[3.0, 3.0], radius=0.3)],
+                                ObstaclesSettings(sensing_range=1.0))
+    centres, known = obstacles.horizon(np.array([[2.0, 2.2], [9.0, 9.0]]), 2.0, 0.1, 10)
+    times = 2.0 + 0.1 * np.arange(11)
+    assert centres.shape == (2, 3, 11, 2)
+    assert np.allclose(centres[0, 0], np.array([1.0, 2.0]) + times[:, None] * [0.5, -0.25])
+    assert np.allclose(centres[1, 1], np.stack([np.cos(times), np.sin(2 * times)], axis=1))
+    assert np.allclose(centres[0, 2], [3.0, 3.0])
+    # which a robot knows: those within the sensing range of its surface at the cycle's start
+    # obstacle 0 is at (2, 1.5) at t = 2: 0.4 m from robot 0; obstacle 2 0.98 m; obstacle 1 far
+    assert np.array_equal(known, [[1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])

@@ -175,8 +175,9 @@ class SafetyFilter:
         return np.clip(-velocities / step, -self.bound, self.bound)
 
     def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float):
-        """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,), the
-        obstacles within range of its surface first (None without obstacles)."""
+        """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,): those of
+        the obstacles whose surface is within its range (and ``obstacles.sensing_range``), first
+        (None without obstacles)."""
         if self.obstacles is None:
             return None
         n, dim = positions.shape
@@ -189,7 +190,9 @@ class SafetyFilter:
         relative = vo.repeat(n, axis=0) if self.command == "velocity" else velocities[:, None, :] - vo
         a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
                              self.settings.barrier, self.radius + self.settings.margin, self.settings.gamma, self.bound)
-        near = (signed <= self.comm_range) & finite[:, None]
+        reach = self.comm_range if self.obstacles.sensing_range is None else min(self.comm_range,
+                                                                                  self.obstacles.sensing_range)
+        near = (signed <= reach) & finite[:, None]  # what the robot senses: within range (and the sensing range)
         order = np.argsort(~near, axis=1, kind="stable")
         a = np.ascontiguousarray(np.take_along_axis(a, order[..., None], axis=1))
         b = np.ascontiguousarray(np.take_along_axis(b, order, axis=1))
