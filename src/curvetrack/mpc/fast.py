@@ -80,7 +80,7 @@ def _model_functions(dynamics) -> list[ca.Function]:
 
 
 _ARGS = {"ct_solve": 23, "ct_cost": 20, "ct_solve_local": 20}
-AL_MU0 = 100.0  # the augmented Lagrangian's first penalty (obstacle constraints)
+AL_MU0 = 1e4  # the augmented Lagrangian's first penalty (obstacle constraints; benchmarks/obstacles.py --solve-time)
 AL_TOL = 1e-6  # m^2: the largest violation of D >= T accepted (about 1e-6 m in distance)
 
 

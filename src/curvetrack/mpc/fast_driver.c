@@ -23,7 +23,9 @@
  * min F s.t. D_r,o,k >= T_o (k = 1..K, where w_r,o != 0) by an augmented Lagrangian: the inner
  * problem adds mu/2 max(0, lambda/mu + T_o - D)^2 per term and is this same projected Newton;
  * lambda <- max(0, lambda + mu (T_o - D)), mu x 10 when the worst violation did not fall to a
- * quarter; done when the inner solve converged and the worst violation is at most ctol.
+ * quarter; done when the inner solve converged and the worst violation is at most ctol. A term whose
+ * robot is farther from the obstacle's centre than sqrt(T_o) plus the core's extent is exactly 0 in the
+ * set-based and constraint forms (with a zero multiplier) and is skipped.
  *
  * Method: projected Newton with an epsilon-active set on the box (Bertsekas 1982), exact
  * Hessian of the free variables, modified Cholesky (diagonal shift) when it is not positive
@@ -201,11 +203,23 @@ static double obstacle_terms(Ctx* c, int sens, double* g, double* H, double* wor
             if (w == 0.0) continue;
             const double thr = c->othr[o];
             const double* pr = c->pos + (size_t)r * (K + 1) * 2;
+            /* The core lies within `extent` of its centre, so D >= (|p - c| - extent)^2: where that
+             * already exceeds T, the set-based and the constraint's terms are exactly 0 (with a zero
+             * multiplier) and the closest-point search is skipped. */
+            double extent = 0.0;
+            const double* v = c->overt + (size_t)o * c->V * 2;
+            for (int e = 0; e < c->onv[o]; ++e) extent = fmax(extent, hypot(v[2 * e], v[2 * e + 1]));
+            const int can_skip = c->omode == 2 || c->oscheme == 1;
+            const double reach = sqrt(thr) + extent;
             for (int k = c->ok0; k < c->ok1; ++k) {
-                double gD[2], HD[4];
-                const double D = core_distance(c, o, c->ocen + ((size_t)o * (K + 1) + k) * 2, pr[2 * k], pr[2 * k + 1],
-                                               gD, HD);
+                const double* cen = c->ocen + ((size_t)o * (K + 1) + k) * 2;
                 double* lam = c->lam + ((size_t)r * O + o) * (K + 1) + k;
+                if (can_skip && (c->omode != 2 || *lam == 0.0)) {
+                    const double ex = pr[2 * k] - cen[0], ey = pr[2 * k + 1] - cen[1];
+                    if (ex * ex + ey * ey > reach * reach) continue;
+                }
+                double gD[2], HD[4];
+                const double D = core_distance(c, o, cen, pr[2 * k], pr[2 * k + 1], gD, HD);
                 if (worst) {
                     const double gap = thr - D;
                     if (gap > *worst) *worst = gap;
