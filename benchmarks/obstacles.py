@@ -22,8 +22,9 @@ obstacles (every robot knowing all five) and one without, cycle by cycle in alte
 both solve the same agents with the same neighbours.
 
 --quad: quad-obstacles (a pillar through the curve) against quad-4, alone and with the barrier
-filter: contacts, the closest approach to the pillar, lost vehicles, W after the transient
-(median over t >= 20 s, and W(t_f)).
+filter, the pillar in the modulation (the default) or as the text's repulsion field: contacts,
+the closest approach to the pillar, lost vehicles, W after the transient (median over
+t >= 20 s, and W(t_f)).
 """
 
 from __future__ import annotations
@@ -149,21 +150,25 @@ def quad_table() -> str:
              "W median, t >= 20 s | the same, vehicles beyond R of the pillar | W(t_f) | W max |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     pillar = None
-    for name in ("quad-obstacles", "quad-4"):
-        for filter_ in ("none", "cbf"):
-            result = run_scenario(load_scenario(ROOT / "scenarios" / f"{name}.toml", [f'safety.filter="{filter_}"']))
-            m, t, W = result.metrics, np.asarray(result.t), np.asarray(result.W)
-            pillar = obstacles_of(result) or pillar
-            squares = np.sum(np.asarray(result.arrays["alpha"]) ** 2, axis=2)  # (T, N)
-            # the unblocked arcs: the vehicles farther than the range R from the pillar's surface at each sample
-            away = np.stack([pillar.distances(p, 0.0)[0][:, 0] > result.scenario["robots"]["range"]
-                             for p in result.position])
-            late = t >= 20.0
-            closest = "-" if m.min_obstacle_distance is None else f"{m.min_obstacle_distance:.3f}"
-            lines.append(f"| {name} | {filter_} | {m.collisions} | {m.obstacle_collisions} | {closest} | "
-                         f"{m.lost_vehicles} | {float(np.median(W[late])):.3g} | "
-                         f"{float(np.median(np.sum(squares * away, axis=1)[late])):.3g} | {m.W_final:.3g} | "
-                         f"{m.W_max:.3g} |")
+    cases = [("quad-obstacles", "none", ()), ("quad-obstacles", "cbf", ()),
+             ("quad-obstacles", "none", ("obstacles.cascade=repulsion",)),
+             ("quad-obstacles", "none", ("obstacles.cascade=repulsion", "obstacles.gain=2.0")),
+             ("quad-obstacles", "cbf", ("obstacles.cascade=repulsion",)),
+             ("quad-4", "none", ()), ("quad-4", "cbf", ())]
+    for name, filter_, extra in cases:
+        result = run_scenario(load_scenario(ROOT / "scenarios" / f"{name}.toml", [f'safety.filter="{filter_}"', *extra]))
+        m, t, W = result.metrics, np.asarray(result.t), np.asarray(result.W)
+        pillar = obstacles_of(result) or pillar
+        squares = np.sum(np.asarray(result.arrays["alpha"]) ** 2, axis=2)  # (T, N)
+        # the unblocked arcs: the vehicles farther than the range R from the pillar's surface at each sample
+        away = np.stack([pillar.distances(p, 0.0)[0][:, 0] > result.scenario["robots"]["range"]
+                         for p in result.position])
+        late = t >= 20.0
+        closest = "-" if m.min_obstacle_distance is None else f"{m.min_obstacle_distance:.3f}"
+        label = name + "".join(f", {e.split('.', 1)[1]}" for e in extra)
+        lines.append(f"| {label} | {filter_} | {m.collisions} | {m.obstacle_collisions} | {closest} | "
+                     f"{m.lost_vehicles} | {float(np.median(W[late])):.3g} | "
+                     f"{float(np.median(np.sum(squares * away, axis=1)[late])):.3g} | {m.W_final:.3g} | {m.W_max:.3g} |")
     return "\n".join(lines)
 
 

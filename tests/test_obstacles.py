@@ -373,3 +373,28 @@ def test_the_horizon_holds_each_obstacle_where_it_will_be():
     # which a robot knows: those within the sensing range of its surface at the cycle's start
     # obstacle 0 is at (2, 1.5) at t = 2: 0.4 m from robot 0; obstacle 2 0.98 m; obstacle 1 far
     assert np.array_equal(known, [[1.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+
+
+def test_tune_counts_a_touched_obstacle_as_a_collision():
+    from curvetrack.studies.tune import score_runs
+
+    runs = [{"collisions": 0, "obstacle_collisions": 2, "W_final": 1.0}, {"collisions": 1, "W_final": 0.5}]
+    score = score_runs(runs, ("W_final",))
+    assert score.collisions == 3 and not score.feasible
+
+
+def test_the_texts_repulsion_field_adds_gain_times_its_weight_along_the_normal():
+    from curvetrack.curves.spatial import space_curve_from_expressions
+    from curvetrack.fields.cascade import FieldSettings, ModulatedField, ObstacleRule
+
+    curve = space_curve_from_expressions("x**2 + y**2 - 4", "z - 1")
+    obstacles = build_obstacles([ObstacleTable(shape="sphere", center=[2.0, 0.0, 1.0], radius=0.3)], dim=3)
+    settings = FieldSettings(v_max=100.0)  # no saturation in the way
+    plain = ModulatedField(curve, settings)
+    pushed = ModulatedField(curve, settings, obstacles=obstacles, obstacle_rule=ObstacleRule(cascade="repulsion",
+                                                                                             gain=0.5))
+    for gap in (0.2, 0.6, 0.9, 1.2, 1.5):  # from the sphere's surface, along +y
+        p = np.array([[2.0, 0.3 + gap, 1.0]])
+        added = pushed.command(p, 0.0).velocity[0] - plain.command(p, 0.0).velocity[0]
+        weight = min(1.0, max(0.0, (settings.range - gap) / (settings.range - settings.augmented_radius))) ** 2
+        assert np.allclose(added, [0.0, 0.5 * weight, 0.0], atol=1e-12)

@@ -16,7 +16,7 @@ from curvetrack.dynamics.quadrotor import Quadrotor
 from curvetrack.experiments.budget import Budget
 from curvetrack.experiments.kind import BoxPlot, Column, ConfigurationRow, Experiment, Row, configuration_name, fmt, median, register
 from curvetrack.experiments.metrics import CascadeMetrics, QuadMetrics, TrackingMetrics, quad_metrics
-from curvetrack.fields.cascade import FieldSettings, ModulatedField
+from curvetrack.fields.cascade import FieldSettings, ModulatedField, ObstacleRule
 from curvetrack.obstacles import build_obstacles
 from curvetrack.safety import make_filter
 from curvetrack.scenario.common import check_obstacles
@@ -67,7 +67,8 @@ def build_cascade_config(scenario: CascadeScenario) -> CascadeConfig:
     curve = space_curve_from_expressions(scenario.curve.alpha1, scenario.curve.alpha2, name=scenario.name)
     check_space_curve(curve, positions, robots.start_box)
     field_law = ModulatedField(curve=curve, settings=FieldSettings.pick(robots),
-                               obstacles=obstacles if len(obstacles) else None)
+                               obstacles=obstacles if len(obstacles) else None,
+                               obstacle_rule=ObstacleRule.pick(scenario.obstacles))
     # the filter of the planar robots, in 3-D on the field's velocities
     bound = scenario.safety.max_speed if scenario.safety.max_speed is not None else robots.v_max
     safety = make_filter(scenario.safety, robots.radius, robots.range, bound, "velocity", dim=3, obstacles=obstacles)

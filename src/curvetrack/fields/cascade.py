@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Literal, NamedTuple, Optional
 
 import numpy as np
 
 from curvetrack.curves.spatial import Curve3D
 from curvetrack.fields.modulation import Modulation, ModulationSettings, collision_distance, emergency_stop, modulate
 from curvetrack.fields.spatial import combine, field_terms, saturate
-from curvetrack.params import PositiveFloat
+from curvetrack.params import Params, PositiveFloat
 
-__all__ = ["FieldCommand", "FieldSettings", "ModulatedField"]
+__all__ = ["FieldCommand", "FieldSettings", "ModulatedField", "ObstacleRule"]
 
 
 class FieldSettings(ModulationSettings):
@@ -21,6 +21,16 @@ class FieldSettings(ModulationSettings):
 
     v_max: PositiveFloat = 0.4
     avoidance: bool = True  # lax, as scenario files have always read it ("no" is False)
+
+
+class ObstacleRule(Params):
+    """How the field keeps clear of obstacles (docs/explanation/obstacles.md): ``"modulation"``
+    (each obstacle a participant of the modulation that never yields) or ``"repulsion"`` (the
+    text's Sec. 6.2 proposal: a repulsion field from each obstacle added to (3.5), of ``gain``
+    [m/s] at r~ from its surface, falling quadratically to 0 at range R; default gain v_max)."""
+
+    cascade: Literal["modulation", "repulsion"] = "modulation"
+    gain: Optional[PositiveFloat] = None
 
 
 class FieldCommand(NamedTuple):
@@ -40,6 +50,7 @@ class ModulatedField:
     curve: Curve3D
     settings: FieldSettings = FieldSettings()
     obstacles: object = None  # curvetrack.obstacles.Obstacles (3-D): participants that never yield
+    obstacle_rule: ObstacleRule = ObstacleRule()
 
     def command(self, positions: np.ndarray, t: float) -> FieldCommand:
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -49,12 +60,12 @@ class ModulatedField:
         else:
             ones = np.ones(len(positions))
             modulation = Modulation(ones, ones, ones, ones, np.zeros(len(positions), dtype=int))
-        near = None
-        if self.obstacles is not None and len(self.obstacles):
-            near = self._obstacle_factors(positions, t)
         raw = combine(terms, modulation.mu, modulation.lam, modulation.varrho, modulation.iota)
-        if near is not None:
-            raw = _without_approach(near, raw)
+        if self.obstacles is not None and len(self.obstacles):
+            if self.obstacle_rule.cascade == "repulsion":
+                raw = raw + self._repulsion(positions, t)
+            else:
+                raw = _without_approach(self._obstacle_factors(positions, t), raw)
         velocity = saturate(raw, self.settings.v_max)
         return FieldCommand(velocity, raw, terms.surfaces.alpha, modulation)
 
@@ -68,6 +79,17 @@ class ModulatedField:
         equivalent = signed + self.settings.augmented_radius
         factor = np.abs(collision_distance(equivalent, self.settings)) * np.abs(emergency_stop(equivalent, self.settings))
         return np.where(signed <= self.settings.range, factor, 1.0), normal
+
+
+    def _repulsion(self, positions: np.ndarray, t: float) -> np.ndarray:
+        """The repulsion fields (N, 3): from each obstacle within range R of the vehicle's centre,
+        gain ((R - s) / (R - r~))^2 along the outward normal, capped at the gain within r~."""
+        signed, normal = self.obstacles.distances(positions, t)
+        settings = self.settings
+        gain = self.obstacle_rule.gain if self.obstacle_rule.gain is not None else settings.v_max
+        span = settings.range - settings.augmented_radius
+        weight = np.clip((settings.range - signed) / span, 0.0, 1.0) ** 2 if span > 0 else (signed < settings.range)
+        return gain * np.einsum("no,nok->nk", weight, normal)
 
 
 def _without_approach(near: tuple[np.ndarray, np.ndarray], velocity: np.ndarray) -> np.ndarray:

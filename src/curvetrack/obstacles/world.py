@@ -18,8 +18,8 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from curvetrack.curves.expr import ExpressionError, parse
-from curvetrack.obstacles.geometry import PLANAR, SPATIAL, Body, surface_distance
-from curvetrack.params import FiniteFloat, NonNegativeFloat, Params, PositiveFloat
+from curvetrack.obstacles.geometry import Body, surface_distance
+from curvetrack.params import FiniteFloat, Params, PositiveFloat
 
 __all__ = ["blocked_share", "ObstacleTable", "ObstaclesSettings", "Obstacles", "build_obstacles", "MAX_OBSTACLES", "MAX_VERTICES"]
 
@@ -148,17 +148,12 @@ def _centroid(vertices: np.ndarray) -> np.ndarray:
 
 
 class ObstaclesSettings(Params):
-    """``[obstacles]``: what the robots know and how they keep clear.
-
-    ``sensing_range`` [m]: a robot knows an obstacle in a cycle when its centre is within this
-    distance of the obstacle's surface at the cycle's start, and then knows the obstacle's
-    motion over the horizon (default: every robot knows every obstacle; docs/explanation/obstacles.md).
-    ``eta`` the weight of the MPC's obstacle cost (default ``mpc.eta3``); ``margin`` [m] the
-    MPC's hard constraint's allowance beyond contact (``mpc.obstacles = "constraint"``)."""
+    """What the robots know of the obstacles: ``sensing_range`` [m]: a robot knows an obstacle
+    in a cycle when its centre is within this distance of the obstacle's surface at the cycle's
+    start, and then knows the obstacle's motion over the horizon (default: every robot knows
+    every obstacle; docs/explanation/obstacles.md)."""
 
     sensing_range: Optional[PositiveFloat] = None
-    eta: Optional[NonNegativeFloat] = None
-    margin: NonNegativeFloat = 0.05
 
 
 @dataclass(frozen=True)
@@ -213,6 +208,10 @@ class Obstacles:
             else:
                 out[:, k] = 0.0
         return out
+
+    def motion(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The centres, their velocities and accelerations (T, O, dim) each at ``times`` (T,)."""
+        return self._evaluate(times, 0), self._evaluate(times, 1), self._evaluate(times, 2)
 
     def centres(self, times) -> np.ndarray:
         """The centres (T, O, dim) at ``times`` (T,) [s]."""

@@ -16,7 +16,7 @@ from curvetrack.controllers.backstepping import GAINS_5_4, BacksteppingGains
 from curvetrack.curves.expr import ExpressionError
 from curvetrack.dynamics.disturbance import ForcePulse
 from curvetrack.dynamics.quadrotor import QuadrotorParams
-from curvetrack.fields.cascade import FieldSettings
+from curvetrack.fields.cascade import FieldSettings, ObstacleRule
 from curvetrack.params import Length, whole_multiple
 from curvetrack.scenario.common import (
     FiniteFloat, Header, Int, NonNegativeFloat, ObstaclesTable, ObstacleTable, PositiveFloat, SafetyTable, Starts, Table,
@@ -146,6 +146,12 @@ class QuadScenario(Header):
         return self
 
 
+class CascadeObstaclesTable(ObstaclesTable, ObstacleRule):
+    """``[obstacles]`` of a cascade: the sensing range and how the field keeps clear —
+    ``cascade = "modulation"`` (obstacles that never yield) or ``"repulsion"`` (the text's
+    repulsion fields, of ``gain`` [m/s], default v_max)."""
+
+
 class CascadeScenario(QuadScenario):
     """A ``kind = "cascade"`` scenario: quadrotors circulating a time-varying curve (Sec. 5.1.2)."""
 
@@ -156,12 +162,14 @@ class CascadeScenario(QuadScenario):
     controller: ControllerSettings = ControllerSettings(**CASCADE_GAINS)
     safety: SafetyTable = SafetyTable()  # the filter on the field's velocities, in 3-D (docs/explanation/safety.md)
     obstacle: list[ObstacleTable] = Field([], max_length=64)  # [[obstacle]]: sphere, cylinder, box
-    obstacles: ObstaclesTable = ObstaclesTable()
+    obstacles: CascadeObstaclesTable = CascadeObstaclesTable()
 
     @model_validator(mode="after")
     def _safety_margin(self):
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
-        check_obstacles(self.obstacle, 3, self.duration, 0.1, self.robots.radius, self.robots.positions)
+        # every plant step is where a path is evaluated (the contacts; the field and the filter at fewer)
+        check_obstacles(self.obstacle, 3, self.duration, 1.0 / self.simulation.plant_rate, self.robots.radius,
+                        self.robots.positions)
         if self.safety.filter == "orca":
             raise ValueError('safety.filter: "orca" is planar (RVO2); the cascade filters 3-D velocities: use "cbf"')
         if self.safety.active and self.safety.max_acceleration is not None:

@@ -81,14 +81,15 @@ def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float
 
 
 class ObstaclesTable(ObstaclesSettings):
-    """``[obstacles]``: what the robots know of the ``[[obstacle]]`` tables and how they keep
-    clear (docs/explanation/obstacles.md)."""
+    """``[obstacles]``: what the robots know of the ``[[obstacle]]`` tables (each kind adds how
+    its robots keep clear; docs/explanation/obstacles.md)."""
 
 
-def check_obstacles(tables: list, dim: int, duration: float, step: float, radius: float, positions=None) -> None:
+def check_obstacles(tables: list, dim: int, end: float, step: float, radius: float, positions=None) -> None:
     """ValueError naming the key unless the ``[[obstacle]]`` tables suit a run in ``dim``
-    dimensions: their shapes, their paths finite over [0, duration] (sampled every ``step``),
-    and no given start inside or touching one (closer than ``radius`` to its surface)."""
+    dimensions: their shapes, their paths (and velocities, accelerations) finite at every
+    multiple of ``step`` up to ``end`` [s] (the times the run evaluates them at), and no given
+    start inside or touching one (closer than ``radius`` to its surface)."""
     if len(tables) > MAX_OBSTACLES:
         raise ValueError(f"obstacle: {len(tables)} tables; at most {MAX_OBSTACLES}")
     allowed = PLANAR if dim == 2 else SPATIAL
@@ -100,15 +101,14 @@ def check_obstacles(tables: list, dim: int, duration: float, step: float, radius
     if not tables:
         return
     obstacles = build_obstacles(tables, ObstaclesSettings(), dim)
-    times = np.arange(0.0, duration + step / 2, step)
+    times = np.arange(int(round(end / step)) + 1) * step
     for k, path in enumerate(obstacles.paths):
         if path is None:
             continue
-        centres = obstacles.centres(times)[:, k]
-        bad = ~np.all(np.isfinite(centres), axis=1)
-        if bad.any() or not np.all(np.isfinite(obstacles.velocity(0.0)[k])):
-            at = float(times[np.argmax(bad)]) if bad.any() else 0.0
-            raise ValueError(f"obstacle.path: item {k}: not finite at t = {at:g} s")
+        jets = [values[:, k] for values in obstacles.motion(times)]  # centre, velocity, acceleration
+        bad = ~np.all(np.isfinite(np.concatenate(jets, axis=1)), axis=1)
+        if bad.any():
+            raise ValueError(f"obstacle.path: item {k}: not finite at t = {float(times[np.argmax(bad)]):g} s")
     if positions is not None and len(positions):
         signed = obstacles.distances(np.asarray(positions, dtype=float)[:, :dim], 0.0)[0]
         robot, which = np.unravel_index(np.argmin(signed), signed.shape)

@@ -128,6 +128,15 @@ class NetworkTable(NetworkSettings):
     mode; the reading of each key: :mod:`curvetrack.admm.network`, docs/explanation/network.md)."""
 
 
+class DmpcObstaclesTable(ObstaclesTable):
+    """``[obstacles]`` of a DMPC run: the sensing range, ``eta`` the weight of the MPC's obstacle
+    cost (default ``mpc.eta3``) and ``margin`` [m] the hard constraint's allowance beyond contact
+    (``mpc.obstacles = "constraint"``)."""
+
+    eta: Optional[NonNegativeFloat] = None
+    margin: NonNegativeFloat = 0.05
+
+
 class ScaleSettings(Table):
     """``[scale]``: the robots' length [m] and speed [m/s] units relative to Sec. 5.2's (1, 1).
     Every default of Sec. 5.2 that has a unit is rescaled consistently (time scales as
@@ -263,7 +272,7 @@ class DmpcScenario(Header):
     safety: SafetyTable = SafetyTable()
     baseline: BaselineSettings = BaselineSettings()
     obstacle: list[ObstacleTable] = Field([], max_length=64)  # [[obstacle]]
-    obstacles: ObstaclesTable = ObstaclesTable()
+    obstacles: DmpcObstaclesTable = DmpcObstaclesTable()
 
     @model_validator(mode="before")
     @classmethod
@@ -285,7 +294,9 @@ class DmpcScenario(Header):
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range)
-        check_obstacles(self.obstacle, 2, self.duration, self.mpc.dt, self.robots.radius, self.robots.positions)
+        # a path is evaluated at every sub-step (contacts, the filter) and over the last cycle's horizon
+        check_obstacles(self.obstacle, 2, self.duration + self.mpc.horizon, self.mpc.dt / self.simulation.substeps,
+                        self.robots.radius, self.robots.positions)
         if self.obstacle and self.safety.filter == "orca" and any(t.velocity or t.path for t in self.obstacle):
             raise ValueError('safety.filter: "orca" (RVO2) knows static obstacles only; with a moving obstacle use "cbf"')
         tuned_scheme = TUNED.get(self.robots.dynamics, {}).get("avoidance")

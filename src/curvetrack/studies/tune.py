@@ -3,8 +3,8 @@
 A study belongs to one scenario (the base) and searches a space of its settings
 (:class:`Parameter`, ``--param KEY=LOW:HIGH[:log]`` or ``KEY=A|B|C``) for several objectives at
 once (:data:`OBJECTIVES`): the time to W < 1, W(t_f) and how often every robot ends on the curve,
-by default), with collisions as a constraint (a setting under which any run collides is
-infeasible). Each Optuna trial is scored on the same ``seeds`` (the base seed + 0, 1, ...),
+by default), with collisions as a constraint (a setting under which any run collides, with
+another robot or an obstacle, is infeasible). Each Optuna trial is scored on the same ``seeds`` (the base seed + 0, 1, ...),
 optionally across the values of one or more keys (``--across curve.name=quartic-small|star``,
 repeatable: every combination); its
 runs are trials of the sweep machinery (:func:`~curvetrack.studies.sweep.run_trials`, dask), each
@@ -202,7 +202,9 @@ def score_runs(metrics: list[dict], objectives: tuple[str, ...]) -> Score:
         "compute_ms": lambda ms: float(np.median([m.get("compute_ms_per_robot_cycle") or 0.0 for m in ms])),
     }
     values = {name: readers[name](metrics) for name in objectives}
-    return Score(values, int(sum(int(m.get("collisions", 0)) for m in metrics)), len(metrics))
+    # a contact with an obstacle counts as a collision: a setting that touches one is infeasible too
+    touched = sum(int(m.get("collisions", 0)) + int(m.get("obstacle_collisions", 0) or 0) for m in metrics)
+    return Score(values, int(touched), len(metrics))
 
 
 @dataclass(frozen=True)

@@ -91,7 +91,7 @@ def obstacles_of(result: RunResult):
     if not tables:
         return None
     dim = 2 if result.scenario.get("kind", "dmpc") == "dmpc" else 3
-    settings = ObstaclesSettings.model_validate(result.scenario.get("obstacles") or {})
+    settings = ObstaclesSettings(sensing_range=(result.scenario.get("obstacles") or {}).get("sensing_range"))
     return build_obstacles([ObstacleTable.model_validate(t) for t in tables], settings, dim)
 
 
