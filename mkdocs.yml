@@ -75,6 +75,7 @@ nav:
       - Watch a run (report, video): how-to/watch.md
       - Add the safety filter: how-to/safety-filter.md
       - Put obstacles in the arena: how-to/obstacles.md
+      - Drive robots in another simulator: how-to/host-loop.md
       - Lose messages, fail robots: how-to/lossy-network.md
       - One process per robot: how-to/swarm.md
       - Robots of another size or speed: how-to/other-robots.md
@@ -106,6 +107,7 @@ nav:
       - Why the DMPC was slow, and the tuned settings: explanation/dmpc-speed.md
       - The safety filter: explanation/safety.md
       - Obstacles: explanation/obstacles.md
+      - Unicycles and fixed-wing aircraft: explanation/unicycles.md
       - Lost messages and failing robots: explanation/network.md
       - The swarm's design: explanation/swarm.md
       - Speed: explanation/speed.md

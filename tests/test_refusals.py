@@ -18,6 +18,7 @@ RECORD = ROOT / "tests" / "data" / "refusals.json"
 STAR, SMALL = "scenarios/dmpc-star.toml", "scenarios/dmpc-distributed-small.toml"
 QUAD, EIGHT = "scenarios/quad-4.toml", "scenarios/quad-figure-eight.toml"
 OBST = "scenarios/dmpc-obstacles.toml"
+UNI = "scenarios/dmpc-unicycles.toml"
 
 
 def _run(scenario: str, *sets: str, extra: tuple[str, ...] = ()) -> list[str]:
@@ -120,6 +121,14 @@ CASES = [
     ("animate colour", ["animate", "nowhere", "--colour", "bogus"]),
     ("example rho", ["example", "admm", "--rho", "0", "--out", "out"]),
     ("unknown command", ["bogus"]),
+    # unicycles (docs/explanation/unicycles.md)
+    ("unicycle turn rate zero", _run(UNI, "robots.max_turn_rate=0")),
+    ("unicycle speed negative", _run(UNI, "robots.max_speed=-1")),
+    ("unicycle min_speed at max_speed", _run(UNI, "robots.min_speed=1.0")),
+    ("unicycle min_speed negative", _run(UNI, "robots.min_speed=-0.1")),
+    ("unicycle with ORCA", _run(UNI, 'safety.filter="orca"')),
+    ("unicycle filter beyond range", _run(UNI, "robots.look_ahead=0.5")),
+    ("unicycle headings count", _run(UNI, "robots.headings=[0.0, 1.0]")),
     # obstacles (docs/explanation/obstacles.md)
     ("robot starting inside an obstacle", _run(OBST, "robots.count=2", "robots.positions=[[1.2, 0.1], [-3, -3]]")),
     ("robot touching an obstacle", _run(OBST, "robots.count=2", "robots.positions=[[1.8, 0.0], [-3, -3]]")),

@@ -210,7 +210,8 @@ def start_cycle(
         fixed = fixed & (slots >= 0)
         theta = np.where(fixed[..., None], 0.0, theta)
         states = states.copy()
-        states[..., 2:][fixed] = 0.0  # a double integrator at rest
+        if states.shape[-1] == 4:
+            states[..., 2:][fixed] = 0.0  # a double integrator at rest
         fixed = fixed if fixed.any() else None
     zeros = np.zeros_like(theta)
     z = theta.copy() if reset == "previous" else zeros

@@ -44,6 +44,7 @@ class DmpcBlocks:
 
     plant: ClosedLoopPlant
     initial_positions: np.ndarray  # (N, 2), m
+    initial_headings: Optional[np.ndarray] = None  # (N,) rad, unicycles (None: the plant's default)
     duration: float = 40.0  # s
     ocp: OcpSettings = OcpSettings()
     loop: DmpcLoop = DmpcLoop()
@@ -91,6 +92,13 @@ def compose(scenario) -> DmpcBlocks:
         positions = sample_positions(np.random.default_rng(scenario.seed), robots.count, robots.start_box,
                                      robots.separation, clear=obstacles.clear(robots.separation / 2))
     check_planar_curve(law.curve, positions, robots.start_box)
+    headings = None
+    if plant.state_dim == 3:  # unicycles: given, or facing where the law sends them at theta_d
+        if robots.headings is not None:
+            headings = np.asarray(robots.headings, dtype=float)
+        else:
+            kappa = law.velocity(positions, np.tile(mpc.theta_d, (len(positions), 1)))
+            headings = np.arctan2(kappa[:, 1], kappa[:, 0])
     avoidance = AvoidanceSettings.pick(mpc, scheme=mpc.avoidance, radius=robots.radius, eps_e=scenario.eps_e)
     bound = command_bound(scenario.safety, plant.command_kind, mpc.theta_max, robots.kv)
     terms = {}
@@ -100,13 +108,14 @@ def compose(scenario) -> DmpcBlocks:
             margin=scenario.obstacles.margin, vertices=tuple(tuple(map(tuple, b.vertices)) for b in obstacles.bodies),
             radii=tuple(b.radius for b in obstacles.bodies))
     return DmpcBlocks(
-        plant=plant, initial_positions=positions, duration=scenario.duration, obstacles=obstacles,
+        plant=plant, initial_positions=positions, initial_headings=headings, duration=scenario.duration,
+        obstacles=obstacles,
         ocp=OcpSettings.pick(mpc, avoidance=avoidance, **terms), loop=DmpcLoop.pick(mpc), admm=AdmmSettings.pick(mpc),
         comm_range=robots.range, radius=robots.radius, noise_sigma=scenario.noise.sigma,
         integration=PlantIntegration.pick(scenario.simulation), seed=scenario.seed + NOISE_STREAM,
         max_neighbours=mpc.max_neighbours, time_budget=mpc.time_budget, network=scenario.network,
         faults=tuple(scenario.fault), network_seed=scenario.seed,
-        safety=make_filter(scenario.safety, robots.radius, robots.range, bound, plant.command_kind,
-                           obstacles=obstacles),
+        safety=make_filter(scenario.safety, robots.radius + (robots.look_ahead if plant.state_dim == 3 else 0.0),
+                           robots.range, bound, plant.command_kind, obstacles=obstacles),
         baseline_theta=scenario.baseline.theta, solver=SolverSettings.pick(mpc),
     )

@@ -1,11 +1,17 @@
-"""Planar robot models closed by the guidance law: single (4.10) and double (5.12) integrators.
+"""Planar robot models closed by the guidance law: single (4.10) and double (5.12) integrators,
+and unicycles (ground robots, fixed-wing aircraft).
 
-Both map a state and the law's parameters theta to the state derivative, symbolically (for the
+Each maps a state and the law's parameters theta to the state derivative, symbolically (for the
 MPC's prediction) and numerically over a leading robots axis (for the simulated plant):
 
 - single integrator: state xi (2,),            xi' = kappa(xi, theta);
 - double integrator: state [xi, v] (4,),       xi'' = J(kappa) v - k_v (v - kappa)   (5.12),
-  with J the exact Jacobian of kappa with respect to position.
+  with J the exact Jacobian of kappa with respect to position;
+- unicycle: state [x, y, psi] (3,), commands (v, omega): the law's velocity kappa at the point
+  ``look_ahead`` ahead, q = xi + l (cos psi, sin psi), realised exactly by v = h . kappa and
+  omega = h_perp . kappa / l (h the heading, h_perp it turned by 90 degrees; the Robotarium's
+  si_to_uni), then clipped to min_speed <= v <= max_speed and |omega| <= max_turn_rate. Within
+  the limits q moves as a single integrator does: q' = kappa(q, theta).
 """
 
 from __future__ import annotations
@@ -18,10 +24,12 @@ import numpy as np
 
 from curvetrack.codegen import Mapped
 from curvetrack.fields.planar import ParameterizedFieldLaw
-from curvetrack.params import Int, Params, PositiveFloat
+from pydantic import model_validator
 
-__all__ = ["ClosedLoopPlant", "PlanarDynamics", "SingleIntegrator", "DoubleIntegrator", "make_dynamics", "Integrator",
-           "PlantIntegration"]
+from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
+
+__all__ = ["ClosedLoopPlant", "PlanarDynamics", "SingleIntegrator", "DoubleIntegrator", "Unicycle", "make_dynamics",
+           "Integrator", "PlantIntegration", "UnicycleLimits"]
 
 Integrator = Literal["euler", "rk4"]
 
@@ -62,15 +70,33 @@ class ClosedLoopPlant(Protocol):
         """The states after h with ``command`` (N, 2) held (exact)."""
 
 
-class PlanarDynamics(Params):
-    """Which closed-loop model: ``"single"`` (4.10) or ``"double"`` (5.12) integrators, and the
-    double integrator's velocity gain ``kv`` k_v [1/s] (Sec. 5.2)."""
+class UnicycleLimits(Params):
+    """A unicycle's commands and its mapping: ``max_speed`` [m/s], ``min_speed`` [m/s] (> 0: a
+    fixed-wing aircraft, which cannot stop), ``max_turn_rate`` [rad/s] and ``look_ahead`` l [m],
+    the point ahead whose velocity the law sets (module docstring)."""
 
-    dynamics: Literal["single", "double"] = "single"
+    max_speed: PositiveFloat = 1.0
+    min_speed: NonNegativeFloat = 0.0
+    max_turn_rate: PositiveFloat = 4.0
+    look_ahead: PositiveFloat = 0.05
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.min_speed < self.max_speed:
+            raise ValueError(f"min_speed: {self.min_speed:g} m/s must be less than max_speed = {self.max_speed:g} m/s")
+        return self
+
+
+class PlanarDynamics(UnicycleLimits):
+    """Which closed-loop model: ``"single"`` (4.10) or ``"double"`` (5.12) integrators or
+    ``"unicycle"``, the double integrator's velocity gain ``kv`` k_v [1/s] (Sec. 5.2), and a
+    unicycle's limits (:class:`UnicycleLimits`)."""
+
+    dynamics: Literal["single", "double", "unicycle"] = "single"
     kv: PositiveFloat = 2.0
 
     def build(self, law: ParameterizedFieldLaw) -> "ClosedLoopPlant":
-        return make_dynamics(self.dynamics, law, kv=self.kv)
+        return make_dynamics(self.dynamics, law, kv=self.kv, limits=UnicycleLimits.pick(self))
 
 
 def euler_step_sx(f, state: ca.SX, theta: ca.SX, dt: float) -> ca.SX:
@@ -136,6 +162,29 @@ class _PlanarBase:
         position, velocity = states[:, :2], states[:, 2:4]
         return np.concatenate([position + h * velocity + 0.5 * h * h * command, velocity + h * command], axis=1)
 
+    def rest(self, states: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """``states`` with the robots ``which`` (N,) bool at rest (a double integrator's velocity
+        zeroed; nothing else has one)."""
+        return states
+
+    def velocity_of(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The robots' velocities (N, 2) at ``states`` under ``theta``."""
+        return self.commanded_velocity(states, self.command(states, theta))
+
+    def commanded_velocity(self, states: np.ndarray, command: np.ndarray) -> np.ndarray:
+        """The robots' velocities (N, 2) at ``states`` with ``command`` held (the velocity itself)."""
+        return np.asarray(command, dtype=float)
+
+    def controls(self, states: np.ndarray, command: np.ndarray) -> np.ndarray | None:
+        """The commands the robot really takes, where they differ from ``command`` (a unicycle's
+        (v, omega)); None."""
+        return None
+
+    def filter_inputs(self, states: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """What the safety filter is given: the points it keeps apart (N, 2) and their velocities
+        (double integrators) or None."""
+        return states[:, :2], None
+
     def step(self, states, theta, dt, substeps=1, method: Integrator = "rk4"):
         """The states after dt (in ``substeps`` steps): the last of :meth:`trajectory`."""
         return self.trajectory(states, theta, dt, substeps, method)[-1]
@@ -175,10 +224,107 @@ class DoubleIntegrator(_PlanarBase):
         jac = self.law.jacobian_sx(xy, theta)
         return ca.vertcat(v, ca.mtimes(jac, v) - self.kv * (v - kappa))
 
+    def rest(self, states, which):
+        states = np.array(states, dtype=float)
+        states[which, 2:4] = 0.0
+        return states
 
-def make_dynamics(kind: str, law: ParameterizedFieldLaw, kv: float = PlanarDynamics.model_fields["kv"].default):
+    def commanded_velocity(self, states, command):
+        return np.asarray(states, dtype=float)[:, 2:4]
+
+    def filter_inputs(self, states):
+        return states[:, :2], states[:, 2:4]
+
+
+@dataclass(frozen=True)
+class Unicycle(_PlanarBase):
+    """A unicycle (module docstring): state [x, y, psi], commands (v, omega) within ``limits``.
+    Its command for the safety filter is the velocity of the point ahead, kappa(q, theta) (N, 2);
+    :meth:`hold` realises a filtered one through the same mapping and limits."""
+
+    limits: UnicycleLimits = UnicycleLimits()
+    name = "unicycle"
+    state_dim = 3
+    command_kind = "velocity"
+
+    def _point_sx(self, state):
+        l = self.limits.look_ahead  # noqa: E741
+        return ca.vertcat(state[0] + l * ca.cos(state[2]), state[1] + l * ca.sin(state[2]))
+
+    def _controls_sx(self, state, point_velocity):
+        """(v, omega) realising ``point_velocity`` at the point ahead, within the limits."""
+        c, s = ca.cos(state[2]), ca.sin(state[2])
+        limits = self.limits
+        v = c * point_velocity[0] + s * point_velocity[1]
+        omega = (-s * point_velocity[0] + c * point_velocity[1]) / limits.look_ahead
+        v = ca.fmin(ca.fmax(v, limits.min_speed), limits.max_speed)
+        omega = ca.fmin(ca.fmax(omega, -limits.max_turn_rate), limits.max_turn_rate)
+        return v, omega
+
+    def f_sx(self, state, theta):
+        v, omega = self._controls_sx(state, self.law.kappa_sx(self._point_sx(state), theta))
+        return ca.vertcat(v * ca.cos(state[2]), v * ca.sin(state[2]), omega)
+
+    def _functions(self) -> dict:
+        if "point" not in self._steppers:
+            state, theta, u = ca.SX.sym("x", 3), ca.SX.sym("theta", 2), ca.SX.sym("u", 2)
+            point = self._point_sx(state)
+            self._steppers["point"] = Mapped(ca.Function("point", [state], [point]))
+            self._steppers["kappa"] = Mapped(ca.Function("kappa", [state, theta], [self.law.kappa_sx(point, theta)]))
+            self._steppers["controls"] = Mapped(ca.Function("controls", [state, u],
+                                                            [ca.vertcat(*self._controls_sx(state, u))]))
+        return self._steppers
+
+    def point(self, states: np.ndarray) -> np.ndarray:
+        """The points ahead q (N, 2) whose velocity the law sets."""
+        return self._functions()["point"](np.asarray(states, dtype=float))[0]
+
+    def command(self, states, theta) -> np.ndarray:
+        """The law's velocity at the points ahead, kappa(q, theta) (N, 2): the filter's command."""
+        states = np.asarray(states, dtype=float)
+        theta = np.broadcast_to(np.asarray(theta, dtype=float), (states.shape[0], 2))
+        return self._functions()["kappa"](states, theta)[0]
+
+    def controls(self, states: np.ndarray, point_velocity: np.ndarray) -> np.ndarray:
+        """(v, omega) (N, 2) realising ``point_velocity`` (N, 2) at the points ahead, within the limits."""
+        return self._functions()["controls"](np.asarray(states, dtype=float), np.asarray(point_velocity, dtype=float))[0]
+
+    def hold(self, states, command, h: float) -> np.ndarray:
+        """The states after h [s] with the (v, omega) that realise the point velocity ``command``
+        held: exact (an arc of radius v / omega, or a straight line)."""
+        states = np.asarray(states, dtype=float)
+        v, omega = self.controls(states, command).T
+        psi = states[:, 2]
+        turning = np.abs(omega) > 1e-12
+        safe = np.where(turning, omega, 1.0)
+        dx = np.where(turning, v / safe * (np.sin(psi + omega * h) - np.sin(psi)), v * h * np.cos(psi))
+        dy = np.where(turning, -v / safe * (np.cos(psi + omega * h) - np.cos(psi)), v * h * np.sin(psi))
+        return np.column_stack([states[:, 0] + dx, states[:, 1] + dy, psi + omega * h])
+
+    def commanded_velocity(self, states, command):
+        states = np.asarray(states, dtype=float)
+        v = self.controls(states, command)[:, 0]
+        return v[:, None] * np.column_stack([np.cos(states[:, 2]), np.sin(states[:, 2])])
+
+    def filter_inputs(self, states):
+        return self.point(states), None
+
+    def initial_state(self, positions: np.ndarray, headings=None) -> np.ndarray:
+        """States (N, 3) at ``positions`` (N, 2) facing ``headings`` (N,) [rad] (default 0)."""
+        positions = np.asarray(positions, dtype=float)
+        out = np.zeros((positions.shape[0], 3))
+        out[:, :2] = positions
+        if headings is not None:
+            out[:, 2] = headings
+        return out
+
+
+def make_dynamics(kind: str, law: ParameterizedFieldLaw, kv: float = PlanarDynamics.model_fields["kv"].default,
+                  limits: UnicycleLimits = UnicycleLimits()):
     if kind == "single":
         return SingleIntegrator(law)
     if kind == "double":
         return DoubleIntegrator(law, kv=kv)
+    if kind == "unicycle":
+        return Unicycle(law, limits=limits)
     raise ValueError(f"unknown dynamics {kind!r}")

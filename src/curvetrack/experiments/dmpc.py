@@ -41,6 +41,10 @@ class DmpcTrial(Row):
     obstacle_collisions: int = 0
     min_obstacle_distance: Optional[float] = None
     curve_blocked: Optional[float] = None
+    speed_min: Optional[float] = None
+    speed_max: Optional[float] = None
+    turn_rate_max: Optional[float] = None
+    max_curve_distance_final: Optional[float] = None
 
     @classmethod
     def of(cls, m: DmpcMetrics) -> "DmpcTrial":
@@ -123,6 +127,10 @@ class DmpcExperiment(Experiment):
         warnings = [warning] if warning else []
         network, mpc = scenario.network, scenario.mpc
         deadline = network.round_deadline if network.round_deadline is not None else mpc.dt / (2 * mpc.admm_iterations + 1)
+        robots = scenario.robots
+        if robots.dynamics == "unicycle" and robots.min_speed > 0 and scenario.safety.active:
+            warnings.append(f"safety.filter: robots that cannot fly slower than {robots.min_speed:g} m/s keep the "
+                            "barrier only while their speed and turn limits do not bind (docs/explanation/unicycles.md)")
         if network.delay - network.jitter > deadline:
             warnings.append(f"network.delay: every message is later than the round deadline ({deadline:g} s): all are "
                             "lost")
@@ -170,6 +178,8 @@ class DmpcExperiment(Experiment):
                   "messages_lost": trace.messages_lost}
         if len(trace.obstacle_closest):  # with obstacles: per sample, the closest centre-to-surface distance
             arrays.update(min_obstacle_distance=trace.min_obstacle_distance, curve_blocked=trace.curve_blocked)
+        if trace.heading is not None:  # unicycles: (T, N) [rad]
+            arrays["heading"] = trace.heading
         return arrays
 
     def solves(self, trace: DmpcTrace) -> dict:
@@ -195,8 +205,11 @@ class DmpcExperiment(Experiment):
             safety = (f", safety filter changed {share(m.safety_interventions, m.safety_steps)} of commands "
                       f"({m.safety_infeasible} infeasible)")
         obstacles = ""
+        if m.speed_max is not None:
+            obstacles += (f", speed {m.speed_min:.3g}-{m.speed_max:.3g} m/s, turn rate up to {m.turn_rate_max:.3g} "
+                          "rad/s")
         if m.min_obstacle_distance is not None:
-            obstacles = (f", obstacle contacts {m.obstacle_collisions} (closest {m.min_obstacle_distance:.3f} m centre to "
+            obstacles += (f", obstacle contacts {m.obstacle_collisions} (closest {m.min_obstacle_distance:.3f} m centre to "
                          f"surface), curve blocked {100 * m.curve_blocked:.0f} %")
         return (f"{m.robots} robots, {m.duration:g} s ({m.mode}, {solver}): collisions {m.collisions}, "
                 f"min pair distance {closest}, W(t_f) {fmt(m.W_final, '.4g')}, {solves}{network}{safety}{obstacles}, "

@@ -113,6 +113,8 @@ class DmpcMetrics(Metrics):
     W_initial: Optional[float] = None  # (5.7) on the true positions; None: not finite
     W_final: Optional[float] = None
     robots_off_curve: int = 0  # robots with alpha^2 >= OFF_CURVE at t_f
+    # the farthest any robot is from the curve at t_f, to first order |alpha| / |grad alpha| [m]
+    max_curve_distance_final: Optional[float] = None
     time_to_W_below_1: Optional[float] = None  # the first sample with W < 1 [s]; None: never
     cycles: int = 0
     mode: str = "distributed"
@@ -138,6 +140,11 @@ class DmpcMetrics(Metrics):
     # what choosing the commands costs: the controller's cycles and the safety filter, per robot per
     # cycle [ms] (the plant's integration and the records left out)
     compute_ms_per_robot_cycle: Optional[float] = None
+    # unicycles (robots.dynamics = "unicycle"): the extremes of the commands (v, omega) taken at every
+    # integration sub-step, and the sub-steps' commands outside the limits (None: not unicycles)
+    speed_min: Optional[float] = None
+    speed_max: Optional[float] = None
+    turn_rate_max: Optional[float] = None
 
 
 class QuadMetrics(Metrics):
@@ -192,6 +199,13 @@ def metrics_type(kind: str) -> type[Metrics]:
 
 
 # -- building them from traces -------------------------------------------------------------------
+def _finite_max(values) -> float | None:
+    """The largest of ``values`` (None when there are none or one is not finite)."""
+    if values is None or not len(values) or not np.all(np.isfinite(values)):
+        return None
+    return float(np.max(values))
+
+
 def _first_below(t: np.ndarray, values: np.ndarray, level: float) -> float | None:
     below = np.nonzero(np.asarray(values) < level)[0]
     return float(t[below[0]]) if len(below) else None
@@ -242,6 +256,7 @@ def dmpc_metrics(trace, duration: float, solver: str, mode: str, solver_requeste
         collisions_at_cycles=len(trace.cycle_collision_pairs),
         W_initial=float(trace.W[0]), W_final=float(trace.W[-1]),
         robots_off_curve=int(np.count_nonzero(~(np.asarray(trace.alpha_final) ** 2 < OFF_CURVE))),
+        max_curve_distance_final=_finite_max(getattr(trace, "curve_distance_final", None)),
         time_to_W_below_1=_first_below(trace.t, trace.W, 1.0),
         duration=simulated if trace.interrupted else float(duration), cycles=int(len(trace.t) - 1),
         mode=mode, solver=solver, solver_requested=solver_requested,
@@ -256,6 +271,7 @@ def dmpc_metrics(trace, duration: float, solver: str, mode: str, solver_requeste
         messages_lost=int(trace.messages_lost.sum()),
         presumed_dead=[None if not np.isfinite(t) else float(t) for t in trace.presumed_dead],
         safety_time_s=float(trace.safety_time_s), compute_ms_per_robot_cycle=_per_robot_cycle(trace),
+        speed_min=trace.speed_min, speed_max=trace.speed_max, turn_rate_max=trace.turn_rate_max,
     )
 
 

@@ -73,11 +73,13 @@ class SafetyTable(SafetySettings):
     """``[safety]``: the safety filter between the guidance law and the plant (docs/explanation/safety.md)."""
 
 
-def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float) -> None:
-    """ValueError (``safety.margin``) if 2 radius + margin does not stay below the range."""
-    if safety.active and not 2 * radius + safety.margin < comm_range:
-        raise ValueError(f"safety.margin: 2 radius + margin = {2 * radius + safety.margin:g} m must be less than "
-                         f"robots.range = {comm_range:g} m")
+def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float, look_ahead: float = 0.0) -> None:
+    """ValueError (``safety.margin``) if 2 radius + margin (unicycles: 2 (radius + look_ahead) +
+    margin, the filter's distance between the points ahead) does not stay below the range."""
+    reach = 2 * (radius + look_ahead) + safety.margin
+    if safety.active and not reach < comm_range:
+        what = "2 (radius + look_ahead) + margin" if look_ahead else "2 radius + margin"
+        raise ValueError(f"safety.margin: {what} = {reach:g} m must be less than robots.range = {comm_range:g} m")
 
 
 class ObstaclesTable(ObstaclesSettings):

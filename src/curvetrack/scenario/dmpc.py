@@ -68,6 +68,7 @@ class RobotSettings(PlanarDynamics, Starts):
     start_box: Optional[tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat]] = (-4.0, 4.0, -4.0, 6.0)
     min_separation: Optional[NonNegativeFloat] = None  # default: 2 radius + 0.2 m
     positions: Optional[list[tuple[FiniteFloat, FiniteFloat]]] = None
+    headings: Optional[list[FiniteFloat]] = None  # unicycles [rad] (default: facing the law's velocity at theta_d)
 
     @field_validator("start_box")
     @classmethod
@@ -79,6 +80,8 @@ class RobotSettings(PlanarDynamics, Starts):
     @model_validator(mode="after")
     def _positions_match(self):
         self._check_count()
+        if self.headings is not None and (self.dynamics != "unicycle" or len(self.headings) != self.count):
+            raise ValueError(f"headings: one per robot ({self.count}) with dynamics = \"unicycle\" only")
         if not self.range > 2 * self.radius:
             raise ValueError(f"range: must exceed 2 radius = {2 * self.radius:g} m (robots would touch before "
                              "they are neighbours)")
@@ -166,13 +169,23 @@ SCALED = {
     ("mpc", "rho"): lambda L, S, T, scheme: 1 / S**2,
     ("mpc", "zeta"): lambda L, S, T, scheme: 1 / L**2,
     ("mpc", "eps_s"): lambda L, S, T, scheme: L,
+    # unicycles' limits and the safety filter's lengths and rates (its bounds when given)
+    ("robots", "max_speed"): lambda L, S, T, scheme: S,
+    ("robots", "min_speed"): lambda L, S, T, scheme: S,
+    ("robots", "max_turn_rate"): lambda L, S, T, scheme: 1 / T,
+    ("robots", "look_ahead"): lambda L, S, T, scheme: L,
+    ("safety", "margin"): lambda L, S, T, scheme: L,
+    ("safety", "gamma"): lambda L, S, T, scheme: 1 / T,
+    ("safety", "time_horizon"): lambda L, S, T, scheme: T,
+    ("safety", "max_speed"): lambda L, S, T, scheme: S,
+    ("safety", "max_acceleration"): lambda L, S, T, scheme: S / T,
 }
 
 
 def _defaults() -> dict:
     """Sec. 5.2's defaults of the scaled keys (eps_e = 4 r^2 and min_separation = 2 r + 0.2 m
     follow the scaled radius; the 0.2 m is scaled too)."""
-    tables = {"robots": RobotSettings, "mpc": MpcSettings}
+    tables = {"robots": RobotSettings, "mpc": MpcSettings, "safety": SafetyTable}
     out = {("duration",): DmpcScenario.model_fields["duration"].default}
     for path in SCALED:
         if len(path) == 2:
@@ -229,7 +242,8 @@ def apply_scale(data: dict) -> dict:
     data = {key: (dict(value) if isinstance(value, dict) else value) for key, value in data.items()}
     mpc = data.setdefault("mpc", {})
     robots = data.setdefault("robots", {})
-    if not isinstance(mpc, dict) or not isinstance(robots, dict):
+    safety = data.setdefault("safety", {}) if scaled else data.get("safety", {})
+    if not isinstance(mpc, dict) or not isinstance(robots, dict) or not isinstance(safety, dict):
         return data
     for key, value in tuned.items():  # the tuned keys without a unit (the scheme first: eta3's unit follows it)
         if ("mpc", key) not in SCALED and key not in mpc:
@@ -237,7 +251,9 @@ def apply_scale(data: dict) -> dict:
     scheme = mpc.get("avoidance", "exponential")
     time_unit = length / speed
     for path, default in _defaults().items():
-        table = data if len(path) == 1 else data[path[0]]
+        table = data if len(path) == 1 else data.get(path[0])
+        if not isinstance(table, dict):
+            continue
         if path[0] == "mpc" and path[-1] in tuned:
             default = tuned[path[-1]]
         elif not scaled:
@@ -293,7 +309,8 @@ class DmpcScenario(Header):
                                  f"{self.robots.count - 1})")
             if fault.at >= self.duration:
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
-        check_safety_margin(self.safety, self.robots.radius, self.robots.range)
+        check_safety_margin(self.safety, self.robots.radius, self.robots.range,
+                            self.robots.look_ahead if self.robots.dynamics == "unicycle" else 0.0)
         # a path is evaluated at every sub-step (contacts, the filter) and over the last cycle's horizon
         check_obstacles(self.obstacle, 2, self.duration + self.mpc.horizon, self.mpc.dt / self.simulation.substeps,
                         self.robots.radius, self.robots.positions)
@@ -303,9 +320,9 @@ class DmpcScenario(Header):
         if self.mpc.tuning == "tuned" and tuned_scheme is not None and self.mpc.avoidance != tuned_scheme:
             raise ValueError(f'mpc.tuning: the tuned settings were chosen for mpc.avoidance = "{tuned_scheme}" (not '
                              f'"{self.mpc.avoidance}"); leave mpc.avoidance out or set it to "{tuned_scheme}"')
-        if self.safety.filter == "orca" and self.robots.dynamics == "double":
-            raise ValueError('safety.filter: "orca" changes velocities (single integrators); with robots.dynamics = '
-                             '"double" use "cbf"')
+        if self.safety.filter == "orca" and self.robots.dynamics != "single":
+            raise ValueError(f'safety.filter: "orca" changes velocities (single integrators); with robots.dynamics = '
+                             f'"{self.robots.dynamics}" use "cbf"')
         if self.baseline.theta is not None:
             if self.mpc.mode != "none":
                 raise ValueError('baseline.theta: applies with mpc.mode = "none" only (the law alone)')

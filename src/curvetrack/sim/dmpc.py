@@ -73,6 +73,33 @@ class DmpcTrace(Trace):
     obstacle_collision_pairs: list = field(default_factory=list)
     obstacle_first_contact_s: dict = field(default_factory=dict)
     curve_blocked: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (T,) share of the curve blocked
+    heading: Optional[np.ndarray] = None  # (T, N) unicycles' headings psi [rad]
+    curve_distance_final: Optional[np.ndarray] = None  # (N,) |alpha| / |grad alpha| at the last sample [m]
+    # unicycles: the commands taken at every sub-step, their extremes (None: not a unicycle)
+    speed_min: Optional[float] = None
+    speed_max: Optional[float] = None
+    turn_rate_max: Optional[float] = None
+
+
+class _LimitLog:
+    """The extremes of a unicycle's commands (v, omega) over every sub-step."""
+
+    def __init__(self):
+        self.low, self.high, self.turn = np.inf, -np.inf, 0.0
+
+    def add(self, controls) -> None:
+        if controls is None or not len(controls):
+            return
+        finite = controls[np.all(np.isfinite(controls), axis=1)]
+        if len(finite):
+            self.low = min(self.low, float(finite[:, 0].min()))
+            self.high = max(self.high, float(finite[:, 0].max()))
+            self.turn = max(self.turn, float(np.abs(finite[:, 1]).max()))
+
+    def record(self) -> dict:
+        if not np.isfinite(self.low):
+            return {}
+        return {"speed_min": self.low, "speed_max": self.high, "turn_rate_max": self.turn}
 
 
 class DmpcWorld:
@@ -87,7 +114,8 @@ class DmpcWorld:
         self.plant = config.plant
         n, cycles, d = config.initial_positions.shape[0], config.cycles, config.plant.state_dim
         self.count = n
-        self.state = self.plant.initial_state(config.initial_positions)
+        self.state = (self.plant.initial_state(config.initial_positions, config.initial_headings)
+                      if config.initial_headings is not None else self.plant.initial_state(config.initial_positions))
         self.positions = np.empty((cycles + 1, n, 2))
         self.velocities = np.zeros((cycles + 1, n, 2))
         self.thetas = np.empty((cycles, n, 2))
@@ -104,6 +132,10 @@ class DmpcWorld:
         self.positions[0] = self.state[:, :2]
         if d == 4:
             self.velocities[0] = self.state[:, 2:4]
+        self.headings = np.empty((cycles + 1, n)) if d == 3 else None  # unicycles: psi at every sample
+        if self.headings is not None:
+            self.headings[0] = self.state[:, 2]
+        self.limits = _LimitLog()
         self.min_distance[0] = self.contacts.instant(self.state[:, :2], 0.0)
         self.cycle_contacts.instant(self.state[:, :2], 0.0)
         self.min_obstacle[0] = self.obstacle_log.instant(self.state[:, :2], 0.0)
@@ -138,10 +170,12 @@ class DmpcWorld:
             error = self._safety_rng.normal(0.0, config.noise_sigma, size=(self.count, 2)) if fresh else self._error
             wanted = plant.command(x, theta)
             started = time.perf_counter()
-            result = safety(x[:, :2] + error, wanted, x[:, 2:4] if x.shape[1] == 4 else None, step=h, t=start + k * h)
+            points, velocities = plant.filter_inputs(x)
+            result = safety(points + error, wanted, velocities, step=h, t=start + k * h)
             self.safety_time_s += time.perf_counter() - started
             self.safety.add(result)
             command = result.command
+            self.limits.add(plant.controls(x, command))
             x = plant.hold(x, command, h)
             x[stopped] = state[stopped]
             steps.append(x)
@@ -162,32 +196,39 @@ class DmpcWorld:
         stopped = self.stopped()  # crashed or stuck: the body stays where it is
         if config.safety is not None:
             steps, command = self._filtered(state, theta, stopped)
-            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else command
+            velocity = self.plant.commanded_velocity(steps[-1], command)
         else:
             steps = self.plant.trajectory(state, theta, dt, config.integration.substeps, config.integration.integrator)
-            velocity = steps[-1, :, 2:4] if steps.shape[2] == 4 else self.plant.law.velocity(steps[-1, :, :2], theta)
+            velocity = self.plant.velocity_of(steps[-1], theta)
+            if steps.shape[2] == 3:  # a unicycle's commands at every sub-step (within the limits by construction)
+                starts = np.concatenate([state[None], steps[:-1]]).reshape(-1, 3)
+                self.limits.add(self.plant.controls(starts, self.plant.command(starts, np.tile(theta, (len(steps), 1)))))
         # Where the field is not finite (alpha undefined there: log(x) at x <= 0, ...), a robot
         # is held where it was for the cycle, counted; no NaN reaches a state or W.
         held = ~(np.all(np.isfinite(steps), axis=(0, 2)) & np.all(np.isfinite(velocity), axis=1)
                  & np.isfinite(config.curve.alpha(steps[-1, :, :2])))
         if held.any():
-            steps[:, held] = state[held]
+            steps[:, held] = self.plant.rest(state, held)[held]
             velocity[held] = 0.0
-            if state.shape[1] == 4:
-                steps[:, held, 2:4] = 0.0
             self.field_fallbacks += int(held.sum())
         if stopped.any():
-            steps[:, stopped] = state[stopped]
+            steps[:, stopped] = self.plant.rest(state, stopped)[stopped]
             velocity[stopped] = 0.0
-            if state.shape[1] == 4:
-                steps[:, stopped, 2:4] = 0.0
         self.state = steps[-1]
         self.min_distance[cycle + 1] = self.contacts.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
         self.min_obstacle[cycle + 1] = self.obstacle_log.blocks(steps[None, :, :, :2], cycle * dt + self._substep_times[None])[0]
         self.positions[cycle + 1] = self.state[:, :2]
         self.cycle_contacts.instant(self.positions[cycle + 1], (cycle + 1) * dt)
         self.velocities[cycle + 1] = velocity
+        if self.headings is not None:
+            self.headings[cycle + 1] = self.state[:, 2]
         self.completed = cycle + 1
+
+    def _curve_distance(self, positions: np.ndarray) -> np.ndarray:
+        """|alpha| / |grad alpha| at ``positions`` (N, 2): the distance to the curve, to first order."""
+        curve = self.config.curve
+        with np.errstate(all="ignore"):
+            return np.abs(curve.alpha(positions)) / np.maximum(np.linalg.norm(curve.gradient(positions), axis=-1), 1e-12)
 
     def _blocked(self, done: int) -> np.ndarray:
         """The share of the curve blocked by the obstacles at each sample (empty without any): the
@@ -228,6 +269,9 @@ class DmpcWorld:
             obstacle_collision_pairs=self.obstacle_log.pairs,
             obstacle_first_contact_s=self.obstacle_log.first_contact_s,
             curve_blocked=self._blocked(done),
+            heading=None if self.headings is None else self.headings[: done + 1],
+            curve_distance_final=self._curve_distance(self.positions[done]),
+            **self.limits.record(),
             **recorded,
         )
 
@@ -260,8 +304,8 @@ def simulate_dmpc(
     try:
         for _ in range(cycles):
             measured = world.measure()
-            theta = controller.step(measured[:, :2], measured[:, 2:4] if measured.shape[1] == 4 else None,
-                                    should_stop=should_stop)
+            theta = controller.step(measured[:, :3] if measured.shape[1] == 3 else measured[:, :2],
+                                    measured[:, 2:4] if measured.shape[1] == 4 else None, should_stop=should_stop)
             world.advance(theta, controller.last_counts)
             if progress is not None:
                 progress(world.completed, cycles)

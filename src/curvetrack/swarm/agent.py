@@ -151,7 +151,8 @@ class Agent:
         """One MPC cycle on the world's state; the theta and the cycle's record to the world."""
         controller, log_size, fallbacks = self.controller, len(self.controller.log.cycle), self.controller.fallbacks
         d = controller.plant.state_dim
-        theta = controller.step(state.state[None, :2], state.state[None, 2:4] if d == 4 else None)
+        theta = controller.step(state.state[None, :3] if d == 3 else state.state[None, :2],
+                                state.state[None, 2:4] if d == 4 else None)
         stats = self.links.stats
         put(self.session, self.keys.theta(k, self.robot),
             Theta(theta[0], int(controller.last_counts[0]), controller.fallbacks - fallbacks, stats.sent_cycle,

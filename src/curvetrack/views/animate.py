@@ -148,6 +148,9 @@ class _Planar(_Scene):
         for disc in self.discs:
             ax.add_patch(disc)
         self.trails = [ax.plot([], [], lw=1.0, alpha=0.5)[0] for _ in range(n)]
+        self.heading = np.asarray(result.arrays["heading"], dtype=float) if "heading" in result.arrays else None
+        self.heading_lines = LineCollection([], colors="k", linewidths=1.6, zorder=3)  # unicycles: the way they face
+        ax.add_collection(self.heading_lines)
         self.link_lines = LineCollection([], colors=(0.2, 0.35, 0.8, 0.35), linewidths=0.8)
         ax.add_collection(self.link_lines)
         self.rings = {pair: plt.Circle((0, 0), 1.4 * self.radius, fill=False, ec="red", lw=2.0, visible=False)
@@ -195,6 +198,10 @@ class _Planar(_Scene):
             tail = self.position[max(0, k - self.trail): k + 1, i]
             self.trails[i].set_data(tail[:, 0], tail[:, 1])
             self.trails[i].set_color(disc.get_facecolor())
+        if self.heading is not None:
+            psi = self.heading[min(k, len(self.heading) - 1)]
+            tips = p + 1.2 * self.radius * np.column_stack([np.cos(psi), np.sin(psi)])
+            self.heading_lines.set_segments(np.stack([p, tips], axis=1))
         if self.links and self.range > 0:
             d = np.linalg.norm(p[:, None] - p[None], axis=-1)
             rows, cols = np.nonzero(np.triu(d <= self.range, 1))

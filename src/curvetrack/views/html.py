@@ -102,6 +102,8 @@ def _player_data(result) -> dict:
         data["curves"] = [[_rounded(reference[frames, i]) for i in range(reference.shape[1])]]
         data["curve_times"] = [0.0]
     data.update(_obstacle_data(result, t[frames], dim))
+    if "heading" in result.arrays:  # unicycles: psi (F, N) [rad]
+        data["heading"] = _rounded(np.asarray(result.arrays["heading"], dtype=float)[frames], 4)
     return data
 
 

@@ -97,7 +97,11 @@
       if (P[i][0] === null) { drawnAt.push(null); continue; }
       var q = project(P[i]); drawnAt.push(q);
       ctx.fillStyle = hue(i, k); ctx.beginPath(); ctx.arc(q[0], q[1], Math.max(3, D.radius * q[2]), 0, 2 * Math.PI);
-      ctx.globalAlpha = 0.75; ctx.fill(); ctx.globalAlpha = 1; }
+      ctx.globalAlpha = 0.75; ctx.fill(); ctx.globalAlpha = 1;
+      if (D.heading && D.heading[k][i] !== null) {  // a unicycle: the way it faces
+        var a = D.heading[k][i], tip = project([P[i][0] + 1.2 * D.radius * Math.cos(a), P[i][1] + 1.2 * D.radius * Math.sin(a)]);
+        ctx.strokeStyle = "#111"; ctx.lineWidth = 2; ctx.beginPath(); ctx.moveTo(q[0], q[1]); ctx.lineTo(tip[0], tip[1]);
+        ctx.stroke(); } }
     ctx.strokeStyle = "#d00"; ctx.lineWidth = 2.5;
     Object.keys(contact).forEach(function (key) {  // in contact now, or within a second of the first contact
       var ij = key.split("-"), a = drawnAt[+ij[0]], b = drawnAt[+ij[1]]; if (!a || !b) return;
@@ -114,7 +118,7 @@
     ctx.fillText("t = " + t.toFixed(2) + " s" + (D.W ? "   W = " + Number(D.W[k]).toPrecision(4) : ""), 12, 20);
     label.textContent = "t = " + t.toFixed(2) + " s";
     state.textContent = JSON.stringify({frame: k, t: t, robots: n, position: P, drawn: drawnAt.length,
-                                        firstFrameMs: first, obstacles: centres});
+                                        firstFrameMs: first, obstacles: centres, heading: D.heading ? D.heading[k] : null});
     document.body.dataset.frame = String(k);
   }
   function go(k) { frame = Math.max(0, Math.min(D.t.length - 1, k)); slider.value = String(frame); draw(); }

@@ -134,6 +134,10 @@ def plot_trajectories(result: RunResult, path: Path) -> Path:
         ax.plot(position[:, i, 0], position[:, i, 1], color=c, lw=0.9)
         ax.plot(position[0, i, 0], position[0, i, 1], "o", mfc="none", color=c, ms=6)
         ax.add_patch(plt.Circle(position[-1, i], radius, color=c, alpha=0.6))
+    if "heading" in result.arrays:  # unicycles: where each one faces at the end
+        psi = np.asarray(result.arrays["heading"], dtype=float)[-1]
+        ax.quiver(position[-1, :, 0], position[-1, :, 1], np.cos(psi), np.sin(psi), angles="xy", scale_units="xy",
+                  scale=1 / (1.6 * radius), width=0.004, color="k", zorder=3)
     m = result.metrics
     title = f"{m.robots} robots, {m.mode}: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}"
     if m.min_obstacle_distance is not None:
