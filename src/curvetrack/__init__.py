@@ -45,6 +45,7 @@ from curvetrack.starts import sample_positions
 __version__ = "0.1.0"
 
 __all__ = [
+    "BacksteppingStepper",
     "DmpcController",
     "ExpressionError",
     "ParameterizedFieldLaw",
@@ -87,6 +88,7 @@ def markdown(results) -> str:
 _LAZY = {"RunResult": ("curvetrack.experiments.result", "RunResult"),
          "SweepResult": ("curvetrack.studies.sweep", "SweepResult"),
          "DmpcController": ("curvetrack.dmpc.controller", "DmpcController"),
+         "BacksteppingStepper": ("curvetrack.controllers.backstepping", "BacksteppingStepper"),
          "compose": ("curvetrack.dmpc.blocks", "compose")}
 
 

@@ -49,7 +49,7 @@ from curvetrack.dynamics.quadrotor import (
 from curvetrack.params import Params, PositiveFloat, PositiveVector3, StrictBool
 
 __all__ = ["GAINS_5_1", "GAINS_5_4", "BacksteppingGains", "ReferenceJet", "ControllerState", "ControlOutput",
-           "IntegralBackstepping", "wrap_angle", "REFERENCE_SIZE", "MEMORY_SIZE"]
+           "IntegralBackstepping", "BacksteppingStepper", "wrap_angle", "REFERENCE_SIZE", "MEMORY_SIZE"]
 
 REFERENCE_SIZE = 18  # xi_r and its 1st-4th derivatives (15), psi_r, psi_r', psi_r''
 MEMORY_SIZE = 6  # X_xi (3), X_psi, T, T'
@@ -334,3 +334,44 @@ class IntegralBackstepping:
         (out,) = self._law(x, reference.rows(), mem, acceleration, jerk)
         return ControlOutput(memory.thrust, memory.thrust_rate, out[:, 0], out[:, 1:4], out[:, 8:11], out[:, 11],
                              out[:, 4:7], out[:, 7], out[:, 12:15], out[:, 15:18])
+
+
+class BacksteppingStepper:
+    """The controller of Sec. 3.3 advanced one period at a time from NumPy, for N vehicles of any
+    simulator (rotorpy's, a real fleet's): the one period function the cascade's loop runs
+    (:meth:`IntegralBackstepping.period_function`), mapped over the vehicles, with the
+    controller's own states (the integrals X_xi, X_psi and the thrust T, T') kept inside.
+
+    Each :meth:`step` takes:
+
+    - ``states`` (N, 18): position (3), velocity (3), the rotation matrix R (body to world, 9,
+      row-major) and the body rates (3), as :class:`~curvetrack.dynamics.quadrotor.QuadState`
+      packs them;
+    - ``references`` (N, 18): the reference jet, :meth:`ReferenceJet.rows` (position and its first
+      four derivatives, yaw and its first two);
+    - ``est`` (N, 6): what the vehicles' acceleration and jerk differ from the nominal model's —
+      (b, b') / m for the "measured" reading of Remark 3.2, where b is the external force; zero
+      (the default) for the "model" reading.
+
+    It returns (N, 6) [T, T', T'', torque (3)]. The simulator applies the thrust
+    T + T' s + T'' s² / 2 over the period (s from its start; Table 5.2's thrust limits) and holds
+    the torques, before its own rotor limits. A non-finite output never leaves it: zero torque,
+    the thrust held, counted in ``fallbacks``."""
+
+    def __init__(self, controller: IntegralBackstepping, dt: float, count: int):
+        self.controller, self.dt = controller, float(dt)
+        self._period = Mapped(controller.period_function(self.dt))
+        self.memory = controller.initial_state(count).pack()
+        self.fallbacks = 0
+
+    def step(self, states: np.ndarray, references: np.ndarray, est: np.ndarray | None = None) -> np.ndarray:
+        states = np.atleast_2d(np.asarray(states, dtype=float))
+        references = np.atleast_2d(np.asarray(references, dtype=float))
+        count = self.memory.shape[0]
+        if states.shape != (count, 18) or references.shape != (count, 18):
+            raise ValueError(f"states, references: expected (N, 18) each with N = {count}, got {states.shape} and "
+                             f"{references.shape}")
+        est = np.zeros((count, 6)) if est is None else np.atleast_2d(np.asarray(est, dtype=float))
+        u, self.memory, fallback = self._period(states, references, self.memory, est)
+        self.fallbacks += int(np.count_nonzero(fallback))
+        return u

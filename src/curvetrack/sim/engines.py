@@ -25,7 +25,8 @@ import numpy as np
 
 from curvetrack.codegen import Mapped, compile_library, default_threads, threads_for
 
-__all__ = ["PeriodBatch", "CascadeKernel", "CascadeEngine", "CompiledEngine", "MappedEngine", "ENGINES", "make_engine"]
+__all__ = ["PeriodBatch", "CascadeKernel", "CascadeEngine", "CompiledEngine", "MappedEngine", "ENGINES", "make_engine",
+           "HostPlant", "HostPlantEngine"]
 
 _DRIVER = Path(__file__).with_name("engine_periods.c")
 
@@ -149,6 +150,72 @@ class CompiledEngine:
         library = ctypes.CDLL(str(compile_library("cascade", [function], (_DRIVER,))))
         library.ct_run_periods.argtypes = [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 12
         return _CompiledKernel(library, _sizes(function), steps, self.threads)
+
+
+class HostPlant(Protocol):
+    """A vehicle simulated elsewhere (rotorpy's multirotor, a hardware-in-the-loop rig) that the
+    cascade's loop can fly (:class:`HostPlantEngine`)."""
+
+    def step(self, states: np.ndarray, thrust: np.ndarray, torque: np.ndarray, dt: float) -> np.ndarray:
+        """The states (N, 18) after ``dt`` [s] from ``states`` (N, 18) — position, velocity, R
+        (body to world, row-major), body rates — with the collective ``thrust`` (N,) [N] and body
+        ``torque`` (N, 3) [N m] held: the host's own rotor limits, motors and integration."""
+
+
+@dataclass
+class _HostKernel:
+    plant: HostPlant
+    control: Mapped  # the controller's period function (IntegralBackstepping.period_function)
+    steps: int
+    dt: float  # the plant step [s]
+    thrust_limits: tuple[float, float]
+
+    def run(self, x, memory, references, estimates, forces) -> PeriodBatch:
+        count, periods = x.shape[0], references.shape[0]
+        starts, applied, positions, fallbacks = [], [], [], 0
+        finite = np.ones(count, dtype=bool)
+        low, high = self.thrust_limits
+        for k in range(periods):
+            starts.append(x.copy())
+            u, memory_next, fallback = self.control(x, references[k], memory, estimates[k])
+            memory[:] = memory_next
+            fallbacks += int(np.count_nonzero(fallback[:, 0] > 0.5))
+            steps = []
+            for j in range(self.steps):
+                s = j * self.dt
+                thrust = np.clip(u[:, 0] + u[:, 1] * s + 0.5 * u[:, 2] * s * s, low, high)
+                if j == 0:
+                    applied.append(np.column_stack([thrust, u[:, 3:6]]))
+                x[:] = self.plant.step(x.copy(), thrust, u[:, 3:6].copy(), self.dt)
+                steps.append(x[:, 0:3].copy())
+            positions.append(np.array(steps))
+            finite = np.all(np.isfinite(x[:, 0:15]), axis=1)
+            if not finite.all():
+                break
+        done = len(starts)
+        return PeriodBatch(done, np.array(starts).reshape(done, count, -1), np.array(applied).reshape(done, count, -1),
+                           np.array(positions).reshape(done, self.steps, count, 3), np.zeros(count, dtype=np.int64),
+                           fallbacks, finite)
+
+
+@dataclass
+class HostPlantEngine:
+    """The cascade's loop (:func:`~curvetrack.sim.cascade.simulate_cascade`) flying vehicles
+    simulated by ``plant`` (a :class:`HostPlant`) instead of curvetrack's: at every controller
+    period the backstepping controller's own period function (mapped over the vehicles), then
+    the thrust T + T' s + T'' s^2 / 2 (Table 5.2's limits) and the torques held over each plant
+    step of the host. The external forces of the scenario's ``[[disturbance]]`` are the host's
+    business (not applied); the host's rotor limits are not counted."""
+
+    plant: HostPlant
+    controller: object  # curvetrack.controllers.backstepping.IntegralBackstepping
+    rates: object  # curvetrack.sim.cascade.LoopRates
+    name: str = "host"
+
+    def kernel(self, function: ca.Function, steps: int) -> CascadeKernel:
+        control = Mapped(self.controller.period_function(1.0 / self.rates.controller_rate))
+        return _HostKernel(self.plant, control, steps, 1.0 / self.rates.plant_rate,
+                           tuple(self.controller.params.thrust_limits))
 
 
 ENGINES = {"compiled": CompiledEngine, "mapped": MappedEngine}
