@@ -110,6 +110,8 @@ class DmpcExperiment(Experiment):
         Column("messages lost", lambda r: share(r.messages_lost, r.messages_sent)),
         Column("safety interventions", lambda r: share(r.safety_interventions, r.safety_steps)),
         Column("safety infeasible", lambda r: r.safety_infeasible if r.safety_steps else "-"),
+        Column("trials touching an obstacle", lambda r: f"{r.trials_with_obstacle_contact}/{r.trials_done}"
+               if r.min_obstacle_distance is not None else "-"),
     )
     sweep_boxes = (
         BoxPlot("W_final", "W(t_f)", lambda rows, arrays: np.array([r.W_final for r in rows], dtype=float)),
