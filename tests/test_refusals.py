@@ -121,6 +121,10 @@ CASES = [
     ("animate colour", ["animate", "nowhere", "--colour", "bogus"]),
     ("example rho", ["example", "admm", "--rho", "0", "--out", "out"]),
     ("unknown command", ["bogus"]),
+    # a swarm agent's endpoint on an address that is not this machine's (a name that cannot
+    # resolve: test_swarm.py, the resolver's own words vary)
+    ("agent listening on another machine", ["agent", SMALL, "--robot", "0", "--connect", "tcp/127.0.0.1:7447",
+                                            "--listen", "tcp/8.8.8.8:5000", "--wait", "2"]),
     # unicycles (docs/explanation/unicycles.md)
     ("unicycle turn rate zero", _run(UNI, "robots.max_turn_rate=0")),
     ("unicycle speed negative", _run(UNI, "robots.max_speed=-1")),

@@ -295,3 +295,13 @@ def test_the_inbox_wakes_a_round_once_all_it_waits_for_is_in():
     # woken when both were in, long before the deadline
     assert set(got) == {("bcast", 3, None, 1), ("bcast", 3, None, 2)} and time.monotonic() - began < 30.0
     assert inbox.take(("prop", 3, 0, 2)) is not None
+
+
+def test_an_agent_that_cannot_reach_its_world_says_so_in_one_line(run_main):
+    """An endpoint whose name cannot resolve: one line naming the keys, exit 2 (the resolver's own
+    words follow, and vary between machines)."""
+    code, _, err = run_main(["agent", "scenarios/dmpc-distributed-small.toml", "--robot", "0", "--connect",
+                             "tcp/no.such.host.invalid:7447", "--wait", "2"])
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1
+    assert lines[0].startswith("curvetrack: error: --connect, --listen: cannot open tcp/no.such.host.invalid:7447")

@@ -51,7 +51,11 @@ class Agent:
             raise AgentError(str(error)) from None
         self.settings, self.robot, self.count, self.run, self.echo = settings, robot, count, run, echo
         self.pace, self.wait, self.round_wait, self.connect = pace, wait, round_wait, connect
-        self.session = open_session(listen=[listen], connect=[connect])
+        try:
+            self.session = open_session(listen=[listen], connect=[connect])
+        except Exception as error:  # zenoh.ZError: an endpoint that cannot be resolved or bound
+            reason = str(error).split(" at /", 1)[0].splitlines()[0]
+            raise AgentError(f"--connect, --listen: cannot open {connect} (listening on {listen}): {reason}") from None
         self.inbox = Inbox(self.keys)
         self.world_alive = [True]
         self.held: list = []
