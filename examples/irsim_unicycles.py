@@ -70,8 +70,7 @@ def run(seconds: float = 40.0, robots: int = 6, seed: int = 0) -> dict:
             collided |= {i for i, robot in enumerate(env.robot_list) if robot.collision_flag}
         poses = np.array([robot.state[:3, 0] for robot in env.robot_list])
         env.end()
-    curve = controller.plant.law.curve
-    distance = np.abs(curve.alpha(poses[:, :2])) / np.linalg.norm(curve.gradient(poses[:, :2]), axis=1)
+    distance = controller.plant.law.curve.distance(poses[:, :2])
     return {"robots": robots, "seconds": seconds, "irsim_step_s": STEP, "chosen": controller.chosen,
             "robots_in_collision": sorted(collided), "max_distance_to_curve_m": float(distance.max()),
             "diagnostics": controller.diagnostics}

@@ -76,6 +76,12 @@ class PlanarCurve:
         """Exact Hessian of alpha, (..., 2) -> (..., 2, 2)."""
         return _rows(self._function("hessian"), points).reshape(np.shape(points)[:-1] + (2, 2))
 
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """The distance of ``points`` (..., 2) to the curve to first order, |alpha| / |grad alpha|
+        [m] (nan where alpha is not finite)."""
+        with np.errstate(all="ignore"):
+            return np.abs(self.alpha(points)) / np.maximum(np.linalg.norm(self.gradient(points), axis=-1), 1e-9)
+
     def W(self, points: np.ndarray) -> np.ndarray:
         """The convergence function (5.7): sum over robots of alpha^2; points (..., N, 2)."""
         return np.sum(self.alpha(points) ** 2, axis=-1)

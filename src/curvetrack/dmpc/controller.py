@@ -48,6 +48,18 @@ class ControllerDiagnostics:
     filter_infeasible: int
 
 
+def _revalidated(name: str, table, changes: dict):
+    """The scenario table ``name`` with ``changes``, through its own rules; ValueError in one line
+    naming the key."""
+    try:
+        return type(table).model_validate({**table.model_dump(), **changes})
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"] if not isinstance(part, int))
+        message = first["msg"].removeprefix("Value error, ")
+        raise ValueError(f"{name}.{where}: {message}" if where else f"{name}.{message}") from None
+
+
 class DmpcController:
     """One MPC cycle at a time: :meth:`step` on measured states returns the theta (N, 2) to
     apply. ``strategy`` chooses theta; ``plant`` is the closed-loop model (its law holds the
@@ -120,15 +132,9 @@ class DmpcController:
         robots = {"count": len(poses), "positions": [tuple(p) for p in poses[:, :2].tolist()], "start_box": None}
         if width == 3:
             robots["headings"] = poses[:, 2].tolist()
-        try:  # the tables re-validated with the host's choices (their rules: whole steps, starts apart, ...)
-            tables = {"mpc": type(scenario.mpc).model_validate({**scenario.mpc.model_dump(), "dt": dt,
-                                                                 "horizon": horizon}),
-                      "robots": type(scenario.robots).model_validate({**scenario.robots.model_dump(), **robots})}
-        except ValidationError as error:
-            first = error.errors()[0]
-            where = ".".join(str(part) for part in first["loc"] if not isinstance(part, int))
-            table = "mpc" if "horizon" in str(first) or where in type(scenario.mpc).model_fields else "robots"
-            raise ValueError(f"{table}.{where or 'positions'}: {first['msg']}") from None
+        # the tables re-validated with the host's choices (their rules: whole steps, starts apart, ...)
+        tables = {name: _revalidated(name, getattr(scenario, name), changes)
+                  for name, changes in (("mpc", {"dt": dt, "horizon": horizon}), ("robots", robots))}
         controller = cls.from_scenario(scenario.model_copy(update={**tables, "duration": dt}), backend)
         controller.host_dt, controller.steps_per_cycle = float(host_dt), int(steps)
         controller.chosen = {"mpc.dt": dt, "mpc.horizon": horizon, "host steps per cycle": int(steps)}

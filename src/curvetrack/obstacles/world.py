@@ -71,9 +71,7 @@ class ObstacleTable(Params):
     def _safe_path(cls, value):
         if value is None:
             return value
-        for text in value:
-            if len(text) > 10000:
-                raise ValueError("longer than 10000 characters")
+        for text in value:  # the parser refuses text beyond its own length limit
             try:
                 parse(text, variables=("t",))
             except ExpressionError as error:
@@ -237,6 +235,18 @@ class Obstacles:
             signed[:, k], normals[:, k] = surface_distance(points, body, centres[k])
         return signed, normals
 
+    def distances_at(self, points: np.ndarray, times) -> np.ndarray:
+        """Signed distances (T, N, O) of points (T, N, dim) from every obstacle's surface, those
+        of row k at ``times[k]``: all times at once (a loop over the obstacles only)."""
+        points = np.asarray(points, dtype=float)
+        steps, count = points.shape[:2]
+        flat = points.reshape(-1, self.dim)
+        centres = self.centres(times)  # (T, O, dim)
+        out = np.empty((steps * count, len(self)))
+        for k, body in enumerate(self.bodies):
+            out[:, k] = surface_distance(flat, body, np.repeat(centres[:, k], count, axis=0))[0]
+        return out.reshape(steps, count, len(self))
+
     def sensed(self, points: np.ndarray, t: float) -> np.ndarray:
         """(N, O) bool: the obstacles each robot at ``points`` knows at t (``sensing_range``)."""
         if self.sensing_range is None:
@@ -315,12 +325,7 @@ def blocked_share(lines: list, obstacles: Obstacles, radius: float, times) -> np
     total = lengths.sum()
     if not total > 0:
         return np.zeros(len(times))
-    moving = obstacles.moving.any()
-    out = np.empty(len(times))
-    for k, t in enumerate(times):
-        if k and not moving:
-            out[k] = out[0]
-            continue
-        blocked = np.any(obstacles.distances(mids, t)[0] < radius, axis=1)
-        out[k] = float(lengths[blocked].sum() / total)
-    return out
+    if not obstacles.moving.any():  # the same at every time
+        return np.full(len(times), float(lengths[np.any(obstacles.distances(mids, 0.0)[0] < radius, axis=1)].sum() / total))
+    blocked = np.any(obstacles.distances_at(np.broadcast_to(mids, (len(times), *mids.shape)), times) < radius, axis=2)
+    return blocked @ lengths / total

@@ -143,11 +143,7 @@ class ObstacleLog(_FirstContacts):
             return out
         flat_t = np.asarray(times, dtype=float).ravel()
         flat = positions.reshape(blocks * steps, n, -1)[..., : self.obstacles.dim]
-        if self.obstacles.moving.any():
-            centres = self.obstacles.centres(flat_t)  # (T, O, dim)
-            signed = np.stack([self.obstacles.distances(flat[k], flat_t[k], centres[k])[0] for k in range(len(flat_t))])
-        else:  # static: every step's points at once
-            signed = self.obstacles.distances(flat.reshape(-1, flat.shape[-1]), 0.0)[0].reshape(len(flat_t), n, -1)
+        signed = self.obstacles.distances_at(flat, flat_t)  # (T, N, O), every step at once
         self.closest = np.minimum(self.closest, signed.min(axis=(0, 1)))
         touching = signed < self.radius  # (T, N, O)
         if touching.any():

@@ -224,12 +224,6 @@ class DmpcWorld:
             self.headings[cycle + 1] = self.state[:, 2]
         self.completed = cycle + 1
 
-    def _curve_distance(self, positions: np.ndarray) -> np.ndarray:
-        """|alpha| / |grad alpha| at ``positions`` (N, 2): the distance to the curve, to first order."""
-        curve = self.config.curve
-        with np.errstate(all="ignore"):
-            return np.abs(curve.alpha(positions)) / np.maximum(np.linalg.norm(curve.gradient(positions), axis=-1), 1e-12)
-
     def _blocked(self, done: int) -> np.ndarray:
         """The share of the curve blocked by the obstacles at each sample (empty without any): the
         curve inside the region the run covers (robots, start box, obstacles), 1 m wider."""
@@ -270,7 +264,7 @@ class DmpcWorld:
             obstacle_first_contact_s=self.obstacle_log.first_contact_s,
             curve_blocked=self._blocked(done),
             heading=None if self.headings is None else self.headings[: done + 1],
-            curve_distance_final=self._curve_distance(self.positions[done]),
+            curve_distance_final=self.config.curve.distance(self.positions[done]),
             **self.limits.record(),
             **recorded,
         )

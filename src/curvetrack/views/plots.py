@@ -73,9 +73,7 @@ def contour_lines(expr: str, bounds: tuple[float, float, float, float], resoluti
 def curve_distance(expr: str, positions: np.ndarray) -> np.ndarray:
     """The first-order distance |alpha| / |grad alpha| [m] of ``positions`` (..., 2) to the curve
     alpha(x, y) = ``expr`` (nan where it is not finite)."""
-    curve = curve_from_expression(expr)
-    with np.errstate(all="ignore"):
-        return np.abs(curve.alpha(positions)) / np.maximum(np.linalg.norm(curve.gradient(positions), axis=-1), 1e-9)
+    return curve_from_expression(expr).distance(positions)
 
 
 def _curve_contour(ax, expr: str, bounds: tuple[float, float, float, float]) -> None:
