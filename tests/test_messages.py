@@ -39,7 +39,10 @@ def test_every_kind_round_trips(d, values, counts, solves, robot):
     v = np.asarray(values)
     rng = np.random.default_rng(solves)
     every = [
-        m.State(v[:d], float(v[d])), m.Broadcast(v[:d], v[d:d + 2]), m.Proposal(v[:2], v[2:4]), m.Consensus(v[:2]),
+        m.State(v[:d], float(v[d])),
+        m.State(v[:d], float(v[d]), np.arange(solves % 5), np.arange(solves % 3), np.arange(solves % 3) == 1,
+                np.tile(v[:d], (solves % 3, 1))),
+        m.Iterate(robot, v[:2], v[2:4], v[4:6]), m.Broadcast(v[:d], v[d:d + 2]), m.Proposal(v[:2], v[2:4]), m.Consensus(v[:2]),
         m.Lost(), m.NotPartner(), m.Hello(), m.Join(robot), m.Welcome(robot),
         m.Theta(v[:2], *counts, float(v[5]), rng.uniform(0, 1, solves), rng.uniform(size=solves) > 0.5),
     ]

@@ -23,6 +23,10 @@ whether each arrives:
   (the state broadcasts: a lost one leaves the last received, a neighbour not heard from since
   it came within range is not in the problem) or "sensed" (measured by the robot itself each cycle, e.g. on-board
   ranging: exact, while theta_jj still comes by message);
+- ``sense_stopped``: a stopped robot (its agent crashed) within range is seen by the robots'
+  range sensors each cycle (its measured state, a fixed obstacle once presumed dead), so that a
+  robot that comes within range only after the crash still avoids it (true, the default), or is
+  known only from its last message (false: the rule before, under which such a robot was run into);
 - ``stale_states``: a state received k cycles ago is "predict"-ed forward k dt by the
   neighbour's closed-loop model under the theta_jj of the same message (what the MPC would
   predict for it), or "hold" (used as received).
@@ -70,6 +74,7 @@ class NetworkSettings(Params):
     timeout: Int(ge=1, le=1000) = 3
     seed: Optional[Int(ge=0)] = None  # default: from the scenario's seed
     positions: Literal["messages", "sensed"] = "messages"
+    sense_stopped: bool = True
     stale_states: Literal["predict", "hold"] = "predict"
 
     @property
@@ -280,6 +285,9 @@ class SimulatedNetwork(Links):
         self.held_theta[got_r, got_s] = theta[got_s]
         if self.settings.positions == "sensed":
             got_r, got_s = np.nonzero(link)
+        elif self.settings.sense_stopped and crashed.any():  # a stopped body within range is seen
+            seen_r, seen_s = np.nonzero(link & crashed[None, :])
+            got_r, got_s = np.concatenate([got_r, seen_r]), np.concatenate([got_s, seen_s])
         self.held_state[got_r, got_s] = measured[got_s]
         self.held_cycle[got_r, got_s] = cycle
         self.known[got_r, got_s] = True

@@ -33,6 +33,63 @@ class AgentError(SwarmError):
     """A one-line refusal of the agent (exit 2)."""
 
 
+def process_age_s() -> Optional[float]:
+    """Wall seconds since this process was created (Linux ``/proc``; None elsewhere)."""
+    try:
+        with open("/proc/self/stat") as stat, open("/proc/uptime") as uptime:
+            started = int(stat.read().rsplit(")", 1)[1].split()[19]) / os.sysconf("SC_CLK_TCK")
+            return float(uptime.read().split()[0]) - started
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        return None
+
+
+def thread_cpu_s() -> dict[str, float]:
+    """CPU seconds (user + system) of this process's threads, summed by thread name (Linux
+    ``/proc``: Zenoh names its runtime's threads ``rx-0``, ``tx-0``, ...; empty elsewhere)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:  # pragma: no cover - not Linux
+        return out
+    for task in tasks:
+        try:
+            with open(f"/proc/self/task/{task}/stat") as stat:
+                text = stat.read()
+        except OSError:
+            continue
+        name = text[text.index("(") + 1: text.rindex(")")]
+        fields = text.rsplit(")", 1)[1].split()
+        out[name] = out.get(name, 0.0) + (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+class CpuClock:
+    """Where an agent's CPU goes: the process (every thread: Python's and Zenoh's), the main
+    thread (the cycle's Python and the solves) and the solves alone, over the cycles; and the
+    start-up (process creation to the first cycle: wall and CPU)."""
+
+    def __init__(self):
+        self.process = self.thread = None
+        self.startup_wall_s = self.startup_cpu_s = None
+
+    def start(self) -> None:
+        self.process, self.thread = time.process_time(), time.thread_time()
+        self.startup_wall_s, self.startup_cpu_s = process_age_s(), self.process
+        self.threads = thread_cpu_s()
+
+    def report(self, cycles: int, solve_s: float) -> dict:
+        if self.process is None or cycles <= 0:
+            return {}
+        per = lambda seconds: 1e3 * seconds / cycles  # noqa: E731
+        return {"cycles": cycles, "process_ms_per_cycle": per(time.process_time() - self.process),
+                "main_thread_ms_per_cycle": per(time.thread_time() - self.thread),
+                "solve_ms_per_cycle": per(solve_s), "startup_wall_s": self.startup_wall_s,
+                "threads_ms_per_cycle": {name: per(seconds - self.threads.get(name, 0.0))
+                                         for name, seconds in sorted(thread_cpu_s().items())},
+                "startup_cpu_s": self.startup_cpu_s}
+
+
 class Agent:
     """Robot ``robot``'s agent of a run (see the module docstring), connected at construction."""
 
@@ -149,6 +206,8 @@ class Agent:
         state = decode(payload)
         self.links.cycle, self.links.cycle_start = newest, self.inbox.arrival(("state", newest, None, self.robot)) \
             - state.since_cycle_start
+        self.links.reach = state.reach
+        self.links.sensed = (state.sensed, state.stopped, state.sensed_states)
         return newest, state
 
     def cycle(self, k: int, state: State) -> None:
@@ -168,8 +227,11 @@ class Agent:
         from curvetrack.admm.network import FaultSchedule
 
         started, faults, k = self.handshake(), FaultSchedule(self.settings.fault, self.count), 0
+        cpu = CpuClock()
         while (arrived := self.next_state(k)) is not None:
-            started.set()  # the run is on: no more hellos
+            if not started.is_set():
+                started.set()  # the run is on: no more hellos
+                cpu.start()
             k, state = arrived
             if faults.active("crash", k * self.settings.mpc.dt)[self.robot]:
                 self.echo(f"agent {self.robot}: crashed (fault) at t = {k * self.settings.mpc.dt:g} s")
@@ -177,7 +239,8 @@ class Agent:
             self.cycle(k, state)
             k += 1
         started.set()
-        report = {**self.links.stats.report(), "cycles": self.controller.cycle}
+        report = {**self.links.stats.report(), "cycles": self.controller.cycle,
+                  "cpu": cpu.report(self.controller.cycle, sum(self.controller.log.time))}
         self.session.put(self.keys.report(self.robot), json.dumps(report).encode())
         time.sleep(0.05)  # let the report leave before the session closes
         return report

@@ -22,7 +22,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from curvetrack.admm.agent import Neighbourhood, limited_neighbourhood
+from curvetrack.admm.agent import Neighbourhood
 from curvetrack.admm.network import CycleView, FaultSchedule, Links, NetworkSettings
 from curvetrack.swarm.bus import Inbox, Keys, put
 from curvetrack.swarm.messages import Broadcast, Consensus, Lost, NotPartner, Proposal, decode
@@ -96,6 +96,9 @@ class ZenohLinks(Links):
         self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7, self.robot])
         self.alive = alive
         self.cycle = 0  # the world's cycle, set by the agent before each step
+        self.reach: Optional[np.ndarray] = None  # the robots in radio range this cycle (the world's State)
+        self.sensed: Optional[tuple] = None  # what the sensors see: (robots, stopped, states)
+        self._stopped: set[int] = set()
         n = self.count
         self.known = np.zeros(n, dtype=bool)
         self.held_state = np.zeros((n, self.d))
@@ -152,7 +155,7 @@ class ZenohLinks(Links):
         self.stats.received += len(got)
         self.stats.missing += sum(1 for j in senders if (kind, self.cycle, n, j) not in got and j in alive_now)
         if kind == "prop" and n == 0:  # markers of those this robot does not count, if any came early
-            for j in list(alive_now - set(senders) - {self.robot}):
+            for j in list(self._reach_alive() - set(senders) - {self.robot}):
                 early = self.inbox.take((kind, self.cycle, n, j))
                 if early is not None and isinstance(decode(early), NotPartner):
                     self._absent.add(j)
@@ -169,13 +172,22 @@ class ZenohLinks(Links):
         self._absent = set()
         own = np.asarray(measured, dtype=float)[0]
         alive = self.alive() - {i}
-        self._exchange_states(own, theta[0], sorted(alive))
-        neighbours, truncated = self._link(own, comm_range, max_neighbours)
-        dead = self._presumed_dead(alive)
-        return self._view(own, theta[0], neighbours, dead, truncated)
+        reach = self.reach if self.reach is not None else np.array(sorted(alive), dtype=int)
+        self.known &= self._in(reach)  # a robot out of range is forgotten: its state must come again
+        self._exchange_states(own, theta[0], [int(j) for j in reach if int(j) in alive])
+        self._sense()
+        neighbours = reach[self.known[reach]] if len(reach) else reach
+        self.linked = self._in(neighbours)
+        dead = self._presumed_dead(alive - self._stopped)
+        return self._view(own, theta[0], np.sort(neighbours), dead, False)
+
+    def _in(self, robots) -> np.ndarray:
+        out = np.zeros(self.count, dtype=bool)
+        out[np.asarray(robots, dtype=int)] = True
+        return out
 
     def _exchange_states(self, own: np.ndarray, theta_own: np.ndarray, others: list[int]) -> None:
-        """Line 8: (x_ii, theta_ii) to every live robot (those out of range ignore it), and theirs held."""
+        """Line 8: (x_ii, theta_ii) to every live robot in radio range, and theirs held."""
         k, i = self.cycle, self.robot
         for j in others:
             self._send(self.keys.bcast(k, i, j), Broadcast(own, theta_own))
@@ -183,21 +195,17 @@ class ZenohLinks(Links):
             self.held_state[j], self.held_theta[j] = message.state, message.theta
             self.held_cycle[j], self.known[j] = k, True
 
-    def _link(self, own: np.ndarray, comm_range: float, max_neighbours: int) -> tuple[np.ndarray, bool]:
-        """The limited neighbourhood over what i knows (global index order, as in process); robots out
-        of range and not heard this cycle are forgotten."""
-        i = self.robot
-        self.known[i] = False
-        order = np.sort(np.concatenate([np.nonzero(self.known)[0], [i]]))
-        positions = np.where((order == i)[:, None], own[:2], self.held_state[order, :2])
-        nb_all, truncated = limited_neighbourhood(positions, comm_range, max_neighbours)
-        me = int(np.nonzero(order == i)[0][0])
-        neighbours = np.sort(order[nb_all.slots[me, 1: 1 + nb_all.counts[me]]])
-        linked = np.zeros(self.count, dtype=bool)
-        linked[neighbours] = True
-        self.known &= linked | (self.held_cycle == self.cycle)
-        self.linked = linked
-        return neighbours, bool(truncated[me])
+    def _sense(self) -> None:
+        """What the robot's sensors see this cycle (the world's State: every robot in range with
+        ``network.positions = "sensed"``, else the stopped ones): their measured states, held."""
+        self._stopped = set()
+        if self.sensed is None:
+            return
+        robots, stopped, states = self.sensed
+        for j, halted, state in zip(robots.tolist(), stopped.tolist(), states):
+            self.held_state[j], self.held_cycle[j], self.known[j] = state, self.cycle, True
+            if halted:
+                self._stopped.add(int(j))
 
     def _presumed_dead(self, alive: set[int]) -> np.ndarray:
         """Linked robots silent for ``timeout`` cycles, or whose liveliness token is gone."""
@@ -225,6 +233,10 @@ class ZenohLinks(Links):
         age = np.concatenate([[0], np.where(dead[neighbours], 0, k - self.held_cycle[neighbours])])[None, :]
         return CycleView(nb, fixed, x0, theta0, np.array([True]), age, np.array([truncated]))
 
+    def _reach_alive(self) -> set[int]:
+        alive = self.alive()
+        return alive if self.reach is None else {int(j) for j in self.reach} & alive
+
     def _partners(self, view: CycleView) -> list[int]:
         return [int(j) for j in view.nb.slots[0, 1:][~view.fixed[0, 1:]]]
 
@@ -235,8 +247,8 @@ class ZenohLinks(Links):
         for j in partners:  # theta_ij, y_ij: i -> j
             s = slot_of[j]
             self._send(self.keys.prop(k, iteration, i, j), Proposal(theta[0, s], y[0, s]))
-        if iteration == 0 and self._one_sided:  # the others should not wait for i this cycle
-            for j in sorted(self.alive() - set(partners) - {i}):
+        if iteration == 0 and self._one_sided:  # the others in range should not wait for i this cycle
+            for j in sorted(self._reach_alive() - set(partners) - {i}):
                 put(self.session, self.keys.prop(k, 0, i, j), NotPartner())
         incoming_theta, incoming_y = np.zeros_like(theta), np.zeros_like(y)
         arrived = np.zeros(view.nb.slots.shape, dtype=bool)

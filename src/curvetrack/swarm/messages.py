@@ -9,10 +9,11 @@ other at their first exchange (:class:`Join`, :class:`Welcome`) — and one that
 
 | kind | from → to | body |
 |---|---|---|
-| :class:`State` | world → agent i | i's measured state (d), then s since the world's cycle began |
+| :class:`State` | world → agent i | d, i's measured state (d), s since the world's cycle began; R, the robots in i's radio range (R); S, S × (robot, stopped 0/1), S × state (d): what i's sensors see |
 | :class:`Broadcast` | agent i → agent j | x_ii (d), theta_ii (2) (Algorithm 4.1, line 8) |
 | :class:`Proposal` | agent i → agent j | theta_ij (2), y_ij (2) (lines 10-11) |
 | :class:`Consensus` | agent j → agent i | z_j (2) (line 12) |
+| :class:`Iterate` | agent i → agent j | asynchronous ADMM: i's iteration count, theta_ij (2), y_ij (2), z_i (2) |
 | :class:`Lost` | agent i → agent j | none: a message its injected loss dropped (sent at ``--pace 0`` only, so that nobody waits for it) |
 | :class:`NotPartner` | agent i → agent j | none: "I do not count you as a partner this cycle" (one-sided neighbour sets) |
 | :class:`Theta` | agent i → world | theta_i (2), neighbours, fell back (0/1), messages sent and lost this cycle, the cycle's wall time [s], S, S solve times [s], S successes (0/1) |
@@ -28,18 +29,34 @@ from typing import ClassVar
 
 import numpy as np
 
-__all__ = ["VERSION", "MessageError", "State", "Broadcast", "Proposal", "Consensus", "Lost", "NotPartner", "Theta",
+__all__ = ["VERSION", "MessageError", "State", "Broadcast", "Proposal", "Consensus", "Iterate", "Lost", "NotPartner",
+           "Theta",
            "Hello", "Join", "Welcome", "encode", "decode"]
 
-VERSION = 1
+VERSION = 2  # 2: State carries the radio range and what the sensors see; Iterate (asynchronous ADMM)
 
 
 class MessageError(ValueError):
     """A payload that is not a message of this version; ``str(error)`` is one line."""
 
 
+_EMPTY = np.zeros(0)
+_FIELDS: dict = {}  # class -> (field names, field types): read once, not per message
+
+
 def _floats(array) -> np.ndarray:
     return np.ascontiguousarray(array, dtype="<f8").ravel()
+
+
+def _names(cls) -> tuple:
+    if cls not in _FIELDS:
+        _FIELDS[cls] = (tuple(f.name for f in fields(cls)), tuple(f.type for f in fields(cls)))
+    return _FIELDS[cls][0]
+
+
+def _types(cls) -> tuple:
+    _names(cls)
+    return _FIELDS[cls][1]
 
 
 @dataclass(frozen=True)
@@ -49,7 +66,12 @@ class _Message:
 
     def body(self) -> np.ndarray:
         """The float64 values after the header."""
-        return np.concatenate([_floats(getattr(self, f.name)) for f in fields(self)]) if fields(self) else np.zeros(0)
+        names = _names(type(self))
+        if not names:
+            return _EMPTY
+        if len(names) == 1:
+            return _floats(getattr(self, names[0]))
+        return np.concatenate([_floats(getattr(self, name)) for name in names])
 
     @classmethod
     def from_body(cls, values: np.ndarray) -> "_Message":
@@ -57,20 +79,56 @@ class _Message:
         if len(values) < fixed or (None not in cls.SIZES and len(values) != fixed):
             raise MessageError(f"a malformed {cls.__name__} message ({len(values)} values)")
         parts, at = [], 0
-        for f, size in zip(fields(cls), cls.SIZES):
+        for kind, size in zip(_types(cls), cls.SIZES):
             size = len(values) - fixed if size is None else size
             part = values[at:at + size]
-            parts.append(int(part[0]) if f.type == "int" else float(part[0]) if f.type == "float" else part.copy())
+            parts.append(int(part[0]) if kind == "int" else float(part[0]) if kind == "float" else part.copy())
             at += size
         return cls(*parts)
 
 
 @dataclass(frozen=True)
 class State(_Message):
+    """Robot i's measured ``state``, the seconds ``since_cycle_start``, the robots in its radio
+    range ``reach`` (the links of the cycle: who can hear whom, the world's truth), and what its
+    sensors see: ``sensed`` robots, whether each is ``stopped`` (its agent is gone), and their
+    measured ``sensed_states`` (S, d)."""
+
     CODE: ClassVar[int] = 1
-    SIZES: ClassVar[tuple] = (None, 1)
     state: np.ndarray
     since_cycle_start: float
+    reach: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    sensed: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    stopped: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    sensed_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+
+    def __post_init__(self):  # (S, d) even when nothing is sensed
+        object.__setattr__(self, "sensed_states", np.asarray(self.sensed_states, dtype=float).reshape(
+            len(np.asarray(self.sensed)), len(np.asarray(self.state))))
+
+    def body(self):
+        d, reach, sensed = len(self.state), np.asarray(self.reach), np.asarray(self.sensed)
+        return np.concatenate([_floats([d]), _floats(self.state), _floats([self.since_cycle_start, len(reach)]),
+                               _floats(reach), _floats([len(sensed)]), _floats(sensed), _floats(self.stopped),
+                               _floats(np.asarray(self.sensed_states).reshape(len(sensed), d) if len(sensed) else [])])
+
+    @classmethod
+    def from_body(cls, values):
+        try:
+            d = int(values[0])
+            at = 1 + d
+            state, since, r = values[1:at].copy(), float(values[at]), int(values[at + 1])
+            reach = values[at + 2: at + 2 + r].astype(int)
+            at += 2 + r
+            s = int(values[at])
+            sensed = values[at + 1: at + 1 + s].astype(int)
+            stopped = values[at + 1 + s: at + 1 + 2 * s] > 0.5
+            rows = values[at + 1 + 2 * s:]
+            if d < 1 or r < 0 or s < 0 or len(state) != d or len(reach) != r or len(rows) != s * d:
+                raise ValueError
+        except (IndexError, ValueError, OverflowError):
+            raise MessageError(f"a malformed {cls.__name__} message ({len(values)} values)") from None
+        return cls(state, since, reach, sensed, stopped, rows.reshape(s, d).copy())
 
 
 @dataclass(frozen=True)
@@ -93,6 +151,19 @@ class Proposal(_Message):
 class Consensus(_Message):
     CODE: ClassVar[int] = 4
     SIZES: ClassVar[tuple] = (2,)
+    z: np.ndarray
+
+
+@dataclass(frozen=True)
+class Iterate(_Message):
+    """Asynchronous ADMM: i's ``count``-th iteration of this cycle, theta_ij and y_ij (its
+    proposal for j) and z_i (its consensus value), in one message per neighbour."""
+
+    CODE: ClassVar[int] = 11
+    SIZES: ClassVar[tuple] = (1, 2, 2, 2)
+    count: int
+    theta: np.ndarray
+    y: np.ndarray
     z: np.ndarray
 
 
@@ -150,7 +221,7 @@ class Welcome(Join):
 
 
 _KINDS = {kind.CODE: kind for kind in (State, Broadcast, Proposal, Consensus, Lost, NotPartner, Theta, Hello, Join,
-                                       Welcome)}
+                                       Welcome, Iterate)}
 
 
 def encode(message: _Message, version: int = VERSION) -> bytes:

@@ -188,8 +188,16 @@ class World:
         scheduled = self._clock + k * dt / pace if pace > 0 else began
         alive = self._notice_deaths(world, k, dt)
         measured = world.measure()
+        reach = self._reach(world, measured)
+        sensed_all = world.config.network is not None and world.config.network.positions == "sensed"
+        sense_stopped = world.config.network is None or world.config.network.sense_stopped
         for robot in sorted(alive):  # with the time since the cycle began, for the agents' round schedule
-            put(self.session, self.keys.state(k, robot), State(measured[robot], time.monotonic() - scheduled))
+            near = reach[robot]
+            dead = np.array([j not in alive for j in near], dtype=bool)
+            seen = near if sensed_all else near[dead] if sense_stopped else near[:0]
+            stopped = np.array([j not in alive for j in seen], dtype=bool)
+            put(self.session, self.keys.state(k, robot), State(measured[robot], time.monotonic() - scheduled, near,
+                                                               seen, stopped, measured[seen]))
         deadline = scheduled + dt / pace if pace > 0 else began + self.agent_timeout
         wanted = {("theta", k, None, robot) for robot in alive}
         got = self.inbox.wait(wanted, deadline, also=lambda: should_stop() or not alive.issubset(self.agents()))
@@ -201,6 +209,17 @@ class World:
         if pace > 0:
             time.sleep(max(0.0, self._clock + (k + 1) * dt / pace - time.monotonic()))
         return True
+
+    def _reach(self, world, measured: np.ndarray) -> list[np.ndarray]:
+        """Each robot's radio range this cycle: the robots within ``robots.range`` of it (measured
+        positions, the ``max_neighbours`` limit), as the in-process network's links are."""
+        from curvetrack.admm.agent import limited_neighbourhood
+        from curvetrack.dmpc.strategy import default_max_neighbours
+
+        config = world.config
+        cap = config.max_neighbours if config.max_neighbours is not None else default_max_neighbours(world.count)
+        nb, _ = limited_neighbourhood(measured[:, :2], config.comm_range, cap)
+        return [nb.slots[i, 1: 1 + nb.counts[i]].astype(int) for i in range(world.count)]
 
     def _notice_deaths(self, world, k: int, dt: float) -> set[int]:
         """The live agents; a robot whose agent is gone stops where it is from cycle k."""
