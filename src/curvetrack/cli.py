@@ -288,19 +288,23 @@ def swarm(
     out: OutSwarm = None,
     set_: Sets = [], pace: Pace = 0.0, plots: Plots = True, quiet: Quiet = False,
     wait: Annotated[float, typer.Option("--wait", min=0.1, help=Wait)] = 120.0,
-    report: Report = True,
+    report: Report = True, max_memory: MaxMemory = None,
+    max_agents: Annotated[Optional[int], typer.Option("--max-agents", min=1, help=(
+        "Refuse a swarm of more agent processes than this."), show_default="32 per core")] = None,
 ) -> None:
     """One process per robot over Zenoh: this process is the world, and an agent process per robot is started on this host (loopback only).
 
     The world integrates the plants, sends each robot its measured state every cycle, applies the thetas the agents send back and records the run (the files of 'run', plus network.json); each agent is its robot's part of Algorithm 4.1, talking to its neighbours directly. Ctrl-C stops every process within about 2 s and saves the finished cycles."""
     from curvetrack.swarm.launch import Swarm
 
+    memory, _ = _limits(max_memory, None)
     stem = Path(scenario).stem
     out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
     echo = (lambda _: None) if quiet else _say
     try:
-        result, place = _execute(scenario, set_, out_dir, f"{stem} (swarm)", plots, report, quiet,
-                                 world=lambda settings: Swarm(settings, stem, pace, wait, echo=echo))
+        result, place = _execute(scenario, set_, out_dir, f"{stem} (swarm)", plots, report, quiet, memory,
+                                 world=lambda settings: Swarm(settings, stem, pace, wait, echo=echo, max_memory=memory,
+                                                              max_agents=max_agents))
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)

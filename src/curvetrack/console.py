@@ -55,7 +55,7 @@ class Progress:
 
 
 class Interrupts:
-    """Ctrl-C (SIGINT) during a run, by phase:
+    """Ctrl-C (SIGINT) and SIGTERM (a scheduler's or ``kill``'s polite stop) during a run, by phase:
 
     - preparing (the estimate, the build, a DMPC's first cycle): nothing is on disk yet, so
       SIGINT keeps its default action and ends the process at once, also inside a long
@@ -82,6 +82,7 @@ class Interrupts:
 
         if threading.current_thread() is threading.main_thread():
             self._previous = signal.signal(signal.SIGINT, signal.SIG_DFL)
+            self._previous_term = signal.getsignal(signal.SIGTERM)
             self._installed = True
         return self
 
@@ -100,6 +101,7 @@ class Interrupts:
                 import signal
 
                 signal.signal(signal.SIGINT, self._handle)
+                signal.signal(signal.SIGTERM, self._handle)
 
     def progress(self, report):
         """Wrap a progress callback: the first report starts the running phase."""
@@ -121,4 +123,5 @@ class Interrupts:
 
         if self._installed:
             signal.signal(signal.SIGINT, self._previous if self._previous is not None else signal.default_int_handler)
+            signal.signal(signal.SIGTERM, self._previous_term if self._previous_term is not None else signal.SIG_DFL)
         return False

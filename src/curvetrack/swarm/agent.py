@@ -176,8 +176,12 @@ class Agent:
                 started.wait(0.05)
 
         threading.Thread(target=greet, daemon=True).start()
+        given_up = Liveliness(self.session, f"{self.keys.root}/alive/dead")  # agents the world gave up on
+        self.held.append(given_up)
         deadline = time.monotonic() + self.wait
-        while len(set(self.inbox.hellos) - {self.robot}) < self.count - 1:
+        while not (set(range(self.count)) - {self.robot} - given_up()) <= set(self.inbox.hellos):
+            if self.inbox.peek(("state", 0, None, self.robot)):
+                break  # the world started the run without waiting for this agent's ready token
             if time.monotonic() > deadline or not self.world_alive[0] or self.inbox.stopped:
                 started.set()
                 raise AgentError(f"--wait: agent {self.robot} heard {len(self.inbox.hellos)} of the {self.count - 1} "
@@ -196,7 +200,8 @@ class Agent:
         got = self.inbox.wait({key}, time.monotonic() + 3600.0, also=lambda: not self.world_alive[0])
         if self.inbox.stopped or not got:
             if not self.world_alive[0] and not self.inbox.stopped:
-                self.echo(f"agent {self.robot}: the world is gone; stopping")
+                raise AgentError(f"the world of run {self.run!r} is gone (its liveliness token went) before cycle {k}; "
+                                 "this agent stops")
             return None
         newest, payload = k, got[key]
         while (later := self.inbox.take(("state", newest + 1, None, self.robot))) is not None:
@@ -263,6 +268,21 @@ def run_agent(settings, robot: int, connect: str, run: str, pace: float = 0.0, w
         agent.session.close()
 
 
+def _die_with(parent: Optional[int]) -> None:
+    """End this process when the launcher ``parent`` ends, however it ends (SIGKILL included):
+    Linux's parent-death signal, SIGTERM; and at once if the launcher is already gone."""
+    if parent is None:
+        return
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM))
+    if os.getppid() != parent:  # the launcher died before the signal was armed
+        os._exit(0)
+
+
 def main() -> None:
     """``python -m curvetrack.swarm.agent``: one agent from its spec on standard input (JSON:
     ``scenario`` (validated settings), ``robot``, ``connect``, ``run``, ``pace``, ``wait``);
@@ -270,6 +290,7 @@ def main() -> None:
     from curvetrack.scenario.load import validate
 
     spec = json.loads(sys.stdin.read())
+    _die_with(spec.get("parent"))
     try:
         run_agent(validate(spec["scenario"]), spec["robot"], spec["connect"], spec["run"], spec["pace"], spec["wait"])
     except SwarmError as error:

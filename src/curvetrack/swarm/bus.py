@@ -18,6 +18,7 @@ Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i a
 | ``ct/<run>/join/<i>``, ``ct/<run>/welcome/<i>`` | agent i → world, world → agent i | Join, Welcome |
 | ``ct/<run>/alive/world``, ``ct/<run>/alive/agent/<i>`` | liveliness tokens: the process is running | |
 | ``ct/<run>/alive/ready/<i>`` | liveliness token: agent i hears every other agent | |
+| ``ct/<run>/alive/dead/<i>`` | liveliness token of the world: agent i died before the start; nobody waits for it | |
 """
 
 from __future__ import annotations
@@ -101,6 +102,7 @@ class Keys:
     def alive_world(self): return f"{self.root}/alive/world"  # noqa: E704
     def alive_agent(self, i): return f"{self.root}/alive/agent/{i}"  # noqa: E704
     def ready(self, i): return f"{self.root}/alive/ready/{i}"  # noqa: E704
+    def given_up(self, i): return f"{self.root}/alive/dead/{i}"  # noqa: E704
     def hello(self, i, j): return f"{self.root}/hello/{i}/{j}"  # noqa: E704
     def join(self, i): return f"{self.root}/join/{i}"  # noqa: E704
     def welcome(self, i): return f"{self.root}/welcome/{i}"  # noqa: E704

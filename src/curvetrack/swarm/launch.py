@@ -15,15 +15,39 @@ import os
 import subprocess
 import sys
 import time
-from typing import Callable
+from typing import Callable, Optional
 
 from curvetrack.swarm.bus import free_port
 from curvetrack.swarm.world import World, run_name
 
-__all__ = ["Swarm", "ZENOH_RUNTIME"]
+__all__ = ["Swarm", "ZENOH_RUNTIME", "AGENT_BYTES", "AGENTS_PER_CORE", "check_size"]
+
+AGENT_BYTES = 75 * 2**20  # one agent process (measured: 71 MB proportional set size, 12 agents, the fast backend)
+AGENTS_PER_CORE = 32  # beyond, the agents only wait for each other (40 on two cores: docs/explanation/swarm.md)
 
 ZENOH_RUNTIME = ("(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
                  "rx: (worker_threads: 1), net: (worker_threads: 1))")
+
+
+def check_size(count: int, max_memory: Optional[float] = None, max_agents: Optional[int] = None,
+               world_bytes: float = 0.0) -> None:
+    """:class:`~curvetrack.experiments.budget.BudgetError` (one line, the estimate) for a swarm
+    this machine cannot hold: more agent processes than ``max_agents`` (default
+    :data:`AGENTS_PER_CORE` per core), or more memory (:data:`AGENT_BYTES` per process, plus the
+    world's ``world_bytes``) than ``max_memory`` (default: 3/4 of what is available)."""
+    from curvetrack.experiments.budget import BudgetError, default_max_memory, format_size
+
+    cores = os.cpu_count() or 1
+    allowed = AGENTS_PER_CORE * cores if max_agents is None else int(max_agents)
+    need = count * AGENT_BYTES + world_bytes
+    estimate = f"{count} agent processes, about {format_size(need)} of memory ({format_size(AGENT_BYTES)} each)"
+    if count > allowed:
+        rule = f"{AGENTS_PER_CORE} per core on {cores}" if max_agents is None else "--max-agents"
+        raise BudgetError(f"robots.count: {estimate}: more processes than this machine runs at once ({allowed}: {rule}; "
+                          "--max-agents raises it)")
+    limit = default_max_memory() if max_memory is None else max_memory
+    if need > limit:
+        raise BudgetError(f"robots.count: {estimate}, over the limit of {format_size(limit)} (--max-memory)")
 
 
 class Swarm(World):
@@ -31,7 +55,9 @@ class Swarm(World):
     process per robot once it listens, and ends them after the run."""
 
     def __init__(self, settings, stem: str, pace: float = 0.0, wait: float = 120.0,
-                 echo: Callable[[str], None] = lambda _: None):
+                 echo: Callable[[str], None] = lambda _: None, max_memory: Optional[float] = None,
+                 max_agents: Optional[int] = None):
+        check_size(settings.robots.count, max_memory, max_agents)
         super().__init__(settings, f"tcp/127.0.0.1:{free_port()}", run_name(stem), pace, wait, echo)
         self.settings, self.processes, self.interrupted = settings, [], False
 
@@ -43,7 +69,7 @@ class Swarm(World):
         scenario = self.settings.model_dump(mode="json")
         for robot in range(self.settings.robots.count):
             spec = {"scenario": scenario, "robot": robot, "connect": self.listen, "run": self.run, "pace": self.pace,
-                    "wait": self.wait}
+                    "wait": self.wait, "parent": os.getpid()}
             process = subprocess.Popen([sys.executable, "-m", "curvetrack.swarm.agent"], stdin=subprocess.PIPE,
                                        env=environment, start_new_session=True,
                                        stdout=None if os.environ.get("CURVETRACK_DEBUG") else subprocess.DEVNULL)
@@ -52,6 +78,9 @@ class Swarm(World):
             self.processes.append(process)
         self.echo(f"curvetrack swarm: world (pid {os.getpid()}) at {self.listen}, {len(self.processes)} agents (pids "
                   f"{', '.join(str(p.pid) for p in self.processes)}), run {self.run}")
+
+    def exited(self) -> set[int]:
+        return {robot for robot, process in enumerate(self.processes) if process.poll() is not None}
 
     def simulate(self, settings, config, progress=None, should_stop=None):
         try:

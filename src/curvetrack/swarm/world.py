@@ -136,26 +136,46 @@ class World:
             return
         put(self.session, self.keys.welcome(robot), Welcome(robot))
 
+    def exited(self) -> set[int]:
+        """Robots whose agent process is known to have ended (a launcher sees its children;
+        by hand only liveliness tells)."""
+        return set()
+
     def _wait_for_agents(self, count: int, should_stop) -> None:
-        """Until every agent is ready (each hears every other: :meth:`Agent.handshake`), saying
-        every :data:`WAITING_NOTE_S` whom it still waits for."""
+        """Until every agent is ready (each hears every other: :meth:`Agent.handshake`) or dead,
+        saying every :data:`WAITING_NOTE_S` whom it still waits for. An agent that dies before
+        the start (its liveliness token went, or its process ended) is given up at once: a token
+        ``alive/dead/<i>`` tells the others not to wait for it, and its robot is held where it
+        starts, as crashed. Refused (one line) past ``--wait``, or if every agent died."""
         began = noted = time.monotonic()
-        while len(self.ready()) < count:
+        self.given_up: dict[int, object] = {}
+        while True:
+            ready = self.ready()
+            dead = (self.agents.seen - self.agents()) | self.exited()
+            for robot in sorted(dead - ready - set(self.given_up)):
+                self.given_up[robot] = self.session.liveliness().declare_token(self.keys.given_up(robot))
+                self.echo(f"world: agent {robot} died before the start; its robot is held where it starts")
+            if len(ready | set(self.given_up)) >= count:
+                break
             if self._refused:
                 raise WorldError(f"world: refused {self._refused[0]}")
             now = time.monotonic()
             if now - began > self.wait:
-                raise WorldError(f"--wait: only {len(self.ready())} of {count} agents were ready within {self.wait:g} s "
-                                 f"({len(self.agents())} appeared)")
+                raise WorldError(f"--wait: only {len(ready)} of {count} agents were ready within {self.wait:g} s "
+                                 f"({len(self.agents())} appeared, {len(self.given_up)} died)")
             if now - noted > WAITING_NOTE_S:
-                absent = sorted(set(range(count)) - self.agents())
-                self.echo(f"world: {len(self.ready())} of {count} agents ready; waiting for "
+                absent = sorted(set(range(count)) - self.agents() - set(self.given_up))
+                self.echo(f"world: {len(ready)} of {count} agents ready; waiting for "
                           + (f"agents {_listed(absent)} to appear" if absent else "the handshake to finish"))
                 noted = now
             if should_stop():
                 raise KeyboardInterrupt
             time.sleep(0.05)
-        self.echo(f"world: {count} agents connected in {time.monotonic() - began:.1f} s")
+        if not ready:
+            raise WorldError(f"world: every agent died before the start ({count} of {count})")
+        self._held += list(self.given_up.values())
+        self.echo(f"world: {len(ready)} agents connected in {time.monotonic() - began:.1f} s"
+                  + (f" ({len(self.given_up)} died before the start)" if self.given_up else ""))
 
     def _cycles(self, config, progress, should_stop):
         """Every cycle: states out, thetas in, the plant advanced: (world, record, wall time,
