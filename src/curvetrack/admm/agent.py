@@ -51,12 +51,19 @@ ResetRule = Literal["zero", "previous"]
 
 class AdmmSettings(Params):
     """Algorithm 4.1's iteration count n_max per MPC cycle, what robot i applies after them
-    (``apply``: theta_ii or its consensus value z_i) and how y, z start each cycle
-    (``admm_reset``: "zero" as lines 6-7, or "previous": z = the theta applied last)."""
+    (``apply``: theta_ii or its consensus value z_i), how y, z start each cycle
+    (``admm_reset``: "zero" as lines 6-7, or "previous": z = the theta applied last), and
+    whether the rounds wait (``synchrony = "sync"``) or not (``"async"``: each iteration takes
+    the latest values received that are at most ``staleness`` of their sender's iterations old)."""
 
     admm_iterations: Int(gt=0, le=1000) = 5
     apply: ApplyRule = "theta_ii"
     admm_reset: ResetRule = "zero"
+    # "sync": every round waits for its messages (Algorithm 4.1); "async": an agent never waits,
+    # each iteration uses the latest values received, none older than `staleness` of the sender's
+    # iterations (docs/explanation/asynchronous.md)
+    synchrony: Literal["sync", "async"] = "sync"
+    staleness: Int(ge=1, le=1000) = 2
 
 
 @dataclass(frozen=True)

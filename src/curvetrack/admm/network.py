@@ -39,7 +39,10 @@ does not count the sender as a neighbour is received (it shows the sender alive)
 Faults (:class:`Fault`) take effect at the first cycle that starts at or after ``at``:
 ``"crash"`` (the agent stops computing and sending; its robot stops where it is), ``"silent"``
 (it computes and sends, nothing it sends arrives), ``"stuck"`` (its robot stops moving; its agent
-keeps computing and talking). The bookkeeping is per ordered pair of robots (dense N x N), which
+keeps computing and talking), ``"slow"`` (its computation takes ``factor`` times longer: in
+process each of its ADMM messages leaves ``factor`` times later in the round schedule, so
+that synchronous rounds miss it and asynchronous ones take it late; in the swarm the agent
+really sleeps). The bookkeeping is per ordered pair of robots (dense N x N), which
 is what a simulator of tens to hundreds of robots needs; a robot's own process (one row) keeps
 one row of it.
 """
@@ -50,7 +53,7 @@ from dataclasses import dataclass
 from typing import Annotated, Literal, Optional, Sequence
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from curvetrack.admm.agent import Neighbourhood, limited_neighbourhood
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
@@ -59,8 +62,8 @@ __all__ = ["NetworkSettings", "Fault", "FaultSchedule", "SimulatedNetwork", "Per
            "directed_neighbourhood", "LossRule", "FAULT_KINDS", "network_for"]
 
 LossRule = Literal["stale", "drop"]
-FaultKind = Literal["crash", "silent", "stuck"]
-FAULT_KINDS = ("crash", "silent", "stuck")
+FaultKind = Literal["crash", "silent", "stuck", "slow"]
+FAULT_KINDS = ("crash", "silent", "stuck", "slow")
 
 
 class NetworkSettings(Params):
@@ -89,6 +92,15 @@ class Fault(Params):
     robot: Int(ge=0)
     at: NonNegativeFloat
     kind: FaultKind
+    factor: Optional[Annotated[float, Field(strict=False, gt=1.0, le=1000.0, allow_inf_nan=False)]] = None
+
+    @model_validator(mode="after")
+    def _factor(self):
+        if self.kind == "slow" and self.factor is None:
+            raise ValueError('factor: a "slow" fault needs its factor (> 1: how many times longer its computation takes)')
+        if self.kind != "slow" and self.factor is not None:
+            raise ValueError(f'factor: only a "slow" fault has one (this one is "{self.kind}")')
+        return self
 
 
 class FaultSchedule:
@@ -104,6 +116,14 @@ class FaultSchedule:
         for fault in self.faults:
             if fault.kind == kind and fault.at <= t + 1e-9:
                 out[fault.robot] = True
+        return out
+
+    def factor(self, t: float) -> np.ndarray:
+        """(N,) how many times longer each robot's computation takes at ``t`` (1: not slow)."""
+        out = np.ones(self.count)
+        for fault in self.faults:
+            if fault.kind == "slow" and fault.at <= t + 1e-9:
+                out[fault.robot] = max(out[fault.robot], float(fault.factor))
         return out
 
     def stopped(self, t: float) -> np.ndarray:
@@ -160,11 +180,14 @@ class Links:
     controller's distributed cycle calls; implementations: :class:`PerfectLinks`,
     :class:`SimulatedNetwork`, and :class:`curvetrack.swarm.links.ZenohLinks`, one robot
     over Zenoh). ``rows``: the robots whose agents this process runs (None: all);
-    ``on_loss``: the rule for missing values (None: nothing is ever missing)."""
+    ``on_loss``: the rule for missing values (None: nothing is ever missing); ``asynchronous``:
+    :meth:`proposals` and :meth:`consensus` never wait, they return the latest values received
+    (none older than the staleness bound), and a slot with none is left as it is."""
 
     rows: Optional[np.ndarray] = None
     on_loss: Optional[str] = None
     stale_states: str = "hold"
+    asynchronous: bool = False  # asynchronous ADMM: each round returns the latest values, at most `staleness` old
 
     def begin(self, cycle: int, measured: np.ndarray, theta: np.ndarray, comm_range: float,
               max_neighbours: int) -> CycleView:  # pragma: no cover - interface
@@ -207,11 +230,16 @@ class SimulatedNetwork(Links):
     iteration (each message through :meth:`transmit`), :meth:`end` after the cycle."""
 
     def __init__(self, settings: NetworkSettings, count: int, dt: float, iterations: int, faults: Sequence[Fault] = (),
-                 seed: int = 0):
+                 seed: int = 0, synchrony: str = "sync", staleness: int = 2):
         self.settings, self.count, self.dt = settings, int(count), float(dt)
+        self.asynchronous, self.staleness = synchrony == "async", int(staleness)
+        self._factor = np.ones(int(count))
+        self._history: dict = {"prop": [], "z": []}  # async: per iteration, what was sent and when it arrives
+        self.oldest_used = 0  # async: the largest age [iterations] of a value that entered an update
         self.on_loss, self.stale_states = settings.on_loss, settings.stale_states
         self.faults = FaultSchedule(faults, count)
         self.deadline = settings.round_deadline if settings.round_deadline is not None else dt / (2 * iterations + 1)
+        self.period = 2 * self.deadline  # one ADMM iteration: a proposals round and a z round
         self.rng = np.random.default_rng([settings.seed if settings.seed is not None else seed, 0x4E7])
         n = self.count
         self.known = np.zeros((n, n), dtype=bool)  # i holds a state of j
@@ -231,33 +259,89 @@ class SimulatedNetwork(Links):
         self._links = np.zeros((n, n), dtype=bool)
 
     # -- one batch of messages -------------------------------------------------------------------
-    def transmit(self, sender: np.ndarray, receiver: np.ndarray) -> np.ndarray:
-        """Messages sender[k] -> receiver[k]: (K,) bool, which arrived (and in time)."""
+    def transmit(self, sender: np.ndarray, receiver: np.ndarray, iteration: Optional[int] = None) -> np.ndarray:
+        """Messages sender[k] -> receiver[k]: (K,) bool, which arrived (and in time). In an ADMM
+        round (``iteration`` given) a slow sender's message leaves ``factor`` times later than
+        its round closes: lost to a synchronous round."""
+        arrival = self._arrival(sender, receiver, iteration)
+        arrived = np.isfinite(arrival)
+        if len(arrival) and (not self.asynchronous or iteration is None):  # a round takes what is in by its deadline
+            arrived &= arrival <= self.deadline
         sender, receiver = np.asarray(sender, dtype=int), np.asarray(receiver, dtype=int)
-        k = len(sender)
-        if k == 0:
-            return np.zeros(0, dtype=bool)
-        s = self.settings
-        arrived = ~self._silent[sender]
-        if s.loss > 0:
-            arrived &= self.rng.random(k) >= s.loss
-        if s.delay > 0 or s.jitter > 0:
-            latency = np.maximum(s.delay + s.jitter * self.rng.uniform(-1.0, 1.0, k), 0.0)
-            arrived &= latency <= self.deadline
-        self.sent += np.bincount(sender, minlength=self.count)
         self._lost_now += np.bincount(sender[~arrived], minlength=self.count)
         self.heard[receiver[arrived], sender[arrived]] = True
         return arrived
 
-    def transmit_slots(self, nb: Neighbourhood, writes: np.ndarray, towards: bool = True) -> np.ndarray:
+    def _arrival(self, sender, receiver, iteration: Optional[int]) -> np.ndarray:
+        """When each message sender[k] -> receiver[k] arrives [s after the cycle's start; inf:
+        dropped]: sent at the end of the sender's iteration (its slowness included), plus the
+        latency; counted as sent."""
+        sender = np.asarray(sender, dtype=int)
+        k = len(sender)
+        if k == 0:
+            return np.zeros(0)
+        s = self.settings
+        sent_at = np.zeros(k) if iteration is None else (iteration + 1) * self.period * self._factor[sender]
+        if iteration is not None and not self.asynchronous:  # the synchronous schedule: sent as its round closes
+            sent_at = sent_at - (iteration + 1) * self.period
+        dropped = self._silent[sender].copy()
+        if s.loss > 0:
+            dropped |= self.rng.random(k) < s.loss
+        arrival = sent_at.copy()
+        if s.delay > 0 or s.jitter > 0:
+            arrival += np.maximum(s.delay + s.jitter * self.rng.uniform(-1.0, 1.0, k), 0.0)
+        arrival[dropped] = np.inf
+        self.sent += np.bincount(sender, minlength=self.count)
+        return arrival
+
+    def transmit_slots(self, nb: Neighbourhood, writes: np.ndarray, towards: bool = True,
+                       iteration: Optional[int] = None) -> np.ndarray:
         """Per-slot messages: ``towards`` — agent i writes to slots[i, s] where ``writes[i, s]``;
         else agent i receives from slots[i, s]. (N, M) bool: which arrived."""
         rows, cols = np.nonzero(writes)
         other = nb.slots[rows, cols]
-        ok = self.transmit(rows, other) if towards else self.transmit(other, rows)
+        ok = self.transmit(rows, other, iteration) if towards else self.transmit(other, rows, iteration)
         out = np.zeros(writes.shape, dtype=bool)
         out[rows[ok], cols[ok]] = True
         return out
+
+    def _latest(self, kind: str, nb: Neighbourhood, writes: np.ndarray, values: tuple, iteration: int,
+                towards: bool) -> tuple[tuple, np.ndarray]:
+        """Asynchronous ADMM: this iteration's messages sent (``values`` per slot, as
+        :meth:`transmit_slots`), then what each agent has at the end of its iteration: the
+        latest message of each slot (reader's layout when ``towards``), sent at most
+        ``staleness`` of the sender's iterations ago; (values, arrived (N, M))."""
+        rows, cols = np.nonzero(writes)
+        other = nb.slots[rows, cols]
+        sender, receiver = (rows, other) if towards else (other, rows)
+        arrival = np.full(writes.shape, np.inf)
+        arrival[rows, cols] = self._arrival(sender, receiver, iteration)
+        history = self._history[kind]
+        history.append((tuple(np.array(v, copy=True) for v in values), arrival))
+        reader = np.where(nb.mask, nb.slots, 0) if towards else np.arange(writes.shape[0])[:, None]
+        now = (iteration + 1) * self.period * self._factor[reader]  # when each message's reader looks
+        got = tuple(np.zeros_like(np.asarray(v)) for v in values)
+        came = np.zeros(writes.shape, dtype=bool)
+        for c in range(max(0, iteration - self.staleness), iteration + 1):  # oldest first: the latest wins
+            (sent, when) = history[c]
+            fresh = np.isfinite(when) & (when <= now)
+            if towards:
+                parts = [nb.deliver(v, fresh) for v in sent]
+                arrived = parts[0][1]
+                got = tuple(np.where(arrived.reshape(arrived.shape + (1,) * (g.ndim - 2)), p[0], g)
+                            for p, g in zip(parts, got))
+            else:
+                arrived = fresh
+                got = tuple(np.where(arrived.reshape(arrived.shape + (1,) * (g.ndim - 2)), v, g) for v, g in zip(sent, got))
+            if arrived.any():
+                self.oldest_used = max(self.oldest_used, iteration - c)
+            came |= arrived
+        heard_rows, heard_cols = np.nonzero(came)
+        who = nb.slots[heard_rows, heard_cols]
+        keep = who >= 0
+        self.heard[heard_rows[keep], who[keep]] = True
+        self._lost_now += np.bincount(sender[~np.isfinite(arrival[rows, cols])], minlength=self.count)
+        return got, came
 
     # -- a cycle ---------------------------------------------------------------------------------
     def begin(self, cycle, measured, theta, comm_range, max_neighbours) -> CycleView:
@@ -270,6 +354,8 @@ class SimulatedNetwork(Links):
             self.held_state = np.zeros((n, n, d))
         crashed = self.faults.active("crash", t)
         self._silent = self.faults.active("silent", t)
+        self._factor = self.faults.factor(t)
+        self._history = {"prop": [], "z": []}
         self.heard[:] = False
         self._sent_at_begin = int(self.sent.sum())
         self._lost_now = np.zeros(n, dtype=np.int64)
@@ -310,7 +396,15 @@ class SimulatedNetwork(Links):
         return CycleView(nb, fixed, x0, theta0, ~crashed, age, truncated)
 
     def proposals(self, view, theta, y, iteration):
-        delivered = self.transmit_slots(view.nb, view.partner)  # theta_ij, y_ij: i -> j
+        if self.asynchronous:
+            own = np.zeros(view.nb.slots.shape, dtype=bool)
+            own[:, 0] = True
+            (incoming_theta, incoming_y), arrived = self._latest("prop", view.nb, view.partner, (theta, y), iteration,
+                                                                 towards=True)
+            own_theta, own_y = view.nb.deliver(theta, own)[0], view.nb.deliver(y, own)[0]
+            incoming_theta[:, 0], incoming_y[:, 0], arrived[:, 0] = own_theta[:, 0], own_y[:, 0], True
+            return incoming_theta, incoming_y, arrived
+        delivered = self.transmit_slots(view.nb, view.partner, iteration=iteration)  # theta_ij, y_ij: i -> j
         delivered[:, 0] = True  # its own, to itself
         incoming_theta, arrived = view.nb.deliver(theta, delivered)
         return incoming_theta, view.nb.deliver(y, delivered)[0], arrived
@@ -319,7 +413,11 @@ class SimulatedNetwork(Links):
         nb = view.nb
         hears = view.partner & (nb.reverse >= 0)  # z_j comes from j when i is j's partner too
         hears &= view.computing[np.where(nb.mask, nb.slots, 0)]
-        return nb.gather(z), self.transmit_slots(nb, hears, towards=False)
+        if self.asynchronous:
+            (received,), came = self._latest("z", nb, hears, (nb.gather(z),), iteration, towards=False)
+            received[:, 0] = z
+            return received, came
+        return nb.gather(z), self.transmit_slots(nb, hears, towards=False, iteration=iteration)
 
     def end(self) -> None:
         """After the cycle: silence per pair within range, and the cycle's lost messages."""
@@ -330,9 +428,11 @@ class SimulatedNetwork(Links):
 
 
 def network_for(settings: Optional[NetworkSettings], faults: Sequence[Fault], count: int, dt: float, iterations: int,
-                seed: int = 0) -> Optional[SimulatedNetwork]:
+                seed: int = 0, synchrony: str = "sync", staleness: int = 2) -> Optional[SimulatedNetwork]:
     """The simulated network of a run, or None when every message arrives and nothing fails (the
-    perfect path: no per-pair bookkeeping, the same theta as a network that loses nothing)."""
+    perfect path: no per-pair bookkeeping, the same theta as a network that loses nothing; with
+    no delay and no slow robot, asynchronous ADMM receives every value in its iteration, as the
+    synchronous one does)."""
     if not faults and (settings is None or settings.perfect):
         return None
-    return SimulatedNetwork(settings or NetworkSettings(), count, dt, iterations, faults, seed)
+    return SimulatedNetwork(settings or NetworkSettings(), count, dt, iterations, faults, seed, synchrony, staleness)

@@ -97,7 +97,7 @@ class DmpcController:
         every problem; ``backend`` (default: the blocks' solver); ``links`` (default: the simulated
         network of the blocks' ``[network]`` and faults, or perfect links when nothing is lost)."""
         network = network_for(blocks.network, blocks.faults, blocks.count, blocks.ocp.dt, blocks.admm.admm_iterations,
-                              blocks.network_seed) if links is None else None
+                              blocks.network_seed, blocks.admm.synchrony, blocks.admm.staleness) if links is None else None
         backend = backend if backend is not None else backend_for(blocks.solver)
         carrier = links if links is not None else network if network is not None else PerfectLinks()
         strategy = strategy_for(blocks.loop.mode).from_blocks(blocks, backend, carrier)

@@ -97,7 +97,10 @@ class DistributedMpc(ThetaStrategy):
         links, computing = self.links, view.computing
         robots = np.nonzero(computing)[0]
         names = robots if links.rows is None else np.asarray(links.rows)[robots]
-        stale = links.on_loss == "stale"
+        # asynchronous links return the latest values within the staleness bound: nothing older is
+        # kept from earlier iterations, and a slot without a fresh value keeps its y and z ("drop")
+        stale = links.on_loss == "stale" and not links.asynchronous
+        missing_rule = "drop" if links.asynchronous else (links.on_loss or "stale")
         last = (np.zeros(view.theta0.shape), np.zeros(view.theta0.shape), np.zeros(view.nb.mask.shape, dtype=bool))
         any_success = np.zeros(len(computing), dtype=bool)
         own_z, solves, longest = theta, CycleSolves(), 0.0  # longest: the longest iteration so far [s]
@@ -116,7 +119,7 @@ class DistributedMpc(ThetaStrategy):
                 incoming_theta, incoming_y, arrived = last
             own_z = fuse(agents, incoming_theta, incoming_y, arrived)
             received_z, came = links.consensus(view, own_z, iteration)
-            agents = update_duals(agents, received_z, came, links.on_loss or "stale")
+            agents = update_duals(agents, received_z, came, missing_rule)
             if should_stop is not None and should_stop():
                 raise Stopped
             longest = max(longest, time.perf_counter() - began)

@@ -329,6 +329,9 @@ class DmpcScenario(Header):
             if max(abs(v) for v in self.baseline.theta) > self.mpc.theta_max:
                 raise ValueError(f"baseline.theta: {list(self.baseline.theta)} lies outside the bound mpc.theta_max = "
                                  f"{self.mpc.theta_max:g}")
+        if self.mpc.synchrony == "async" and self.mpc.mode != "distributed":
+            raise ValueError(f'mpc.synchrony: "async" is asynchronous ADMM, for mpc.mode = "distributed" (not '
+                             f'"{self.mpc.mode}")')
         if self.mpc.mode != "distributed" and (self.fault or not self.network.perfect):
             why = "the centralized problem has no messages" if self.mpc.mode == "centralized" else 'mode "none" sends no messages'
             raise ValueError(f'network: lost messages and faults are modelled in mpc.mode = "distributed" only ({why})')

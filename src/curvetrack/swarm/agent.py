@@ -145,7 +145,8 @@ class Agent:
         blocks, mpc = compose(self.settings), self.settings.mpc
         self.links = ZenohLinks(self.session, keys, self.inbox, self.robot, self.count, blocks.plant.state_dim,
                                 self.settings.network, mpc.dt, mpc.admm_iterations, self.settings.fault,
-                                self.settings.seed, self.pace, self.round_wait, self.agents)
+                                self.settings.seed, self.pace, self.round_wait, self.agents, mpc.synchrony,
+                                mpc.staleness)
         self.controller = DmpcController.from_blocks(blocks, links=self.links)
         self.echo(f"agent {self.robot}: ready ({len(self.controller.strategy.local_problems)} local problems built)")
 

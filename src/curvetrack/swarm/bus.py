@@ -11,6 +11,7 @@ Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i a
 | ``ct/<run>/k/<k>/bcast/<i>/<j>`` | agent i → agent j | Broadcast (or Lost) |
 | ``ct/<run>/k/<k>/it/<n>/prop/<i>/<j>`` | agent i → agent j | Proposal (or Lost, NotPartner) |
 | ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | Consensus (or Lost) |
+| ``ct/<run>/k/<k>/it/<n>/iter/<i>/<j>`` | agent i → agent j | Iterate (asynchronous ADMM) |
 | ``ct/<run>/k/<k>/theta/<i>`` | agent i → world | Theta |
 | ``ct/<run>/report/<i>`` | agent i → world | JSON: its message counts and round latencies, at the end |
 | ``ct/<run>/ctl/stop`` | world → all | empty: the run is over |
@@ -30,7 +31,7 @@ import time
 from typing import Callable, Iterable, Optional
 
 from curvetrack.swarm import SwarmError
-from curvetrack.swarm.messages import NotPartner, encode
+from curvetrack.swarm.messages import Lost, NotPartner, encode
 
 __all__ = ["BLOCK", "Liveliness", "claimed", "EndpointError", "check_endpoint", "free_port", "open_session", "Keys",
            "Inbox", "put"]
@@ -43,6 +44,7 @@ except ImportError:  # pragma: no cover - zenoh is a dependency; the CLI reports
     BLOCK = None
 _ENDPOINT = re.compile(r"^(tcp|udp|tls|quic|ws)/(?P<host>\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):(?P<port>[0-9]{1,5})$")
 _SOCKET = re.compile(r"^unixsock-stream/\S+$")
+_MARKERS = (bytes([Lost.CODE]), bytes([NotPartner.CODE]))  # messages without data: not a sign of life
 
 
 class EndpointError(SwarmError, ValueError):
@@ -96,6 +98,7 @@ class Keys:
     def bcast(self, k, i, j): return f"{self.root}/k/{k}/bcast/{i}/{j}"  # noqa: E704
     def prop(self, k, n, i, j): return f"{self.root}/k/{k}/it/{n}/prop/{i}/{j}"  # noqa: E704
     def z(self, k, n, j, i): return f"{self.root}/k/{k}/it/{n}/z/{j}/{i}"  # noqa: E704
+    def iterate(self, k, n, i, j): return f"{self.root}/k/{k}/it/{n}/iter/{i}/{j}"  # noqa: E704
     def theta(self, k, i): return f"{self.root}/k/{k}/theta/{i}"  # noqa: E704
     def report(self, i): return f"{self.root}/report/{i}"  # noqa: E704
     def stop(self): return f"{self.root}/ctl/stop"  # noqa: E704
@@ -111,6 +114,7 @@ class Keys:
         """What agent i subscribes to: its state, and the messages addressed to it."""
         r = self.root
         return [f"{r}/k/*/state/{i}", f"{r}/k/*/bcast/*/{i}", f"{r}/k/*/it/*/prop/*/{i}", f"{r}/k/*/it/*/z/*/{i}",
+                f"{r}/k/*/it/*/iter/*/{i}",
                 f"{r}/ctl/**", f"{r}/hello/*/{i}", f"{r}/welcome/{i}"]
 
     def parse(self, key: str) -> Optional[tuple]:
@@ -154,6 +158,8 @@ class Inbox:
         self.hellos: dict[int, bytes] = {}  # sender -> its hello (its version in the header)
         self.arrived: dict = {}  # (kind, k, n, sender) -> time.monotonic() of arrival, for state messages
         self._waiting: set = set()  # what the waiting round still lacks: it is woken when that is empty
+        self.latest: dict = {}  # (k, sender) -> (n, payload): the newest Iterate of each sender (asynchronous ADMM)
+        self.heard_from: dict[int, float] = {}  # sender -> when its last message with data came (time.monotonic())
 
     def handler(self, sample) -> None:
         """A Zenoh subscriber callback (runs on Zenoh's threads)."""
@@ -162,10 +168,18 @@ class Inbox:
             return
         payload = bytes(sample.payload.to_bytes()) if hasattr(sample.payload, "to_bytes") else bytes(sample.payload)
         with self._changed:
+            if parsed[0] in ("bcast", "prop", "z", "iter") and payload[1:2] not in _MARKERS:
+                self.heard_from[parsed[3]] = time.monotonic()  # a sign of life: a message with data
             if parsed[0] == "stop":
                 self.stopped = True
             elif parsed[0] == "hello":
                 self.hellos[parsed[3]] = payload
+            elif parsed[0] == "iter":  # asynchronous ADMM: only the latest of each sender matters
+                _, k, n, sender = parsed
+                held = self.latest.get((k, sender))
+                if held is None or n > held[0]:
+                    self.latest[(k, sender)] = (n, payload)
+                return
             else:
                 self._items[parsed] = payload
                 if parsed[0] == "state":
@@ -209,10 +223,17 @@ class Inbox:
                 del self.arrived[old]
             return came
 
+    def newest(self, k: int, sender: int) -> Optional[tuple[int, bytes]]:
+        """Asynchronous ADMM: the newest Iterate of ``sender`` in cycle k, (its iteration, payload)."""
+        with self._changed:
+            return self.latest.get((k, sender))
+
     def late(self, before_cycle: int) -> int:
         """Drop what is left of cycles before ``before_cycle``; how many were messages that came
         after their round had closed (not the markers of one-sided sets)."""
         with self._changed:
+            for old in [key for key in self.latest if key[0] < before_cycle]:
+                del self.latest[old]
             old = [key for key in self._items if key[1] is not None and key[1] < before_cycle]
             late = sum(1 for key in old if self._items[key][1:2] != bytes([NotPartner.CODE]))
             for key in old:

@@ -25,7 +25,7 @@ import numpy as np
 from curvetrack.admm.agent import Neighbourhood
 from curvetrack.admm.network import CycleView, FaultSchedule, Links, NetworkSettings
 from curvetrack.swarm.bus import Inbox, Keys, put
-from curvetrack.swarm.messages import Broadcast, Consensus, Lost, NotPartner, Proposal, decode
+from curvetrack.swarm.messages import Broadcast, Consensus, Iterate, Lost, NotPartner, Proposal, decode
 
 __all__ = ["ZenohLinks", "LinkStats"]
 
@@ -52,6 +52,7 @@ class LinkStats:
     round_ms: list = field(default_factory=list)
     closed_ms: dict = field(default_factory=dict)  # round index -> [ms after the cycle's start when it closed]
     presumed_dead: dict = field(default_factory=dict)  # robot -> first cycle this agent presumed it dead
+    oldest_used: int = 0  # asynchronous ADMM: the largest age [the sender's iterations] of a value used
     sent_cycle: int = 0
     lost_cycle: int = 0
 
@@ -62,7 +63,8 @@ class LinkStats:
         return {"sent": self.sent, "received": self.received, "lost": self.lost, "missing": self.missing,
                 "late": self.late, "bytes_sent": self.bytes_sent, "round_latency_ms": latency,
                 "round_closed_ms": {str(r): float(np.median(v)) for r, v in sorted(self.closed_ms.items())},
-                "presumed_dead": {str(k): v for k, v in sorted(self.presumed_dead.items())}}
+                "presumed_dead": {str(k): v for k, v in sorted(self.presumed_dead.items())},
+                "oldest_value_used_iterations": self.oldest_used}
 
 
 class ZenohLinks(Links):
@@ -70,7 +72,8 @@ class ZenohLinks(Links):
 
     def __init__(self, session, keys: Keys, inbox: Inbox, robot: int, count: int, state_dim: int,
                  settings: NetworkSettings, dt: float, iterations: int, faults=(), seed: int = 0, pace: float = 0.0,
-                 round_wait: float = 2.0, alive: Callable[[], set] = lambda: set()):
+                 round_wait: float = 2.0, alive: Callable[[], set] = lambda: set(), synchrony: str = "sync",
+                 staleness: int = 2):
         self.session, self.keys, self.inbox = session, keys, inbox
         self.robot, self.count, self.d = int(robot), int(count), int(state_dim)
         self.rows = np.array([self.robot])
@@ -108,6 +111,11 @@ class ZenohLinks(Links):
         self.heard = np.zeros(n, dtype=bool)
         self.linked = np.zeros(n, dtype=bool)
         self.stats = LinkStats()
+        self.asynchronous, self.staleness = synchrony == "async", int(staleness)
+        self._factor = 1.0  # a "slow" fault: the computation between two calls takes this many times longer
+        self._mark = time.perf_counter()
+        self._outgoing: Optional[tuple] = None  # async: this iteration's (theta_ij, y_ij), sent with z_i
+        self._previous_end = -np.inf  # async: when the last cycle ended (a message since then is a sign of life)
         self._silent = False
         self._absent: set[int] = set()  # robots that said they do not count this one as a partner, this cycle
         # one-sided neighbour sets come only from loss and faults: then say so to the others
@@ -121,7 +129,7 @@ class ZenohLinks(Links):
         if dropped:
             self.stats.lost += 1
             self.stats.lost_cycle += 1
-            if self.pace == 0:  # announced, so that nobody waits for it (curvetrack.swarm.messages.Lost)
+            if self.pace == 0 and not self.asynchronous:  # announced, so that nobody waits for it (messages.Lost)
                 put(self.session, key, Lost())
             return
         self.stats.bytes_sent += put(self.session, key, message)
@@ -132,6 +140,8 @@ class ZenohLinks(Links):
         began = time.monotonic()
         index = 0 if kind == "bcast" else (1 if kind == "prop" else 2) + 2 * n
         closes = self._cycle_start + self.closes[index] if self.pace > 0 else began + self.deadline
+        if self.asynchronous:
+            closes = began  # an asynchronous agent never waits: what is in now
         senders = [int(j) for j in senders if int(j) not in self._absent]
         wanted = {(kind, self.cycle, n, j) for j in senders}
         alive_now = self.alive()
@@ -168,6 +178,7 @@ class ZenohLinks(Links):
         self.stats.late += self.inbox.late(k)
         self.stats.sent_cycle = self.stats.lost_cycle = 0
         self._silent = bool(self.faults.active("silent", t)[i])
+        self._factor = float(self.faults.factor(t)[i])
         self.heard[:] = False
         self._absent = set()
         own = np.asarray(measured, dtype=float)[0]
@@ -179,7 +190,14 @@ class ZenohLinks(Links):
         neighbours = reach[self.known[reach]] if len(reach) else reach
         self.linked = self._in(neighbours)
         dead = self._presumed_dead(alive - self._stopped)
+        self._mark = time.perf_counter()
         return self._view(own, theta[0], np.sort(neighbours), dead, False)
+
+    def _slow(self) -> None:
+        """A ``"slow"`` fault: the computation since the last message round took ``factor`` times
+        longer (the agent sleeps the difference, as a slower processor would leave it waiting)."""
+        if self._factor > 1.0:
+            time.sleep((self._factor - 1.0) * (time.perf_counter() - self._mark))
 
     def _in(self, robots) -> np.ndarray:
         out = np.zeros(self.count, dtype=bool)
@@ -241,13 +259,16 @@ class ZenohLinks(Links):
         return [int(j) for j in view.nb.slots[0, 1:][~view.fixed[0, 1:]]]
 
     def proposals(self, view, theta, y, iteration):
+        self._slow()
+        if self.asynchronous:
+            return self._latest_proposals(view, theta, y, iteration)
         k, i = self.cycle, self.robot
         partners = self._partners(view)
         slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
         for j in partners:  # theta_ij, y_ij: i -> j
             s = slot_of[j]
             self._send(self.keys.prop(k, iteration, i, j), Proposal(theta[0, s], y[0, s]))
-        if iteration == 0 and self._one_sided:  # the others in range should not wait for i this cycle
+        if iteration == 0 and self._one_sided and not self.asynchronous:  # the others in range should not wait for i
             for j in sorted(self._reach_alive() - set(partners) - {i}):
                 put(self.session, self.keys.prop(k, 0, i, j), NotPartner())
         incoming_theta, incoming_y = np.zeros_like(theta), np.zeros_like(y)
@@ -256,9 +277,59 @@ class ZenohLinks(Links):
         for j, message in self._round("prop", iteration, partners).items():
             s = slot_of[j]
             incoming_theta[0, s], incoming_y[0, s], arrived[0, s] = message.theta, message.y, True
+        self._mark = time.perf_counter()
         return incoming_theta, incoming_y, arrived
 
+    # -- asynchronous ADMM -------------------------------------------------------------------------
+    def _newest(self, view, iteration: int) -> dict:
+        """{slot: Iterate} of each partner's newest message this cycle, at most ``staleness`` of
+        its iterations older than this one (older is not used: it counts as missing)."""
+        out = {}
+        for s, j in enumerate(view.nb.slots[0]):
+            if s == 0 or j < 0 or view.fixed is not None and view.fixed[0, s]:
+                continue
+            got = self.inbox.newest(self.cycle, int(j))
+            if got is None:
+                continue
+            age = iteration - got[0]
+            if age > self.staleness:
+                continue
+            message = decode(got[1])
+            if isinstance(message, Iterate):
+                self.heard[int(j)] = True
+                self.stats.oldest_used = max(self.stats.oldest_used, max(age, 0))
+                out[s] = message
+        return out
+
+    def _latest_proposals(self, view, theta, y, iteration):
+        self._outgoing = (theta, y)
+        incoming_theta, incoming_y = np.zeros_like(theta), np.zeros_like(y)
+        arrived = np.zeros(view.nb.slots.shape, dtype=bool)
+        incoming_theta[0, 0], incoming_y[0, 0], arrived[0, 0] = theta[0, 0], y[0, 0], True
+        for s, message in self._newest(view, iteration).items():
+            incoming_theta[0, s], incoming_y[0, s], arrived[0, s] = message.theta, message.y, True
+        self._mark = time.perf_counter()
+        return incoming_theta, incoming_y, arrived
+
+    def _latest_consensus(self, view, z, iteration):
+        k, i = self.cycle, self.robot
+        theta, y = self._outgoing
+        slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
+        for j in self._partners(view):  # one message per neighbour: theta_ij, y_ij and z_i
+            s = slot_of[j]
+            self._send(self.keys.iterate(k, iteration, i, j), Iterate(iteration, theta[0, s], y[0, s], z[0]))
+        received = np.zeros(view.nb.slots.shape + (2,))
+        came = np.zeros(view.nb.slots.shape, dtype=bool)
+        received[0, 0] = z[0]
+        for s, message in self._newest(view, iteration).items():
+            received[0, s], came[0, s] = message.z, True
+        self._mark = time.perf_counter()
+        return received, came
+
     def consensus(self, view, z, iteration):
+        self._slow()
+        if self.asynchronous:
+            return self._latest_consensus(view, z, iteration)
         k, i = self.cycle, self.robot
         partners = self._partners(view)
         slot_of = {int(j): s for s, j in enumerate(view.nb.slots[0]) if s > 0}
@@ -269,7 +340,20 @@ class ZenohLinks(Links):
         received[0, 0] = z[0]
         for j, message in self._round("z", iteration, partners).items():
             received[0, slot_of[j]], came[0, slot_of[j]] = message.z, True
+        self._mark = time.perf_counter()
         return received, came
 
     def end(self) -> None:
+        if self.asynchronous:  # what came during the iterations: this cycle's states, signs of life
+            k = self.cycle
+            for j in (self.reach if self.reach is not None else []):
+                j = int(j)
+                payload = self.inbox.take(("bcast", k, None, j))
+                if payload is not None:
+                    message = decode(payload)
+                    if isinstance(message, Broadcast):
+                        self.held_state[j], self.held_theta[j] = message.state, message.theta
+                        self.held_cycle[j], self.known[j], self.heard[j] = k, True, True
+                self.heard[j] |= self.inbox.heard_from.get(j, -np.inf) >= self._previous_end
+            self._previous_end = time.monotonic()
         self.silence = np.where(self.linked, np.where(self.heard, 0, self.silence + 1), 0)

@@ -50,8 +50,11 @@ class _Record:
         self.lost_rows: list[np.ndarray] = []
         self.agent_cycle_s: list[float] = []
         self.count = count
+        self.missed_per_robot = np.zeros(count, dtype=int)
+        self.theta_cycle = np.full(count, -1)  # the cycle each robot's applied theta was computed in (-1: theta_d)
+        self.theta_age_max = 0  # cycles: the oldest theta a live robot acted on
 
-    def cycle(self, k: int, got: dict, theta: np.ndarray, wanted: int) -> np.ndarray:
+    def cycle(self, k: int, got: dict, theta: np.ndarray, wanted) -> np.ndarray:
         """Apply the thetas that came in cycle k (robots in order); their neighbour counts."""
         counts, lost = np.zeros(self.count, dtype=int), np.zeros(self.count, dtype=int)
         for robot, message in sorted(got.items()):
@@ -64,7 +67,15 @@ class _Record:
             self.log.add(k, CycleSolves((robot,) * len(success), tuple(range(len(success))),
                                         tuple(message.solve_times_s.tolist()), tuple(success),
                                         tuple("success" if ok else "failure" for ok in success)))
-        self.missed += wanted - len(got)
+        wanted = sorted(wanted)
+        self.missed += len(wanted) - len(got)
+        for robot in wanted:
+            if robot in got:
+                self.theta_cycle[robot] = k
+            else:
+                self.missed_per_robot[robot] += 1
+        if wanted:
+            self.theta_age_max = max(self.theta_age_max, int(np.max(k - self.theta_cycle[wanted])))
         self.lost_rows.append(lost)
         return counts
 
@@ -224,7 +235,7 @@ class World:
         if should_stop():
             return False
         record.latencies.append(time.monotonic() - began)
-        counts = record.cycle(k, {key[3]: decode(payload) for key, payload in got.items()}, theta, len(wanted))
+        counts = record.cycle(k, {key[3]: decode(payload) for key, payload in got.items()}, theta, alive)
         world.advance(theta.copy(), counts)
         if pace > 0:
             time.sleep(max(0.0, self._clock + (k + 1) * dt / pace - time.monotonic()))
@@ -269,7 +280,11 @@ class World:
         return {
             "run": self.run, "listen": self.listen, "pace": self.pace, "cycles": done, "robots": count,
             "cycle_latency_ms": spread(record.latencies[:done]), "agent_cycle_ms": spread(record.agent_cycle_s),
-            "missed_thetas": int(record.missed),
+            "missed_thetas": int(record.missed), "missed_per_robot": record.missed_per_robot.tolist(),
+            "theta_age_max": int(record.theta_age_max), "synchrony": config.admm.synchrony,
+            "staleness": config.admm.staleness,
+            "oldest_value_used_iterations": max((r.get("oldest_value_used_iterations", 0) for r in reports.values()),
+                                                default=0),
             "messages_per_cycle": sum(r["sent"] for r in reports.values()) / done if done else None,
             "bytes_per_cycle": sum(r["bytes_sent"] for r in reports.values()) / done if done else None,
             "crashes": self.crashes,
