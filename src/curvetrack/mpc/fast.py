@@ -274,6 +274,8 @@ class FastBackend:
     name: str = "fast"
     _libraries: dict = field(default_factory=dict, repr=False)
     _layouts: dict = field(default_factory=dict, repr=False)
+    _agent_args: dict = field(default_factory=dict, repr=False)  # solve_agents: (problem, batch, threads) -> constants
+    _kept: list = field(default_factory=list, repr=False)  # the arrays behind those pointers
 
     def _library(self, problem: ParametricProblem) -> ctypes.CDLL:
         dynamics = problem.dynamics
@@ -343,31 +345,50 @@ class FastBackend:
         start = time.perf_counter()
         count, M = x0.shape[0], x0.shape[1]
         problem = problem_for(M - 1)
-        library, layout = self._library(problem), self._layout(problem)
-        settings = problem.settings
-        local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
-                          float(problem.ub[0])])
-        threads = threads_for(self.threads)
-        ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, threads], dtype=np.int32)
-        opts = np.array([*layout.opts, self.tol, self.step_tol])
+        library, threads = self._library(problem), threads_for(self.threads)
+        # what does not change between calls of one problem and batch size: built once, pointers kept
+        key = (id(problem), count, threads)
+        fixed_args = self._agent_args.get(key)
+        if fixed_args is None or fixed_args[0] is not problem:
+            fixed_args = (problem, self._agent_constants(problem, count, M, threads))
+            self._agent_args[key] = fixed_args
+        head, tail, ocen, ow = fixed_args[1]
         mb = (np.asarray(counts) + 1).astype(np.int32)
         held = np.zeros((count, M), dtype=np.int32) if fixed is None else np.ascontiguousarray(fixed, dtype=np.int32)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, y, z, theta0)]
         theta = np.zeros((count, 2 * M))
         cost = np.empty(count)
         status, iterations = np.empty(count, dtype=np.int32), np.empty(count, dtype=np.int32)
-        fixed_part = layout.obstacles
-        O, K = layout.obstacle_count, layout.ints[0]
-        ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
-        if O and obstacles is not None:
+        if obstacles is not None and ocen is None:  # obstacles known to this call only: fresh arrays
+            layout = self._layout(problem)
+            O, K = layout.obstacle_count, layout.ints[0]
+            ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
             ocen[:, :O] = obstacles[0]
             ow[:, 0, :O] = obstacles[1]
-        library.ct_solve_local(count, *(a.ctypes.data for a in (ints, opts, local, mb, held, *arrays, theta, cost, status,
-                                                                iterations, *fixed_part, ocen, ow)))
+            tail = (*tail[:-2], ocen.ctypes.data, ow.ctypes.data)
+        library.ct_solve_local(count, *head, *(a.ctypes.data for a in (mb, held, *arrays, theta, cost, status,
+                                                                       iterations)), *tail)
         finite = np.all(np.isfinite(theta), axis=1) & np.isfinite(cost)
         names = tuple(STATUS[c] if ok else f"{STATUS[c]} (non-finite)" for c, ok in zip(status.tolist(), finite))
         per_solve = (time.perf_counter() - start) / max(count, 1)
         return BatchSolution(theta, cost, (status == 0) & finite, names, np.full(count, per_solve), True, iterations)
+
+    def _agent_constants(self, problem, count: int, M: int, threads: int) -> tuple:
+        """:meth:`solve_agents`' arguments that depend only on the problem and the batch: the
+        integer and real options and the local weights (pointers before the per-call arrays),
+        the obstacles' fixed part and, without obstacles, their zero centres and weights (pointers
+        after). The arrays are kept with their pointers."""
+        layout, settings = self._layout(problem), problem.settings
+        local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
+                          float(problem.ub[0])])
+        ints = np.array([M, layout.d, *layout.ints, max(M - 1, 1), self.max_iter, threads], dtype=np.int32)
+        opts = np.array([*layout.opts, self.tol, self.step_tol])
+        O, K = layout.obstacle_count, layout.ints[0]
+        ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
+        self._kept.append((ints, opts, local, ocen, ow))
+        head = tuple(a.ctypes.data for a in (ints, opts, local))
+        tail = tuple(a.ctypes.data for a in (*layout.obstacles, ocen, ow))
+        return head, tail, (ocen if not O else None), ow
 
     def evaluate(self, problem: ParametricProblem, params: np.ndarray, theta: np.ndarray):
         """The driver's cost, exact gradient and Hessian at theta: (B,), (B, n), (B, n, n)."""
