@@ -168,11 +168,14 @@ class Agent:
         ready token once a hello has come from each: then every directed link is up (peers find
         each other through the world, and a message sent before its link exists is lost)."""
         started = threading.Event()
+        ready = Liveliness(self.session, f"{self.keys.root}/alive/ready")  # those that heard everyone, this one too
+        self.held.append(ready)
 
-        def greet() -> None:
+        def greet() -> None:  # until each other agent is ready (it has heard this one): 40 agents, 1560 links
             while not started.is_set() and not self.inbox.stopped:
+                done = ready()
                 for other in range(self.count):
-                    if other != self.robot:
+                    if other != self.robot and other not in done:
                         put(self.session, self.keys.hello(self.robot, other), Hello())
                 started.wait(0.05)
 
@@ -284,19 +287,60 @@ def _die_with(parent: Optional[int]) -> None:
         os._exit(0)
 
 
+def _run_one(settings, spec: dict, robot: int) -> int:
+    try:
+        run_agent(settings, robot, spec["connect"], spec["run"], spec["pace"], spec["wait"])
+    except SwarmError as error:
+        print(f"curvetrack agent: error: {error}", file=sys.stderr, flush=True)
+        return 2
+    return 0
+
+
+def serve(spec: dict) -> None:
+    """The agents of ``spec["robots"]`` from one process that imports and validates once, then
+    forks one agent per robot (each a process of its own, sharing the imported code with the
+    others until it writes to it): prints their PIDs (a JSON list, one line) and waits for them.
+    Each ends with this process, and this process with the launcher (:func:`_die_with`)."""
+    from curvetrack.scenario.load import validate
+    import curvetrack.dmpc  # noqa: F401 - what every agent needs, imported before the fork
+    import curvetrack.swarm.links  # noqa: F401
+    import zenoh  # noqa: F401 - imported only: its runtime starts with a session, after the fork
+
+    settings = validate(spec["scenario"])
+    pids = []
+    for robot in spec["robots"]:
+        pid = os.fork()
+        if pid == 0:  # the agent
+            code = 1
+            try:
+                _die_with(spec["zygote"] if "zygote" in spec else None)
+                code = _run_one(settings, spec, robot)
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(code)
+        pids.append(pid)
+    print(json.dumps(pids), flush=True)
+    for _ in pids:
+        try:
+            os.wait()
+        except ChildProcessError:  # pragma: no cover
+            break
+
+
 def main() -> None:
     """``python -m curvetrack.swarm.agent``: one agent from its spec on standard input (JSON:
-    ``scenario`` (validated settings), ``robot``, ``connect``, ``run``, ``pace``, ``wait``);
-    a refusal is one line on stderr and exit 2."""
+    ``scenario`` (validated settings), ``robot``, ``connect``, ``run``, ``pace``, ``wait``), or
+    with ``robots`` (a list) every one of them from one process (:func:`serve`: how
+    ``curvetrack swarm`` starts its agents); a refusal is one line on stderr and exit 2."""
     from curvetrack.scenario.load import validate
 
     spec = json.loads(sys.stdin.read())
     _die_with(spec.get("parent"))
-    try:
-        run_agent(validate(spec["scenario"]), spec["robot"], spec["connect"], spec["run"], spec["pace"], spec["wait"])
-    except SwarmError as error:
-        print(f"curvetrack agent: error: {error}", file=sys.stderr)
-        sys.exit(2)
+    if "robots" in spec:
+        serve({**spec, "zygote": os.getpid()})
+        return
+    sys.exit(_run_one(validate(spec["scenario"]), spec, spec["robot"]))
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,11 +18,11 @@ import time
 from typing import Callable, Optional
 
 from curvetrack.swarm.bus import free_port
-from curvetrack.swarm.world import World, run_name
+from curvetrack.swarm.world import World, WorldError, run_name
 
 __all__ = ["Swarm", "ZENOH_RUNTIME", "AGENT_BYTES", "AGENTS_PER_CORE", "check_size"]
 
-AGENT_BYTES = 75 * 2**20  # one agent process (measured: 71 MB proportional set size, 12 agents, the fast backend)
+AGENT_BYTES = 30 * 2**20  # one agent process, forked from one that imported (measured: 25 MB proportional set size, 12 agents, fast)
 AGENTS_PER_CORE = 32  # beyond, the agents only wait for each other (40 on two cores: docs/explanation/swarm.md)
 
 ZENOH_RUNTIME = ("(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (worker_threads: 1), "
@@ -60,27 +60,31 @@ class Swarm(World):
         check_size(settings.robots.count, max_memory, max_agents)
         super().__init__(settings, f"tcp/127.0.0.1:{free_port()}", run_name(stem), pace, wait, echo)
         self.settings, self.processes, self.interrupted = settings, [], False
+        self.agent_pids: list[int] = []
 
     def started_agents(self) -> None:
-        environment = dict(os.environ, CURVETRACK_THREADS="1")  # the processes share the cores
+        environment = dict(os.environ, CURVETRACK_THREADS="1", OPENBLAS_NUM_THREADS="1")  # the processes share the cores
         # one thread per Zenoh runtime pool: 13 processes on two cores wait less for each other this way
         # (measured: median cycle latency 58 against 65 ms, 12 agents, three runs each)
         environment.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIME)
-        scenario = self.settings.model_dump(mode="json")
-        for robot in range(self.settings.robots.count):
-            spec = {"scenario": scenario, "robot": robot, "connect": self.listen, "run": self.run, "pace": self.pace,
-                    "wait": self.wait, "parent": os.getpid()}
-            process = subprocess.Popen([sys.executable, "-m", "curvetrack.swarm.agent"], stdin=subprocess.PIPE,
-                                       env=environment, start_new_session=True,
-                                       stdout=None if os.environ.get("CURVETRACK_DEBUG") else subprocess.DEVNULL)
-            process.stdin.write(json.dumps(spec).encode())
-            process.stdin.close()
-            self.processes.append(process)
-        self.echo(f"curvetrack swarm: world (pid {os.getpid()}) at {self.listen}, {len(self.processes)} agents (pids "
-                  f"{', '.join(str(p.pid) for p in self.processes)}), run {self.run}")
+        spec = {"scenario": self.settings.model_dump(mode="json"), "robots": list(range(self.settings.robots.count)),
+                "connect": self.listen, "run": self.run, "pace": self.pace, "wait": self.wait, "parent": os.getpid()}
+        # one process imports once and forks the agents (docs/explanation/swarm.md: start-up)
+        process = subprocess.Popen([sys.executable, "-m", "curvetrack.swarm.agent"], stdin=subprocess.PIPE,
+                                   stdout=subprocess.PIPE, env=environment, start_new_session=True)
+        process.stdin.write(json.dumps(spec).encode())
+        process.stdin.close()
+        self.processes.append(process)
+        line = process.stdout.readline()
+        try:
+            self.agent_pids = [int(pid) for pid in json.loads(line)]
+        except (ValueError, TypeError):
+            raise WorldError("swarm: the agents' process ended before it started them") from None
+        self.echo(f"curvetrack swarm: world (pid {os.getpid()}) at {self.listen}, {len(self.agent_pids)} agents (pids "
+                  f"{', '.join(map(str, self.agent_pids))}), run {self.run}")
 
     def exited(self) -> set[int]:
-        return {robot for robot, process in enumerate(self.processes) if process.poll() is not None}
+        return {robot for robot, pid in enumerate(self.agent_pids) if not _running(pid)}
 
     def simulate(self, settings, config, progress=None, should_stop=None):
         try:
@@ -90,6 +94,19 @@ class Swarm(World):
             raise
         finally:
             _stop(self.processes, interrupted=self.interrupted or bool(should_stop and should_stop()))
+
+
+def _running(pid: int) -> bool:
+    """Is process ``pid`` running (not gone, not a zombie)?"""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        try:
+            os.kill(pid, 0)
+        except OSError:
+            return False
+        return not os.path.isdir("/proc")  # no /proc: the signal test is all there is
 
 
 def _stop(processes: list[subprocess.Popen], interrupted: bool, grace: float = 2.0) -> None:
