@@ -16,7 +16,7 @@ agents at real time (docs/explanation/swarm.md, "Robustness and cost").
   left 5 s later (by PID), and the files saved;
 - ``slow``: 12 robots at ``--pace 1``, robot 0 ``slow`` (factor 10) from t = 0, 30 s, both
   ``mpc.synchrony`` modes: W(t_f), collisions, the others' missed thetas, the oldest theta applied;
-- ``forty``: 40 agents at ``--pace 1``, 20 s, both modes.
+- ``forty``: 12, 20 and 40 agents (``--counts``) at ``--pace 1``, 20 s, both modes.
 """
 
 from __future__ import annotations
@@ -64,8 +64,13 @@ class Launched:
                 self.connected.set()
 
     def agents(self) -> list[int]:
-        return [int(p) for p in subprocess.run(["pgrep", "-P", str(self.process.pid)], capture_output=True,
-                                               text=True).stdout.split()]
+        """The agents' PIDs, robot by robot, as the launcher printed them."""
+        for _ in range(600):
+            for line in self.lines:
+                if "agents (pids " in line:
+                    return [int(p) for p in line.split("agents (pids ", 1)[1].split(")", 1)[0].split(", ")]
+            time.sleep(0.05)
+        raise RuntimeError("the launcher did not print its agents' PIDs")
 
     def wait(self, timeout: float = 600.0) -> int:
         return self.process.wait(timeout)
@@ -76,24 +81,30 @@ def files(out: Path) -> tuple[dict, dict]:
 
 
 def cpu(scratch: Path) -> None:
-    out = scratch / "cpu"
-    run = Launched(out, "--set", "duration=10.0")
-    run.wait()
-    _, network = files(out)
-    rows = [a["cpu"] for a in network["agents"].values() if a.get("cpu")]
-    zenoh = [sum(v for k, v in r["threads_ms_per_cycle"].items() if k.split("-")[0] in ("rx", "tx", "net", "acc", "app"))
-             for r in rows]
-    print("| per agent, per cycle (12 agents, 5 iterations, fast, `--pace 0`) | median | largest |")
+    table: dict = {}
+    notes = []
+    for synchrony in ("sync", "async"):
+        out = scratch / f"cpu-{synchrony}"
+        Launched(out, "--set", "duration=10.0", "--set", f'mpc.synchrony="{synchrony}"').wait()
+        _, network = files(out)
+        rows = [a["cpu"] for a in network["agents"].values() if a.get("cpu")]
+        zenoh = [sum(v for k, v in r["threads_ms_per_cycle"].items()
+                     if k.split("-")[0] in ("rx", "tx", "net", "acc", "app")) for r in rows]
+        for label, values in (("CPU, the whole process [ms]", [r["process_ms_per_cycle"] for r in rows]),
+                              ("CPU, the main thread [ms]", [r["main_thread_ms_per_cycle"] for r in rows]),
+                              ("the solves (wall) [ms]", [r["solve_ms_per_cycle"] for r in rows]),
+                              ("CPU, Zenoh's threads [ms]", zenoh),
+                              ("start-up, process creation to the first cycle (wall) [s]",
+                               [r["startup_wall_s"] for r in rows]),
+                              ("start-up CPU [s]", [r["startup_cpu_s"] for r in rows])):
+            table.setdefault(label, []).append(f"{np.median(values):.2f} / {np.max(values):.2f}")
+        notes.append(f"{synchrony}: {network['messages_per_cycle']:.0f} messages per cycle (all agents), cycle latency "
+                     f"median {network['cycle_latency_ms']['median']:.1f} ms")
+    print("| per agent, per cycle (12 agents, 5 iterations, fast, `--pace 0`): median / largest | sync | async |")
     print("|---|---|---|")
-    for label, values in (("CPU, the whole process [ms]", [r["process_ms_per_cycle"] for r in rows]),
-                          ("CPU, the main thread [ms]", [r["main_thread_ms_per_cycle"] for r in rows]),
-                          ("the solves (wall) [ms]", [r["solve_ms_per_cycle"] for r in rows]),
-                          ("CPU, Zenoh's threads [ms]", zenoh),
-                          ("start-up, process creation to the first cycle (wall) [s]", [r["startup_wall_s"] for r in rows]),
-                          ("start-up CPU [s]", [r["startup_cpu_s"] for r in rows])):
-        print(f"| {label} | {np.median(values):.2f} | {np.max(values):.2f} |")
-    print(f"\nmessages per cycle (all agents) {network['messages_per_cycle']:.0f}; cycle latency median "
-          f"{network['cycle_latency_ms']['median']:.1f} ms\n")
+    for label, cells in table.items():
+        print(f"| {label} | {' | '.join(cells)} |")
+    print("\n" + "; ".join(notes) + "\n")
 
 
 def kill_start(scratch: Path) -> None:
@@ -172,7 +183,7 @@ def modes(scratch: Path, label: str, count: int, duration: float, extra: list[st
         metrics, network = files(out)
         missed = network["missed_per_robot"]
         others = sum(missed[1:]) if "slow" in label else sum(missed)
-        print(f"| {count} robots | {synchrony} | {metrics['W_final']:.1f} | {metrics['collisions']} | "
+        print(f"| {count} robots | {synchrony} | {metrics['W_final']:.4g} | {metrics['collisions']} | "
               f"{network['missed_thetas']} of {count * network['cycles']} | {others} | {network['theta_age_max']} | "
               f"{network['cycle_latency_ms']['median']:.1f} |", flush=True)
     print()
@@ -182,6 +193,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cases", nargs="+", default=["cpu", "kill-start", "kill-mid", "signals", "slow", "forty"])
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--counts", type=int, nargs="+", default=[12, 20, 40], help="agents at real time (forty)")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch, published("swarm-robustness", args.docs):
@@ -200,7 +212,8 @@ def main() -> None:
                 modes(scratch, "slow robot 0 (factor 10)", 12, 30.0,
                       ["--set", 'fault=[{robot = 0, at = 0.0, kind = "slow", factor = 10.0}]'])
             elif case == "forty":
-                modes(scratch, "40 agents", 40, 20.0, [])
+                for count in args.counts:
+                    modes(scratch, f"{count} agents", count, 20.0, [])
 
 
 if __name__ == "__main__":

@@ -150,6 +150,14 @@ CASES = [
     ("obstacle key of another shape", _run(OBST, 'obstacle=[{shape = "circle", center = [3, 3], radius = 1, '
                                                   'size = [1, 1, 1]}]')),
     ("obstacles mode unknown", _run(OBST, 'mpc.obstacles="bogus"')),
+    ("staleness zero", _run(SMALL, "mpc.staleness=0")),
+    ("async centralized", _run(SMALL, 'mpc.synchrony="async"', 'mpc.mode="centralized"')),
+    ("synchrony unknown", _run(SMALL, 'mpc.synchrony="sometimes"')),
+    ("slow factor one", _run(SMALL, 'fault=[{robot = 0, at = 1.0, kind = "slow", factor = 1.0}]')),
+    ("slow factor missing", _run(SMALL, 'fault=[{robot = 0, at = 1.0, kind = "slow"}]')),
+    ("factor on a crash", _run(SMALL, 'fault=[{robot = 0, at = 1.0, kind = "crash", factor = 2.0}]')),
+    ("swarm too many agents", ["swarm", SMALL, "--set", "robots.count=200", "--set",
+                               "robots.start_box=[-40.0, 40.0, -40.0, 40.0]", "--max-agents", "64", "--out", "out"]),
     ("orca with a moving obstacle", _run(OBST, 'safety.filter="orca"', 'obstacle=[{shape = "circle", radius = 0.3, '
                                                                       'path = ["3 + t", "3"]}]')),
 ]

@@ -305,3 +305,118 @@ def test_an_agent_that_cannot_reach_its_world_says_so_in_one_line(run_main):
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1
     assert lines[0].startswith("curvetrack: error: --connect, --listen: cannot open tcp/no.such.host.invalid:7447")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("name", ["SIGTERM", "SIGKILL"])
+def test_the_launcher_takes_every_process_with_it_on_sigterm_and_sigkill(name, tmp_path):
+    """SIGTERM stops and saves as Ctrl-C does; SIGKILL cannot be caught, and the agents still end
+    (the parent-death signal): no process of the swarm is left 5 s later, by PID."""
+    out = tmp_path / "swarm"
+    launcher = subprocess.Popen(cli("swarm", SMALL, "--out", str(out), "--no-plots", "--no-report", "--pace", "1",
+                                    "--set", "duration=60.0", *THREE), env=ENV, stderr=subprocess.PIPE, text=True)
+    line = launcher.stderr.readline()
+    match = re.search(r"at (tcp/127\.0\.0\.1:\d+).*pids ([\d, ]+)\), run (\S+)", line)
+    assert match, line
+    endpoint, pids, run = match.group(1), [int(p) for p in match.group(2).split(", ")], match.group(3)
+    _wait_for_cycle(endpoint, run, 5)
+    launcher.send_signal(getattr(signal, name))
+    code = launcher.wait(30)
+    launcher.stderr.close()
+    time.sleep(5.0)
+    left = [pid for pid in [launcher.pid, *pids] if _alive(pid)]
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert not left, f"still running after 5 s: {left}"
+    if name == "SIGTERM":
+        assert code == 130
+        metrics = json.loads((out / "metrics.json").read_text())
+        assert metrics["interrupted"] is True and (out / "network.json").exists()
+    else:
+        assert code == -signal.SIGKILL
+
+
+@pytest.mark.timeout(120)
+def test_an_agent_that_dies_before_the_start_is_given_up_and_its_robot_held(tmp_path):
+    """Agent 2 appears (its liveliness token), then is killed before it could hear the others:
+    the world gives it up at once, the others do not wait for it, and the run starts without it,
+    robot 2 held where it starts, as crashed."""
+    port = free_port()
+    endpoint, run = f"tcp/127.0.0.1:{port}", f"dead{os.getpid()}x{port}"
+    sets = ["--set", "duration=2.0", *THREE]
+    world = subprocess.Popen(cli("world", SMALL, "--listen", endpoint, "--run", run, "--out", str(tmp_path / "w"),
+                                 "--no-plots", "--no-report", "-q", "--wait", "60", *sets), env=ENV)
+    doomed = subprocess.Popen(cli("agent", SMALL, "--robot", "2", "--connect", endpoint, "--run", run, "-q", *sets),
+                              env=ENV)
+    agents = []
+    session = open_session(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+    try:
+        deadline = time.monotonic() + 60
+        while not list(session.liveliness().get(Keys(run).alive_agent(2), timeout=0.5)):
+            assert time.monotonic() < deadline, "agent 2 never appeared"
+        os.kill(doomed.pid, signal.SIGKILL)  # it waits for the hellos of agents 0 and 1, not started yet
+        doomed.wait()
+        agents = [subprocess.Popen(cli("agent", SMALL, "--robot", str(i), "--connect", endpoint, "--run", run, "-q",
+                                       *sets), env=ENV) for i in (0, 1)]
+        began = time.monotonic()
+        assert world.wait(90) == 0
+        assert time.monotonic() - began < 60
+    finally:
+        session.close()
+        for process in [world, *agents]:
+            if process.poll() is None:
+                process.kill()
+                process.wait()
+    network = json.loads((tmp_path / "w" / "network.json").read_text())
+    assert [c["robot"] for c in network["crashes"]] == [2] and network["crashes"][0]["stopped_at_t"] == 0.0
+    trajectory = np.load(tmp_path / "w" / "trajectory.npz")
+    assert np.all(trajectory["position"][:, 2] == trajectory["position"][0, 2])
+    assert json.loads((tmp_path / "w" / "metrics.json").read_text())["collisions"] == 0
+
+
+@pytest.mark.timeout(120)
+def test_sensed_positions_in_the_swarm_give_the_in_process_trajectory(tmp_path, run_main):
+    """network.positions = "sensed": the world tells each agent what its sensors see, so the
+    swarm computes what the in-process network does."""
+    sets = ["--set", "duration=2.0", *THREE, "--set", 'network.positions="sensed"', "--set",
+            'fault=[{robot = 0, at = 1.95, kind = "stuck"}]']
+    code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "s"), "--no-plots", "--no-report", "-q", *sets])
+    assert code == 0, err
+    code, _, err = run_main(["run", SMALL, "--out", str(tmp_path / "r"), "--no-plots", "--no-report", "-q", *sets])
+    assert code == 0, err
+    swarm, alone = np.load(tmp_path / "s" / "trajectory.npz"), np.load(tmp_path / "r" / "trajectory.npz")
+    assert np.abs(swarm["position"] - alone["position"]).max() <= 1e-9
+
+
+@pytest.mark.timeout(120)
+def test_an_asynchronous_swarm_never_uses_a_value_older_than_its_bound(tmp_path, run_main):
+    """mpc.synchrony = "async" with a slow robot: one Iterate per neighbour and iteration, no value
+    older than mpc.staleness iterations entered an update, and every theta came in its cycle."""
+    sets = ["--set", "duration=2.0", *THREE, "--set", 'mpc.synchrony="async"', "--set", "mpc.staleness=2",
+            "--set", 'fault=[{robot = 0, at = 0.0, kind = "slow", factor = 3.0}]']
+    code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "a"), "--no-plots", "--no-report", "-q", *sets])
+    assert code == 0, err
+    network = json.loads((tmp_path / "a" / "network.json").read_text())
+    assert network["synchrony"] == "async" and network["staleness"] == 2
+    assert 0 <= network["oldest_value_used_iterations"] <= 2
+    assert network["missed_thetas"] == 0 and network["theta_age_max"] == 0
+    assert json.loads((tmp_path / "a" / "metrics.json").read_text())["collisions"] == 0
+
+
+def test_a_swarm_too_large_for_the_machine_is_refused_with_its_estimate():
+    from curvetrack.experiments.budget import BudgetError
+    from curvetrack.swarm.launch import AGENT_BYTES, check_size
+
+    check_size(12)
+    with pytest.raises(BudgetError, match=r"robots\.count: 200 agent processes.*at most 64") as error:
+        check_size(200, max_agents=64)
+    assert len(str(error.value).splitlines()) == 1
+    with pytest.raises(BudgetError, match=r"--max-memory"):
+        check_size(12, max_memory=11 * AGENT_BYTES)

@@ -148,6 +148,7 @@ class Agent:
                                 self.settings.seed, self.pace, self.round_wait, self.agents, mpc.synchrony,
                                 mpc.staleness)
         self.controller = DmpcController.from_blocks(blocks, links=self.links)
+        self.budget = self.controller.strategy.time_budget  # the scenario's own (mpc.time_budget), if any
         self.echo(f"agent {self.robot}: ready ({len(self.controller.strategy.local_problems)} local problems built)")
 
     def _join(self, deadline: float) -> None:
@@ -223,6 +224,9 @@ class Agent:
         """One MPC cycle on the world's state; the theta and the cycle's record to the world."""
         controller, log_size, fallbacks = self.controller, len(self.controller.log.cycle), self.controller.fallbacks
         d = controller.plant.state_dim
+        left = self.links.time_left()
+        if left is not None:  # asynchronous at real time: no iteration is started that would end past the share
+            controller.strategy.time_budget = max(left, 1e-6) if self.budget is None else min(self.budget, max(left, 1e-6))
         theta = controller.step(state.state[None, :3] if d == 3 else state.state[None, :2],
                                 state.state[None, 2:4] if d == 4 else None)
         stats = self.links.stats

@@ -42,9 +42,9 @@ def check_size(count: int, max_memory: Optional[float] = None, max_agents: Optio
     need = count * AGENT_BYTES + world_bytes
     estimate = f"{count} agent processes, about {format_size(need)} of memory ({format_size(AGENT_BYTES)} each)"
     if count > allowed:
-        rule = f"{AGENTS_PER_CORE} per core on {cores}" if max_agents is None else "--max-agents"
-        raise BudgetError(f"robots.count: {estimate}: more processes than this machine runs at once ({allowed}: {rule}; "
-                          "--max-agents raises it)")
+        rule = (f"at most {allowed} here: {AGENTS_PER_CORE} per core on {cores} cores; --max-agents raises it"
+                if max_agents is None else f"at most {allowed}: --max-agents")
+        raise BudgetError(f"robots.count: {estimate}: more processes than this machine runs at once ({rule})")
     limit = default_max_memory() if max_memory is None else max_memory
     if need > limit:
         raise BudgetError(f"robots.count: {estimate}, over the limit of {format_size(limit)} (--max-memory)")

@@ -140,8 +140,8 @@ class ZenohLinks(Links):
         began = time.monotonic()
         index = 0 if kind == "bcast" else (1 if kind == "prop" else 2) + 2 * n
         closes = self._cycle_start + self.closes[index] if self.pace > 0 else began + self.deadline
-        if self.asynchronous:
-            closes = began  # an asynchronous agent never waits: what is in now
+        if self.asynchronous and self.pace == 0:
+            closes = began  # as fast as the agents answer, an asynchronous agent never waits: what is in now
         senders = [int(j) for j in senders if int(j) not in self._absent]
         wanted = {(kind, self.cycle, n, j) for j in senders}
         alive_now = self.alive()
@@ -251,6 +251,16 @@ class ZenohLinks(Links):
         age = np.concatenate([[0], np.where(dead[neighbours], 0, k - self.held_cycle[neighbours])])[None, :]
         return CycleView(nb, fixed, x0, theta0, np.array([True]), age, np.array([truncated]))
 
+    def time_left(self) -> Optional[float]:
+        """Asynchronous ADMM at real time: the seconds left of this cycle's share for the ADMM
+        iterations (the time budget that keeps a late or slow agent's theta within its cycle);
+        None otherwise."""
+        if not self.asynchronous or self.pace <= 0:
+            return None
+        slot = self.closes[-1] - (self.closes[-3] if len(self.closes) >= 3 else 0.0)  # one iteration's share
+        # half an iteration of slack: an iteration on the clock ends exactly at its slot's end
+        return self._cycle_start + self.closes[-1] + 0.5 * slot - time.monotonic()
+
     def _reach_alive(self) -> set[int]:
         alive = self.alive()
         return alive if self.reach is None else {int(j) for j in self.reach} & alive
@@ -318,6 +328,11 @@ class ZenohLinks(Links):
         for j in self._partners(view):  # one message per neighbour: theta_ij, y_ij and z_i
             s = slot_of[j]
             self._send(self.keys.iterate(k, iteration, i, j), Iterate(iteration, theta[0, s], y[0, s], z[0]))
+        if self.pace > 0:  # at real time the iterations keep the clock, waiting for no one: iteration n ends
+            # where the synchronous schedule closes its z round (a late agent goes on at once)
+            left = self._cycle_start + self.closes[min(2 + 2 * iteration, len(self.closes) - 1)] - time.monotonic()
+            if left > 0:
+                time.sleep(left)
         received = np.zeros(view.nb.slots.shape + (2,))
         came = np.zeros(view.nb.slots.shape, dtype=bool)
         received[0, 0] = z[0]
