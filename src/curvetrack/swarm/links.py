@@ -259,7 +259,8 @@ class ZenohLinks(Links):
             return None
         slot = self.closes[-1] - (self.closes[-3] if len(self.closes) >= 3 else 0.0)  # one iteration's share
         # half an iteration of slack: an iteration on the clock ends exactly at its slot's end
-        return self._cycle_start + self.closes[-1] + 0.5 * slot - time.monotonic()
+        start = self.cycle_start if self.cycle_start is not None else time.monotonic()  # this cycle's (the agent's)
+        return start + self.closes[-1] + 0.5 * slot - time.monotonic()
 
     def _reach_alive(self) -> set[int]:
         alive = self.alive()
