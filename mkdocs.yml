@@ -110,6 +110,7 @@ nav:
       - Unicycles and fixed-wing aircraft: explanation/unicycles.md
       - Lost messages and failing robots: explanation/network.md
       - The swarm's design: explanation/swarm.md
+      - Asynchronous ADMM: explanation/asynchronous.md
       - Speed: explanation/speed.md
       - How it is tested: explanation/testing.md
       - Not yet here: explanation/not-yet.md

@@ -8,7 +8,7 @@ agents at real time (docs/explanation/swarm.md, "Robustness and cost").
   per cycle as it reads it itself (``time.process_time`` over the cycles, every thread; the main
   thread; the solves' wall time; Zenoh's threads from ``/proc/self/task``), the median and the
   largest over the agents, and the start-up (process creation to the first cycle);
-- ``kill-start``: ``kill -9`` of one agent 2.5 s after ``curvetrack swarm`` started (before the
+- ``kill-start``: ``kill -9`` of one agent 0.3 s after ``curvetrack swarm`` started it (before the
   handshake): the exit status, the wall time to the end, what the world printed;
 - ``kill-mid``: ``--pace 1``, ``kill -9`` of agent ``seed mod 12`` 5 s after the agents
   connected, 15 s runs, ``--seeds`` seeds: collisions, the closest any robot came to the dead one;
@@ -47,10 +47,11 @@ def cli(*arguments: str) -> list[str]:
 class Launched:
     """``curvetrack swarm`` in the background, its stderr read line by line."""
 
-    def __init__(self, out: Path, *sets: str, scenario: str = SMALL, pace: float = 0.0):
+    def __init__(self, out: Path, *sets: str, scenario: str = SMALL, pace: float = 0.0, outputs: bool = False):
         self.began = time.monotonic()
-        self.process = subprocess.Popen(cli("swarm", scenario, "--out", str(out), "--pace", str(pace), "--no-plots",
-                                            "--no-report", *FAST, *sets),
+        quiet = [] if outputs else ["--no-plots", "--no-report"]
+        self.process = subprocess.Popen(cli("swarm", scenario, "--out", str(out), "--pace", str(pace), *quiet,
+                                            *FAST, *sets),
                                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         self.lines: list[str] = []
@@ -110,14 +111,14 @@ def cpu(scratch: Path) -> None:
 def kill_start(scratch: Path) -> None:
     out = scratch / "kill-start"
     run = Launched(out, "--set", "duration=5.0")
-    time.sleep(2.5)
-    victim = run.agents()[3]
+    victim = run.agents()[3]  # as soon as the launcher has started them: well before the handshake ends
+    time.sleep(0.3)
     killed = time.monotonic()
     os.kill(victim, signal.SIGKILL)
     code = run.wait()
     said = [line for line in run.lines if "died before" in line or "error" in line]
     metrics, network = files(out) if code == 0 else ({}, {})
-    print(f"kill -9 of an agent 2.5 s after the start: exit {code}, ended {time.monotonic() - killed:.1f} s after the "
+    print(f"kill -9 of an agent 0.3 s after the launcher started it: exit {code}, ended {time.monotonic() - killed:.1f} s after the "
           f"kill; the world said: {said[0] if said else '(nothing)'}; crashes {network.get('crashes')}; collisions "
           f"{metrics.get('collisions')}\n")
 
@@ -150,7 +151,7 @@ def signals(scratch: Path) -> None:
     print("|---|---|---|---|")
     for name in ("SIGTERM", "SIGKILL", "SIGINT"):
         out = scratch / f"signal-{name}"
-        run = Launched(out, "--set", "duration=30.0")
+        run = Launched(out, "--set", "duration=30.0", outputs=True)  # the figures and report.html too
         run.connected.wait(120)
         time.sleep(2.0)
         kids = run.agents()
