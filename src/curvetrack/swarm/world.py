@@ -172,8 +172,9 @@ class World:
                 raise WorldError(f"world: refused {self._refused[0]}")
             now = time.monotonic()
             if now - began > self.wait:
+                died = f", {len(self.given_up)} died" if self.given_up else ""
                 raise WorldError(f"--wait: only {len(ready)} of {count} agents were ready within {self.wait:g} s "
-                                 f"({len(self.agents())} appeared, {len(self.given_up)} died)")
+                                 f"({len(self.agents())} appeared{died})")
             if now - noted > WAITING_NOTE_S:
                 absent = sorted(set(range(count)) - self.agents() - set(self.given_up))
                 self.echo(f"world: {len(ready)} of {count} agents ready; waiting for "
