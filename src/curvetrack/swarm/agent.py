@@ -310,6 +310,20 @@ def serve(spec: dict) -> None:
     import curvetrack.swarm.links  # noqa: F401
     import zenoh  # noqa: F401 - imported only: its runtime starts with a session, after the fork
 
+    if not hasattr(os, "fork"):  # pragma: no cover - no fork here (Windows): one interpreter per agent
+        import subprocess
+
+        single = {key: value for key, value in spec.items() if key not in ("robots", "zygote")}
+        children = []
+        for robot in spec["robots"]:
+            child = subprocess.Popen([sys.executable, "-m", "curvetrack.swarm.agent"], stdin=subprocess.PIPE)
+            child.stdin.write(json.dumps({**single, "robot": robot, "parent": os.getpid()}).encode())
+            child.stdin.close()
+            children.append(child)
+        print(json.dumps([child.pid for child in children]), flush=True)
+        for child in children:
+            child.wait()
+        return
     settings = validate(spec["scenario"])
     pids = []
     for robot in spec["robots"]:
