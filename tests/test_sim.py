@@ -23,6 +23,7 @@ def test_short_distributed_run_has_no_collision_and_converges():
     result = run_dmpc(scenario)
     m = result.metrics
     assert m["collisions"] == 0 and m["min_pair_distance"] > 0.6
+    assert m["min_margin"] == pytest.approx(m["min_pair_distance"] - 2 * 0.3, abs=1e-15) and m["min_margin"] > 0
     assert m["solver_failures"] == 0
     assert m["solves"] == 8 * 5 * 60
     assert result.W[-1] < 0.2 * result.W[0]
@@ -36,7 +37,7 @@ def test_collisions_are_counted_on_true_positions():
     ocp = OcpSettings(eta3=0.0, theta_d=(1.0, 0.0))
     config = DmpcBlocks(plant=plant, initial_positions=start, duration=1.0, ocp=ocp, loop=CENTRALIZED)
     trace = simulate_dmpc(config, IpoptBackend())
-    assert trace.closest_pair_distance < 0.6
+    assert trace.closest_pair_distance < 0.6 and trace.min_margin < 0  # they touched
     assert trace.collision_pairs == [(0, 1)] and set(trace.first_contact_s) == {"0-1"}
     # The closest distance per sample is over the sub-steps, so it shows the contact too.
     first = trace.first_contact_s["0-1"]
@@ -141,7 +142,7 @@ def test_a_single_robot_writes_strict_json(tmp_path):
                                 "robots": {"count": 1, "positions": [[3.0, 0.0]]}}))
     result.save(tmp_path, plots=True)
     metrics = json.loads((tmp_path / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(c))
-    assert metrics["min_pair_distance"] is None and metrics["collisions"] == 0
+    assert metrics["min_pair_distance"] is None and metrics["min_margin"] is None and metrics["collisions"] == 0
     assert "min pair distance -" in result.summary()
 
 

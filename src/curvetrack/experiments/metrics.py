@@ -69,6 +69,7 @@ class Metrics(_Record):
     collision_pairs: list[tuple[int, int]] = []  # those pairs (i < j), sorted
     first_contact_s: dict[str, float] = {}  # "i-j" -> the time of its first contact
     min_pair_distance: Optional[float] = None  # the closest two robots came [m]; None below two robots
+    min_margin: Optional[float] = None  # that, minus the contact distance r_i + r_j [m]: negative, they touched
     duration: float  # simulated [s] (less than requested when interrupted)
     duration_requested: float
     interrupted: bool = False
@@ -222,6 +223,7 @@ def _shared(trace, duration: float, simulated: float) -> dict:
     """What every kind takes from its trace."""
     return {"collisions": len(trace.collision_pairs), "collision_pairs": [tuple(map(int, p)) for p in trace.collision_pairs],
             "first_contact_s": trace.first_contact_s, "min_pair_distance": trace.closest_pair_distance,
+            "min_margin": trace.min_margin,
             "duration_requested": float(duration), "interrupted": bool(trace.interrupted),
             "robots": trace.robots, "wall_time_s": float(trace.wall_time_s),
             "real_time_factor": simulated / float(trace.wall_time_s) if trace.wall_time_s > 0 else None,
@@ -298,6 +300,7 @@ def quad_metrics(trace, scenario) -> QuadMetrics:
     lost = lost_times(trace, scenario.simulation.lost_error)
     shared = {**_shared(trace, scenario.duration, simulated), "duration": simulated,
               "min_pair_distance": trace.closest_pair_distance if trace.robots > 1 else None,
+              "min_margin": trace.min_margin if trace.robots > 1 else None,
               "real_time_factor": simulated / trace.wall_time_s if len(trace.t) and trace.wall_time_s > 0 else None,
               "robust": scenario.controller.robust, "acceleration": scenario.controller.acceleration,
               "engine": trace.engine, "rotor_saturated_steps": [int(v) for v in trace.rotor_saturated],

@@ -396,7 +396,7 @@ def _trace(config, chunks, n, contacts, saturated, wall, interrupted, reference_
     return CascadeTrace(
         t=joined["t"], position=position, velocity=xs[..., 3:6], min_pair_distance=joined["closest"],
         collision_pairs=contacts.pairs, first_contact_s=contacts.first_contact_s, wall_time_s=wall,
-        interrupted=interrupted, euler=euler_from_rotation(xs[..., 6:15].reshape(xs.shape[:2] + (3, 3))),
+        interrupted=interrupted, contact_distance=contacts.contact, euler=euler_from_rotation(xs[..., 6:15].reshape(xs.shape[:2] + (3, 3))),
         reference_position=refs[..., 0:3], reference_yaw=refs[..., 15], thrust=app[..., 0], torque=app[..., 1:4],
         alpha=alpha, W=W, rotor_saturated=saturated.astype(int), reference_fallbacks=reference_fallbacks,
         controller_fallbacks=controller_fallbacks, diverged_at=diverged_at, diverged=diverged, engine=engine_name,

@@ -248,6 +248,7 @@ class DmpcWorld:
             first_contact_s=self.contacts.first_contact_s,
             wall_time_s=wall_time_s,
             interrupted=interrupted,
+            contact_distance=self.contacts.contact,
             theta=self.thetas[:done],
             W=self.config.curve.W(self.positions[: done + 1]),
             alpha_final=self.config.curve.alpha(self.positions[done]),

@@ -16,7 +16,7 @@ class Trace:
     start; inf below two robots); ``collision_pairs`` the pairs (i, j), i < j, ever closer than
     r_i + r_j at any integration step, sorted, and ``first_contact_s`` "i-j" -> the time of each
     one's first contact; ``wall_time_s`` the loop's wall time; ``interrupted`` when stopped early
-    (the arrays hold the finished samples)."""
+    (the arrays hold the finished samples); ``contact_distance`` r_i + r_j."""
 
     t: np.ndarray
     position: np.ndarray
@@ -26,6 +26,14 @@ class Trace:
     first_contact_s: dict[str, float]
     wall_time_s: float
     interrupted: bool = False
+    contact_distance: float | None = None  # r_i + r_j [m]: what the contacts are counted against
+
+    @property
+    def min_margin(self) -> float | None:
+        """The closest approach of any two robots over every integration step, minus the contact
+        distance [m] (negative: they touched); None below two robots or without a contact distance."""
+        closest = self.closest_pair_distance
+        return None if closest is None or self.contact_distance is None else closest - self.contact_distance
 
     @property
     def robots(self) -> int:
