@@ -223,3 +223,41 @@ def test_the_filter_alone_keeps_quadrotors_apart_when_the_modulation_is_off(tmp_
         found[name] = json.loads((out / "metrics.json").read_text())
     assert found["none"]["collisions"] > 0
     assert found["cbf"]["collisions"] == 0 and found["cbf"]["min_pair_distance"] > 0.6
+
+
+def _segment_min(dp: np.ndarray, dv: np.ndarray, h: float) -> np.ndarray:
+    """The least |dp + t dv| over t in [0, h], exactly (a straight segment), per pair."""
+    speed2 = np.sum(dv * dv, axis=-1)
+    t = np.clip(-np.sum(dp * dv, axis=-1) / np.where(speed2 > 0, speed2, 1.0), 0.0, h)
+    return np.linalg.norm(dp + t[..., None] * dv, axis=-1)
+
+
+@pytest.mark.parametrize("gamma", [5.0, 50.0, 100.0, 150.0, 1000.0])
+def test_single_integrators_keep_the_margin_between_the_sub_steps_too(gamma):
+    """Sampled-data safety, single integrators: with a held velocity |dp + t dv|^2 >= |dp|^2 +
+    2 t dp.dv, and the pair's barrier condition 2 dp.dv >= -gamma h gives, for gamma dt <= 1,
+    |dp(t)|^2 >= D^2 + (1 - gamma t) h >= D^2 at every t of the sub-step, not only at its end.
+    The filter told the step caps its rate at 1 / step. Two robots driven head-on at full speed,
+    integrated exactly: the exact straight segments between the 10 ms sub-steps never come
+    inside 2 r + margin. Without the step (no cap), a rate above 1 / step lets them in."""
+    speed = default_bounds(1.0, 2.0)[0]
+    fil = SafetyFilter(SafetySettings(filter="cbf", gamma=gamma), radius=0.2, comm_range=1.5, bound=speed,
+                       command="velocity")
+    h, D = 0.01, 0.4 + 0.05
+    assert fil.rate(h) == min(gamma, 1 / h) and fil.rate(None) == gamma
+
+    def closest(step, trials=5):
+        rng = np.random.default_rng(5)
+        least = np.inf
+        for _ in range(trials):
+            p = np.array([[-0.6, 0.0], [0.6, 0.0]]) + rng.normal(0.0, 0.02, (2, 2))
+            for _ in range(200):
+                wanted = np.clip(-(p - p[::-1]) * 10.0, -speed, speed)  # straight at each other, saturated
+                u = fil(p, wanted, step=step).command
+                least = min(least, float(_segment_min(p[0] - p[1], u[0] - u[1], h)))
+                p = p + h * u  # the exact integration of a held velocity
+        return least
+
+    assert closest(h) >= D - 1e-9
+    if gamma * h > 1.2:
+        assert closest(None) < D - 1e-3  # the uncapped rate overshoots within a sub-step

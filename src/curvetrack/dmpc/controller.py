@@ -154,7 +154,7 @@ class DmpcController:
             return self.unicycle(positions, t=now)
         if self.plant.state_dim == 4:
             return self.command(positions, velocities, step=self.host_dt, t=now)
-        return self.velocity(self.measured_states(positions), t=now)
+        return self.velocity(self.measured_states(positions), t=now, step=self.host_dt)
 
     @property
     def diagnostics(self) -> ControllerDiagnostics:
@@ -178,16 +178,19 @@ class DmpcController:
         """``t``, or the start of the cycle under way (the last :meth:`step`'s)."""
         return float(t) if t is not None else max(self.cycle - 1, 0) * self.dt
 
-    def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None, t: Optional[float] = None) -> np.ndarray:
+    def velocity(self, positions: np.ndarray, theta: Optional[np.ndarray] = None, t: Optional[float] = None,
+                 step: Optional[float] = None) -> np.ndarray:
         """The law's velocity kappa (N, 2) at ``positions`` (single integrators: the command),
         through the safety filter when the controller has one (on these measured positions of all
         N robots; each robot's answer depends only on its neighbours within range; ``t`` [s]: where
-        moving obstacles are, default the start of the cycle under way)."""
+        moving obstacles are, default the start of the cycle under way; ``step`` [s]: how long
+        the velocity is held, which caps the barrier's rate at 1 / step so that the margin holds
+        between calls too)."""
         positions = np.asarray(positions, dtype=float)
         kappa = self.law.velocity(positions, self.theta if theta is None else theta)
         if self.safety is None:
             return kappa
-        self.last_filter = self.safety(positions, kappa, t=self._time(t))
+        self.last_filter = self.safety(positions, kappa, step=step, t=self._time(t))
         self.filter_counts.add(self.last_filter)
         return self.last_filter.command
 

@@ -154,15 +154,27 @@ class SafetyFilter:
         positions = np.ascontiguousarray(positions, dtype=float)
         commands = np.ascontiguousarray(commands, dtype=float)
         velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
-        extra = self.obstacle_constraints(positions, velocities, t)
+        gamma = self.rate(step)
+        prm = self.prm if gamma == self.settings.gamma else np.array([self.distance, gamma, self.bound], dtype=float)
+        extra = self.obstacle_constraints(positions, velocities, t, gamma)
         if self.solver == "exact":
-            out, status, counts = self._exact(positions, commands, velocities, extra)
+            out, status, counts = self._exact(positions, commands, velocities, extra, prm)
         else:
-            out, status, counts = self._reference(positions, commands, velocities, extra)
+            out, status, counts = self._reference(positions, commands, velocities, extra, prm)
         fallback = status >= 2
         if fallback.any():
             out[fallback] = self.brake(velocities[fallback], step)
         return FilterResult(out, status, counts)
+
+    def rate(self, step: Optional[float] = None) -> float:
+        """The barrier's rate for a command held ``step`` seconds: ``gamma``, but for velocities
+        at most 1 / step. Then the margin holds between the samples too: with a held velocity
+        |dp + t dv|^2 >= |dp|^2 + 2 t dp.dv >= D^2 + (1 - gamma t) h >= D^2 for t <= step
+        (docs/explanation/safety.md, "Sample and hold")."""
+        gamma = float(self.settings.gamma)
+        if self.command == "velocity" and step is not None and step > 0:
+            return min(gamma, 1.0 / float(step))
+        return gamma
 
     def brake(self, velocities: np.ndarray, step: Optional[float] = None) -> np.ndarray:
         """The fallback command (module docstring)."""
@@ -174,7 +186,8 @@ class SafetyFilter:
             return -self.bound * np.divide(velocities, norm, out=np.zeros_like(velocities), where=norm > 0)
         return np.clip(-velocities / step, -self.bound, self.bound)
 
-    def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float):
+    def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float,
+                             gamma: Optional[float] = None):
         """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,): those of
         the obstacles whose surface is within its range (and ``obstacles.sensing_range``), first
         (None without obstacles)."""
@@ -189,7 +202,8 @@ class SafetyFilter:
         vo = self.obstacles.velocity(t)[None]
         relative = vo.repeat(n, axis=0) if self.command == "velocity" else velocities[:, None, :] - vo
         a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
-                             self.settings.barrier, self.radius + self.settings.margin, self.settings.gamma, self.bound)
+                             self.settings.barrier, self.radius + self.settings.margin,
+                             self.settings.gamma if gamma is None else gamma, self.bound)
         reach = self.comm_range if self.obstacles.sensing_range is None else min(self.comm_range,
                                                                                   self.obstacles.sensing_range)
         near = (signed <= reach) & finite[:, None]  # what the robot senses: within range (and the sensing range)
@@ -198,7 +212,7 @@ class SafetyFilter:
         b = np.ascontiguousarray(np.take_along_axis(b, order, axis=1))
         return a, b, near.sum(axis=1).astype(np.int32)
 
-    def _exact(self, positions, commands, velocities, extra=None):
+    def _exact(self, positions, commands, velocities, extra=None, prm=None):
         n = positions.shape[0]
         out = np.empty_like(commands)
         status, counts = np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.int32)
@@ -208,14 +222,15 @@ class SafetyFilter:
                                                                extra[2].ctypes.data)
         done = self._library.ct_safety_filter(
             n, self.dim, positions.ctypes.data, velocities.ctypes.data if uses_velocity else None, commands.ctypes.data,
-            self.prm.ctypes.data, float(self.comm_range), float(self.bound), int(self.settings.neighbours),
+            (self.prm if prm is None else prm).ctypes.data, float(self.comm_range), float(self.bound),
+            int(self.settings.neighbours),
             threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data, rows, ea, eb, ec)
         if done < 0:
             raise MemoryError("ct_safety_filter: out of memory")
         return out, status, counts
 
     # -- the reference ---------------------------------------------------------------------------
-    def constraints(self, positions: np.ndarray, velocities: np.ndarray):
+    def constraints(self, positions: np.ndarray, velocities: np.ndarray, prm: Optional[np.ndarray] = None):
         """Each robot's neighbour constraints as the reference builds them: directed edges
         (src, dst) (the nearest ``neighbours`` of each src within range, nearest first, ties by
         index) and their rows a (E, dim), b (E,)."""
@@ -236,12 +251,12 @@ class SafetyFilter:
             self._mapped = Mapped(self.function)
         if len(src):
             dv = velocities[src] - velocities[dst] if self.command == "acceleration" else np.zeros((len(src), self.dim))
-            a, b = self._mapped(positions[src] - positions[dst], dv, self.prm)
+            a, b = self._mapped(positions[src] - positions[dst], dv, self.prm if prm is None else prm)
         else:
             a, b = np.zeros((0, self.dim)), np.zeros((0, 1))
         return src, dst, a.reshape(-1, self.dim), b.reshape(-1)
 
-    def _reference(self, positions, commands, velocities, extra=None):
+    def _reference(self, positions, commands, velocities, extra=None, prm=None):
         from proxsuite import proxqp
 
         n, dim = positions.shape
@@ -250,7 +265,7 @@ class SafetyFilter:
         finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(commands), axis=1)
         if self.command == "acceleration":
             finite &= np.all(np.isfinite(velocities), axis=1)
-        src, _, a, b = self.constraints(positions, velocities)
+        src, _, a, b = self.constraints(positions, velocities, prm)
         counts[:] = np.bincount(src, minlength=n)
         if extra is not None:  # the obstacles' rows, after each robot's neighbour rows (as the exact solver)
             valid = np.arange(extra[1].shape[1])[None, :] < extra[2][:, None]
