@@ -10,7 +10,9 @@ with the cycle's record. A ``"crash"`` fault ends the process at its time, as a 
 liveliness token goes.
 
 ``python -m curvetrack.swarm.agent`` reads an agent's spec (JSON: the validated scenario and the
-options of :func:`run_agent`) on its standard input: how ``curvetrack swarm`` starts its agents.
+options of :func:`run_agent`) on its standard input; with a list of ``robots`` it imports once and
+forks one agent per robot (:func:`serve`): how ``curvetrack swarm`` starts its agents. Every
+agent ends with its launcher, however the launcher ends (Linux's parent-death signal).
 """
 
 from __future__ import annotations

@@ -1,11 +1,13 @@
 """``curvetrack swarm``: this process is the world, listening on a loopback port free at the
-start, and one agent process per robot is started on this host (``python -m
-curvetrack.swarm.agent``, its spec — the validated scenario and its options — as JSON on its
-standard input: no command line is parsed again). Every agent connects to the world and listens
-on a loopback port of its own, so that agents talk to each other directly.
+start, and one agent process per robot is started on this host: one process (``python -m
+curvetrack.swarm.agent``, the spec — the validated scenario and its options — as JSON on its
+standard input: no command line is parsed again) imports once and forks the agents. Every agent
+connects to the world and listens on a loopback port of its own, so that agents talk to each
+other directly. A swarm the machine cannot hold is refused first (:func:`check_size`).
 
-Ctrl-C stops the world, which saves the finished cycles (``"interrupted": true``) and tells
-the agents to stop; whatever is still running 2 s later is ended. No process is left behind.
+Ctrl-C or SIGTERM stops the world, which saves the finished cycles (``"interrupted": true``) and
+tells the agents to stop; whatever is still running 2 s later is ended. On SIGKILL the agents end
+by the parent-death signal. No process is left behind.
 """
 
 from __future__ import annotations

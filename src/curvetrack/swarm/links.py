@@ -6,10 +6,15 @@ cycles it has been silent, whether it is alive (its liveliness token) — is kep
 neighbour, with the rules of the in-process model (docs/explanation/network.md): states from the state
 broadcasts (a stale one predicted forward by the controller), a robot out of range forgotten,
 a neighbour presumed dead after ``timeout`` silent cycles — or at once when its liveliness
-token goes, which is what Zenoh adds — and then avoided as a fixed obstacle. The rounds are
+token goes, which is what Zenoh adds — and then avoided as a fixed obstacle. The world's
+``State`` says which robots are in radio range (the broadcast goes to them only) and what the
+robot's sensors see (``network.positions = "sensed"``, stopped robots). The rounds are
 synchronous: each waits for the messages it expects until all are in or its deadline passes
 (at real time on a schedule from the world's start of the cycle, docs/explanation/swarm.md; ``round_wait``
-as fast as the agents answer).
+as fast as the agents answer). With ``mpc.synchrony = "async"`` an agent never waits for an ADMM
+round: one ``Iterate`` per neighbour and iteration, the newest received of each used when it is
+at most ``staleness`` iterations old (docs/explanation/asynchronous.md). A ``"slow"`` fault
+sleeps ``factor - 1`` times each computation between rounds.
 Injected loss (``network.loss``, a ``"silent"`` fault) drops messages at the sender.
 """
 

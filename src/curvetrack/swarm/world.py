@@ -15,7 +15,7 @@ from __future__ import annotations
 import json
 import secrets
 import time
-from typing import Callable, Optional
+from typing import Callable
 
 import numpy as np
 
