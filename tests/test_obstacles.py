@@ -188,7 +188,7 @@ def _filters(command, barrier, obstacles):
 
 
 @pytest.mark.parametrize("command, barrier", [("velocity", "braking"), ("acceleration", "braking"),
-                                              ("acceleration", "second-order")])
+                                              ("acceleration", "second-order"), ("acceleration", "stopping")])
 def test_filter_solvers_agree_on_obstacle_rows(command, barrier):
     obstacles = build_obstacles([ObstacleTable(shape="circle", center=[0, 0], radius=0.5),
                                  ObstacleTable(shape="polygon", vertices=[[2, 0], [3, 0], [2.5, 1]], velocity=[0.1, 0])])

@@ -17,7 +17,8 @@ from curvetrack.dmpc import DmpcBlocks
 from curvetrack.sim.dmpc import DmpcWorld
 
 SMALL = "scenarios/dmpc-distributed-small.toml"
-CASES = [("velocity", "braking"), ("acceleration", "braking"), ("acceleration", "second-order")]
+CASES = [("velocity", "braking"), ("acceleration", "braking"), ("acceleration", "second-order"),
+         ("acceleration", "stopping")]
 
 
 def make(command="velocity", barrier="braking", solver="exact", bound=1.5, dim=2, **changes):
@@ -47,7 +48,9 @@ def test_the_output_satisfies_every_constraint_it_was_given(command, barrier):
         solved = out.status < 2
         assert np.all(np.abs(out.command[solved]) <= fil.bound * (1 + 1e-9))
         checked += int(ok.sum())
-    assert checked > 1000
+    # random crowds put many robots inside a neighbour's stopping gap (h < 0), where the stopping
+    # barrier asks h back up and the QP may be infeasible: fewer robots are left to check
+    assert checked > (400 if barrier == "stopping" else 1000)
 
 
 @pytest.mark.parametrize("command, barrier", CASES)
@@ -261,3 +264,50 @@ def test_single_integrators_keep_the_margin_between_the_sub_steps_too(gamma):
     assert closest(h) >= D - 1e-9
     if gamma * h > 1.2:
         assert closest(None) < D - 1e-3  # the uncapped rate overshoots within a sub-step
+
+
+def _braking_safe_crowd(rng, n: int, a_max: float, D: float):
+    """n robots in a small box, at least D + 0.05 apart, with velocities scaled so that every
+    pair's stopping gap |dp| - D - (|v_i|^2 + |v_j|^2) / (2 a_max) is at least zero."""
+    p = np.zeros((0, 2))
+    while len(p) < n:
+        c = rng.uniform(-1.6, 1.6, 2)
+        if len(p) == 0 or np.min(np.linalg.norm(p - c, axis=1)) > D + 0.05:
+            p = np.vstack([p, c])
+    v = rng.normal(0.0, 0.8, (n, 2))
+    gap = np.linalg.norm(p[:, None] - p[None], axis=2) - D
+    np.fill_diagonal(gap, np.inf)
+    speed2 = np.sum(v * v, axis=1)
+    need = (speed2[:, None] + speed2[None]) / (2 * a_max)
+    scale = min(1.0, float(np.sqrt(np.min(gap / np.where(need > 0, need, np.inf)))))
+    return p, v * 0.999 * scale
+
+
+def test_the_stopping_barrier_is_feasible_by_construction_in_a_crowd():
+    """barrier = "stopping" (double integrators): where every pair's stopping gap is >= 0, braking
+    along one's own velocity satisfies every robot's every row at once, inside its box, so no QP
+    is infeasible, whatever the law asks (random crowds of 12 in a 3.2 m box, 40 of them)."""
+    a_max = default_bounds(1.0, 2.0)[1]
+    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping"), radius=0.2, comm_range=1.5, bound=a_max,
+                       command="acceleration")
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        p, v = _braking_safe_crowd(rng, 12, a_max, fil.distance)
+        brake = np.clip(-v / 1e-6, -a_max, a_max)  # full braking, per component
+        src, _, a, b = fil.constraints(p, v)
+        assert len(src) > 0
+        assert np.all(np.einsum("ek,ek->e", a, brake[src]) <= b + 1e-9)
+        wanted = rng.uniform(-a_max, a_max, (12, 2))
+        result = fil(p, wanted, v, step=0.01)
+        assert np.all(result.status < 2), result.status
+
+
+def test_the_stopping_barrier_keeps_head_on_double_integrators_out_of_the_margin():
+    """The braking barrier lets head-on double integrators creep 4 mm into the margin and then
+    finds its QP infeasible; the stopping barrier keeps them outside, never infeasible."""
+    acceleration = default_bounds(1.0, 2.0)[1]
+    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping"), radius=0.2, comm_range=1.5,
+                       bound=acceleration, command="acceleration")
+    world = head_on("double", fil)
+    assert world.contacts.pairs == [] and world.safety.infeasible == 0 and world.safety.interventions > 0
+    assert np.nanmin(world.min_distance) >= 0.45

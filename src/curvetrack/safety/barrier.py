@@ -30,7 +30,18 @@ margin, w = v_i - v_o the velocity relative to the obstacle's, a_o its accelerat
   the term (dn/dt) . w >= 0 left out (it is >= 0 for a convex body: the distance is convex), so
   the constraint is sufficient: ``a = -n, b = gamma h + a_max n . w / sqrt(2 a_max (s - D)) - n . a_o``;
 - ``"second-order"``: h = s - D, h'' + 2 gamma h' + gamma^2 h >= 0 with h'' >= n . (u_i - a_o):
-  ``a = -n, b = 2 gamma n . w + gamma^2 h - n . a_o``.
+  ``a = -n, b = 2 gamma n . w + gamma^2 h - n . a_o``;
+- ``"stopping"``: h = s - D - |w|^2 / (2 a_max), dh/dt >= n . w - w . (u_i - a_o) / a_max:
+  ``a = w / a_max, b = n . w + gamma h + w . a_o / a_max``.
+
+``"stopping"`` (double integrators, between robots): h = |dp| - D - (|v_i|^2 + |v_j|^2) / (2 a_max),
+the gap that is left if both robots brake along their own velocities at a_max now. Under that
+braking d|dp|/dt >= -(|v_i| + |v_j|) and each speed term falls at |v|, so dh/dt >= 0: braking keeps
+{h >= 0}. The pair's condition dh/dt >= -gamma h reads (v_i . u_i + v_j . u_j) / a_max <= d|dp|/dt +
+gamma h; robot i takes the share w_i = |v_i| / (|v_i| + |v_j|) of the right side: ``a = v_i / a_max,
+b = w_i (dp . dv / |dp| + gamma h)``. Braking (v_i . u_i <= -a_max |v_i|) satisfies every row at
+once, since w_i d|dp|/dt >= -|v_i|: where every h >= 0 each robot's QP is feasible, inside its
+box. Where a sub-step's overshoot left h < 0, the QP can be infeasible, and the fallback brakes.
 """
 
 from __future__ import annotations
@@ -43,8 +54,9 @@ from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
 __all__ = ["SafetySettings", "Barrier", "barrier_row", "neighbour_pairs", "obstacle_rows"]
 
-Barrier = Literal["braking", "second-order"]
+Barrier = Literal["braking", "second-order", "stopping"]
 GAP_FLOOR = 1e-9  # m: |dp| - D is kept above this inside the braking barrier's square root
+SPEED_FLOOR = 1e-9  # m/s: the stopping barrier's shares are even when both robots stand still
 
 
 class SafetySettings(Params):
@@ -53,7 +65,8 @@ class SafetySettings(Params):
     ``gamma`` [1/s] the barrier's rate; ``max_speed`` [m/s] (single integrators) and
     ``max_acceleration`` [m/s^2] (double integrators), the box on each component of the command
     (defaults from the dynamics: :func:`curvetrack.safety.filter.default_bounds`); ``barrier``
-    for double integrators (``"braking"``, the paper's, or ``"second-order"``); ``neighbours``:
+    for double integrators (``"braking"``, the paper's, ``"second-order"``, or ``"stopping"``: feasible by
+    construction in a crowd, module docstring); ``neighbours``:
     constraints from at most this many nearest neighbours within range; ``solver``
     (``"exact"``: the compiled active-set solver, ``"proxsuite"``: the reference QP solver);
     ``measurement``: the positions the filter sees at each sub-step, ``"cycle"`` (the true
@@ -79,9 +92,10 @@ class SafetySettings(Params):
 
 
 def barrier_row(dim: int, command: Literal["velocity", "acceleration"], barrier: Barrier = "braking") -> ca.Function:
-    """Robot i's half of one pair's constraint, ``barrier_row(dp (dim), dv (dim), prm (3)) ->
-    (a (dim), b)`` with prm = [D, gamma, a_max], a . u_i <= b (module docstring)."""
-    dp, dv, prm = ca.SX.sym("dp", dim), ca.SX.sym("dv", dim), ca.SX.sym("prm", 3)
+    """Robot i's share of one pair's constraint, ``barrier_row(dp (dim), dv (dim), vi (dim), prm
+    (3)) -> (a (dim), b)`` with dv = v_i - v_j, vi robot i's own velocity (the "stopping" barrier
+    needs each robot's speed) and prm = [D, gamma, a_max], a . u_i <= b (module docstring)."""
+    dp, dv, vi, prm = ca.SX.sym("dp", dim), ca.SX.sym("dv", dim), ca.SX.sym("vi", dim), ca.SX.sym("prm", 3)
     distance, gamma, a_max = prm[0], prm[1], prm[2]
     if command == "velocity":
         h = ca.sumsqr(dp) - distance**2
@@ -97,9 +111,20 @@ def barrier_row(dim: int, command: Literal["velocity", "acceleration"], barrier:
         h = ca.sumsqr(dp) - distance**2
         a = -2 * dp
         b = (2 * ca.sumsqr(dv) + 4 * gamma * ca.dot(dp, dv) + gamma**2 * h) / 2
+    elif barrier == "stopping":
+        d = ca.sqrt(ca.sumsqr(dp))
+        vj = vi - dv
+        si, sj = ca.sqrt(ca.sumsqr(vi)), ca.sqrt(ca.sumsqr(vj))
+        h = d - distance - (ca.sumsqr(vi) + ca.sumsqr(vj)) / (2 * a_max)
+        share = (si + SPEED_FLOOR) / (si + sj + 2 * SPEED_FLOOR)  # i's share: its part of the braking
+        a = vi / a_max
+        # where h < 0 (a sub-step's overshoot) the condition asks h back up; braking may not do that,
+        # the QP is then infeasible and the fallback brakes. Asking only dh/dt >= 0 there kept every
+        # QP feasible but let the overshoots add up: 10 of 60 crowd trials touched (docs/explanation/safety.md)
+        b = share * (ca.dot(dp, dv) / d + gamma * h)
     else:
         raise ValueError(f"unknown barrier {barrier!r}")
-    return ca.Function("barrier_row", [dp, dv, prm], [a, b])
+    return ca.Function("barrier_row", [dp, dv, vi, prm], [a, b])
 
 
 def obstacle_rows(signed, normal, relative, obstacle_acceleration, command: Literal["velocity", "acceleration"],
@@ -118,6 +143,11 @@ def obstacle_rows(signed, normal, relative, obstacle_acceleration, command: Lite
     if barrier == "braking":
         root = np.sqrt(2 * a_max * np.maximum(signed - distance, GAP_FLOOR))
         return a, gamma * (root + closing) + a_max * closing / root - pushed
+    if barrier == "stopping":
+        speed2 = np.einsum("nok,nok->no", relative, relative)
+        h = signed - distance - speed2 / (2 * a_max)
+        towards = np.einsum("nok,ok->no", relative, obstacle_acceleration)
+        return relative / a_max, closing + gamma * h + towards / a_max
     return a, 2 * gamma * closing + gamma**2 * (signed - distance) - pushed
 
 

@@ -250,8 +250,10 @@ class SafetyFilter:
         if self._mapped is None:
             self._mapped = Mapped(self.function)
         if len(src):
-            dv = velocities[src] - velocities[dst] if self.command == "acceleration" else np.zeros((len(src), self.dim))
-            a, b = self._mapped(positions[src] - positions[dst], dv, self.prm if prm is None else prm)
+            moving = self.command == "acceleration"
+            vi = velocities[src] if moving else np.zeros((len(src), self.dim))
+            dv = vi - velocities[dst] if moving else np.zeros((len(src), self.dim))
+            a, b = self._mapped(positions[src] - positions[dst], dv, vi, self.prm if prm is None else prm)
         else:
             a, b = np.zeros((0, self.dim)), np.zeros((0, 1))
         return src, dst, a.reshape(-1, self.dim), b.reshape(-1)

@@ -7,7 +7,7 @@
  * Nothing physical is written here: the constraint of one neighbour, (a, b) from the relative
  * position and velocity, is the CasADi-generated function `barrier_row` (safety/barrier.py).
  *
- *   barrier_row(dp (dim), dv (dim), prm (3)) -> a (dim), b (1)
+ *   barrier_row(dp (dim), dv (dim), vi (dim), prm (3)) -> a (dim), b (1)
  *
  * Neighbours: a hash grid of cells of the range's size (linear in N at fixed density).
  * QP: the exact solution by active sets of at most dim constraints, in order of size: the first
@@ -212,12 +212,15 @@ int ct_safety_filter(int N, int dim, const double* p, const double* v, const dou
             int K = 0;
             for (int a = 0; a < keep; ++a) {
                 const int j = near[a];
-                double dp[3], dv[3] = {0.0, 0.0, 0.0}, b;
+                double dp[3], dv[3] = {0.0, 0.0, 0.0}, vi[3] = {0.0, 0.0, 0.0}, b;
                 for (int k = 0; k < dim; ++k) {
                     dp[k] = pi[k] - p[(size_t)j * dim + k];
-                    if (v) dv[k] = v[(size_t)i * dim + k] - v[(size_t)j * dim + k];
+                    if (v) {
+                        vi[k] = v[(size_t)i * dim + k];
+                        dv[k] = vi[k] - v[(size_t)j * dim + k];
+                    }
                 }
-                const double* arg[3] = {dp, dv, prm};
+                const double* arg[4] = {dp, dv, vi, prm};
                 double* res[2] = {G + K * dim, &b};
                 barrier_row(arg, res, iw, w, 0);
                 int ok = isfinite(b);
