@@ -2,12 +2,15 @@
 mid-run, the launcher signalled, a slow robot in synchronous and asynchronous teams, and 40
 agents at real time (docs/explanation/swarm.md, "Robustness and cost").
 
-    python benchmarks/swarm_robustness.py [--cases cpu kill-start kill-mid signals slow forty] [--seeds 10] [--docs]
+    python benchmarks/swarm_robustness.py [--cases cpu controller kill-start kill-mid signals slow forty] [--seeds 10] [--docs]
 
 - ``cpu``: 12 agents, five ADMM iterations, fast backend, ``--pace 0``, 10 s: each agent's CPU
   per cycle as it reads it itself (``time.process_time`` over the cycles, every thread; the main
   thread; the solves' wall time; Zenoh's threads from ``/proc/self/task``), the median and the
   largest over the agents, and the start-up (process creation to the first cycle);
+- ``controller``: one robot's controller cycle (``DmpcController.step``, five iterations, fast,
+  two neighbours) with its messages handed over in process by a stub ``Links``: the CPU that is
+  the agent's mathematics, without Zenoh;
 - ``kill-start``: ``kill -9`` of one agent 0.3 s after ``curvetrack swarm`` started it (before the
   handshake): the exit status, the wall time to the end, what the world printed;
 - ``kill-mid``: ``--pace 1``, ``kill -9`` of agent ``seed mod 12`` 5 s after the agents
@@ -108,6 +111,39 @@ def cpu(scratch: Path) -> None:
     print("\n" + "; ".join(notes) + "\n")
 
 
+def controller(scratch: Path) -> None:
+    from curvetrack.admm.agent import Neighbourhood
+    from curvetrack.admm.network import CycleView, Links
+    from curvetrack.dmpc import DmpcController, compose
+    from curvetrack.scenario.load import load_scenario
+
+    class Stub(Links):  # robot 0 with neighbours 1 and 2 at 0.9 m; every message arrives at once
+        rows, on_loss, stale_states = np.array([0]), "stale", "predict"
+
+        def begin(self, cycle, measured, theta, comm_range, max_neighbours):
+            nb = Neighbourhood(np.array([[0, 1, 2]]), np.array([[0, 1, 1]]), np.array([2]))
+            x0 = (measured[0] + np.array([[0.0, 0.0], [0.9, 0.0], [0.0, 0.9]]))[None]
+            return CycleView(nb, np.zeros((1, 3), bool), x0, np.tile(theta[:, None], (1, 3, 1)), np.array([True]),
+                             np.zeros((1, 3), int), np.array([False]))
+
+        def proposals(self, view, theta, y, iteration):
+            return theta, y, np.ones(view.nb.slots.shape, bool)
+
+        def consensus(self, view, z, iteration):
+            return np.tile(z[:, None], (1, 3, 1)), np.ones(view.nb.slots.shape, bool)
+
+    blocks = compose(load_scenario(SMALL, ['mpc.solver="fast"']))
+    stepper = DmpcController.from_blocks(blocks, links=Stub())
+    position = np.array([[1.0, 0.5]])
+    for _ in range(50):
+        stepper.step(position)
+    cycles, began = 500, time.thread_time()
+    for _ in range(cycles):
+        stepper.step(position)
+    print(f"one robot's controller cycle, messages in process: {1e3 * (time.thread_time() - began) / cycles:.2f} ms "
+          f"of CPU ({1e3 * sum(stepper.log.time[-5 * cycles:]) / cycles:.2f} ms of it the five solves)\n")
+
+
 def kill_start(scratch: Path) -> None:
     out = scratch / "kill-start"
     run = Launched(out, "--set", "duration=5.0")
@@ -192,7 +228,7 @@ def modes(scratch: Path, label: str, count: int, duration: float, extra: list[st
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", nargs="+", default=["cpu", "kill-start", "kill-mid", "signals", "slow", "forty"])
+    parser.add_argument("--cases", nargs="+", default=["cpu", "controller", "kill-start", "kill-mid", "signals", "slow", "forty"])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--counts", type=int, nargs="+", default=[12, 20, 40], help="agents at real time (forty)")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/")
@@ -203,6 +239,8 @@ def main() -> None:
             print(f"**{case}**\n")
             if case == "cpu":
                 cpu(scratch)
+            elif case == "controller":
+                controller(scratch)
             elif case == "kill-start":
                 kill_start(scratch)
             elif case == "kill-mid":

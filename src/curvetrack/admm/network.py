@@ -281,9 +281,10 @@ class SimulatedNetwork(Links):
         if k == 0:
             return np.zeros(0)
         s = self.settings
-        sent_at = np.zeros(k) if iteration is None else (iteration + 1) * self.period * self._factor[sender]
-        if iteration is not None and not self.asynchronous:  # the synchronous schedule: sent as its round closes
-            sent_at = sent_at - (iteration + 1) * self.period
+        # an ADMM message leaves at the end of its sender's iteration; the synchronous schedule counts
+        # from its round's close, so only a slow sender's lateness remains there
+        late = self._factor[sender] - (0.0 if self.asynchronous else 1.0)
+        sent_at = np.zeros(k) if iteration is None else (iteration + 1) * self.period * late
         dropped = self._silent[sender].copy()
         if s.loss > 0:
             dropped |= self.rng.random(k) < s.loss

@@ -275,7 +275,6 @@ class FastBackend:
     _libraries: dict = field(default_factory=dict, repr=False)
     _layouts: dict = field(default_factory=dict, repr=False)
     _agent_args: dict = field(default_factory=dict, repr=False)  # solve_agents: (problem, batch, threads) -> constants
-    _kept: list = field(default_factory=list, repr=False)  # the arrays behind those pointers
 
     def _library(self, problem: ParametricProblem) -> ctypes.CDLL:
         dynamics = problem.dynamics
@@ -350,9 +349,8 @@ class FastBackend:
         key = (id(problem), count, threads)
         fixed_args = self._agent_args.get(key)
         if fixed_args is None or fixed_args[0] is not problem:
-            fixed_args = (problem, self._agent_constants(problem, count, M, threads))
-            self._agent_args[key] = fixed_args
-        head, tail, ocen, ow = fixed_args[1]
+            fixed_args = self._agent_args[key] = (problem, *self._agent_constants(problem, count, M, threads))
+        _, _, head, tail, ocen = fixed_args
         mb = (np.asarray(counts) + 1).astype(np.int32)
         held = np.zeros((count, M), dtype=np.int32) if fixed is None else np.ascontiguousarray(fixed, dtype=np.int32)
         arrays = [np.ascontiguousarray(a, dtype=float) for a in (x0, y, z, theta0)]
@@ -377,7 +375,7 @@ class FastBackend:
         """:meth:`solve_agents`' arguments that depend only on the problem and the batch: the
         integer and real options and the local weights (pointers before the per-call arrays),
         the obstacles' fixed part and, without obstacles, their zero centres and weights (pointers
-        after). The arrays are kept with their pointers."""
+        after). Returned with the arrays behind those pointers, which the cache entry keeps alive."""
         layout, settings = self._layout(problem), problem.settings
         local = np.array([*(layout.qa[:2] - settings.rho / 2), *layout.qb[:2], layout.qc, settings.rho, layout.weight,
                           float(problem.ub[0])])
@@ -385,10 +383,9 @@ class FastBackend:
         opts = np.array([*layout.opts, self.tol, self.step_tol])
         O, K = layout.obstacle_count, layout.ints[0]
         ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
-        self._kept.append((ints, opts, local, ocen, ow))
         head = tuple(a.ctypes.data for a in (ints, opts, local))
         tail = tuple(a.ctypes.data for a in (*layout.obstacles, ocen, ow))
-        return head, tail, (ocen if not O else None), ow
+        return (ints, opts, local, ocen, ow), head, tail, (ocen if not O else None)
 
     def evaluate(self, problem: ParametricProblem, params: np.ndarray, theta: np.ndarray):
         """The driver's cost, exact gradient and Hessian at theta: (B,), (B, n), (B, n, n)."""

@@ -228,7 +228,7 @@ class Agent:
         d = controller.plant.state_dim
         left = self.links.time_left()
         if left is not None:  # asynchronous at real time: no iteration is started that would end past the share
-            controller.strategy.time_budget = max(left, 1e-6) if self.budget is None else min(self.budget, max(left, 1e-6))
+            controller.strategy.time_budget = min(self.budget or float("inf"), max(left, 1e-6))
         theta = controller.step(state.state[None, :3] if d == 3 else state.state[None, :2],
                                 state.state[None, 2:4] if d == 4 else None)
         stats = self.links.stats
@@ -333,7 +333,10 @@ def serve(spec: dict) -> None:
         if pid == 0:  # the agent
             code = 1
             try:
-                _die_with(spec["zygote"] if "zygote" in spec else None)
+                _die_with(spec.get("zygote"))
+                # standard output is the launcher's pipe for the PIDs, read once: not for the agents
+                # (CURVETRACK_DEBUG's lines go to standard error)
+                os.dup2(2 if os.environ.get("CURVETRACK_DEBUG") else os.open(os.devnull, os.O_WRONLY), 1)
                 code = _run_one(settings, spec, robot)
             finally:
                 sys.stdout.flush()

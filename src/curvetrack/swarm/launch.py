@@ -31,17 +31,17 @@ ZENOH_RUNTIME = ("(app: (worker_threads: 1), acc: (worker_threads: 1), tx: (work
                  "rx: (worker_threads: 1), net: (worker_threads: 1))")
 
 
-def check_size(count: int, max_memory: Optional[float] = None, max_agents: Optional[int] = None,
-               world_bytes: float = 0.0) -> None:
+def check_size(count: int, max_memory: Optional[float] = None, max_agents: Optional[int] = None) -> None:
     """:class:`~curvetrack.experiments.budget.BudgetError` (one line, the estimate) for a swarm
     this machine cannot hold: more agent processes than ``max_agents`` (default
-    :data:`AGENTS_PER_CORE` per core), or more memory (:data:`AGENT_BYTES` per process, plus the
-    world's ``world_bytes``) than ``max_memory`` (default: 3/4 of what is available)."""
+    :data:`AGENTS_PER_CORE` per core), or more memory (:data:`AGENT_BYTES` per process) than
+    ``max_memory`` (default: 3/4 of what is available). The world's own run is estimated as any
+    run's is (:mod:`curvetrack.experiments.budget`)."""
     from curvetrack.experiments.budget import BudgetError, default_max_memory, format_size
 
     cores = os.cpu_count() or 1
     allowed = AGENTS_PER_CORE * cores if max_agents is None else int(max_agents)
-    need = count * AGENT_BYTES + world_bytes
+    need = count * AGENT_BYTES
     estimate = f"{count} agent processes, about {format_size(need)} of memory ({format_size(AGENT_BYTES)} each)"
     if count > allowed:
         rule = (f"at most {allowed} here: {AGENTS_PER_CORE} per core on {cores} cores; --max-agents raises it"

@@ -374,7 +374,7 @@ class ZenohLinks(Links):
                     message = decode(payload)
                     if isinstance(message, Broadcast):
                         self.held_state[j], self.held_theta[j] = message.state, message.theta
-                        self.held_cycle[j], self.known[j], self.heard[j] = k, True, True
-                self.heard[j] |= self.inbox.heard_from.get(j, -np.inf) >= self._previous_end
+                        self.held_cycle[j], self.known[j] = k, True
+                self.heard[j] |= self.inbox.heard_from.get(j, -np.inf) >= self._previous_end  # any message since
             self._previous_end = time.monotonic()
         self.silence = np.where(self.linked, np.where(self.heard, 0, self.silence + 1), 0)

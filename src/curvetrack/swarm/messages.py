@@ -24,6 +24,7 @@ other at their first exchange (:class:`Join`, :class:`Welcome`) — and one that
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, fields
 from typing import ClassVar
 
@@ -41,22 +42,21 @@ class MessageError(ValueError):
 
 
 _EMPTY = np.zeros(0)
-_FIELDS: dict = {}  # class -> (field names, field types): read once, not per message
 
 
 def _floats(array) -> np.ndarray:
     return np.ascontiguousarray(array, dtype="<f8").ravel()
 
 
+@functools.cache
 def _names(cls) -> tuple:
-    if cls not in _FIELDS:
-        _FIELDS[cls] = (tuple(f.name for f in fields(cls)), tuple(f.type for f in fields(cls)))
-    return _FIELDS[cls][0]
+    """A message class's field names, read once (not per message)."""
+    return tuple(f.name for f in fields(cls))
 
 
+@functools.cache
 def _types(cls) -> tuple:
-    _names(cls)
-    return _FIELDS[cls][1]
+    return tuple(f.type for f in fields(cls))
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ class _Record:
 
     def __init__(self, count: int):
         self.log = SolveLog()
-        self.fallbacks = self.missed = self.sent = 0
+        self.fallbacks = self.sent = 0
         self.latencies: list[float] = []
         self.lost_rows: list[np.ndarray] = []
         self.agent_cycle_s: list[float] = []
@@ -68,7 +68,6 @@ class _Record:
                                         tuple(message.solve_times_s.tolist()), tuple(success),
                                         tuple("success" if ok else "failure" for ok in success)))
         wanted = sorted(wanted)
-        self.missed += len(wanted) - len(got)
         for robot in wanted:
             if robot in got:
                 self.theta_cycle[robot] = k
@@ -78,6 +77,11 @@ class _Record:
             self.theta_age_max = max(self.theta_age_max, int(np.max(k - self.theta_cycle[wanted])))
         self.lost_rows.append(lost)
         return counts
+
+    @property
+    def missed(self) -> int:
+        """Thetas that missed their period, all robots."""
+        return int(self.missed_per_robot.sum())
 
 
 class World:
@@ -226,10 +230,10 @@ class World:
         for robot in sorted(alive):  # with the time since the cycle began, for the agents' round schedule
             near = reach[robot]
             dead = np.array([j not in alive for j in near], dtype=bool)
-            seen = near if sensed_all else near[dead] if sense_stopped else near[:0]
-            stopped = np.array([j not in alive for j in seen], dtype=bool)
+            shown = np.ones_like(dead) if sensed_all else dead if sense_stopped else np.zeros_like(dead)
+            seen = near[shown]
             put(self.session, self.keys.state(k, robot), State(measured[robot], time.monotonic() - scheduled, near,
-                                                               seen, stopped, measured[seen]))
+                                                               seen, dead[shown], measured[seen]))
         deadline = scheduled + dt / pace if pace > 0 else began + self.agent_timeout
         wanted = {("theta", k, None, robot) for robot in alive}
         got = self.inbox.wait(wanted, deadline, also=lambda: should_stop() or not alive.issubset(self.agents()))
