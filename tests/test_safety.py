@@ -41,15 +41,18 @@ def test_the_output_satisfies_every_constraint_it_was_given(command, barrier):
     for _ in range(40):
         p, v, u = crowd(rng, 25)
         out = fil(p, u, v, step=0.01)
-        src, _, a, b = fil.constraints(p, v)
+        src, _, a, b = fil.constraints(p, v, step=0.01)
         ok = out.status[src] < 2
+        if barrier == "stopping":  # scaled towards braking: where braking itself misses a row (h < 0, closing
+            # faster than a sub-step can undo) the command keeps only braking's displacement (test below)
+            misses = np.einsum("ij,ij->i", a, fil.brake(v, 0.01)[src]) > b + 1e-9 * (1 + np.abs(b))
+            ok &= ~np.isin(src, src[misses])
         lhs = np.einsum("ij,ij->i", a[ok], out.command[src[ok]])
         assert np.all(lhs <= b[ok] + 1e-7 * (1 + np.abs(b[ok])))
         solved = out.status < 2
         assert np.all(np.abs(out.command[solved]) <= fil.bound * (1 + 1e-9))
         checked += int(ok.sum())
-    # random crowds put many robots inside a neighbour's stopping gap (h < 0), where the stopping
-    # barrier asks h back up and the QP may be infeasible: fewer robots are left to check
+    # random crowds put many robots inside a neighbour's stopping gap (h < 0): fewer robots are left to check
     assert checked > (400 if barrier == "stopping" else 1000)
 
 
@@ -266,40 +269,68 @@ def test_single_integrators_keep_the_margin_between_the_sub_steps_too(gamma):
         assert closest(None) < D - 1e-3  # the uncapped rate overshoots within a sub-step
 
 
-def _braking_safe_crowd(rng, n: int, a_max: float, D: float):
-    """n robots in a small box, at least D + 0.05 apart, with velocities scaled so that every
-    pair's stopping gap |dp| - D - (|v_i|^2 + |v_j|^2) / (2 a_max) is at least zero."""
+def _stopping_gaps(p, v, a_max: float, D: float, tau: float):
+    """Every pair's stopping gap h (N, N) as docs/explanation/safety.md writes it (a second,
+    NumPy, implementation): |dp| - D - eps - S(|v_i|) - S(|v_j|), S(s) = s^2 / (2 a_max) + s tau / 2,
+    eps = (1/4 + sqrt(2)) a_max tau^2 (planar)."""
+    speed = np.linalg.norm(v, axis=1)
+    stop = speed**2 / (2 * a_max) + speed * tau / 2
+    gap = np.linalg.norm(p[:, None] - p[None], axis=2) - D - (0.25 + np.sqrt(2)) * a_max * tau**2
+    h = gap - stop[:, None] - stop[None]
+    np.fill_diagonal(h, np.inf)
+    return h
+
+
+def _safe_crowd(rng, n: int, a_max: float, D: float, tau: float):
+    """n robots in a small box, at least D + 0.02 apart, with velocities scaled until every
+    pair's stopping gap is at least zero."""
     p = np.zeros((0, 2))
     while len(p) < n:
         c = rng.uniform(-1.6, 1.6, 2)
-        if len(p) == 0 or np.min(np.linalg.norm(p - c, axis=1)) > D + 0.05:
+        if len(p) == 0 or np.min(np.linalg.norm(p - c, axis=1)) > D + 0.02:
             p = np.vstack([p, c])
     v = rng.normal(0.0, 0.8, (n, 2))
-    gap = np.linalg.norm(p[:, None] - p[None], axis=2) - D
-    np.fill_diagonal(gap, np.inf)
-    speed2 = np.sum(v * v, axis=1)
-    need = (speed2[:, None] + speed2[None]) / (2 * a_max)
-    scale = min(1.0, float(np.sqrt(np.min(gap / np.where(need > 0, need, np.inf)))))
-    return p, v * 0.999 * scale
+    while _stopping_gaps(p, v, a_max, D, tau).min() < 0:
+        v *= 0.8
+    return p, v
 
 
-def test_the_stopping_barrier_is_feasible_by_construction_in_a_crowd():
-    """barrier = "stopping" (double integrators): where every pair's stopping gap is >= 0, braking
-    along one's own velocity satisfies every robot's every row at once, inside its box, so no QP
-    is infeasible, whatever the law asks (random crowds of 12 in a 3.2 m box, 40 of them)."""
-    a_max = default_bounds(1.0, 2.0)[1]
-    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping"), radius=0.2, comm_range=1.5, bound=a_max,
-                       command="acceleration")
+@pytest.mark.parametrize("solver", ["exact", "proxsuite"])
+def test_the_stopping_barrier_keeps_every_gap_over_each_sub_step(solver):
+    """barrier = "stopping", sampled-data: from random crowds of 12 (every stopping gap >= 0),
+    20 sub-steps of random commands each (half of them three times the box, clipped), filtered
+    and integrated exactly: every pair's gap after each sub-step is at least (1 - gamma tau) of
+    what it was, the distance between the samples (21 points each) never under 2 r + margin, no QP
+    infeasible, braking meets every QP row, the box holds."""
+    a_max, tau = default_bounds(1.0, 2.0)[1], 0.01
+    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping", solver=solver), radius=0.2, comm_range=1.5,
+                       bound=a_max, command="acceleration")
     rng = np.random.default_rng(11)
-    for _ in range(40):
-        p, v = _braking_safe_crowd(rng, 12, a_max, fil.distance)
-        brake = np.clip(-v / 1e-6, -a_max, a_max)  # full braking, per component
-        src, _, a, b = fil.constraints(p, v)
+    worst_gap, worst_distance, infeasible = np.inf, np.inf, 0
+    for _ in range(40 if solver == "exact" else 10):
+        p, v = _safe_crowd(rng, 12, a_max, fil.distance, tau)
+        src, _, a, b = fil.constraints(p, v, step=tau)
         assert len(src) > 0
-        assert np.all(np.einsum("ek,ek->e", a, brake[src]) <= b + 1e-9)
-        wanted = rng.uniform(-a_max, a_max, (12, 2))
-        result = fil(p, wanted, v, step=0.01)
-        assert np.all(result.status < 2), result.status
+        assert np.all(np.einsum("ek,ek->e", a, fil.brake(v, tau)[src]) <= b + 1e-9 * (1 + np.abs(b)))
+        for _ in range(20):
+            wanted = np.clip(rng.uniform(-a_max, a_max, (12, 2)) * rng.choice([1.0, 3.0], (12, 1)), -a_max, a_max)
+            result = fil(p, wanted, v, step=tau)
+            u = result.command
+            assert np.all(np.abs(u) <= a_max * (1 + 1e-9))
+            infeasible += result.infeasible
+            for t in np.linspace(0.0, tau, 21)[1:]:
+                q = p + v * t + u * t * t / 2
+                d = np.linalg.norm(q[:, None] - q[None], axis=2)
+                np.fill_diagonal(d, np.inf)
+                worst_distance = min(worst_distance, d.min() - fil.distance)
+            before = _stopping_gaps(p, v, a_max, fil.distance, tau)
+            p, v = p + v * tau + u * tau * tau / 2, v + u * tau
+            after = _stopping_gaps(p, v, a_max, fil.distance, tau)
+            pairs = np.isfinite(before)
+            worst_gap = min(worst_gap, float(np.min(after[pairs] - (1 - 5.0 * tau) * before[pairs])))
+    assert worst_gap >= -1e-9 and worst_distance >= 0.0
+    if solver == "exact":  # ProxQP can stop short where the feasible set is a sliver around braking
+        assert infeasible == 0
 
 
 def test_the_stopping_barrier_keeps_head_on_double_integrators_out_of_the_margin():
@@ -311,3 +342,39 @@ def test_the_stopping_barrier_keeps_head_on_double_integrators_out_of_the_margin
     world = head_on("double", fil)
     assert world.contacts.pairs == [] and world.safety.infeasible == 0 and world.safety.interventions > 0
     assert np.nanmin(world.min_distance) >= 0.45
+
+
+def _path_min(dp: np.ndarray, dv: np.ndarray, du: np.ndarray, h: float) -> float:
+    """The least |dp + t dv + t^2 du / 2| over t in [0, h] for one pair: |.|^2 is a quartic in t,
+    minimised at the ends and at the real roots in (0, h) of its derivative (a cubic)."""
+    c2, c1, c0 = du / 2, dv, dp  # the relative position's polynomial coefficients
+    quartic = np.polynomial.Polynomial([c0 @ c0, 2 * c0 @ c1, c1 @ c1 + 2 * c0 @ c2, 2 * c1 @ c2, c2 @ c2])
+    roots = quartic.deriv().roots()
+    times = [0.0, h] + [r.real for r in roots if abs(r.imag) < 1e-12 and 0.0 < r.real < h]
+    return float(np.sqrt(max(0.0, min(quartic(t) for t in times))))
+
+
+@pytest.mark.parametrize("solver", ["exact", "proxsuite"])
+def test_head_on_double_integrators_keep_the_margin_between_the_sub_steps(solver):
+    """Done when of issue 28: two double integrators driven straight at each other at full
+    acceleration, from rest and at full speed, filtered by the stopping barrier and integrated
+    exactly (a held acceleration): the exact path between the 10 ms sub-steps (a quartic's
+    minimum) never comes inside 2 r + margin (to 1e-6 m), and the filter is never infeasible."""
+    a_max, tau = default_bounds(1.0, 2.0)[1], 0.01
+    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping", solver=solver), radius=0.2, comm_range=1.5,
+                       bound=a_max, command="acceleration")
+    rng = np.random.default_rng(5)
+    least, infeasible = np.inf, 0
+    for start_speed in (0.0, 1.0, 1.4):
+        p = np.array([[-0.74, 0.0], [0.74, 0.0]]) + rng.normal(0.0, 0.005, (2, 2))
+        v = np.array([[start_speed, 0.0], [-start_speed, 0.0]])
+        for _ in range(400):
+            wanted = np.clip(-(p - p[::-1]) * 100.0, -a_max, a_max)  # straight at each other, saturated
+            result = fil(p, wanted, v, step=tau)
+            u = result.command
+            infeasible += result.infeasible
+            least = min(least, _path_min(p[0] - p[1], v[0] - v[1], u[0] - u[1], tau))
+            p, v = p + v * tau + u * tau * tau / 2, v + u * tau
+    assert least >= fil.distance - 1e-6, least
+    assert least < fil.distance + 0.01  # they were pushed all the way to the margin
+    assert infeasible == 0

@@ -31,17 +31,30 @@ margin, w = v_i - v_o the velocity relative to the obstacle's, a_o its accelerat
   the constraint is sufficient: ``a = -n, b = gamma h + a_max n . w / sqrt(2 a_max (s - D)) - n . a_o``;
 - ``"second-order"``: h = s - D, h'' + 2 gamma h' + gamma^2 h >= 0 with h'' >= n . (u_i - a_o):
   ``a = -n, b = 2 gamma n . w + gamma^2 h - n . a_o``;
-- ``"stopping"``: h = s - D - |w|^2 / (2 a_max), dh/dt >= n . w - w . (u_i - a_o) / a_max:
-  ``a = w / a_max, b = n . w + gamma h + w . a_o / a_max``.
+- ``"stopping"``: as between robots below, with the obstacle's motion known (it does not brake):
+  h = s - D - eps - S(|w|), eps = (1/8 + sqrt(dim) / 2) a_max tau^2, the row ``a = g, b = n . w +
+  gamma h + g . a_o`` with g = w / a_max + tau w / (2 |w|); inside (h < 0) ``a = -n, b = 2 n . w /
+  tau - n . a_o``; :func:`obstacle_step` scales towards braking as :func:`barrier_step` does, since the
+  distance to a convex body is convex (s(p + d) >= s(p) + n . d).
 
-``"stopping"`` (double integrators, between robots): h = |dp| - D - (|v_i|^2 + |v_j|^2) / (2 a_max),
-the gap that is left if both robots brake along their own velocities at a_max now. Under that
-braking d|dp|/dt >= -(|v_i| + |v_j|) and each speed term falls at |v|, so dh/dt >= 0: braking keeps
-{h >= 0}. The pair's condition dh/dt >= -gamma h reads (v_i . u_i + v_j . u_j) / a_max <= d|dp|/dt +
-gamma h; robot i takes the share w_i = |v_i| / (|v_i| + |v_j|) of the right side: ``a = v_i / a_max,
-b = w_i (dp . dv / |dp| + gamma h)``. Braking (v_i . u_i <= -a_max |v_i|) satisfies every row at
-once, since w_i d|dp|/dt >= -|v_i|: where every h >= 0 each robot's QP is feasible, inside its
-box. Where a sub-step's overshoot left h < 0, the QP can be infeasible, and the fallback brakes.
+``"stopping"`` (double integrators, sampled-data; docs/explanation/safety.md, "A barrier that is
+feasible in a crowd"): with the command held for a sub-step tau and S(s) = s^2 / (2 a_max) + s tau / 2
+the distance a robot at speed s needs to stop by braking one sub-step at a time (at a_max, and the
+last step at |v| / tau), h = |dp| - D - eps - S(|v_i|) - S(|v_j|), eps = (1/4 + sqrt(dim)) a_max tau^2
+the room a sub-step needs between its samples. Robot i's own part of the change of h over a
+sub-step under the held u is bounded (|dp(tau)| >= e . dp(tau), e = dp / |dp|) by
+
+    Phi_i(u) = S(|v_i + u tau|) - S(|v_i|) - tau e . v_i - tau^2 / 2 e . u,     h(tau) >= h - Phi_i - Phi_j,
+
+and braking b_i = -v_i min(a_max, |v_i| / tau) / |v_i| has Phi_i(b_i) <= 0 (exactly). So with
+h >= 0 each robot keeps Phi_i <= w_i gamma tau h, w_i = |v_i| / (|v_i| + |v_j|) its share, and h
+stays >= 0 at every sample; between them |dp| >= D. The QP row is its first-order form (the
+derivative of S along u, which braking meets): ``a = v_i / a_max + tau v_i / (2 |v_i|), b = e . v_i
++ w_i gamma h``; then :func:`barrier_step` gives the largest lambda in [0, 1] for which b_i +
+lambda (u_i - b_i) keeps Phi_i <= w_i gamma tau h exactly, and the filter applies it. Where h < 0
+(already inside: noise, a start, a robot that did not brake) the rows ask only that i's own motion
+does not bring it closer: ``a = -e, b = 2 e . v_i / tau`` (e . v_i gamma if tau = 0), and lambda
+keeps e . (its displacement) >= 0 (or braking's, if that is less). Braking is always feasible.
 """
 
 from __future__ import annotations
@@ -52,7 +65,8 @@ import casadi as ca
 
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
-__all__ = ["SafetySettings", "Barrier", "barrier_row", "neighbour_pairs", "obstacle_rows"]
+__all__ = ["SafetySettings", "Barrier", "barrier_row", "barrier_step", "neighbour_pairs", "obstacle_rows", "obstacle_step", "step_limit",
+           "stopping_brake"]
 
 Barrier = Literal["braking", "second-order", "stopping"]
 GAP_FLOOR = 1e-9  # m: |dp| - D is kept above this inside the braking barrier's square root
@@ -91,12 +105,42 @@ class SafetySettings(Params):
         return self.filter != "none"
 
 
+def _stopping_gap(dp, vi, vj, prm, dim: int):
+    """The "stopping" barrier's pieces (module docstring): h, e = dp / |dp|, S and robot i's share."""
+    distance, a_max, tau = prm[0], prm[2], prm[3]
+    d = ca.sqrt(ca.sumsqr(dp))
+    si, sj = ca.sqrt(ca.sumsqr(vi)), ca.sqrt(ca.sumsqr(vj))
+
+    def stop(s):  # the distance to stop from speed s, braking a sub-step at a time
+        return s**2 / (2 * a_max) + s * tau / 2
+
+    room = (0.25 + dim**0.5) * a_max * tau**2  # eps: what a sub-step may dip between its samples
+    h = d - distance - room - stop(si) - stop(sj)
+    share = (si + SPEED_FLOOR) / (si + sj + 2 * SPEED_FLOOR)  # i's share: its part of the braking
+    return h, dp / d, si, stop, share
+
+
+def stopping_brake(v, a_max, tau):
+    """Braking along one's velocity v (CasADi or NumPy rows (N, dim)): at a_max, and at |v| / tau
+    where that stops the robot within the sub-step tau (tau = 0: always at a_max)."""
+    if isinstance(v, (ca.SX, ca.MX, ca.DM)):
+        speed = ca.sqrt(ca.sumsqr(v))
+        rate = ca.if_else(tau > 0, ca.fmin(a_max, speed / ca.fmax(tau, 1e-300)), a_max)
+        return ca.if_else(speed > 0, -v * rate / ca.fmax(speed, 1e-300), ca.DM.zeros(v.shape))
+    import numpy as np
+
+    speed = np.linalg.norm(v, axis=-1, keepdims=True)
+    rate = np.minimum(a_max, speed / tau) if tau and tau > 0 else np.full_like(speed, a_max)
+    return -np.divide(v * rate, speed, out=np.zeros_like(v), where=speed > 0)
+
+
 def barrier_row(dim: int, command: Literal["velocity", "acceleration"], barrier: Barrier = "braking") -> ca.Function:
     """Robot i's share of one pair's constraint, ``barrier_row(dp (dim), dv (dim), vi (dim), prm
-    (3)) -> (a (dim), b)`` with dv = v_i - v_j, vi robot i's own velocity (the "stopping" barrier
-    needs each robot's speed) and prm = [D, gamma, a_max], a . u_i <= b (module docstring)."""
-    dp, dv, vi, prm = ca.SX.sym("dp", dim), ca.SX.sym("dv", dim), ca.SX.sym("vi", dim), ca.SX.sym("prm", 3)
-    distance, gamma, a_max = prm[0], prm[1], prm[2]
+    (4)) -> (a (dim), b)`` with dv = v_i - v_j, vi robot i's own velocity (the "stopping" barrier
+    needs each robot's speed) and prm = [D, gamma, a_max, tau] (tau: the sub-step the command is
+    held, 0 if unknown), a . u_i <= b (module docstring)."""
+    dp, dv, vi, prm = ca.SX.sym("dp", dim), ca.SX.sym("dv", dim), ca.SX.sym("vi", dim), ca.SX.sym("prm", 4)
+    distance, gamma, a_max, tau = prm[0], prm[1], prm[2], prm[3]
     if command == "velocity":
         h = ca.sumsqr(dp) - distance**2
         a, b = -2 * dp, gamma * h / 2
@@ -112,27 +156,70 @@ def barrier_row(dim: int, command: Literal["velocity", "acceleration"], barrier:
         a = -2 * dp
         b = (2 * ca.sumsqr(dv) + 4 * gamma * ca.dot(dp, dv) + gamma**2 * h) / 2
     elif barrier == "stopping":
-        d = ca.sqrt(ca.sumsqr(dp))
-        vj = vi - dv
-        si, sj = ca.sqrt(ca.sumsqr(vi)), ca.sqrt(ca.sumsqr(vj))
-        h = d - distance - (ca.sumsqr(vi) + ca.sumsqr(vj)) / (2 * a_max)
-        share = (si + SPEED_FLOOR) / (si + sj + 2 * SPEED_FLOOR)  # i's share: its part of the braking
-        a = vi / a_max
-        # where h < 0 (a sub-step's overshoot) the condition asks h back up; braking may not do that,
-        # the QP is then infeasible and the fallback brakes. Asking only dh/dt >= 0 there kept every
-        # QP feasible but let the overshoots add up: 10 of 60 crowd trials touched (docs/explanation/safety.md)
-        b = share * (ca.dot(dp, dv) / d + gamma * h)
+        h, e, si, _, share = _stopping_gap(dp, vi, vi - dv, prm, dim)
+        heading = ca.if_else(si > 0, vi / ca.fmax(si, 1e-300), ca.DM.zeros(dim))
+        own = ca.dot(e, vi)  # i's own speed away from j
+        inside = ca.if_else(tau > 0, 2 * own / ca.fmax(tau, 1e-300), gamma * own)
+        a = ca.if_else(h >= 0, vi / a_max + tau * heading / 2, -e)
+        b = ca.if_else(h >= 0, own + share * gamma * h, inside)
     else:
         raise ValueError(f"unknown barrier {barrier!r}")
     return ca.Function("barrier_row", [dp, dv, vi, prm], [a, b])
 
 
+def step_limit(phi0, linear, quadratic, allowed):
+    """The largest lambda in [0, 1] with phi0 + lambda linear + lambda^2 quadratic <= allowed
+    (quadratic >= 0; 0 if even lambda = 0 exceeds it). CasADi or NumPy."""
+    numeric = not isinstance(phi0, (ca.SX, ca.MX, ca.DM))
+    if numeric:
+        import numpy as np
+
+        sqrt, where, fmax, fmin = np.sqrt, np.where, np.maximum, np.minimum
+    else:
+        sqrt, where, fmax, fmin = ca.sqrt, ca.if_else, ca.fmax, ca.fmin
+    room = allowed - phi0
+    root = sqrt(fmax(linear**2 + 4 * quadratic * fmax(room, 0.0), 0.0))
+    # the positive root of quadratic l^2 + linear l = room, in the form that is exact where quadratic -> 0
+    grows = where(linear > 0, 2 * room / fmax(linear + root, 1e-300), (root - linear) / fmax(2 * quadratic, 1e-300))
+    flat = (linear <= 0) * (quadratic <= 0) if numeric else ca.logic_and(linear <= 0, quadratic <= 0)
+    limit = where(flat, 1.0, fmin(grows, 1.0))
+    return where(room < 0, 0.0, fmax(limit, 0.0))
+
+
+def barrier_step(dim: int, command: Literal["velocity", "acceleration"], barrier: Barrier = "braking") -> ca.Function:
+    """The sampled-data step of the "stopping" barrier (module docstring): ``barrier_step(dp, dv,
+    vi, ui, prm) -> (lambda, brake)``, the largest lambda in [0, 1] for which robot i's command b_i + lambda
+    (u_i - b_i), b_i its braking, held for tau = prm[3], keeps its part of the pair's condition
+    exactly, and b_i (dim). lambda = 1 for the other barriers and for tau = 0 (nothing to scale)."""
+    dp, dv, vi, ui = (ca.SX.sym(name, dim) for name in ("dp", "dv", "vi", "ui"))
+    prm = ca.SX.sym("prm", 4)
+    if command == "velocity" or barrier != "stopping":
+        return ca.Function("barrier_step", [dp, dv, vi, ui, prm], [ca.DM(1.0), ca.DM.zeros(dim)])
+    gamma, a_max, tau = prm[1], prm[2], prm[3]
+    h, e, si, stop, share = _stopping_gap(dp, vi, vi - dv, prm, dim)
+    brake = stopping_brake(vi, a_max, tau)
+    delta = ui - brake
+    w0 = vi + brake * tau  # the velocity braking leaves at the end of the sub-step
+    size = ca.sqrt(ca.sumsqr(delta))
+    # h >= 0: Phi_i(b + l delta) <= phi0 + l L + l^2 Q, with |w0 + l tau delta| <= |w0| + l tau |delta|
+    phi0 = stop(ca.sqrt(ca.sumsqr(w0))) - stop(si) - tau * ca.dot(e, vi) - tau**2 / 2 * ca.dot(e, brake)
+    linear = tau * ca.dot(w0, delta) / a_max + tau**2 / 2 * (size - ca.dot(e, delta))
+    quadratic = tau**2 * ca.sumsqr(delta) / (2 * a_max)
+    kept = step_limit(phi0, linear, quadratic, share * gamma * tau * h)
+    # h < 0: i's own displacement along e not below 0 (or braking's)
+    moved = tau * ca.dot(e, vi) + tau**2 / 2 * ca.dot(e, brake)
+    away = step_limit(-moved, -tau**2 / 2 * ca.dot(e, delta), 0.0, ca.fmax(-moved, 0.0))
+    limit = ca.if_else(tau > 0, ca.if_else(h >= 0, kept, away), 1.0)
+    return ca.Function("barrier_step", [dp, dv, vi, ui, prm], [limit, brake])
+
+
 def obstacle_rows(signed, normal, relative, obstacle_acceleration, command: Literal["velocity", "acceleration"],
-                  barrier: Barrier, distance: float, gamma: float, a_max: float):
+                  barrier: Barrier, distance: float, gamma: float, a_max: float, tau: float = 0.0):
     """The obstacles' constraints a . u_i <= b on N robots' commands (module docstring):
     ``signed`` (N, O) centre-to-surface distances, ``normal`` (N, O, dim), ``relative`` (N, O, dim)
     the velocity relative to the obstacle's (velocity commands: the obstacle's velocity itself),
-    ``obstacle_acceleration`` (O, dim); ``distance`` = r + margin. Returns a (N, O, dim), b (N, O)."""
+    ``obstacle_acceleration`` (O, dim); ``distance`` = r + margin; ``tau`` the sub-step the
+    command is held (the "stopping" barrier). Returns a (N, O, dim), b (N, O)."""
     import numpy as np
 
     a = -normal
@@ -144,11 +231,53 @@ def obstacle_rows(signed, normal, relative, obstacle_acceleration, command: Lite
         root = np.sqrt(2 * a_max * np.maximum(signed - distance, GAP_FLOOR))
         return a, gamma * (root + closing) + a_max * closing / root - pushed
     if barrier == "stopping":
-        speed2 = np.einsum("nok,nok->no", relative, relative)
-        h = signed - distance - speed2 / (2 * a_max)
-        towards = np.einsum("nok,ok->no", relative, obstacle_acceleration)
-        return relative / a_max, closing + gamma * h + towards / a_max
+        h, speed = _obstacle_gap(signed, relative, distance, a_max, tau, normal.shape[-1])
+        heading = np.divide(relative, speed[..., None], out=np.zeros_like(relative), where=speed[..., None] > 0)
+        gradient = relative / a_max + tau * heading / 2  # of S(|w|) along the relative acceleration
+        towards = np.einsum("nok,ok->no", gradient, obstacle_acceleration)
+        outside = h >= 0
+        inside_b = (2 * closing / tau if tau > 0 else gamma * closing) - pushed
+        return (np.where(outside[..., None], gradient, a),
+                np.where(outside, closing + gamma * h + towards, inside_b))
     return a, 2 * gamma * closing + gamma**2 * (signed - distance) - pushed
+
+
+def _obstacle_gap(signed, relative, distance, a_max, tau, dim):
+    """The "stopping" barrier of an obstacle (one robot brakes): h = s - D - eps - S(|w|), and |w|."""
+    import numpy as np
+
+    speed = np.linalg.norm(relative, axis=-1)
+    room = (0.125 + dim**0.5 / 2) * a_max * tau**2
+    return signed - distance - room - (speed**2 / (2 * a_max) + speed * tau / 2), speed
+
+
+def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, command, distance: float, gamma: float,
+                  a_max: float, tau: float):  # noqa: PLR0913 - the rows' inputs and the command
+    """The "stopping" barrier's sampled-data step for the obstacles (module docstring, one robot
+    takes the whole condition): for N robots with ``velocity`` (N, dim) and filtered ``command``
+    (N, dim), the largest lambda (N, O) in [0, 1] for which brake + lambda (command - brake)
+    keeps each obstacle's condition over the sub-step tau (exact for static convex obstacles;
+    ``relative`` the velocity relative to the obstacle's, ``obstacle_acceleration`` (O, dim))."""
+    import numpy as np
+
+    h, speed = _obstacle_gap(signed, relative, distance, a_max, tau, normal.shape[-1])
+    brake = stopping_brake(velocity, a_max, tau)[:, None, :]
+    delta = command[:, None, :] - brake
+    push = brake - obstacle_acceleration[None]
+    w0 = relative + push * tau
+
+    def stop(s):
+        return s**2 / (2 * a_max) + s * tau / 2
+
+    dot = lambda x, y: np.einsum("nok,nok->no", x, y)  # noqa: E731
+    size = np.linalg.norm(delta, axis=-1)
+    phi0 = stop(np.linalg.norm(w0, axis=-1)) - stop(speed) - tau * dot(normal, relative) - tau**2 / 2 * dot(normal, push)
+    linear = tau * dot(w0, delta) / a_max + tau**2 / 2 * (size - dot(normal, delta))
+    quadratic = tau**2 * size**2 / (2 * a_max)
+    kept = step_limit(phi0, linear, quadratic, gamma * tau * np.maximum(h, 0.0))
+    moved = tau * dot(normal, relative) + tau**2 / 2 * dot(normal, push)
+    away = step_limit(-moved, -tau**2 / 2 * dot(normal, delta), np.zeros_like(moved), np.maximum(-moved, 0.0))
+    return np.where(h >= 0, kept, away)
 
 
 def neighbour_pairs(positions, comm_range: float):

@@ -27,7 +27,8 @@ from typing import Literal, Optional
 import numpy as np
 
 from curvetrack.codegen import CompileError, Mapped, compile_library, default_threads, threads_for
-from curvetrack.safety.barrier import SafetySettings, barrier_row, neighbour_pairs, obstacle_rows
+from curvetrack.safety.barrier import (SafetySettings, barrier_row, barrier_step, neighbour_pairs, obstacle_rows,
+                                      obstacle_step, stopping_brake)
 
 __all__ = ["SafetyFilter", "FilterResult", "default_bounds", "FilterCounts", "make_filter", "command_bound"]
 
@@ -131,19 +132,24 @@ class SafetyFilter:
             raise ValueError(f"safety.margin: 2 r + margin = {self.distance:g} m must be less than the range "
                              f"{self.comm_range:g} m (a neighbour would be seen only once too close)")
         self.function = barrier_row(self.dim, self.command, self.settings.barrier)
-        self.prm = np.array([self.distance, self.settings.gamma, self.bound], dtype=float)
+        self.step_function = barrier_step(self.dim, self.command, self.settings.barrier)
+        self.sampled = self.command == "acceleration" and self.settings.barrier == "stopping"
+        self.prm = np.array([self.distance, self.settings.gamma, self.bound, 0.0], dtype=float)
         self._library = None
         self._mapped = None
+        self._mapped_step = None
         self.solver = self.settings.solver
         if self.solver == "exact":
             try:
-                self._library = ctypes.CDLL(str(compile_library("safety", [self.function], (_DRIVER,))))
+                self._library = ctypes.CDLL(str(compile_library("safety", [self.function, self.step_function],
+                                                                (_DRIVER,))))
             except CompileError:
                 self.solver = "proxsuite"  # no compiler: the reference solves the same QPs
             else:
                 self._library.ct_safety_filter.argtypes = (
                     [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 4 + [ctypes.c_double, ctypes.c_double]
-                    + [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3 + [ctypes.c_int] + [ctypes.c_void_p] * 3)
+                    + [ctypes.c_int, ctypes.c_int] + [ctypes.c_void_p] * 3 + [ctypes.c_int] + [ctypes.c_void_p] * 3
+                    + [ctypes.c_int])
 
     # -- the filter --------------------------------------------------------------------------------
     def __call__(self, positions: np.ndarray, commands: np.ndarray, velocities: Optional[np.ndarray] = None,
@@ -154,9 +160,9 @@ class SafetyFilter:
         positions = np.ascontiguousarray(positions, dtype=float)
         commands = np.ascontiguousarray(commands, dtype=float)
         velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
-        gamma = self.rate(step)
-        prm = self.prm if gamma == self.settings.gamma else np.array([self.distance, gamma, self.bound], dtype=float)
-        extra = self.obstacle_constraints(positions, velocities, t, gamma)
+        prm = self.parameters(step)
+        gamma, tau = float(prm[1]), float(prm[3])
+        extra = self.obstacle_constraints(positions, velocities, t, gamma, tau)
         if self.solver == "exact":
             out, status, counts = self._exact(positions, commands, velocities, extra, prm)
         else:
@@ -164,15 +170,28 @@ class SafetyFilter:
         fallback = status >= 2
         if fallback.any():
             out[fallback] = self.brake(velocities[fallback], step)
+        if tau > 0 and self.obstacles is not None:
+            self._obstacle_step(positions, velocities, out, status, t, gamma, tau)
         return FilterResult(out, status, counts)
+
+    def parameters(self, step: Optional[float] = None) -> np.ndarray:
+        """The constraint functions' prm = [D, gamma, a_max, tau] for a command held ``step``
+        seconds: the rate capped (:meth:`rate`), tau the step for the sampled "stopping" barrier
+        (else 0)."""
+        gamma = self.rate(step)
+        tau = float(step) if self.sampled and step is not None and step > 0 else 0.0
+        if gamma == self.settings.gamma and tau == 0.0:
+            return self.prm
+        return np.array([self.distance, gamma, self.bound, tau], dtype=float)
 
     def rate(self, step: Optional[float] = None) -> float:
         """The barrier's rate for a command held ``step`` seconds: ``gamma``, but for velocities
         at most 1 / step. Then the margin holds between the samples too: with a held velocity
         |dp + t dv|^2 >= |dp|^2 + 2 t dp.dv >= D^2 + (1 - gamma t) h >= D^2 for t <= step
-        (docs/explanation/safety.md, "Sample and hold")."""
+        (docs/explanation/safety.md, "Sample and hold"). The same cap for the sampled "stopping"
+        barrier: h(tau) >= (1 - gamma tau) h needs gamma tau <= 1."""
         gamma = float(self.settings.gamma)
-        if self.command == "velocity" and step is not None and step > 0:
+        if (self.command == "velocity" or self.sampled) and step is not None and step > 0:
             return min(gamma, 1.0 / float(step))
         return gamma
 
@@ -181,18 +200,33 @@ class SafetyFilter:
         if self.command == "velocity":
             return np.zeros_like(velocities)
         velocities = np.where(np.isfinite(velocities), velocities, 0.0)
+        if self.sampled:  # the braking the stopping barrier counts on
+            return stopping_brake(velocities, self.bound, step)
         if step is None or step <= 0:
             norm = np.max(np.abs(velocities), axis=1, keepdims=True)
             return -self.bound * np.divide(velocities, norm, out=np.zeros_like(velocities), where=norm > 0)
         return np.clip(-velocities / step, -self.bound, self.bound)
 
     def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float,
-                             gamma: Optional[float] = None):
+                             gamma: Optional[float] = None, tau: float = 0.0):
         """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,): those of
         the obstacles whose surface is within its range (and ``obstacles.sensing_range``), first
         (None without obstacles)."""
         if self.obstacles is None:
             return None
+        signed, normal, relative, near = self._obstacle_geometry(positions, velocities, t)
+        a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
+                             self.settings.barrier, self.radius + self.settings.margin,
+                             self.settings.gamma if gamma is None else gamma, self.bound, tau)
+        order = np.argsort(~near, axis=1, kind="stable")
+        a = np.ascontiguousarray(np.take_along_axis(a, order[..., None], axis=1))
+        b = np.ascontiguousarray(np.take_along_axis(b, order, axis=1))
+        return a, b, near.sum(axis=1).astype(np.int32)
+
+    def _obstacle_geometry(self, positions, velocities, t):
+        """Each robot's signed distance (N, O) to each obstacle, the normals (N, O, dim), its
+        velocity relative to the obstacle's (velocity commands: the obstacle's velocity) and
+        which obstacles it senses (within range and ``obstacles.sensing_range``)."""
         n, dim = positions.shape
         finite = np.all(np.isfinite(positions), axis=1)
         safe = np.where(finite[:, None], positions, 0.0)
@@ -201,16 +235,25 @@ class SafetyFilter:
             normal = np.concatenate([normal, np.zeros((n, len(self.obstacles), dim - self.obstacles.dim))], axis=2)
         vo = self.obstacles.velocity(t)[None]
         relative = vo.repeat(n, axis=0) if self.command == "velocity" else velocities[:, None, :] - vo
-        a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
-                             self.settings.barrier, self.radius + self.settings.margin,
-                             self.settings.gamma if gamma is None else gamma, self.bound)
         reach = self.comm_range if self.obstacles.sensing_range is None else min(self.comm_range,
                                                                                   self.obstacles.sensing_range)
-        near = (signed <= reach) & finite[:, None]  # what the robot senses: within range (and the sensing range)
-        order = np.argsort(~near, axis=1, kind="stable")
-        a = np.ascontiguousarray(np.take_along_axis(a, order[..., None], axis=1))
-        b = np.ascontiguousarray(np.take_along_axis(b, order, axis=1))
-        return a, b, near.sum(axis=1).astype(np.int32)
+        return signed, normal, relative, (signed <= reach) & finite[:, None]
+
+    def _obstacle_step(self, positions, velocities, out, status, t, gamma, tau):
+        """The "stopping" barrier's sampled-data step for the obstacles, in place: each robot's
+        command scaled towards its braking so that every obstacle it senses keeps its condition
+        over the sub-step (:func:`~curvetrack.safety.barrier.obstacle_step`)."""
+        signed, normal, relative, near = self._obstacle_geometry(positions, velocities, t)
+        speeds = np.where(np.isfinite(velocities), velocities, 0.0)
+        limit = obstacle_step(signed, normal, relative, self.obstacles.acceleration(t), speeds, out,
+                              self.radius + self.settings.margin, gamma, self.bound, tau)
+        lowest = np.min(np.where(near & np.isfinite(limit), limit, 1.0), axis=1, initial=1.0)
+        lowest = np.where(np.all(np.isfinite(limit) | ~near, axis=1), lowest, 0.0)
+        scaled = (lowest < 1.0) & (status < 2)
+        if scaled.any():
+            brake = stopping_brake(speeds[scaled], self.bound, tau)
+            out[scaled] = brake + lowest[scaled, None] * (out[scaled] - brake)
+            status[scaled] = np.maximum(status[scaled], 1)
 
     def _exact(self, positions, commands, velocities, extra=None, prm=None):
         n = positions.shape[0]
@@ -224,16 +267,21 @@ class SafetyFilter:
             n, self.dim, positions.ctypes.data, velocities.ctypes.data if uses_velocity else None, commands.ctypes.data,
             (self.prm if prm is None else prm).ctypes.data, float(self.comm_range), float(self.bound),
             int(self.settings.neighbours),
-            threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data, rows, ea, eb, ec)
+            threads_for(self.threads), out.ctypes.data, status.ctypes.data, counts.ctypes.data, rows, ea, eb, ec,
+            int(self.sampled))
         if done < 0:
             raise MemoryError("ct_safety_filter: out of memory")
         return out, status, counts
 
     # -- the reference ---------------------------------------------------------------------------
-    def constraints(self, positions: np.ndarray, velocities: np.ndarray, prm: Optional[np.ndarray] = None):
+    def constraints(self, positions: np.ndarray, velocities: np.ndarray, prm: Optional[np.ndarray] = None,
+                    step: Optional[float] = None):
         """Each robot's neighbour constraints as the reference builds them: directed edges
         (src, dst) (the nearest ``neighbours`` of each src within range, nearest first, ties by
-        index) and their rows a (E, dim), b (E,)."""
+        index) and their rows a (E, dim), b (E,), for a command held ``step`` seconds (or with
+        ``prm``)."""
+        if prm is None and step is not None:
+            prm = self.parameters(step)
         n = positions.shape[0]
         finite = np.all(np.isfinite(positions), axis=1)
         index = np.nonzero(finite)[0]
@@ -267,8 +315,9 @@ class SafetyFilter:
         finite = np.all(np.isfinite(positions), axis=1) & np.all(np.isfinite(commands), axis=1)
         if self.command == "acceleration":
             finite &= np.all(np.isfinite(velocities), axis=1)
-        src, _, a, b = self.constraints(positions, velocities, prm)
+        src, dst, a, b = self.constraints(positions, velocities, prm)
         counts[:] = np.bincount(src, minlength=n)
+        edges = (src, dst)
         if extra is not None:  # the obstacles' rows, after each robot's neighbour rows (as the exact solver)
             valid = np.arange(extra[1].shape[1])[None, :] < extra[2][:, None]
             robots = np.nonzero(valid)[0]
@@ -290,7 +339,7 @@ class SafetyFilter:
         outside = np.any(np.abs(commands) > self.bound * (1 + 1e-9) + 1e-9, axis=1)
         todo = np.nonzero((status == 0) & (violated | outside))[0]
         if len(todo) == 0:
-            return out, status, counts
+            return self._neighbour_step(positions, velocities, out, status, edges, prm), status, counts
         batch = proxqp.dense.BatchQP()
         for i in todo:  # the reference: one ProxQP per robot to change
             rows = slice(starts[i], starts[i + 1])
@@ -309,4 +358,30 @@ class SafetyFilter:
                 status[i] = 1
             else:
                 status[i] = 2
-        return out, status, counts
+        return self._neighbour_step(positions, velocities, out, status, edges, prm), status, counts
+
+    def _neighbour_step(self, positions, velocities, out, status, edges, prm):
+        """The reference's sampled-data step (the "stopping" barrier, as the compiled driver):
+        each robot's command scaled towards its braking by the least lambda of its neighbours'
+        ``barrier_step``."""
+        src, dst = edges
+        if not self.sampled or prm is None or prm[3] <= 0 or len(src) == 0:
+            return out
+        if self._mapped_step is None:
+            self._mapped_step = Mapped(self.step_function)
+        keep = status[src] < 2
+        src, dst = src[keep], dst[keep]
+        if len(src) == 0:
+            return out
+        lam, brake = self._mapped_step(positions[src] - positions[dst], velocities[src] - velocities[dst],
+                                       velocities[src], out[src], prm)
+        lam = np.where(np.isfinite(lam.reshape(-1)), lam.reshape(-1), 0.0)
+        lowest = np.ones(len(out))
+        np.minimum.at(lowest, src, lam)
+        brake = brake.reshape(-1, self.dim)
+        first = np.zeros((len(out), self.dim))
+        first[src] = brake  # the same for each of a robot's edges
+        scaled = lowest < 1.0
+        out[scaled] = first[scaled] + lowest[scaled, None] * (out[scaled] - first[scaled])
+        status[scaled] = np.maximum(status[scaled], 1)
+        return out

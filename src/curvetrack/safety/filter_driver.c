@@ -19,9 +19,18 @@
  *
  * status (N): 0 u = u0 (no constraint active), 1 changed, 2 infeasible (u = u0, the caller
  * applies its fallback), 3 a non-finite input or constraint (likewise). counts (N): the
- * constraints from neighbours. Returns 0, or -1 if memory ran out. */
+ * constraints from neighbours. Returns 0, or -1 if memory ran out.
+ *
+ * sampled != 0 (the "stopping" barrier, held for a sub-step): after the QP, the generated
+ *
+ *   barrier_step(dp (dim), dv (dim), vi (dim), ui (dim), prm (4)) -> lambda (1), brake (dim)
+ *
+ * gives, per neighbour, the largest lambda in [0, 1] for which brake + lambda (u - brake) keeps
+ * that pair's condition exactly over the sub-step; the command becomes brake + min lambda (u -
+ * brake) (status 1 where min lambda < 1). */
 #include "kernel.h"
 CT_GENERATED(barrier_row)
+CT_GENERATED(barrier_step)
 
 #define CT_MAX_ROWS 200
 #define CT_MAX_EXTRA 64 /* obstacle rows per robot */
@@ -122,7 +131,7 @@ static int solve_qp(const double* G, const double* h, int K, int dim, double* u)
 
 int ct_safety_filter(int N, int dim, const double* p, const double* v, const double* u0, const double* prm,
                      double range, double bound, int cap, int threads, double* u, int* status, int* counts,
-                     int E, const double* ea, const double* eb, const int* ecount) {
+                     int E, const double* ea, const double* eb, const int* ecount, int sampled) {
     if (N <= 0) return 0;
     if (E > CT_MAX_EXTRA) E = CT_MAX_EXTRA;
     if (cap > CT_MAX_ROWS - 6 - E) cap = CT_MAX_ROWS - 6 - E;
@@ -153,8 +162,11 @@ int ct_safety_filter(int N, int dim, const double* p, const double* v, const dou
         for (int i = 0; i < N; ++i) order[fill[bucket_of[i]]++] = i;
         free(fill);
     }
-    casadi_int sa, sr, siw, sw;
+    casadi_int sa, sr, siw, sw, sa2, sr2, siw2, sw2;
     barrier_row_work(&sa, &sr, &siw, &sw);
+    barrier_step_work(&sa2, &sr2, &siw2, &sw2);
+    if (siw2 > siw) siw = siw2;
+    if (sw2 > sw) sw = sw2;
     const int nthreads = threads >= 1 ? threads : 1;
     int failed = 0;
 #ifdef _OPENMP
@@ -248,6 +260,26 @@ int ct_safety_filter(int N, int dim, const double* p, const double* v, const dou
             double sol[3];
             memcpy(sol, ui, sizeof(double) * dim);
             if (!solve_qp(G, h, K, dim, sol)) { status[i] = 2; continue; }
+            if (sampled && v) {
+                double lowest = 1.0, brake[3] = {0.0, 0.0, 0.0};
+                for (int a = 0; a < keep; ++a) {
+                    const int j = near[a];
+                    double dp[3], dv[3], vi[3], lam, br[3];
+                    for (int k = 0; k < dim; ++k) {
+                        dp[k] = pi[k] - p[(size_t)j * dim + k];
+                        vi[k] = v[(size_t)i * dim + k];
+                        dv[k] = vi[k] - v[(size_t)j * dim + k];
+                    }
+                    const double* arg[5] = {dp, dv, vi, sol, prm};
+                    double* res[2] = {&lam, br};
+                    barrier_step(arg, res, iw, w, 0);
+                    if (!isfinite(lam)) lam = 0.0;
+                    if (lam < lowest) lowest = lam;
+                    memcpy(brake, br, sizeof(double) * dim);
+                }
+                if (lowest < 1.0)
+                    for (int c = 0; c < dim; ++c) sol[c] = brake[c] + lowest * (sol[c] - brake[c]);
+            }
             int changed = 0;
             for (int c = 0; c < dim; ++c) changed |= sol[c] != ui[c];
             memcpy(ui, sol, sizeof(double) * dim);
