@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from typing import Optional
 
 import numpy as np
@@ -133,6 +135,19 @@ class DmpcExperiment(Experiment):
         if robots.dynamics == "unicycle" and robots.min_speed > 0 and scenario.safety.active:
             warnings.append(f"safety.filter: robots that cannot fly slower than {robots.min_speed:g} m/s keep the "
                             "barrier only while their speed and turn limits do not bind (docs/explanation/unicycles.md)")
+        room = scenario.stopping_room()
+        if room is not None:
+            from curvetrack.safety.barrier import stopping_distance
+            from curvetrack.safety.filter import default_bounds
+
+            kept, tau, a_max = room
+            speed = default_bounds(mpc.theta_max, robots.kv)[0] * math.sqrt(2)  # |v| with each component at its bound
+            need = kept + 2 * stopping_distance(speed, a_max, tau)
+            reach = scenario.safety.reach(robots.range)
+            if need > reach:
+                warnings.append(f"safety.barrier: two robots closing at full speed need {need:.3g} m to stop, more than "
+                                f"the {reach:g} m the filter sees: it guarantees the margin only where they meet slower "
+                                "(docs/explanation/safety.md)")
         if network.delay - network.jitter > deadline:
             warnings.append(f"network.delay: every message is later than the round deadline ({deadline:g} s): all are "
                             "lost")

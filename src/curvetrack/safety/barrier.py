@@ -10,7 +10,7 @@ negated, so that the two halves add up to the pair's condition.
   The pair's condition dh/dt >= -gamma h reads -2 dp . (u_i - u_j) <= gamma h; robot i's half is
   ``a = -2 dp, b = gamma h / 2``.
 - Double integrators (the command is the acceleration u_i). The position barrier |dp|^2 - D^2
-  has relative degree two. ``"braking"`` (the paper's, the default): h = sqrt(4 a_max (|dp| - D))
+  has relative degree two. ``"stopping"`` (the default) below. ``"braking"`` (the paper's): h = sqrt(4 a_max (|dp| - D))
   + dp . dv / |dp|, the distance left after both robots brake at a_max, of relative degree one;
   dh/dt >= -gamma h reads
       -dp . (u_i - u_j) <= gamma h |dp| + |dv|^2 - (dp . dv)^2 / |dp|^2 + 2 a_max dp . dv / sqrt(4 a_max (|dp| - D)),
@@ -66,7 +66,7 @@ import casadi as ca
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
 __all__ = ["SafetySettings", "Barrier", "barrier_row", "barrier_step", "neighbour_pairs", "obstacle_rows", "obstacle_step", "step_limit",
-           "stopping_brake"]
+           "stopping_brake", "stopping_distance", "sampling_room"]
 
 Barrier = Literal["braking", "second-order", "stopping"]
 GAP_FLOOR = 1e-9  # m: |dp| - D is kept above this inside the braking barrier's square root
@@ -79,8 +79,8 @@ class SafetySettings(Params):
     ``gamma`` [1/s] the barrier's rate; ``max_speed`` [m/s] (single integrators) and
     ``max_acceleration`` [m/s^2] (double integrators), the box on each component of the command
     (defaults from the dynamics: :func:`curvetrack.safety.filter.default_bounds`); ``barrier``
-    for double integrators (``"braking"``, the paper's, ``"second-order"``, or ``"stopping"``: feasible by
-    construction in a crowd, module docstring); ``neighbours``:
+    for double integrators (``"stopping"``, the default: feasible by construction in a crowd and
+    exact between the sub-steps, module docstring; ``"braking"``, the paper's; ``"second-order"``); ``neighbours``:
     constraints from at most this many nearest neighbours within range; ``solver``
     (``"exact"``: the compiled active-set solver, ``"proxsuite"``: the reference QP solver);
     ``measurement``: the positions the filter sees at each sub-step, ``"cycle"`` (the true
@@ -94,15 +94,31 @@ class SafetySettings(Params):
     gamma: PositiveFloat = 5.0
     max_speed: Optional[PositiveFloat] = None
     max_acceleration: Optional[PositiveFloat] = None
-    barrier: Barrier = "braking"
+    barrier: Barrier = "stopping"
     neighbours: Int(ge=1, le=100) = 16
     solver: Literal["exact", "proxsuite"] = "exact"
     measurement: Literal["cycle", "substep"] = "cycle"
     time_horizon: PositiveFloat = 2.0  # s, ORCA's: collisions avoided within this time of the velocities
+    sensing_range: Optional[PositiveFloat] = None  # m: the filter's neighbours; None: robots.range
+
+    def reach(self, comm_range: float) -> float:
+        """The distance within which the filter sees neighbours: ``sensing_range``, else ``comm_range``."""
+        return float(self.sensing_range) if self.sensing_range is not None else float(comm_range)
 
     @property
     def active(self) -> bool:
         return self.filter != "none"
+
+
+def sampling_room(dim: int, a_max: float, tau: float) -> float:
+    """eps of the "stopping" barrier between two robots (module docstring): what a sub-step of tau
+    at accelerations up to a_max per component may dip between its samples."""
+    return (0.25 + dim**0.5) * a_max * tau**2
+
+
+def stopping_distance(speed, a_max: float, tau: float):
+    """S(s): the distance to stop from ``speed`` braking a sub-step tau at a time (module docstring)."""
+    return speed**2 / (2 * a_max) + speed * tau / 2
 
 
 def _stopping_gap(dp, vi, vj, prm, dim: int):
@@ -111,11 +127,10 @@ def _stopping_gap(dp, vi, vj, prm, dim: int):
     d = ca.sqrt(ca.sumsqr(dp))
     si, sj = ca.sqrt(ca.sumsqr(vi)), ca.sqrt(ca.sumsqr(vj))
 
-    def stop(s):  # the distance to stop from speed s, braking a sub-step at a time
-        return s**2 / (2 * a_max) + s * tau / 2
+    def stop(s):
+        return stopping_distance(s, a_max, tau)
 
-    room = (0.25 + dim**0.5) * a_max * tau**2  # eps: what a sub-step may dip between its samples
-    h = d - distance - room - stop(si) - stop(sj)
+    h = d - distance - sampling_room(dim, a_max, tau) - stop(si) - stop(sj)
     share = (si + SPEED_FLOOR) / (si + sj + 2 * SPEED_FLOOR)  # i's share: its part of the braking
     return h, dp / d, si, stop, share
 
@@ -247,8 +262,8 @@ def _obstacle_gap(signed, relative, distance, a_max, tau, dim):
     import numpy as np
 
     speed = np.linalg.norm(relative, axis=-1)
-    room = (0.125 + dim**0.5 / 2) * a_max * tau**2
-    return signed - distance - room - (speed**2 / (2 * a_max) + speed * tau / 2), speed
+    room = sampling_room(dim, a_max, tau) / 2  # one robot's part
+    return signed - distance - room - stopping_distance(speed, a_max, tau), speed
 
 
 def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, command, distance: float, gamma: float,
@@ -267,7 +282,7 @@ def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, com
     w0 = relative + push * tau
 
     def stop(s):
-        return s**2 / (2 * a_max) + s * tau / 2
+        return stopping_distance(s, a_max, tau)
 
     dot = lambda x, y: np.einsum("nok,nok->no", x, y)  # noqa: E731
     size = np.linalg.norm(delta, axis=-1)

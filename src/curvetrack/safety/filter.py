@@ -79,6 +79,7 @@ def make_filter(settings: SafetySettings, radius: float, comm_range: float, boun
     if not settings.active:
         return None
     settings = SafetySettings.pick(settings)
+    comm_range = settings.reach(comm_range)  # what its range sensors see
     if settings.filter == "orca":
         from curvetrack.safety.orca import OrcaFilter
 

@@ -77,9 +77,12 @@ def check_safety_margin(safety: SafetySettings, radius: float, comm_range: float
     """ValueError (``safety.margin``) if 2 radius + margin (unicycles: 2 (radius + look_ahead) +
     margin, the filter's distance between the points ahead) does not stay below the range."""
     reach = 2 * (radius + look_ahead) + safety.margin
-    if safety.active and not reach < comm_range:
+    sensed = safety.reach(comm_range)
+    if safety.active and not reach < sensed:
         what = "2 (radius + look_ahead) + margin" if look_ahead else "2 radius + margin"
-        raise ValueError(f"safety.margin: {what} = {reach:g} m must be less than robots.range = {comm_range:g} m")
+        where = (f"safety.sensing_range = {sensed:g} m" if safety.sensing_range is not None
+                 else f"robots.range = {comm_range:g} m")
+        raise ValueError(f"safety.margin: {what} = {reach:g} m must be less than {where}")
 
 
 class ObstaclesTable(ObstaclesSettings):

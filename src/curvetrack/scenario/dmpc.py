@@ -295,6 +295,31 @@ class DmpcScenario(Header):
     def _scaled_defaults(cls, data):
         return apply_scale(data) if isinstance(data, dict) else data
 
+    def stopping_room(self) -> Optional[tuple[float, float, float]]:
+        """With the sampled "stopping" barrier (double integrators, the filter on): the distance
+        a pair keeps at rest, 2 r + margin + eps (docs/explanation/safety.md), the sub-step and the
+        acceleration bound; None otherwise."""
+        if not (self.safety.filter == "cbf" and self.safety.barrier == "stopping" and self.robots.dynamics == "double"):
+            return None
+        from curvetrack.safety.barrier import sampling_room
+        from curvetrack.safety.filter import command_bound
+
+        a_max = command_bound(self.safety, "acceleration", self.mpc.theta_max, self.robots.kv)
+        tau = self.mpc.dt / self.simulation.substeps
+        return 2 * self.robots.radius + self.safety.margin + sampling_room(2, a_max, tau), tau, a_max
+
+    def _check_sampled_barrier(self) -> None:
+        room = self.stopping_room()
+        if room is None:
+            return
+        kept, tau, a_max = room
+        reach = self.safety.reach(self.robots.range)
+        if not kept < reach:
+            raise ValueError(f"safety.barrier: the stopping barrier keeps {kept:g} m between robots at rest (2 radius + "
+                             f"margin and the room a {tau:g} s sub-step at {a_max:g} m/s^2 needs), not less than the "
+                             f"{reach:g} m the filter sees: no speed is left to approach a neighbour (raise "
+                             "simulation.substeps or lower safety.max_acceleration)")
+
     @model_validator(mode="after")
     def _duration_whole_cycles(self):
         if self.duration < self.mpc.dt * (1 - 1e-9):
@@ -311,6 +336,7 @@ class DmpcScenario(Header):
                 raise ValueError(f"fault.at: item {k}: {fault.at:g} s is not within the run (duration {self.duration:g} s)")
         check_safety_margin(self.safety, self.robots.radius, self.robots.range,
                             self.robots.look_ahead if self.robots.dynamics == "unicycle" else 0.0)
+        self._check_sampled_barrier()
         # a path is evaluated at every sub-step (contacts, the filter) and over the last cycle's horizon
         check_obstacles(self.obstacle, 2, self.duration + self.mpc.horizon, self.mpc.dt / self.simulation.substeps,
                         self.robots.radius, self.robots.positions)
