@@ -378,3 +378,51 @@ def test_head_on_double_integrators_keep_the_margin_between_the_sub_steps(solver
     assert least >= fil.distance - 1e-6, least
     assert least < fil.distance + 0.01  # they were pushed all the way to the margin
     assert infeasible == 0
+
+
+def test_unicycles_points_ahead_keep_the_margin_between_the_sub_steps():
+    """Sampled-data safety, unicycles: with (v, omega) held, the point ahead's velocity turns at
+    omega, so it strays at most |omega| |u| t^2 / 2 from the straight segment the barrier counts
+    on; the filter keeps that much more distance (``turn_rate``). Integrated exactly (arcs) and
+    sampled 50 times per sub-step: two unicycles whose points ahead are driven at each other,
+    off-centre and turning (limits that do not bind), never come inside 2 (r + l) + margin; a point
+    ahead sliding past a standing one, its velocity turning towards it, comes 1 mm inside without
+    the room (``turn_rate`` None) and not with it."""
+    from curvetrack.dynamics.planar import UnicycleLimits
+
+    law = ParameterizedFieldLaw(curve_from_expression("x**2 + y**2 - 1"))
+    limits = UnicycleLimits(max_speed=5.0, max_turn_rate=60.0, look_ahead=0.05)
+    plant = make_dynamics("unicycle", law, limits=limits)
+    h, speed = 0.01, 1.0
+
+    def make_filter(turn_rate):
+        return SafetyFilter(SafetySettings(filter="cbf", gamma=1 / h), radius=0.2 + limits.look_ahead, comm_range=1.5,
+                            bound=speed, command="velocity", turn_rate=turn_rate)
+
+    def run(fil, x, steps, push):
+        least = np.inf
+        for _ in range(steps):
+            q = plant.point(x)
+            u = fil(q, push(q), step=h).command
+            v, omega = plant.controls(x, u).T
+            assert np.all(np.abs(omega) < limits.max_turn_rate) and np.all(v < limits.max_speed)
+            for t in np.linspace(0.0, h, 51)[1:]:
+                p = plant.point(plant.hold(x, u, t))
+                least = min(least, float(np.linalg.norm(p[0] - p[1])))
+            x = plant.hold(x, u, h)
+        return least
+
+    fil = make_filter(limits.max_turn_rate)
+    D = fil.distance
+    rng = np.random.default_rng(7)
+    for _ in range(6):  # head-on, off-centre, turning
+        x = np.array([[-0.8, 0.0, rng.uniform(-1.2, 1.2)], [0.8, 0.05, np.pi + rng.uniform(-1.2, 1.2)]])
+        least = run(fil, x, 120, lambda q: np.clip(-(q - q[::-1]) * 10.0 + [[0.0, 0.8], [0.0, -0.8]], -speed, speed))
+        assert least >= D - 1e-6, (least, D)
+    # sliding past: point 0 at D from point 1, its velocity (0, 1) tangential, its body facing +x, so
+    # that omega = 1 / l = 20 rad/s turns that velocity towards point 1 (on its -x side)
+    l = limits.look_ahead  # noqa: E741
+    x = np.array([[D - l + 1e-9, 0.0, 0.0], [-l, 0.0, 0.0]])
+    slide = lambda q: np.array([[0.0, 1.0], [0.0, 0.0]])  # noqa: E731
+    assert run(make_filter(None), x, 1, slide) < D - 5e-4
+    assert run(fil, x, 1, slide) >= D - 1e-6

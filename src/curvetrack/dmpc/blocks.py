@@ -116,6 +116,7 @@ def compose(scenario) -> DmpcBlocks:
         max_neighbours=mpc.max_neighbours, time_budget=mpc.time_budget, network=scenario.network,
         faults=tuple(scenario.fault), network_seed=scenario.seed,
         safety=make_filter(scenario.safety, robots.radius + (robots.look_ahead if plant.state_dim == 3 else 0.0),
-                           robots.range, bound, plant.command_kind, obstacles=obstacles),
+                           robots.range, bound, plant.command_kind, obstacles=obstacles,
+                           turn_rate=robots.max_turn_rate if plant.state_dim == 3 else None),
         baseline_theta=scenario.baseline.theta, solver=SolverSettings.pick(mpc),
     )

@@ -71,11 +71,12 @@ class FilterCounts:
 
 
 def make_filter(settings: SafetySettings, radius: float, comm_range: float, bound: float, command: Command = "velocity",
-                dim: int = 2, obstacles=None):
+                dim: int = 2, obstacles=None, turn_rate: Optional[float] = None):
     """The filter ``settings.filter`` names (None for "none"): :class:`SafetyFilter` (barrier
     certificates) or, for "orca", :class:`~curvetrack.safety.orca.OrcaFilter`, for robots of
     ``radius`` within ``comm_range`` of each other, commands of kind ``command`` bounded by
-    ``bound`` per component."""
+    ``bound`` per component (unicycles: their points ahead, whose velocity turns at most at
+    ``turn_rate``)."""
     if not settings.active:
         return None
     settings = SafetySettings.pick(settings)
@@ -86,7 +87,7 @@ def make_filter(settings: SafetySettings, radius: float, comm_range: float, boun
         return OrcaFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim,
                           obstacles=obstacles)
     return SafetyFilter(settings, radius=radius, comm_range=comm_range, bound=bound, command=command, dim=dim,
-                        obstacles=obstacles)
+                        obstacles=obstacles, turn_rate=turn_rate)
 
 
 def command_bound(settings: SafetySettings, command: Command, theta_max: float, kv: float) -> float:
@@ -122,6 +123,7 @@ class SafetyFilter:
     dim: int = 2
     threads: int = field(default_factory=default_threads)
     obstacles: object = None  # curvetrack.obstacles.Obstacles: their barriers too (module barrier.py)
+    turn_rate: Optional[float] = None  # rad/s: unicycles' points ahead turn their velocity at most this fast
 
     def __post_init__(self):
         if self.obstacles is not None and not len(self.obstacles):
@@ -163,7 +165,7 @@ class SafetyFilter:
         velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
         prm = self.parameters(step)
         gamma, tau = float(prm[1]), float(prm[3])
-        extra = self.obstacle_constraints(positions, velocities, t, gamma, tau)
+        extra = self.obstacle_constraints(positions, velocities, t, gamma, tau, room=(prm[0] - self.distance) / 2)
         if self.solver == "exact":
             out, status, counts = self._exact(positions, commands, velocities, extra, prm)
         else:
@@ -181,9 +183,19 @@ class SafetyFilter:
         (else 0)."""
         gamma = self.rate(step)
         tau = float(step) if self.sampled and step is not None and step > 0 else 0.0
-        if gamma == self.settings.gamma and tau == 0.0:
+        distance = self.distance + self.turning_room(step)
+        if gamma == self.settings.gamma and tau == 0.0 and distance == self.distance:
             return self.prm
-        return np.array([self.distance, gamma, self.bound, tau], dtype=float)
+        return np.array([distance, gamma, self.bound, tau], dtype=float)
+
+    def turning_room(self, step: Optional[float] = None) -> float:
+        """What unicycles' points ahead may stray from straight segments over a sub-step: with
+        (v, omega) held the velocity of the point ahead turns at omega, so it strays at most
+        |omega| |u| t^2 / 2 from q + u t; a pair, 2 turn_rate sqrt(dim) bound step^2 / 2, kept as
+        extra distance (docs/explanation/safety.md, "Sample and hold"). 0 for the others."""
+        if self.turn_rate is None or step is None or step <= 0 or self.command != "velocity":
+            return 0.0
+        return float(self.turn_rate) * math.sqrt(self.dim) * self.bound * float(step) ** 2
 
     def rate(self, step: Optional[float] = None) -> float:
         """The barrier's rate for a command held ``step`` seconds: ``gamma``, but for velocities
@@ -209,15 +221,16 @@ class SafetyFilter:
         return np.clip(-velocities / step, -self.bound, self.bound)
 
     def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float,
-                             gamma: Optional[float] = None, tau: float = 0.0):
+                             gamma: Optional[float] = None, tau: float = 0.0, room: float = 0.0):
         """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,): those of
         the obstacles whose surface is within its range (and ``obstacles.sensing_range``), first
-        (None without obstacles)."""
+        (None without obstacles); ``room`` [m] added to r + margin (a unicycle's part of
+        :meth:`turning_room`)."""
         if self.obstacles is None:
             return None
         signed, normal, relative, near = self._obstacle_geometry(positions, velocities, t)
         a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
-                             self.settings.barrier, self.radius + self.settings.margin,
+                             self.settings.barrier, self.radius + self.settings.margin + room,
                              self.settings.gamma if gamma is None else gamma, self.bound, tau)
         order = np.argsort(~near, axis=1, kind="stable")
         a = np.ascontiguousarray(np.take_along_axis(a, order[..., None], axis=1))
