@@ -8,7 +8,9 @@ Robots are spread at a density that gives each about 4-5 neighbours within range
 (radius 0.3 m), with random velocities and commands, so that a third to two thirds of the
 robots have an active constraint. One call filters every robot (neighbour search, constraints,
 QPs); the time per robot is the call's wall time divided by N. Both are measured in the same
-run, interleaved in blocks of 10 calls, on one thread.
+run, interleaved in blocks of 10 calls, on one thread. Double integrators with the paper's
+"braking" barrier and with "stopping" (the default: its QPs and the sampled-data step that
+scales each command towards braking), so that their costs compare within one run.
 """
 
 from __future__ import annotations
@@ -37,11 +39,13 @@ def main() -> None:
     with published("safety-filter", args.docs):
         rng = np.random.default_rng(0)
         speed, acceleration = default_bounds(1.0, 2.0)
-        print("| command | robots | exact: median / p95 [us per robot] | ProxQP: median / p95 [us per robot] | ratio |"
-              " robots changed | max difference |")
-        print("|---|---|---|---|---|---|---|")
-        for command, bound in (("velocity", speed), ("acceleration", acceleration)):
-            settings = SafetySettings(filter="cbf")
+        print("| command | barrier | robots | exact: median / p95 [us per robot] | ProxQP: median / p95 [us per robot] | "
+              "ratio | robots changed | max difference |")
+        print("|---|---|---|---|---|---|---|---|")
+        exact_median = {}
+        for command, bound, barrier in (("velocity", speed, "-"), ("acceleration", acceleration, "braking"),
+                                        ("acceleration", acceleration, "stopping")):
+            settings = SafetySettings(filter="cbf", **({} if barrier == "-" else {"barrier": barrier}))
             exact = SafetyFilter(settings, 0.3, 1.5, bound, command=command, threads=1)
             reference = SafetyFilter(settings.model_copy(update={"solver": "proxsuite"}), 0.3, 1.5, bound, command=command,
                                      threads=1)
@@ -62,10 +66,14 @@ def main() -> None:
                 both = (a.status < 2) & (b.status < 2)
                 difference = float(np.max(np.abs(a.command[both] - b.command[both]))) if both.any() else 0.0
                 fast_us, slow_us = 1e6 * np.asarray(fast) / n, 1e6 * np.asarray(slow) / n
-                print(f"| {command} | {n} | {np.median(fast_us):.2f} / {np.percentile(fast_us, 95):.2f} | "
+                exact_median[barrier, n] = float(np.median(fast_us))
+                print(f"| {command} | {barrier} | {n} | {np.median(fast_us):.2f} / {np.percentile(fast_us, 95):.2f} | "
                       f"{np.median(slow_us):.1f} / {np.percentile(slow_us, 95):.1f} | "
                       f"{np.median(slow_us) / np.median(fast_us):.0f}x | {a.interventions} of {n} | {difference:.1e} |",
                       flush=True)
+        print()
+        print("Exact solver, stopping against braking in this run (median per robot): " + ", ".join(
+            f"{n} robots {exact_median['stopping', n] / exact_median['braking', n]:.2f}x" for n in args.counts) + ".")
 
 
 if __name__ == "__main__":

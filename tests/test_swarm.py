@@ -420,3 +420,23 @@ def test_a_swarm_too_large_for_the_machine_is_refused_with_its_estimate():
     assert len(str(error.value).splitlines()) == 1
     with pytest.raises(BudgetError, match=r"--max-memory"):
         check_size(12, max_memory=11 * AGENT_BYTES)
+
+
+@pytest.mark.timeout(120)
+def test_each_agent_runs_its_own_safety_filter_and_the_swarm_gives_the_in_process_run(tmp_path, run_main):
+    """With the safety filter on, the world sends each agent what its range sensors see at every
+    sub-step and the agent filters its own command (``--filter-in agents``, the default): the same
+    trajectory as the in-process run (which filters every robot at once), every command in time;
+    double integrators close enough for the stopping barrier to act."""
+    sets = ["--set", "duration=2.0", *THREE, "--set", 'safety.filter="cbf"', "--set", 'robots.dynamics="double"']
+    code, _, err = run_main(["swarm", SMALL, "--out", str(tmp_path / "s"), "--no-plots", "--no-report", "-q", *sets])
+    assert code == 0, err
+    code, _, err = run_main(["run", SMALL, "--out", str(tmp_path / "r"), "--no-plots", "--no-report", "-q", *sets])
+    assert code == 0, err
+    swarm, alone = np.load(tmp_path / "s" / "trajectory.npz"), np.load(tmp_path / "r" / "trajectory.npz")
+    assert np.array_equal(swarm["position"], alone["position"])
+    network = json.loads((tmp_path / "s" / "network.json").read_text())
+    assert network["filter_in"] == "agents" and network["filter_missed"] == 0
+    ours, theirs = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("s", "r"))
+    assert ours["safety_interventions"] == theirs["safety_interventions"] > 0
+    assert ours["safety_steps"] == theirs["safety_steps"] == 3 * 20 * 10

@@ -12,7 +12,9 @@
  * Neighbours: a hash grid of cells of the range's size (linear in N at fixed density).
  * QP: the exact solution by active sets of at most dim constraints, in order of size: the first
  * whose projection u = u0 - G_S' lambda has lambda >= 0 and satisfies every constraint is the
- * optimum (the KKT conditions of a strictly convex problem). None: the problem is infeasible.
+ * optimum (the KKT conditions of a strictly convex problem); a set of dim rows gives its vertex
+ * directly (vertex_solve: nearly parallel rows, a robot squeezed between two neighbours, stay
+ * accurate). None: the problem is infeasible.
  *
  * Extra rows (the obstacles': safety/barrier.py obstacle_rows) come in as ea (N, E, dim), eb (N, E)
  * with ecount (N,) of them valid per robot (E = 0: none).
@@ -59,9 +61,14 @@ static int gram_solve(const double* G, const int* S, int s, int dim, const doubl
         lambda[0] = r[0] / M[0];
         return 1;
     }
+    /* singular: relative to the rows' own lengths (det / prod |g_i|^2 is the squared sine of their
+     * angle), so that rows of very different sizes (a robot at rest and one moving) are not taken
+     * for parallel */
+    double lengths = 1.0;
+    for (int i = 0; i < s; ++i) lengths *= M[i * s + i];
     if (s == 2) {
         const double det = M[0] * M[3] - M[1] * M[2];
-        if (!(fabs(det) > tiny * scale)) return 0;
+        if (!(fabs(det) > 1e-12 * lengths)) return 0;
         lambda[0] = (r[0] * M[3] - M[1] * r[1]) / det;
         lambda[1] = (M[0] * r[1] - M[2] * r[0]) / det;
         return 1;
@@ -69,13 +76,50 @@ static int gram_solve(const double* G, const int* S, int s, int dim, const doubl
     /* s == 3: Cramer's rule */
     const double det = M[0] * (M[4] * M[8] - M[5] * M[7]) - M[1] * (M[3] * M[8] - M[5] * M[6]) +
                        M[2] * (M[3] * M[7] - M[4] * M[6]);
-    if (!(fabs(det) > tiny * scale * scale)) return 0;
+    if (!(fabs(det) > 1e-12 * lengths)) return 0;
     for (int c = 0; c < 3; ++c) {
         double A[9];
         memcpy(A, M, sizeof A);
         for (int i = 0; i < 3; ++i) A[i * 3 + c] = r[i];
         lambda[c] = (A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) +
                      A[2] * (A[3] * A[7] - A[4] * A[6])) / det;
+    }
+    return 1;
+}
+
+/* A full active set (s = dim rows): the candidate is the vertex G_S u = h_S itself, solved on the
+ * rows (condition 1 / sin of their angle) rather than through G_S G_S' (its square), and the
+ * multipliers from G_S' lambda = u0 - u. Returns 0 if singular. */
+static int vertex_solve(const double* G, const int* S, int dim, const double* h, const double* u0, double* u,
+                        double* lambda) {
+    double A[9], b[3], lengths = 1.0;
+    for (int i = 0; i < dim; ++i) {
+        double norm = 0.0;
+        for (int c = 0; c < dim; ++c) { A[i * dim + c] = G[S[i] * dim + c]; norm += A[i * dim + c] * A[i * dim + c]; }
+        lengths *= sqrt(norm);
+        b[i] = h[S[i]];
+    }
+    double det, inv[9];
+    if (dim == 2) {
+        det = A[0] * A[3] - A[1] * A[2];
+        if (!(fabs(det) > 1e-9 * lengths)) return 0;
+        inv[0] = A[3] / det; inv[1] = -A[1] / det; inv[2] = -A[2] / det; inv[3] = A[0] / det;
+    } else {
+        det = A[0] * (A[4] * A[8] - A[5] * A[7]) - A[1] * (A[3] * A[8] - A[5] * A[6]) + A[2] * (A[3] * A[7] - A[4] * A[6]);
+        if (!(fabs(det) > 1e-9 * lengths)) return 0;
+        inv[0] = (A[4] * A[8] - A[5] * A[7]) / det; inv[1] = (A[2] * A[7] - A[1] * A[8]) / det;
+        inv[2] = (A[1] * A[5] - A[2] * A[4]) / det; inv[3] = (A[5] * A[6] - A[3] * A[8]) / det;
+        inv[4] = (A[0] * A[8] - A[2] * A[6]) / det; inv[5] = (A[2] * A[3] - A[0] * A[5]) / det;
+        inv[6] = (A[3] * A[7] - A[4] * A[6]) / det; inv[7] = (A[1] * A[6] - A[0] * A[7]) / det;
+        inv[8] = (A[0] * A[4] - A[1] * A[3]) / det;
+    }
+    for (int c = 0; c < dim; ++c) {
+        u[c] = 0.0;
+        for (int i = 0; i < dim; ++i) u[c] += inv[c * dim + i] * b[i];
+    }
+    for (int i = 0; i < dim; ++i) { /* lambda = A^-T (u0 - u) */
+        lambda[i] = 0.0;
+        for (int c = 0; c < dim; ++c) lambda[i] += inv[c * dim + i] * (u0[c] - u[c]);
     }
     return 1;
 }
@@ -105,14 +149,17 @@ static int solve_qp(const double* G, const double* h, int K, int dim, double* u)
                 for (int c = 0; c < dim; ++c) acc += G[S[i] * dim + c] * u0[c];
                 r[i] = acc - h[S[i]];
             }
-            if (gram_solve(G, S, s, dim, r, lambda)) {
+            const int solved = s == dim ? vertex_solve(G, S, dim, h, u0, cand, lambda)
+                                        : gram_solve(G, S, s, dim, r, lambda);
+            if (solved) {
                 int ok = 1;
                 for (int i = 0; i < s; ++i) ok &= lambda[i] >= -1e-12;
                 if (ok) {
-                    for (int c = 0; c < dim; ++c) {
-                        cand[c] = u0[c];
-                        for (int i = 0; i < s; ++i) cand[c] -= G[S[i] * dim + c] * lambda[i];
-                    }
+                    if (s < dim)
+                        for (int c = 0; c < dim; ++c) {
+                            cand[c] = u0[c];
+                            for (int i = 0; i < s; ++i) cand[c] -= G[S[i] * dim + c] * lambda[i];
+                        }
                     if (feasible(G, h, K, dim, cand, tol)) {
                         memcpy(u, cand, sizeof(double) * dim);
                         return 1;

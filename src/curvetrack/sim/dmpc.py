@@ -144,6 +144,9 @@ class DmpcWorld:
         self.safety = FilterCounts()
         self.safety_time_s = 0.0
         self._error = np.zeros((n, 2))  # this cycle's localisation error
+        # who filters the commands (None: this process, every robot at once); the swarm's world sets
+        # a call with the same arguments and substep=k that asks each robot's agent for its own
+        self.filter_call = None
         self._safety_rng = np.random.default_rng([config.seed, 0x5AFE])  # apart from the cycle's noise
 
     def measure(self) -> np.ndarray:
@@ -171,7 +174,10 @@ class DmpcWorld:
             wanted = plant.command(x, theta)
             started = time.perf_counter()
             points, velocities = plant.filter_inputs(x)
-            result = safety(points + error, wanted, velocities, step=h, t=start + k * h)
+            if self.filter_call is None:
+                result = safety(points + error, wanted, velocities, step=h, t=start + k * h)
+            else:
+                result = self.filter_call(points + error, wanted, velocities, step=h, t=start + k * h, substep=k)
             self.safety_time_s += time.perf_counter() - started
             self.safety.add(result)
             command = result.command

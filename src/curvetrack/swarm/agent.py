@@ -6,8 +6,10 @@ It joins the world (a :class:`~curvetrack.swarm.messages.Join`, answered with a 
 world of another message version is refused here, and refuses this agent there), says hello to
 every other agent until each has answered, then each cycle waits for its measured state from the
 world, runs one MPC cycle with its neighbours and sends its :class:`~curvetrack.swarm.messages.Theta`
-with the cycle's record. A ``"crash"`` fault ends the process at its time, as a crash would: its
-liveliness token goes.
+with the cycle's record. With the safety filter on, a thread answers the world's
+:class:`~curvetrack.swarm.messages.Sense` of each sub-step with the agent's own filtered
+:class:`~curvetrack.swarm.messages.Command` (:meth:`Agent.serve_filter`). A ``"crash"`` fault ends
+the process at its time, as a crash would: its liveliness token goes.
 
 ``python -m curvetrack.swarm.agent`` reads an agent's spec (JSON: the validated scenario and the
 options of :func:`run_agent`) on its standard input; with a list of ``robots`` it imports once and
@@ -26,7 +28,7 @@ from typing import Callable, Optional
 
 from curvetrack.swarm import SwarmError, check_swarm
 from curvetrack.swarm.bus import EndpointError, Inbox, Keys, Liveliness, check_endpoint, claimed, open_session, put
-from curvetrack.swarm.messages import Hello, Join, MessageError, State, Theta, Welcome, decode
+from curvetrack.swarm.messages import Command, Hello, Join, MessageError, State, Theta, Welcome, decode
 
 __all__ = ["AgentError", "run_agent", "main"]
 
@@ -150,8 +152,47 @@ class Agent:
                                 self.settings.seed, self.pace, self.round_wait, self.agents, mpc.synchrony,
                                 mpc.staleness)
         self.controller = DmpcController.from_blocks(blocks, links=self.links)
+        self.safety = blocks.safety
+        if self.safety is not None:
+            self.serve_filter()
         self.budget = self.controller.strategy.time_budget  # the scenario's own (mpc.time_budget), if any
         self.echo(f"agent {self.robot}: ready ({len(self.controller.strategy.local_problems)} local problems built)")
+
+    def serve_filter(self) -> None:
+        """Answer each sub-step's :class:`~curvetrack.swarm.messages.Sense` with this robot's
+        filtered command, on a thread of its own (the law and the filter run beside the MPC, as
+        a robot's inner loop does): the filter of the scenario, on what its sensors see, this
+        robot's row."""
+        import queue
+
+        import numpy as np
+
+        pending: queue.SimpleQueue = queue.SimpleQueue()
+
+        def arrived(sample) -> None:  # Zenoh's thread: hand over, compute on ours
+            payload = sample.payload.to_bytes() if hasattr(sample.payload, "to_bytes") else sample.payload
+            pending.put((str(sample.key_expr), bytes(payload)))
+
+        def answer() -> None:
+            while not self.inbox.stopped and self.world_alive[0]:
+                try:
+                    key, payload = pending.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                parsed = self.keys.parse(key)
+                try:
+                    sense = decode(payload)
+                except MessageError as error:
+                    self.echo(f"agent {self.robot}: {error}")
+                    continue
+                commands = np.zeros_like(sense.points)
+                commands[0] = sense.wanted
+                result = self.safety(sense.points, commands, sense.velocities, step=sense.step, t=sense.t)
+                put(self.session, self.keys.command(parsed[1], parsed[2], self.robot),
+                    Command(result.command[0], int(result.status[0]), int(result.counts[0])))
+
+        self.held.append(self.session.declare_subscriber(f"{self.keys.root}/k/*/sense/*/{self.robot}", arrived))
+        threading.Thread(target=answer, name="safety-filter", daemon=True).start()
 
     def _join(self, deadline: float) -> None:
         """Join the world until it welcomes this agent (its version checked both ways)."""

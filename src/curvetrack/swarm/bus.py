@@ -13,6 +13,8 @@ Key expressions (``<run>`` names the run; k the cycle, n the ADMM iteration, i a
 | ``ct/<run>/k/<k>/it/<n>/z/<j>/<i>`` | agent j → agent i | Consensus (or Lost) |
 | ``ct/<run>/k/<k>/it/<n>/iter/<i>/<j>`` | agent i → agent j | Iterate (asynchronous ADMM) |
 | ``ct/<run>/k/<k>/theta/<i>`` | agent i → world | Theta |
+| ``ct/<run>/k/<k>/sense/<s>/<i>`` | world → agent i | Sense: sub-step s, with the safety filter on |
+| ``ct/<run>/k/<k>/cmd/<s>/<i>`` | agent i → world | Command: sub-step s |
 | ``ct/<run>/report/<i>`` | agent i → world | JSON: its message counts and round latencies, at the end |
 | ``ct/<run>/ctl/stop`` | world → all | empty: the run is over |
 | ``ct/<run>/hello/<i>/<j>`` | agent i → agent j | Hello |
@@ -100,6 +102,8 @@ class Keys:
     def z(self, k, n, j, i): return f"{self.root}/k/{k}/it/{n}/z/{j}/{i}"  # noqa: E704
     def iterate(self, k, n, i, j): return f"{self.root}/k/{k}/it/{n}/iter/{i}/{j}"  # noqa: E704
     def theta(self, k, i): return f"{self.root}/k/{k}/theta/{i}"  # noqa: E704
+    def sense(self, k, s, i): return f"{self.root}/k/{k}/sense/{s}/{i}"  # noqa: E704
+    def command(self, k, s, i): return f"{self.root}/k/{k}/cmd/{s}/{i}"  # noqa: E704
     def report(self, i): return f"{self.root}/report/{i}"  # noqa: E704
     def stop(self): return f"{self.root}/ctl/stop"  # noqa: E704
     def alive_world(self): return f"{self.root}/alive/world"  # noqa: E704
@@ -125,6 +129,8 @@ class Keys:
                 k = int(parts[1])
                 if parts[2] == "it":
                     return parts[4], k, int(parts[3]), int(parts[5])
+                if parts[2] in ("sense", "cmd"):  # (kind, k, sub-step, robot)
+                    return parts[2], k, int(parts[3]), int(parts[4])
                 return parts[2], k, None, int(parts[3])
             if parts[:1] == ["report"]:
                 return "report", None, None, int(parts[1])

@@ -58,9 +58,9 @@ class Swarm(World):
 
     def __init__(self, settings, stem: str, pace: float = 0.0, wait: float = 120.0,
                  echo: Callable[[str], None] = lambda _: None, max_memory: Optional[float] = None,
-                 max_agents: Optional[int] = None):
+                 max_agents: Optional[int] = None, filter_in: str = "agents"):
         check_size(settings.robots.count, max_memory, max_agents)
-        super().__init__(settings, f"tcp/127.0.0.1:{free_port()}", run_name(stem), pace, wait, echo)
+        super().__init__(settings, f"tcp/127.0.0.1:{free_port()}", run_name(stem), pace, wait, echo, filter_in=filter_in)
         self.settings, self.processes, self.interrupted = settings, [], False
         self.agent_pids: list[int] = []
 

@@ -17,6 +17,8 @@ other at their first exchange (:class:`Join`, :class:`Welcome`) — and one that
 | :class:`Lost` | agent i → agent j | none: a message its injected loss dropped (sent at ``--pace 0`` only, so that nobody waits for it) |
 | :class:`NotPartner` | agent i → agent j | none: "I do not count you as a partner this cycle" (one-sided neighbour sets) |
 | :class:`Theta` | agent i → world | theta_i (2), neighbours, fell back (0/1), messages sent and lost this cycle, the cycle's wall time [s], S, S solve times [s], S successes (0/1) |
+| :class:`Sense` | world → agent i | each sub-step, with the safety filter on: t, the sub-step [s], the law's command (2), n, the robots its range sensors see, i first (n), their positions (n × 2) and velocities (n × 2) |
+| :class:`Command` | agent i → world | its filtered command (2), the filter's status and neighbour count |
 | :class:`Hello` | agent i → agent j | none: repeated until the run starts, so that every pair's link is up |
 | :class:`Join` | agent i → world | i: the agent's first word to the world, repeated until welcomed |
 | :class:`Welcome` | world → agent i | i: the world's answer (its version in the header) |
@@ -31,10 +33,10 @@ from typing import ClassVar
 import numpy as np
 
 __all__ = ["VERSION", "MessageError", "State", "Broadcast", "Proposal", "Consensus", "Iterate", "Lost", "NotPartner",
-           "Theta",
+           "Theta", "Sense", "Command",
            "Hello", "Join", "Welcome", "encode", "decode"]
 
-VERSION = 2  # 2: State carries the radio range and what the sensors see; Iterate (asynchronous ADMM)
+VERSION = 3  # 2: State carries the radio range and what the sensors see; Iterate (asynchronous ADMM); 3: Sense, Command
 
 
 class MessageError(ValueError):
@@ -204,6 +206,52 @@ class Theta(_Message):
 
 
 @dataclass(frozen=True)
+class Sense(_Message):
+    """What robot i's range sensors and its own state give its safety filter at a sub-step: the
+    time ``t`` [s], the ``step`` [s] the command is held, the law's command ``wanted`` (2), the
+    ``robots`` seen (i first, then the others in order of index), their ``points`` (n, 2) and
+    ``velocities`` (n, 2)."""
+
+    CODE: ClassVar[int] = 12
+    t: float
+    step: float
+    wanted: np.ndarray
+    robots: np.ndarray
+    points: np.ndarray
+    velocities: np.ndarray
+
+    def body(self):
+        n = len(self.robots)
+        return np.concatenate([_floats([self.t, self.step]), _floats(self.wanted), _floats([n]), _floats(self.robots),
+                               _floats(self.points), _floats(self.velocities)])
+
+    @classmethod
+    def from_body(cls, values):
+        try:
+            n = int(values[4])
+            if n < 1 or len(values) != 5 + 5 * n:
+                raise ValueError
+        except (IndexError, ValueError, OverflowError):
+            raise MessageError(f"a malformed {cls.__name__} message ({len(values)} values)") from None
+        at = 5 + n
+        return cls(float(values[0]), float(values[1]), values[2:4].copy(), values[5:at].astype(int),
+                   values[at:at + 2 * n].reshape(n, 2).copy(), values[at + 2 * n:].reshape(n, 2).copy())
+
+
+@dataclass(frozen=True)
+class Command(_Message):
+    """Robot i's filtered ``command`` (2) for a sub-step, the filter's ``status`` (0 unchanged,
+    1 changed, 2 infeasible, 3 a non-finite input: :class:`~curvetrack.safety.FilterResult`) and
+    its neighbour ``count``."""
+
+    CODE: ClassVar[int] = 13
+    SIZES: ClassVar[tuple] = (2, 1, 1)
+    command: np.ndarray
+    status: int
+    count: int
+
+
+@dataclass(frozen=True)
 class Hello(_Message):
     CODE: ClassVar[int] = 8
 
@@ -221,7 +269,7 @@ class Welcome(Join):
 
 
 _KINDS = {kind.CODE: kind for kind in (State, Broadcast, Proposal, Consensus, Lost, NotPartner, Theta, Hello, Join,
-                                       Welcome, Iterate)}
+                                       Welcome, Iterate, Sense, Command)}
 
 
 def encode(message: _Message, version: int = VERSION) -> bytes:

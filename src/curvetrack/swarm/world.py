@@ -8,6 +8,14 @@ missed cycle (the robot keeps its last theta). At ``pace`` = 0 the world waits f
 agent. An agent whose liveliness token goes (its process died) is stopped where it is from
 that cycle on, and the time is recorded. An agent of another message version is refused when
 it joins (:class:`~curvetrack.swarm.messages.Join`).
+
+With the safety filter on, each robot's agent filters its own command (``filter_in = "agents"``,
+the default): at every sub-step the world sends agent i what its range sensors see
+(:class:`~curvetrack.swarm.messages.Sense`: the robots within ``safety.sensing_range`` of it, their
+measured positions and velocities, and its law's command) and waits for its
+:class:`~curvetrack.swarm.messages.Command`; a command not in by the sub-step's end (real time) or
+from an agent that died is replaced by braking and counted (``filter_missed``). ``filter_in =
+"world"`` filters every robot in the world instead, as ``curvetrack run`` does.
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ from curvetrack.dmpc.strategy import CycleSolves, SolveLog
 from curvetrack.experiments.metrics import percentiles_ms
 from curvetrack.swarm import SwarmError, check_swarm
 from curvetrack.swarm.bus import EndpointError, Inbox, Keys, Liveliness, check_endpoint, claimed, open_session, put
-from curvetrack.swarm.messages import MessageError, State, Welcome, decode
+from curvetrack.swarm.messages import MessageError, Sense, State, Welcome, decode
 
 __all__ = ["WorldError", "World", "run_name"]
 
@@ -90,8 +98,12 @@ class World:
     :func:`~curvetrack.experiments.runner.execute`, :attr:`network` its report afterwards."""
 
     def __init__(self, settings, listen: str, run: str, pace: float = 0.0, wait: float = 60.0,
-                 echo: Callable[[str], None] = lambda _: None, agent_timeout: float = 60.0):
+                 echo: Callable[[str], None] = lambda _: None, agent_timeout: float = 60.0, filter_in: str = "agents"):
         check_swarm(settings)
+        if filter_in not in ("agents", "world"):
+            raise WorldError(f"--filter-in: {filter_in!r} is not 'agents' or 'world'")
+        self.filter_in = filter_in
+        self.filter_missed = 0
         try:
             self.listen, self.keys = check_endpoint(listen, "--listen"), Keys(run)
         except EndpointError as error:
@@ -125,6 +137,7 @@ class World:
         self.ready = Liveliness(session, f"{keys.root}/alive/ready", self.inbox.notify)
         self.session = session
         self._held = [session.declare_subscriber(f"{keys.root}/k/*/theta/*", self.inbox.handler),
+                      session.declare_subscriber(f"{keys.root}/k/*/cmd/*/*", self.inbox.handler),
                       session.declare_subscriber(f"{keys.root}/report/*", self.inbox.handler),
                       session.declare_subscriber(f"{keys.root}/join/*", self._on_join),
                       session.liveliness().declare_token(keys.alive_world())]
@@ -199,6 +212,8 @@ class World:
         from curvetrack.sim.dmpc import DmpcWorld
 
         world, record = DmpcWorld(config), _Record(config.count)
+        if config.safety is not None and self.filter_in == "agents":
+            world.filter_call = lambda *args, **named: self._agents_filter(world, *args, **named)
         theta = np.tile(np.asarray(config.ocp.theta_d, dtype=float), (config.count, 1))
         self._stopped_at, self.crashes, self._clock = {}, [], time.monotonic()
         start, interrupted = time.perf_counter(), False
@@ -223,6 +238,7 @@ class World:
             self._clock = began - k * dt / pace
         scheduled = self._clock + k * dt / pace if pace > 0 else began
         alive = self._notice_deaths(world, k, dt)
+        self._alive = alive
         measured = world.measure()
         reach = self._reach(world, measured)
         sensed_all = world.config.network is not None and world.config.network.positions == "sensed"
@@ -245,6 +261,37 @@ class World:
         if pace > 0:
             time.sleep(max(0.0, self._clock + (k + 1) * dt / pace - time.monotonic()))
         return True
+
+    def _agents_filter(self, world, points, wanted, velocities, step, t, substep):
+        """A sub-step's commands, each filtered by its robot's agent (module docstring): the
+        FilterResult of every robot, braking where a command did not come."""
+        from scipy.spatial import cKDTree
+
+        from curvetrack.safety.filter import FilterResult
+
+        safety, k, n = world.config.safety, world.completed, world.count
+        velocities = np.zeros_like(points) if velocities is None else velocities
+        out = safety.brake(velocities, step)
+        status, counts = np.full(n, 2, dtype=np.int32), np.zeros(n, dtype=np.int32)
+        finite = np.all(np.isfinite(points), axis=1)
+        index = np.nonzero(finite)[0]
+        tree = cKDTree(points[index]) if len(index) else None
+        asked = sorted(set(self._alive) - set(np.nonzero(world.stopped())[0]))
+        for robot in asked:  # what its range sensors see: the robots within the filter's range (a margin more)
+            seen = (index[tree.query_ball_point(points[robot], safety.comm_range * (1 + 1e-6) + 1e-9)]
+                    if finite[robot] and tree is not None else np.zeros(0, dtype=int))
+            robots = np.concatenate([[robot], np.sort(seen[seen != robot])]).astype(int)
+            put(self.session, self.keys.sense(k, substep, robot),
+                Sense(float(t), float(step), wanted[robot], robots, points[robots], velocities[robots]))
+        deadline = time.monotonic() + (step / self.pace if self.pace > 0 else self.agent_timeout)
+        alive = set(self._alive)
+        got = self.inbox.wait({("cmd", k, substep, robot) for robot in asked}, deadline,
+                              also=lambda: not alive.issubset(self.agents()))
+        for (_, _, _, robot), payload in got.items():
+            command = decode(payload)
+            out[robot], status[robot], counts[robot] = command.command, command.status, command.count
+        self.filter_missed += len(asked) - len(got)
+        return FilterResult(out, status, counts)
 
     def _reach(self, world, measured: np.ndarray) -> list[np.ndarray]:
         """Each robot's radio range this cycle: the robots within ``robots.range`` of it (measured
@@ -292,7 +339,8 @@ class World:
                                                 default=0),
             "messages_per_cycle": sum(r["sent"] for r in reports.values()) / done if done else None,
             "bytes_per_cycle": sum(r["bytes_sent"] for r in reports.values()) / done if done else None,
-            "crashes": self.crashes,
+            "crashes": self.crashes, "filter_in": self.filter_in if config.safety is not None else None,
+            "filter_missed": int(self.filter_missed),
             "agents": {str(robot): reports.get(robot, {"crashed": True}) for robot in range(count)},
         }
 
