@@ -2,7 +2,7 @@
 mid-run, the launcher signalled, a slow robot in synchronous and asynchronous teams, and 40
 agents at real time (docs/explanation/swarm.md, "Robustness and cost").
 
-    python benchmarks/swarm_robustness.py [--cases cpu controller kill-start kill-mid signals slow forty] [--seeds 10] [--docs]
+    python benchmarks/swarm_robustness.py [--cases cpu controller kill-start kill-mid signals slow forty filter] [--seeds 10] [--docs]
 
 - ``cpu``: 12 agents, five ADMM iterations, fast backend, ``--pace 0``, 10 s: each agent's CPU
   per cycle as it reads it itself (``time.process_time`` over the cycles, every thread; the main
@@ -19,7 +19,12 @@ agents at real time (docs/explanation/swarm.md, "Robustness and cost").
   left 5 s later (by PID), and the files saved;
 - ``slow``: 12 robots at ``--pace 1``, robot 0 ``slow`` (factor 10) from t = 0, 30 s, both
   ``mpc.synchrony`` modes: W(t_f), collisions, the others' missed thetas, the oldest theta applied;
-- ``forty``: 12, 20 and 40 agents (``--counts``) at ``--pace 1``, 20 s, both modes.
+- ``forty``: 12, 20 and 40 agents (``--counts``) at ``--pace 1``, 20 s, both modes;
+- ``filter``: 12 double integrators at ``--pace 1``, 20 s, the safety filter on (the stopping
+  barrier) in the agents (``--filter-in agents``: ten Sense/Command round trips per cycle) and in
+  the world, and in the agents with robot 0 crashing or going silent at 10 s (states from
+  messages): collisions, the closest approach, missed thetas, filtered commands that came late,
+  the cycle latency, the wall time against the run's 20 s, and the agents' CPU per cycle.
 """
 
 from __future__ import annotations
@@ -226,9 +231,37 @@ def modes(scratch: Path, label: str, count: int, duration: float, extra: list[st
     print()
 
 
+def filter_rounds(scratch: Path) -> None:
+    print("| 12 double integrators, `--pace 1`, 20 s | collisions | min margin [m] | missed thetas | filtered commands "
+          "late | cycle latency median [ms] | wall time [s] | agent CPU per cycle, median [ms] |")
+    print("|---|---|---|---|---|---|---|---|")
+    cases = [("filter in the agents", ["--filter-in", "agents"]), ("filter in the world", ["--filter-in", "world"]),
+             ("agents, robot 0 crashes at 10 s", ["--filter-in", "agents", "--set",
+                                                  'fault=[{robot = 0, at = 10.0, kind = "crash"}]']),
+             ("agents, robot 0 silent from 10 s", ["--filter-in", "agents", "--set",
+                                                   'fault=[{robot = 0, at = 10.0, kind = "silent"}]'])]
+    for label, extra in cases:
+        out = scratch / f"filter-{len(label)}-{extra[1]}"
+        began = time.monotonic()
+        run = Launched(out, "--set", "duration=20.0", "--set", 'robots.dynamics="double"', "--set",
+                       'safety.filter="cbf"', *extra, pace=1.0)
+        code = run.wait()
+        wall = time.monotonic() - began
+        if code != 0:
+            print(f"| {label} | exit {code}: {run.lines[-1] if run.lines else ''} | | | | | | |")
+            continue
+        metrics, network = files(out)
+        cpu_ms = [a["cpu"]["process_ms_per_cycle"] for a in network["agents"].values() if a.get("cpu")]
+        print(f"| {label} | {metrics['collisions']} | {metrics['min_margin']:.3f} | {network['missed_thetas']} of "
+              f"{12 * network['cycles']} | {network['filter_missed']} of {metrics['safety_steps']} | "
+              f"{network['cycle_latency_ms']['median']:.1f} | {wall:.1f} | {np.median(cpu_ms):.2f} |", flush=True)
+    print()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cases", nargs="+", default=["cpu", "controller", "kill-start", "kill-mid", "signals", "slow", "forty"])
+    parser.add_argument("--cases", nargs="+", default=["cpu", "controller", "kill-start", "kill-mid", "signals", "slow", "forty",
+                                                       "filter"])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--counts", type=int, nargs="+", default=[12, 20, 40], help="agents at real time (forty)")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/")
@@ -253,6 +286,8 @@ def main() -> None:
             elif case == "forty":
                 for count in args.counts:
                     modes(scratch, f"{count} agents", count, 20.0, [])
+            elif case == "filter":
+                filter_rounds(scratch)
 
 
 if __name__ == "__main__":

@@ -45,6 +45,9 @@ def test_every_kind_round_trips(d, values, counts, solves, robot):
         m.Iterate(robot, v[:2], v[2:4], v[4:6]), m.Broadcast(v[:d], v[d:d + 2]), m.Proposal(v[:2], v[2:4]), m.Consensus(v[:2]),
         m.Lost(), m.NotPartner(), m.Hello(), m.Join(robot), m.Welcome(robot),
         m.Theta(v[:2], *counts, float(v[5]), rng.uniform(0, 1, solves), rng.uniform(size=solves) > 0.5),
+        m.Sense(float(v[0]), float(v[1]), v[2:4], np.arange(1 + solves % 4) * 7, rng.normal(size=(1 + solves % 4, 2)),
+                rng.normal(size=(1 + solves % 4, 2))),
+        m.Command(v[:2], counts[0] % 4, counts[1]),
     ]
     for message in every:
         payload = m.encode(message)
@@ -65,6 +68,11 @@ def test_another_version_and_malformed_payloads_are_refused_in_one_line():
     theta = m.encode(m.Theta(np.zeros(2), 1, 0, 3, 0, 0.01, np.zeros(4), np.ones(4, dtype=bool)))
     with pytest.raises(m.MessageError):
         m.decode(theta[:-8])  # one success short: the count no longer matches
+    sense = m.encode(m.Sense(0.1, 0.01, np.zeros(2), np.array([3, 5]), np.zeros((2, 2)), np.zeros((2, 2))))
+    for payload in (sense[:-8], sense + b"\x00" * 8, m.encode(m.Sense(0.1, 0.01, np.zeros(2), np.zeros(0, dtype=int),
+                                                                      np.zeros((0, 2)), np.zeros((0, 2))))):
+        with pytest.raises(m.MessageError):  # a row short, one too many, nobody (robot i itself must come first)
+            m.decode(payload)
 
 
 def _world(port: int, run: str, tmp_path) -> subprocess.Popen:

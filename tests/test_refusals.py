@@ -118,6 +118,7 @@ CASES = [
     ("sweep bad trials", ["sweep", "sweeps/fig5-12.toml", "--trials", "0", "--out", "out"]),
     ("swarm of the centralized mode", ["swarm", SMALL, "--set", 'mpc.mode="centralized"', "--out", "out"]),
     ("swarm of quadrotors", ["swarm", QUAD, "--out", "out"]),
+    ("swarm filter in nowhere", ["swarm", SMALL, "--filter-in", "nowhere", "--out", "out"]),
     ("world endpoint", ["world", SMALL, "--listen", "garbage", "--out", "out"]),
     ("agent endpoint", ["agent", SMALL, "--robot", "0", "--connect", "garbage"]),
     ("agent robot", ["agent", SMALL, "--robot", "99", "--connect", "tcp/127.0.0.1:1", "--wait", "0.1"]),

@@ -8,6 +8,7 @@ is written then. A scenario or sweep is a file, or the name of one shipped with 
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
 import sys
 from pathlib import Path
@@ -47,7 +48,12 @@ MaxMemory = Annotated[Optional[str], typer.Option(
     show_default="3/4 of the memory available")]
 MaxTime = Annotated[Optional[float], typer.Option(
     "--max-time", help="Refuse a run estimated (roughly) to take longer, in seconds.", show_default="no limit")]
-FilterIn = Annotated[str, typer.Option("--filter-in", help=(
+class FilterSite(str, enum.Enum):
+    agents = "agents"
+    world = "world"
+
+
+FilterIn = Annotated[FilterSite, typer.Option("--filter-in", help=(
     "Where the safety filter runs (with safety.filter on): 'agents', each robot's agent filters its own command "
     "at every sub-step on what its range sensors see; 'world', the world filters every robot, as 'run' does."))]
 Pace = Annotated[float, typer.Option("--pace", min=0.0, max=1000.0, help=(
@@ -294,7 +300,7 @@ def swarm(
     report: Report = True, max_memory: MaxMemory = None,
     max_agents: Annotated[Optional[int], typer.Option("--max-agents", min=1, help=(
         "Refuse a swarm of more agent processes than this."), show_default="32 per core")] = None,
-    filter_in: FilterIn = "agents",
+    filter_in: FilterIn = FilterSite.agents,
 ) -> None:
     """One process per robot over Zenoh: this process is the world, and an agent process per robot is started on this host (loopback only).
 
@@ -308,7 +314,7 @@ def swarm(
     try:
         result, place = _execute(scenario, set_, out_dir, f"{stem} (swarm)", plots, report, quiet, memory,
                                  world=lambda settings: Swarm(settings, stem, pace, wait, echo=echo, max_memory=memory,
-                                                              max_agents=max_agents, filter_in=filter_in))
+                                                              max_agents=max_agents, filter_in=filter_in.value))
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
@@ -339,7 +345,7 @@ def world(
     out: OutSwarm = None,
     set_: Sets = [], pace: Pace = 0.0,
     wait: Annotated[float, typer.Option("--wait", min=0.1, help=Wait)] = 60.0,
-    plots: Plots = True, quiet: Quiet = False, report: Report = True, filter_in: FilterIn = "agents",
+    plots: Plots = True, quiet: Quiet = False, report: Report = True, filter_in: FilterIn = FilterSite.agents,
 ) -> None:
     """The world of a swarm run alone: the robots' bodies, their measured states out, their thetas in, the record.
 
@@ -355,7 +361,7 @@ def world(
         name = run or run_name(stem, unique=False)
         result, place = _execute(scenario, set_, out_dir, f"{stem} (world)", plots, report, quiet,
                                  world=lambda settings: World(settings, listen, name, pace, wait, echo=echo,
-                                                              filter_in=filter_in))
+                                                              filter_in=filter_in.value))
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
