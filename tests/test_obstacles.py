@@ -398,3 +398,35 @@ def test_the_texts_repulsion_field_adds_gain_times_its_weight_along_the_normal()
         added = pushed.command(p, 0.0).velocity[0] - plain.command(p, 0.0).velocity[0]
         weight = min(1.0, max(0.0, (settings.range - gap) / (settings.range - settings.augmented_radius))) ** 2
         assert np.allclose(added, [0.0, 0.5 * weight, 0.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["circle", "polygon"])
+def test_the_stopping_barrier_keeps_a_double_integrator_off_a_static_obstacle_between_sub_steps(shape):
+    """Sampled-data safety at a static convex obstacle (the stopping barrier: the distance to a
+    convex body is convex, so its tangent bounds it from below): a double integrator driven at
+    the obstacle at full acceleration, from several speeds and angles, filtered and integrated
+    exactly; its distance to the surface, sampled 40 times per 10 ms sub-step, never below
+    r + margin (to 1e-6 m), and the filter never infeasible."""
+    table = (ObstacleTable(shape="circle", center=[0, 0], radius=0.5) if shape == "circle" else
+             ObstacleTable(shape="polygon", vertices=[[-0.5, -0.6], [0.6, -0.4], [0.3, 0.7], [-0.6, 0.4]]))
+    obstacles = build_obstacles([table])
+    a_max, tau = 5.66, 0.01
+    fil = SafetyFilter(SafetySettings(filter="cbf", barrier="stopping"), radius=0.3, comm_range=1.5, bound=a_max,
+                       command="acceleration", obstacles=obstacles)
+    least, infeasible = np.inf, 0
+    for angle in np.linspace(0.0, 2 * np.pi, 7)[:-1]:
+        for speed in (0.0, 0.8, 1.4):
+            heading = np.array([np.cos(angle), np.sin(angle)])
+            p, v = -1.6 * heading[None], speed * heading[None]
+            for _ in range(250):
+                wanted = np.clip(-p * 100.0 + 50.0 * heading[None, ::-1], -a_max, a_max)  # at it, and across
+                result = fil(p, wanted, v, step=tau)
+                infeasible += result.infeasible
+                u = result.command
+                t = np.linspace(0.0, tau, 41)[1:, None]
+                signed, _ = obstacles.distances(p + v * t + u * t * t / 2, 0.0)  # the 40 points at once
+                least = min(least, float(signed.min()))
+                p, v = p + v * tau + u * tau * tau / 2, v + u * tau
+    assert least >= 0.3 + 0.05 - 1e-6, least
+    assert least < 0.3 + 0.05 + 0.02  # pushed all the way to the margin
+    assert infeasible == 0
