@@ -252,7 +252,7 @@ class World:
                                                                seen, dead[shown], measured[seen]))
         deadline = scheduled + dt / pace if pace > 0 else began + self.agent_timeout
         wanted = {("theta", k, None, robot) for robot in alive}
-        got = self.inbox.wait(wanted, deadline, also=lambda: should_stop() or not alive.issubset(self.agents()))
+        got = self._collect(wanted, deadline, should_stop)
         if should_stop():
             return False
         record.latencies.append(time.monotonic() - began)
@@ -261,6 +261,22 @@ class World:
         if pace > 0:
             time.sleep(max(0.0, self._clock + (k + 1) * dt / pace - time.monotonic()))
         return True
+
+    def _collect(self, wanted: set, deadline: float, should_stop=lambda: False) -> dict:
+        """The ``wanted`` messages (keys ending in their sender) by ``deadline``, waiting only for
+        senders whose agent is alive: one that dies while the others' messages are on their way
+        stops the wait for itself, not for them."""
+        got: dict = {}
+        while not should_stop():
+            live = self.agents()
+            pending = {key for key in wanted if key not in got and key[3] in live}
+            if not pending or time.monotonic() >= deadline:
+                break
+            senders = {key[3] for key in pending}
+            got.update(self.inbox.wait(pending, deadline, also=lambda: should_stop() or not senders <= self.agents()))
+            if self.inbox.stopped:
+                break
+        return got
 
     def _agents_filter(self, world, points, wanted, velocities, step, t, substep):
         """A sub-step's commands, each filtered by its robot's agent (module docstring): the
@@ -284,9 +300,7 @@ class World:
             put(self.session, self.keys.sense(k, substep, robot),
                 Sense(float(t), float(step), wanted[robot], robots, points[robots], velocities[robots]))
         deadline = time.monotonic() + (step / self.pace if self.pace > 0 else self.agent_timeout)
-        alive = set(self._alive)
-        got = self.inbox.wait({("cmd", k, substep, robot) for robot in asked}, deadline,
-                              also=lambda: not alive.issubset(self.agents()))
+        got = self._collect({("cmd", k, substep, robot) for robot in asked}, deadline)
         for (_, _, _, robot), payload in got.items():
             command = decode(payload)
             out[robot], status[robot], counts[robot] = command.command, command.status, command.count
