@@ -82,13 +82,19 @@ CASES = [  # (run, filter, scenario, overrides)
 ]
 
 
-def cases(out: Path) -> str:
+def cases(out: Path, reuse: bool = False) -> str:
+    """The single runs (their directories under ``out``; ``reuse``: keep a run already there, which
+    may come from older code: only to redo a table's layout)."""
+    import shutil
+
     import curvetrack as ct
 
     lines = ["| run | filter | collisions | closest [m] | W(t_f) | commands changed | infeasible (braked) |",
              "|" + "---|" * 7]
     for k, (run, filter_, scenario, sets) in enumerate(CASES):
         directory = out / f"case-{k}"
+        if directory.exists() and not reuse:
+            shutil.rmtree(directory)
         if not (directory / "metrics.json").exists():
             argv = [sys.executable, "-m", "curvetrack.cli", "run", scenario, "--out", str(directory), "--no-report",
                     "--no-plots", "-q", *[a for x in [*sets, 'mpc.solver="ipopt"'] for a in ("--set", x)]]
@@ -107,6 +113,8 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=10)
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "safety-studies")
     parser.add_argument("--docs", action="store_true", help="also write the tables to docs/_generated/")
+    parser.add_argument("--reuse", action="store_true", help="keep the single runs already in --out (they may come from "
+                        "older code; the sweeps resume from their store either way)")
     args = parser.parse_args()
     sweeps = {study: [_sweep(study, f, args.trials, args.out) for f in ("none", "cbf")] for study in ("fig5-12", "fig5-14")}
     with published("safety-studies", args.docs):
@@ -114,7 +122,7 @@ def main() -> None:
             print(f"{'Small' if study == 'fig5-12' else 'Big'} curve (`{study}`):\n\n{table(none, cbf)}\n\n"
                   f"{wall_times(none, cbf)}\n")
     with published("safety-cases", args.docs):
-        print(cases(args.out))
+        print(cases(args.out, args.reuse))
 
 
 if __name__ == "__main__":
