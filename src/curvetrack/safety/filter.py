@@ -11,8 +11,14 @@ Two solvers of the same QPs (the constraints are the one CasADi definition, ``ba
   ``barrier_row``, each robot's QP solved by ProxQP (proxsuite, batched and solved in
   parallel; setting the batch up is a Python loop over the robots that have a neighbour).
 
+With the "stopping" barrier and the step known, both then take the sampled-data step: each
+robot's command scaled towards its braking by the least ``barrier_step`` of its neighbours (and
+:func:`~curvetrack.safety.barrier.obstacle_step` of its obstacles), so that every pair's condition
+holds exactly over the held sub-step.
+
 Infeasible (or a non-finite input): the documented fallback, braking at the bound — a velocity
-command becomes 0; an acceleration command ``clip(-v / step, -bound, bound)``, the hardest
+command becomes 0; an acceleration command braking along its velocity, ``-v min(bound, |v| /
+step) / |v|`` with the stopping barrier, else ``clip(-v / step, -bound, bound)``, the hardest
 braking that does not reverse within the step — counted as ``infeasible``.
 """
 
