@@ -52,7 +52,8 @@ class SpaceCurve:
     alpha2: Expression
     sigma: float
     _function: ca.Function = field(repr=False, compare=False)
-    _mapped: dict = field(default_factory=dict, repr=False, compare=False)  # "function": Mapped
+    _mapped: dict = field(default_factory=dict, repr=False, compare=False)  # "function", "alphas": Mapped
+    _alphas: ca.Function = field(default=None, repr=False, compare=False)  # (alpha1, alpha2) alone: for drawing
 
     def evaluate(self, points: np.ndarray, t) -> SurfaceValues:
         """At ``points`` (N, 3) and time ``t`` (scalar, or (N,): one time per point)."""
@@ -77,6 +78,17 @@ class SpaceCurve:
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         ground = np.column_stack([xy, np.zeros(len(xy))])
         return -self.alpha(ground, t)[:, 1] / self.sigma
+
+    def alphas(self, points: np.ndarray, t: float) -> np.ndarray:
+        """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2), without the gradients :meth:`evaluate`
+        computes: what drawing the curve needs (grids of many points), a fifth of the work."""
+        if self._alphas is None:
+            return self.alpha(points, t)
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        if "alphas" not in self._mapped:
+            self._mapped["alphas"] = Mapped(self._alphas)
+        (out,) = self._mapped["alphas"](points, np.full((len(points), 1), float(t)))
+        return out
 
 
 def _symbols():
@@ -111,7 +123,8 @@ def space_curve_from_expressions(alpha1: str, alpha2: str, name: str | None = No
         [point, symbols["t"]],
         [ca.vertcat(alphas, ca.reshape(gradient.T, 6, 1), dalpha_dt)],
     )
-    return SpaceCurve(name=name or f"{alpha1} ; {alpha2}", alpha1=first, alpha2=second, sigma=sigma, _function=function)
+    return SpaceCurve(name=name or f"{alpha1} ; {alpha2}", alpha1=first, alpha2=second, sigma=sigma, _function=function,
+                      _alphas=ca.Function("alphas", [point, symbols["t"]], [alphas]))
 
 
 def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float],
@@ -125,6 +138,11 @@ def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float,
     gx, gy = np.meshgrid(xs, ys)
     grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
     with np.errstate(all="ignore"):
-        alpha1 = np.ma.masked_invalid(curve.alpha(grid, t)[:, 0].reshape(gx.shape))
+        alpha1 = np.ma.masked_invalid(curve.alphas(grid, t)[:, 0].reshape(gx.shape))
     lines = [np.asarray(line) for line in contourpy.contour_generator(xs, ys, alpha1).lines(0.0) if len(line) > 1]
-    return [np.column_stack([line, curve.height(line, t)]) for line in lines]
+    if not lines:
+        return []
+    ground = np.concatenate(lines)  # every line's height in one call
+    z = -curve.alphas(np.column_stack([ground, np.zeros(len(ground))]), t)[:, 1] / curve.sigma
+    ends = np.cumsum([len(line) for line in lines])[:-1]
+    return [np.column_stack([line, height]) for line, height in zip(lines, np.split(z, ends))]

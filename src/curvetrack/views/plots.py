@@ -244,20 +244,11 @@ def plot_run(result: RunResult, directory: Path) -> list[Path]:
 
 
 def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float], resolution: int = 300):
-    """Points of Gamma(t) (3.3): the zero contour of alpha1 on an xy grid, lifted onto alpha2 = 0.
+    """Points of Gamma(t) (3.3) as (M, 3) polylines, one per branch inside ``bounds``: the zero
+    contour of alpha1 on an xy grid, lifted onto alpha2 = 0 (:func:`curvetrack.curves.spatial.curve_points`)."""
+    from curvetrack.curves.spatial import curve_points
 
-    Returns a list of (M, 3) polylines (one per closed branch inside ``bounds``).
-    """
-    xs = np.linspace(bounds[0], bounds[1], resolution)
-    ys = np.linspace(bounds[2], bounds[3], resolution)
-    gx, gy = np.meshgrid(xs, ys)
-    grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
-    alpha1 = curve.alpha(grid, t)[:, 0].reshape(gx.shape)
-    fig, ax = plt.subplots()
-    contour = ax.contour(xs, ys, alpha1, levels=[0.0])
-    segments = contour.allsegs[0]
-    plt.close(fig)
-    return [np.column_stack([seg, curve.height(seg, t)]) for seg in segments if len(seg) > 1]
+    return curve_points(curve, t, bounds, resolution)
 
 
 def draw_obstacles_3d(ax, obstacles, t: float) -> None:
