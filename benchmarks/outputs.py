@@ -1,7 +1,7 @@
 """What a run's outputs cost beside the run itself (issue 29, "Outputs"): quad-8 for 80 s with the
 default outputs, and a 1000-robot DMPC run (the law alone, 40 s) for its report.
 
-    python benchmarks/outputs.py [--repeats 3] [--robots 1000]
+    python benchmarks/outputs.py [--repeats 3] [--robots 1000] [--docs]
 
 For quad-8: the whole ``curvetrack run quad-8`` process (wall, a subprocess), its loop (the run's
 ``wall_time_s``), the figures (``RunResult.plot``) and report.html (``RunResult.report``) of the
@@ -19,6 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
+
 
 def timed(call, repeats: int) -> float:
     call()  # warm-up: maps built, modules imported
@@ -34,10 +36,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--robots", type=int, default=1000)
+    parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/")
     args = parser.parse_args()
     import curvetrack as ct
 
-    with tempfile.TemporaryDirectory() as scratch:
+    with tempfile.TemporaryDirectory() as scratch, published("outputs", args.docs):
         scratch = Path(scratch)
         process = []
         for k in range(args.repeats):

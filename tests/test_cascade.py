@@ -358,3 +358,22 @@ def test_closed_loop_error_dynamics_are_those_of_the_derivation():
     np.testing.assert_allclose(rate("z3"), -out.z2 - k4 * out.z3, **tol)
     np.testing.assert_allclose(rate("yaw_error"), -gains.k5 * out.yaw_error + out.z4, **tol)
     np.testing.assert_allclose(rate("z4"), -out.yaw_error - gains.k6 * out.z4 - gains.k_psi * memory.x_psi, **tol)
+
+
+def test_the_drawing_paths_give_the_curves_own_alphas():
+    """SpaceCurve.alphas (alpha1 and alpha2 alone, and alpha1 alone for the grid that drawing
+    contours) against SpaceCurve.evaluate (with the gradients) on random points and times, and
+    curve_points' lines on alpha2 = 0 with alpha1 near 0 along them."""
+    from curvetrack.curves.spatial import curve_points, space_curve_from_expressions
+
+    curve = space_curve_from_expressions("x**2 + 0.5*y**2 - 4 + 0.2*sin(t)", "z - 0.3*x*y - cos(t)")
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-3, 3, (500, 3))
+    for t in (0.0, 1.3, 7.0):
+        full = curve.evaluate(points, t).alpha
+        assert np.array_equal(curve.alphas(points, t), full)
+        assert np.array_equal(curve.alphas(points, t, first_only=True)[:, 0], full[:, 0])
+        lines = curve_points(curve, t, (-4.0, 4.0, -4.0, 4.0), resolution=200)
+        assert len(lines) == 1
+        on = curve.evaluate(lines[0], t).alpha
+        assert np.abs(on[:, 1]).max() < 1e-12 and np.abs(on[:, 0]).max() < 0.01

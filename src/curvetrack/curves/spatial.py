@@ -54,6 +54,7 @@ class SpaceCurve:
     _function: ca.Function = field(repr=False, compare=False)
     _mapped: dict = field(default_factory=dict, repr=False, compare=False)  # "function", "alphas": Mapped
     _alphas: ca.Function = field(default=None, repr=False, compare=False)  # (alpha1, alpha2) alone: for drawing
+    _level: ca.Function = field(default=None, repr=False, compare=False)  # alpha1 alone: the grid drawing contours
 
     def evaluate(self, points: np.ndarray, t) -> SurfaceValues:
         """At ``points`` (N, 3) and time ``t`` (scalar, or (N,): one time per point)."""
@@ -79,15 +80,19 @@ class SpaceCurve:
         ground = np.column_stack([xy, np.zeros(len(xy))])
         return -self.alpha(ground, t)[:, 1] / self.sigma
 
-    def alphas(self, points: np.ndarray, t: float) -> np.ndarray:
-        """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2), without the gradients :meth:`evaluate`
-        computes: what drawing the curve needs (grids of many points), a fifth of the work."""
-        if self._alphas is None:
-            return self.alpha(points, t)
+    def alphas(self, points: np.ndarray, t: float, first_only: bool = False) -> np.ndarray:
+        """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2) (``first_only``: alpha1 alone, (N, 1)),
+        without the gradients :meth:`evaluate` computes: what drawing the curve needs (grids of
+        many points), a fraction of the work."""
+        function = self._level if first_only else self._alphas
+        if function is None:
+            values = self.alpha(points, t)
+            return values[:, :1] if first_only else values
         points = np.asarray(points, dtype=float).reshape(-1, 3)
-        if "alphas" not in self._mapped:
-            self._mapped["alphas"] = Mapped(self._alphas)
-        (out,) = self._mapped["alphas"](points, np.full((len(points), 1), float(t)))
+        key = "level" if first_only else "alphas"
+        if key not in self._mapped:
+            self._mapped[key] = Mapped(function)
+        (out,) = self._mapped[key](points, np.full((len(points), 1), float(t)))
         return out
 
 
@@ -124,7 +129,8 @@ def space_curve_from_expressions(alpha1: str, alpha2: str, name: str | None = No
         [ca.vertcat(alphas, ca.reshape(gradient.T, 6, 1), dalpha_dt)],
     )
     return SpaceCurve(name=name or f"{alpha1} ; {alpha2}", alpha1=first, alpha2=second, sigma=sigma, _function=function,
-                      _alphas=ca.Function("alphas", [point, symbols["t"]], [alphas]))
+                      _alphas=ca.Function("alphas", [point, symbols["t"]], [alphas]),
+                      _level=ca.Function("level", [point, symbols["t"]], [a1]))
 
 
 def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float],
@@ -138,7 +144,7 @@ def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float,
     gx, gy = np.meshgrid(xs, ys)
     grid = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
     with np.errstate(all="ignore"):
-        alpha1 = np.ma.masked_invalid(curve.alphas(grid, t)[:, 0].reshape(gx.shape))
+        alpha1 = np.ma.masked_invalid(curve.alphas(grid, t, first_only=True)[:, 0].reshape(gx.shape))
     lines = [np.asarray(line) for line in contourpy.contour_generator(xs, ys, alpha1).lines(0.0) if len(line) > 1]
     if not lines:
         return []

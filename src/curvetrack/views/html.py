@@ -41,8 +41,14 @@ def _image(path: Path) -> str:
 
 
 def _rounded(array: np.ndarray, digits: int = 3) -> list:
-    array = np.where(np.isfinite(array), np.round(np.asarray(array, dtype=float), digits), np.nan)
-    return json.loads(json.dumps(array.tolist()).replace("NaN", "null"))
+    """Nested lists of ``array`` rounded to ``digits``, a non-finite value as None (JSON null)."""
+    array = np.round(np.asarray(array, dtype=float), digits)
+    finite = np.isfinite(array)
+    if finite.all():
+        return array.tolist()
+    shown = array.astype(object)  # only where something is not finite: None in its place
+    shown[~finite] = None
+    return shown.tolist()
 
 
 def _frames(count: int) -> np.ndarray:
