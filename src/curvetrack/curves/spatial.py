@@ -78,7 +78,7 @@ class SpaceCurve:
         """z on the surface alpha2 = 0 above ``xy`` (M, 2): z = Phi / sigma (alpha2 is linear in z)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         ground = np.column_stack([xy, np.zeros(len(xy))])
-        return -self.alpha(ground, t)[:, 1] / self.sigma
+        return -self.alphas(ground, t)[:, 1] / self.sigma
 
     def alphas(self, points: np.ndarray, t: float, first_only: bool = False) -> np.ndarray:
         """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2) (``first_only``: alpha1 alone, (N, 1)),
@@ -148,7 +148,6 @@ def curve_points(curve: SpaceCurve, t: float, bounds: tuple[float, float, float,
     lines = [np.asarray(line) for line in contourpy.contour_generator(xs, ys, alpha1).lines(0.0) if len(line) > 1]
     if not lines:
         return []
-    ground = np.concatenate(lines)  # every line's height in one call
-    z = -curve.alphas(np.column_stack([ground, np.zeros(len(ground))]), t)[:, 1] / curve.sigma
+    z = curve.height(np.concatenate(lines), t)  # every line's height in one call
     ends = np.cumsum([len(line) for line in lines])[:-1]
     return [np.column_stack([line, height]) for line, height in zip(lines, np.split(z, ends))]

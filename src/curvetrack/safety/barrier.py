@@ -201,6 +201,36 @@ def step_limit(phi0, linear, quadratic, allowed):
     return where(room < 0, 0.0, fmax(limit, 0.0))
 
 
+def _sampled_limit(h, e, w, push, delta, allowed, a_max, tau):
+    """The largest lambda in [0, 1] for which a robot's command brake + lambda delta, held tau,
+    keeps its own part of a barrier's condition (module docstring), written once for CasADi (a
+    pair, :func:`barrier_step`) and NumPy (obstacles, :func:`obstacle_step`, rows (..., dim)): e the
+    direction away from the other, w the robot's velocity (relative to an obstacle's), push its
+    braking acceleration (relative), ``allowed`` its share of gamma tau h. With h >= 0,
+    Phi(brake + l delta) <= phi0 + l L + l^2 Q (|w0 + l tau delta| <= |w0| + l tau |delta|); with h
+    < 0 its own displacement along e is kept at least 0 (or braking's)."""
+    symbolic = isinstance(h, (ca.SX, ca.MX, ca.DM))
+    if symbolic:
+        dot, norm, fmax, where = ca.dot, lambda x: ca.sqrt(ca.sumsqr(x)), ca.fmax, ca.if_else
+    else:
+        import numpy as np
+
+        dot, norm, fmax, where = (lambda x, y: np.sum(x * y, axis=-1)), (lambda x: np.linalg.norm(x, axis=-1)), \
+            np.maximum, np.where
+
+    def stop(s):
+        return stopping_distance(s, a_max, tau)
+
+    w0 = w + push * tau  # the velocity braking leaves at the end of the sub-step
+    size = norm(delta)
+    phi0 = stop(norm(w0)) - stop(norm(w)) - tau * dot(e, w) - tau**2 / 2 * dot(e, push)
+    linear = tau * dot(w0, delta) / a_max + tau**2 / 2 * (size - dot(e, delta))
+    kept = step_limit(phi0, linear, tau**2 * size**2 / (2 * a_max), allowed)
+    moved = tau * dot(e, w) + tau**2 / 2 * dot(e, push)
+    away = step_limit(-moved, -tau**2 / 2 * dot(e, delta), 0.0 * moved, fmax(-moved, 0.0))
+    return where(h >= 0, kept, away)
+
+
 def barrier_step(dim: int, command: Literal["velocity", "acceleration"], barrier: Barrier = "braking") -> ca.Function:
     """The sampled-data step of the "stopping" barrier (module docstring): ``barrier_step(dp, dv,
     vi, ui, prm) -> (lambda, brake)``, the largest lambda in [0, 1] for which robot i's command b_i + lambda
@@ -211,20 +241,9 @@ def barrier_step(dim: int, command: Literal["velocity", "acceleration"], barrier
     if command == "velocity" or barrier != "stopping":
         return ca.Function("barrier_step", [dp, dv, vi, ui, prm], [ca.DM(1.0), ca.DM.zeros(dim)])
     gamma, a_max, tau = prm[1], prm[2], prm[3]
-    h, e, si, stop, share = _stopping_gap(dp, vi, vi - dv, prm, dim)
+    h, e, _, _, share = _stopping_gap(dp, vi, vi - dv, prm, dim)
     brake = stopping_brake(vi, a_max, tau)
-    delta = ui - brake
-    w0 = vi + brake * tau  # the velocity braking leaves at the end of the sub-step
-    size = ca.sqrt(ca.sumsqr(delta))
-    # h >= 0: Phi_i(b + l delta) <= phi0 + l L + l^2 Q, with |w0 + l tau delta| <= |w0| + l tau |delta|
-    phi0 = stop(ca.sqrt(ca.sumsqr(w0))) - stop(si) - tau * ca.dot(e, vi) - tau**2 / 2 * ca.dot(e, brake)
-    linear = tau * ca.dot(w0, delta) / a_max + tau**2 / 2 * (size - ca.dot(e, delta))
-    quadratic = tau**2 * ca.sumsqr(delta) / (2 * a_max)
-    kept = step_limit(phi0, linear, quadratic, share * gamma * tau * h)
-    # h < 0: i's own displacement along e not below 0 (or braking's)
-    moved = tau * ca.dot(e, vi) + tau**2 / 2 * ca.dot(e, brake)
-    away = step_limit(-moved, -tau**2 / 2 * ca.dot(e, delta), 0.0, ca.fmax(-moved, 0.0))
-    limit = ca.if_else(tau > 0, ca.if_else(h >= 0, kept, away), 1.0)
+    limit = ca.if_else(tau > 0, _sampled_limit(h, e, vi, brake, ui - brake, share * gamma * tau * h, a_max, tau), 1.0)
     return ca.Function("barrier_step", [dp, dv, vi, ui, prm], [limit, brake])
 
 
@@ -267,7 +286,7 @@ def _obstacle_gap(signed, relative, distance, a_max, tau, dim):
 
 
 def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, command, distance: float, gamma: float,
-                  a_max: float, tau: float):  # noqa: PLR0913 - the rows' inputs and the command
+                  a_max: float, tau: float):
     """The "stopping" barrier's sampled-data step for the obstacles (module docstring, one robot
     takes the whole condition): for N robots with ``velocity`` (N, dim) and filtered ``command``
     (N, dim), the largest lambda (N, O) in [0, 1] for which brake + lambda (command - brake)
@@ -275,24 +294,10 @@ def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, com
     ``relative`` the velocity relative to the obstacle's, ``obstacle_acceleration`` (O, dim))."""
     import numpy as np
 
-    h, speed = _obstacle_gap(signed, relative, distance, a_max, tau, normal.shape[-1])
+    h, _ = _obstacle_gap(signed, relative, distance, a_max, tau, normal.shape[-1])
     brake = stopping_brake(velocity, a_max, tau)[:, None, :]
-    delta = command[:, None, :] - brake
-    push = brake - obstacle_acceleration[None]
-    w0 = relative + push * tau
-
-    def stop(s):
-        return stopping_distance(s, a_max, tau)
-
-    dot = lambda x, y: np.einsum("nok,nok->no", x, y)  # noqa: E731
-    size = np.linalg.norm(delta, axis=-1)
-    phi0 = stop(np.linalg.norm(w0, axis=-1)) - stop(speed) - tau * dot(normal, relative) - tau**2 / 2 * dot(normal, push)
-    linear = tau * dot(w0, delta) / a_max + tau**2 / 2 * (size - dot(normal, delta))
-    quadratic = tau**2 * size**2 / (2 * a_max)
-    kept = step_limit(phi0, linear, quadratic, gamma * tau * np.maximum(h, 0.0))
-    moved = tau * dot(normal, relative) + tau**2 / 2 * dot(normal, push)
-    away = step_limit(-moved, -tau**2 / 2 * dot(normal, delta), np.zeros_like(moved), np.maximum(-moved, 0.0))
-    return np.where(h >= 0, kept, away)
+    return _sampled_limit(h, normal, relative, brake - obstacle_acceleration[None], command[:, None, :] - brake,
+                          gamma * tau * np.maximum(h, 0.0), a_max, tau)
 
 
 def neighbour_pairs(positions, comm_range: float):

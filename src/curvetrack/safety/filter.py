@@ -171,7 +171,9 @@ class SafetyFilter:
         velocities = np.zeros_like(positions) if velocities is None else np.ascontiguousarray(velocities, dtype=float)
         prm = self.parameters(step)
         gamma, tau = float(prm[1]), float(prm[3])
-        extra = self.obstacle_constraints(positions, velocities, t, gamma, tau, room=(prm[0] - self.distance) / 2)
+        geometry = None if self.obstacles is None else self._obstacle_geometry(positions, velocities, t)
+        extra = self.obstacle_constraints(positions, velocities, t, gamma, tau, room=(prm[0] - self.distance) / 2,
+                                          geometry=geometry)
         if self.solver == "exact":
             out, status, counts = self._exact(positions, commands, velocities, extra, prm)
         else:
@@ -180,7 +182,7 @@ class SafetyFilter:
         if fallback.any():
             out[fallback] = self.brake(velocities[fallback], step)
         if tau > 0 and self.obstacles is not None:
-            self._obstacle_step(positions, velocities, out, status, t, gamma, tau)
+            self._obstacle_step(velocities, out, status, t, gamma, tau, geometry)
         return FilterResult(out, status, counts)
 
     def parameters(self, step: Optional[float] = None) -> np.ndarray:
@@ -227,14 +229,16 @@ class SafetyFilter:
         return np.clip(-velocities / step, -self.bound, self.bound)
 
     def obstacle_constraints(self, positions: np.ndarray, velocities: np.ndarray, t: float,
-                             gamma: Optional[float] = None, tau: float = 0.0, room: float = 0.0):
+                             gamma: Optional[float] = None, tau: float = 0.0, room: float = 0.0, geometry=None):
         """Each robot's obstacle rows a (N, E, dim), b (N, E) and how many are valid (N,): those of
         the obstacles whose surface is within its range (and ``obstacles.sensing_range``), first
         (None without obstacles); ``room`` [m] added to r + margin (a unicycle's part of
-        :meth:`turning_room`)."""
+        :meth:`turning_room`); ``geometry``: :meth:`_obstacle_geometry`'s, if already computed."""
         if self.obstacles is None:
             return None
-        signed, normal, relative, near = self._obstacle_geometry(positions, velocities, t)
+        if geometry is None:
+            geometry = self._obstacle_geometry(positions, velocities, t)
+        signed, normal, relative, near = geometry
         a, b = obstacle_rows(signed, normal, relative, self.obstacles.acceleration(t), self.command,
                              self.settings.barrier, self.radius + self.settings.margin + room,
                              self.settings.gamma if gamma is None else gamma, self.bound, tau)
@@ -259,19 +263,20 @@ class SafetyFilter:
                                                                                   self.obstacles.sensing_range)
         return signed, normal, relative, (signed <= reach) & finite[:, None]
 
-    def _obstacle_step(self, positions, velocities, out, status, t, gamma, tau):
+    def _obstacle_step(self, velocities, out, status, t, gamma, tau, geometry):
         """The "stopping" barrier's sampled-data step for the obstacles, in place: each robot's
         command scaled towards its braking so that every obstacle it senses keeps its condition
-        over the sub-step (:func:`~curvetrack.safety.barrier.obstacle_step`)."""
-        signed, normal, relative, near = self._obstacle_geometry(positions, velocities, t)
-        speeds = np.where(np.isfinite(velocities), velocities, 0.0)
-        limit = obstacle_step(signed, normal, relative, self.obstacles.acceleration(t), speeds, out,
+        over the sub-step (:func:`~curvetrack.safety.barrier.obstacle_step`), on the obstacles'
+        ``geometry`` the rows were built from."""
+        signed, normal, relative, near = geometry
+        velocities = np.where(np.isfinite(velocities), velocities, 0.0)
+        limit = obstacle_step(signed, normal, relative, self.obstacles.acceleration(t), velocities, out,
                               self.radius + self.settings.margin, gamma, self.bound, tau)
         lowest = np.min(np.where(near & np.isfinite(limit), limit, 1.0), axis=1, initial=1.0)
         lowest = np.where(np.all(np.isfinite(limit) | ~near, axis=1), lowest, 0.0)
         scaled = (lowest < 1.0) & (status < 2)
         if scaled.any():
-            brake = stopping_brake(speeds[scaled], self.bound, tau)
+            brake = stopping_brake(velocities[scaled], self.bound, tau)
             out[scaled] = brake + lowest[scaled, None] * (out[scaled] - brake)
             status[scaled] = np.maximum(status[scaled], 1)
 
