@@ -408,6 +408,20 @@ static int solve_one(Ctx* c, const double* th0, const double* lb, const double* 
             step_norm = fmax(step_norm, fabs(dir[v]));
             clipped = clipped || th[v] + dir[v] < lb[v] || th[v] + dir[v] > ub[v];
         }
+        /* A full, unshifted, unclipped Newton step shorter than step_tol: Newton converges
+         * quadratically, so the new iterate is within ~step_tol^2 of the solution; take it and stop
+         * without the last derivative evaluation. It is taken without the line search: the cost's
+         * decrease over such a step (~|g| step_tol) can be below the cost's rounding (robots
+         * hundreds of metres from the origin round their pair distances to ~1e-13 m), and a search
+         * that cannot see it halves the step again and again (1.6 % of the 100,000-robot bench's
+         * solves ran out of iterations so, benchmarks/scale.py). */
+        if (!shifted && !clipped && step_norm <= step_tol) {
+            for (int v = 0; v < n; ++v) th[v] += dir[v];
+            F = evaluate(c, th, NULL, NULL);
+            status = isfinite(F) ? CT_CONVERGED : CT_NON_FINITE;
+            ++it;
+            break;
+        }
         for (int ls = 0; ls < 50; ++ls, alpha *= 0.5) {
             double decrease = 0.0;
             for (int v = 0; v < n; ++v) {
@@ -421,15 +435,6 @@ static int solve_one(Ctx* c, const double* th0, const double* lb, const double* 
         }
         if (!accepted) { status = CT_LINE_SEARCH; break; }
         memcpy(th, trial, sizeof(double) * n);
-        /* A full, unshifted, unclipped Newton step shorter than step_tol: Newton converges
-         * quadratically, so the new iterate is within ~step_tol^2 of the solution; stop without
-         * the last derivative evaluation. */
-        if (alpha == 1.0 && !shifted && !clipped && step_norm <= step_tol) {
-            F = Fn;
-            status = CT_CONVERGED;
-            ++it;
-            break;
-        }
         F = evaluate(c, th, g, H);
     }
 done:
