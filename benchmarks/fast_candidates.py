@@ -95,7 +95,7 @@ def main() -> None:
             start = time.perf_counter()
             backend.evaluate(problem, params, thetas)
             t = (time.perf_counter() - start) / count
-            print(f"  3. chosen: pointwise model derivatives {model.n_instructions()} instructions, gcc {seconds:.1f} s; "
+            print(f"  3. chosen: one Euler step of the state and its sensitivities {model.n_instructions()} instructions, gcc {seconds:.1f} s; "
                   f"driver cost + gradient + Hessian, 3 neighbours: {t * 1e6:.1f} us per evaluation")
 
 

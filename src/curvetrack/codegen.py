@@ -28,9 +28,9 @@ import casadi as ca
 import numpy as np
 
 __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "threads_fixed",
-           "threads_for", "FreeCores", "require_compiler", "joint_cse"]
+           "threads_for", "FreeCores", "require_compiler", "joint_cse", "shared_reciprocals"]
 
-FLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-fopenmp")
+FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-shared", "-fPIC", "-std=c99", "-fopenmp")
 KERNEL_HEADER = Path(__file__).with_name("kernel.h")  # what every driver includes (#include "kernel.h")
 
 
@@ -69,6 +69,47 @@ def joint_cse(outputs: list) -> list:
     joined = ca.cse(ca.vertcat(*[ca.vec(o) for o in outputs]))
     parts = ca.vertsplit(joined, list(np.cumsum([0, *sizes])))
     return [ca.reshape(part, o.shape) for part, o in zip(parts, outputs)]
+
+
+def shared_reciprocals(function: ca.Function) -> ca.Function:
+    """``function`` (SX) with every division by a denominator that divides more than once
+    replaced by a multiplication with that denominator's reciprocal, computed once: derivatives of
+    a normalised field divide by the same one or two norms over and over (165 divisions by two
+    denominators in the double integrator's model derivatives), and a division costs several
+    multiplications. The result differs from ``function`` by rounding (an ulp per such division)."""
+    counts: dict[int, int] = {}
+    for k in range(function.n_instructions()):
+        if function.instruction_id(k) == ca.OP_DIV:
+            denominator = function.instruction_input(k)[1]
+            counts[denominator] = counts.get(denominator, 0) + 1
+    inputs = [ca.SX.sym(function.name_in(i), function.sparsity_in(i)) for i in range(function.n_in())]
+    outputs = [ca.SX.zeros(function.sparsity_out(i)) for i in range(function.n_out())]
+    work: dict[int, ca.SX] = {}
+    reciprocal: dict[int, ca.SX] = {}  # work slot -> 1 / its current value (a slot is reused: reset on write)
+    for k in range(function.n_instructions()):
+        op, args, out = function.instruction_id(k), function.instruction_input(k), function.instruction_output(k)
+        if op == ca.OP_INPUT:
+            value = inputs[args[0]].nz[args[1]]
+        elif op == ca.OP_OUTPUT:
+            outputs[out[0]].nz[out[1]] = work[args[0]]
+            continue
+        elif op == ca.OP_CONST:
+            value = ca.SX(function.instruction_constant(k))
+        elif op == ca.OP_DIV and counts.get(args[1], 0) > 1:
+            # CasADi folds x * (1/d) back into x / d; copysign(r, r) is r (also NaN and inf) and is
+            # not folded
+            if args[1] not in reciprocal:
+                inverse = 1 / work[args[1]]
+                reciprocal[args[1]] = ca.SX.binary(ca.OP_COPYSIGN, inverse, inverse)
+            value = work[args[0]] * reciprocal[args[1]]
+        elif len(args) == 1:
+            value = ca.SX.unary(op, work[args[0]])
+        else:
+            value = ca.SX.binary(op, work[args[0]], work[args[1]])
+        work[out[0]] = value
+        reciprocal.pop(out[0], None)
+    return ca.Function(function.name(), inputs, [ca.cse(o) for o in outputs],
+                       function.name_in(), function.name_out())
 
 
 def cache_dir() -> Path:
@@ -170,8 +211,10 @@ def require_compiler() -> str:
     raise CompileError("compiled kernels need a C compiler: install gcc or set CC")
 
 
-def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Path, ...] = ()) -> Path:
-    """C for ``functions`` (CasADi code generation) plus ``sources``, compiled into one library."""
+def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Path, ...] = (),
+                    defines: dict | None = None) -> Path:
+    """C for ``functions`` (CasADi code generation) plus ``sources``, compiled into one library
+    (one translation unit; ``defines``: macros the sources see, e.g. a size fixed at compile time)."""
     try:
         texts = [Path(source).read_text(encoding="utf-8") for source in (*sources, KERNEL_HEADER)]
     except OSError as error:  # e.g. an install that left out a C source
@@ -179,9 +222,9 @@ def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Pa
     generator = ca.CodeGenerator(f"{prefix}_model.c", {"with_header": False, "casadi_int": "long long int"})
     for function in functions:
         generator.add(function)
-    model = generator.dump()
+    model = "".join(f"#define {name} {value}\n" for name, value in sorted((defines or {}).items())) + generator.dump()
     compiler = require_compiler()
-    digest = hashlib.sha256("\0".join([model, *texts, compiler, *FLAGS]).encode()).hexdigest()[:24]
+    digest = hashlib.sha256("\0".join([model, *texts, compiler, *FLAGS, "one unit"]).encode()).hexdigest()[:24]
     target = cache_dir() / f"{prefix}_{digest}.so"
     if target.exists():
         return target
@@ -194,11 +237,14 @@ def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Pa
 def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, prefix: str) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as work:
-        source = Path(work) / f"{prefix}_model.c"
-        source.write_text(model)
+        model_file = Path(work) / f"{prefix}_model.c"
+        model_file.write_text(model)
+        # One translation unit: the driver's calls of the generated functions are direct (not
+        # through the library's symbol table) and can be inlined.
+        unit = Path(work) / f"{prefix}_unit.c"
+        unit.write_text("".join(f'#include "{Path(s).resolve().as_posix()}"\n' for s in (model_file, *sources)))
         built = Path(work) / target.name
-        command = [compiler, *FLAGS, f"-I{KERNEL_HEADER.parent}", str(source), *map(str, sources), "-o", str(built),
-                   "-lm"]
+        command = [compiler, *FLAGS, f"-I{KERNEL_HEADER.parent}", str(unit), "-o", str(built), "-lm"]
         done = subprocess.run(command, capture_output=True, text=True)
         if done.returncode != 0:
             first = (done.stderr.strip().splitlines() or ["(no output)"])[0]

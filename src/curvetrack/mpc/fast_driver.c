@@ -2,8 +2,9 @@
  *
  * Compiled together with CasADi-generated C for one closed-loop model (curve, law, dynamics):
  *   ct_f(x, theta)      -> f                       the state derivative x' = f(x, theta)
- *   ct_fderiv(x, theta) -> [f, f_x, f_th, f_xx, f_xth, f_thth]   exact, flattened row-major
- * Everything else (Euler rollout, its first and second sensitivities to theta, the cost,
+ *   ct_fstep(x, theta, J, S) -> [f, J', S']   the sensitivities' rates (fast.py _model_functions):
+ *       J = dx/dtheta (d, 2), S = d2x/dtheta_a dtheta_b (d, 3) for ab = 00, 01, 11, row-major
+ * Everything else (the Euler rollout of x, J and S, the cost,
  * its gradient and Hessian, the box-constrained Newton iteration) is here.
  *
  * A problem has m robots r = 0..m-1, each with its own theta_r (2,), initial state x0_r (d,),
@@ -35,9 +36,13 @@
  */
 #include "kernel.h"
 CT_GENERATED(ct_f)
-CT_GENERATED(ct_fderiv)
+CT_GENERATED(ct_fstep)
 #ifdef CT_DEBUG
 #include <stdio.h>
+#endif
+
+#ifndef CT_STATE_DIM
+#error "CT_STATE_DIM (the model's state dimension) is defined by fast.py"
 #endif
 
 enum { CT_CONVERGED = 0, CT_MAX_ITER = 1, CT_LINE_SEARCH = 2, CT_NON_FINITE = 3, CT_ALLOC = 4, CT_INFEASIBLE = 5 };
@@ -70,7 +75,7 @@ typedef struct {
 static int work_size(casadi_int* iw, casadi_int* w) {
     casadi_int a, r, i1, w1, i2, w2;
     ct_f_work(&a, &r, &i1, &w1);
-    ct_fderiv_work(&a, &r, &i2, &w2);
+    ct_fstep_work(&a, &r, &i2, &w2);
     *iw = i1 > i2 ? i1 : i2;
     *w = w1 > w2 ? w1 : w2;
     return 0;
@@ -78,7 +83,8 @@ static int work_size(casadi_int* iw, casadi_int* w) {
 
 /* Euler rollout of robot r with theta th; with sens, also dp/dth and d2p/dth2. */
 static void rollout(Ctx* c, int r, const double* th, int sens) {
-    const int d = c->d, K = c->K;
+    enum { d = CT_STATE_DIM }; /* fixed at compile time (fast.py): the loops below unrolled */
+    const int K = c->K;
     double* pos = c->pos + (size_t)r * (K + 1) * 2;
     double* jac = c->jac + (size_t)r * (K + 1) * 4;
     double* sec = c->sec + (size_t)r * (K + 1) * 6;
@@ -102,36 +108,13 @@ static void rollout(Ctx* c, int r, const double* th, int sens) {
             for (int i = 0; i < d; ++i) c->x[i] += c->dt * c->f[i];
             continue;
         }
+        const double* sarg[4] = {c->x, th, c->J, c->S};
         double* res[1] = {c->fd};
-        ct_fderiv(arg, res, c->iw, c->w, 0);
-        const double* f = c->fd;
-        const double* fx = f + d;              /* [i][l]        d*d   */
-        const double* fth = fx + d * d;        /* [i][a]        d*2   */
-        const double* fxx = fth + d * 2;       /* [i][l][q]     d*d*d */
-        const double* fxth = fxx + d * d * d;  /* [i][l][a]     d*d*2 */
-        const double* fthth = fxth + d * d * 2;/* [i][a][b]     d*2*2 */
-        static const int A[3] = {0, 0, 1}, Bi[3] = {0, 1, 1};
-        for (int i = 0; i < d; ++i) {
-            c->xn[i] = c->x[i] + c->dt * f[i];
-            for (int a = 0; a < 2; ++a) {
-                double acc = fth[2 * i + a];
-                for (int l = 0; l < d; ++l) acc += fx[d * i + l] * c->J[2 * l + a];
-                c->Jn[2 * i + a] = c->J[2 * i + a] + c->dt * acc;
-            }
-            for (int s = 0; s < 3; ++s) {
-                const int a = A[s], b = Bi[s];
-                double acc = fthth[4 * i + 2 * a + b];
-                for (int l = 0; l < d; ++l) {
-                    const double* row = fxx + (size_t)(d * i + l) * d;
-                    double inner = 0.0;
-                    for (int q = 0; q < d; ++q) inner += row[q] * c->J[2 * q + b];
-                    acc += inner * c->J[2 * l + a];
-                    acc += fx[d * i + l] * c->S[3 * l + s];
-                    acc += fxth[2 * (d * i + l) + b] * c->J[2 * l + a] + fxth[2 * (d * i + l) + a] * c->J[2 * l + b];
-                }
-                c->Sn[3 * i + s] = c->S[3 * i + s] + c->dt * acc;
-            }
-        }
+        ct_fstep(sarg, res, c->iw, c->w, 0);
+        const double *f = c->fd, *Jdot = f + d, *Sdot = Jdot + 2 * d;
+        for (int i = 0; i < d; ++i) c->xn[i] = c->x[i] + c->dt * f[i];
+        for (int e = 0; e < 2 * d; ++e) c->Jn[e] = c->J[e] + c->dt * Jdot[e];
+        for (int e = 0; e < 3 * d; ++e) c->Sn[e] = c->S[e] + c->dt * Sdot[e];
         double* t;
         t = c->x; c->x = c->xn; c->xn = t;
         t = c->J; c->J = c->Jn; c->Jn = t;
@@ -265,7 +248,12 @@ static double obstacle_terms(Ctx* c, int sens, double* g, double* H, double* wor
 /* Cost at th (2m,); with g, H (2m, 2m) also their exact values. */
 static double evaluate(Ctx* c, const double* th, double* g, double* H) {
     const int m = c->m, n = 2 * m, K = c->K, sens = g != NULL;
-    for (int r = 0; r < m; ++r) rollout(c, r, th + 2 * r, sens);
+    /* Roll out only when a term needs the paths: an agent without neighbours or obstacles has a
+     * quadratic cost in theta alone. */
+    int paths = c->O > 0 && c->omode > 0;
+    for (int p = 0; p < c->P && !paths; ++p) paths = c->pw[p] != 0.0;
+    if (paths)
+        for (int r = 0; r < m; ++r) rollout(c, r, th + 2 * r, sens);
     double F = c->qc;
     if (sens) { memset(g, 0, sizeof(double) * n); memset(H, 0, sizeof(double) * n * n); }
     for (int v = 0; v < n; ++v) {
@@ -358,9 +346,11 @@ static inline double clip(double v, double lo, double hi) { return v < lo ? lo :
 static int solve_one(Ctx* c, const double* th0, const double* lb, const double* ub, double tol, double step_tol, int max_iter,
                      double* th, double* cost, int* iterations) {
     const int n = 2 * c->m;
-    double* g = malloc(sizeof(double) * (n + n * n + n * n + 4 * n));
-    if (!g) return CT_ALLOC;
-    double *H = g + n, *R = H + n * n, *dir = R + n * n, *trial = dir + n, *rhs = trial + n;
+    double* const block = malloc(sizeof(double) * (2 * (n + n * n) + n * n + 4 * n));
+    if (!block) return CT_ALLOC;
+    double* g = block;
+    double *H = g + n, *gn = H + n * n, *Hn = gn + n, *R = Hn + n * n, *dir = R + n * n, *trial = dir + n,
+           *rhs = trial + n;
     int* freev = (int*)(rhs + n);
     for (int v = 0; v < n; ++v) th[v] = clip(th0[v], lb[v], ub[v]);
     double F = evaluate(c, th, g, H);
@@ -428,19 +418,26 @@ static int solve_one(Ctx* c, const double* th0, const double* lb, const double* 
                 trial[v] = clip(th[v] + alpha * dir[v], lb[v], ub[v]);
                 decrease += g[v] * (trial[v] - th[v]);
             }
-            Fn = evaluate(c, trial, NULL, NULL);
-            /* The trial cost comes from the plain rollout, F from the one with sensitivities: the two
-             * round differently, so the test allows a few ulps of |F|. */
+            /* The full step is usually accepted: its trial is evaluated with the derivatives the
+             * next iteration needs (a shorter one's from the plain rollout, which rounds differently
+             * from the one with sensitivities, so the test allows a few ulps of |F|). */
+            Fn = evaluate(c, trial, ls == 0 ? gn : NULL, ls == 0 ? Hn : NULL);
             if (isfinite(Fn) && Fn <= F + 1e-4 * decrease + 1e-14 * fmax(1.0, fabs(F))) { accepted = 1; break; }
         }
         if (!accepted) { status = CT_LINE_SEARCH; break; }
         memcpy(th, trial, sizeof(double) * n);
-        F = evaluate(c, th, g, H);
+        if (alpha == 1.0) {
+            double* t = g; g = gn; gn = t;
+            t = H; H = Hn; Hn = t;
+            F = Fn;
+        } else {
+            F = evaluate(c, th, g, H);
+        }
     }
 done:
     *cost = F;
     *iterations = it;
-    free(g);
+    free(block);
     return status;
 }
 
@@ -493,7 +490,7 @@ static double* setup(Ctx* c, const int* ints, const double* opts, casadi_int** i
     work_size(&siw, &sw);
     c->m = m; c->M = m; c->d = d; c->K = K; c->ks = ints[3]; c->ke = ints[4]; c->scheme = ints[5]; c->P = ints[6];
     c->dt = opts[0]; c->zeta = opts[1]; c->cexp = opts[2]; c->cset = opts[3];
-    const size_t fd_size = (size_t)d + d * d + d * 2 + d * d * d + d * d * 2 + d * 4;
+    const size_t fd_size = (size_t)6 * d; /* ct_fstep's output: f, J', S' */
     const size_t doubles = (size_t)m * (K + 1) * 12 + d + fd_size + sw + 2 * (d + 2 * d + 3 * d) + multipliers;
     double* mem = malloc(sizeof(double) * doubles);
     *iw = malloc(sizeof(casadi_int) * (siw > 0 ? siw : 1));
