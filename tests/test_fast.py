@@ -232,3 +232,49 @@ def test_without_a_compiler_fast_is_refused_in_one_line_and_the_cascade_falls_ba
     with pytest.warns(RuntimeWarning, match="mapped"):
         trace = simulate_cascade(config)
     assert len(trace.t) == 21 and np.all(np.isfinite(trace.position))
+
+
+def test_shared_reciprocals_equal_the_divisions_they_replace():
+    from curvetrack.codegen import shared_reciprocals
+
+    x, y = ca.SX.sym("x", 3), ca.SX.sym("y")
+    norm = ca.sqrt(ca.sumsqr(x) + y**2)
+    original = ca.Function("f", [x, y], [ca.vertcat(x / norm, (x[0] * x[1]) / norm, ca.sin(x[2]) / y, x[1] / (y + 1))])
+    shared = shared_reciprocals(original)
+    divisions = [shared.instruction_input(k)[1] for k in range(shared.n_instructions())
+                 if shared.instruction_id(k) == ca.OP_DIV]
+    assert len(divisions) == len(set(divisions))  # no denominator divides twice
+    assert sum(original.instruction_id(k) == ca.OP_DIV for k in range(original.n_instructions())) == 6
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        args = rng.normal(0, 10, 3), rng.normal(0, 10)
+        a, b = np.asarray(original(*args)).ravel(), np.asarray(shared(*args)).ravel()
+        np.testing.assert_allclose(b, a, rtol=4e-16 * 4, atol=0)
+    # a zero or NaN denominator gives what the division gave
+    for args in ((np.zeros(3), 0.0), (np.array([np.nan, 1.0, 1.0]), 1.0), (np.ones(3), np.nan)):
+        a, b = np.asarray(original(*args)).ravel(), np.asarray(shared(*args)).ravel()
+        np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+        np.testing.assert_array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
+
+
+def test_far_from_the_origin_newton_converges_in_a_few_iterations():
+    """Robots 300-500 m from the origin round their pair distances to ~1e-13 m: a full Newton step
+    shorter than step_tol is taken without a line search that cannot see its decrease (the
+    100,000-robot bench had 1.6 % of its solves run to max_iter before)."""
+    from curvetrack.curves.library import quartic
+
+    scale = 91.0
+    law = ParameterizedFieldLaw(curve_from_expression(quartic(0.5 / scale**4, -0.6 / scale**4, 0.3 / scale**4)))
+    dynamics = make_dynamics("single", law)
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3):
+        problem = build_local_problem(dynamics, OcpSettings(), n)
+        count, m = 300, n + 1
+        centre = rng.uniform(250, 500, (count, 1, 2)) * rng.choice([-1, 1], (count, 1, 2))
+        x0 = centre + rng.normal(0, 0.7, (count, m, 2))
+        theta0 = np.clip(rng.normal(0.3, 0.2, (count, 2 * m)), -1, 1)
+        params = np.concatenate([x0.reshape(count, -1), rng.normal(0, 0.3, (count, 2 * m)),
+                                 np.clip(rng.normal(0.3, 0.2, (count, 2 * m)), -1, 1)], axis=1)
+        solution = FAST.solve(problem, params, theta0)
+        assert solution.success.all(), [s for s in solution.status if s != "converged"][:3]
+        assert solution.iterations.max() <= 50  # (max_iter is 100)

@@ -88,7 +88,12 @@ static void rollout(Ctx* c, int r, const double* th, int sens) {
     double* pos = c->pos + (size_t)r * (K + 1) * 2;
     double* jac = c->jac + (size_t)r * (K + 1) * 4;
     double* sec = c->sec + (size_t)r * (K + 1) * 6;
-    memcpy(c->x, c->x0 + (size_t)r * d, sizeof(double) * d);
+    /* c->x carries the displacement from x0, and pos the positions' displacements: a robot
+     * hundreds of metres from the origin would round its absolute position to ~1e-13 m at every
+     * step, and its pair distances with it, coarser than the cost's last Newton steps. */
+    const double* start = c->x0 + (size_t)r * d;
+    double state[d];
+    memset(c->x, 0, sizeof(double) * d);
     memset(c->J, 0, sizeof(double) * d * 2);
     memset(c->S, 0, sizeof(double) * d * 3);
     for (int k = 0;; ++k) {
@@ -101,14 +106,15 @@ static void rollout(Ctx* c, int r, const double* th, int sens) {
             }
         }
         if (k == K) break;
-        const double* arg[2] = {c->x, th};
+        for (int i = 0; i < d; ++i) state[i] = start[i] + c->x[i];
+        const double* arg[2] = {state, th};
         if (!sens) {
             double* res[1] = {c->f};
             ct_f(arg, res, c->iw, c->w, 0);
             for (int i = 0; i < d; ++i) c->x[i] += c->dt * c->f[i];
             continue;
         }
-        const double* sarg[4] = {c->x, th, c->J, c->S};
+        const double* sarg[4] = {state, th, c->J, c->S};
         double* res[1] = {c->fd};
         ct_fstep(sarg, res, c->iw, c->w, 0);
         const double *f = c->fd, *Jdot = f + d, *Sdot = Jdot + 2 * d;
@@ -185,7 +191,8 @@ static double obstacle_terms(Ctx* c, int sens, double* g, double* H, double* wor
             const double w = c->ow[(size_t)r * O + o];
             if (w == 0.0) continue;
             const double thr = c->othr[o];
-            const double* pr = c->pos + (size_t)r * (K + 1) * 2;
+            const double* pr = c->pos + (size_t)r * (K + 1) * 2; /* displacements from x0_r */
+            const double* x0r = c->x0 + (size_t)r * c->d;
             /* The core lies within `extent` of its centre, so D >= (|p - c| - extent)^2: where that
              * already exceeds T, the set-based and the constraint's terms are exactly 0 (with a zero
              * multiplier) and the closest-point search is skipped. */
@@ -197,12 +204,12 @@ static double obstacle_terms(Ctx* c, int sens, double* g, double* H, double* wor
             for (int k = c->ok0; k < c->ok1; ++k) {
                 const double* cen = c->ocen + ((size_t)o * (K + 1) + k) * 2;
                 double* lam = c->lam + ((size_t)r * O + o) * (K + 1) + k;
-                if (can_skip && (c->omode != 2 || *lam == 0.0)) {
-                    const double ex = pr[2 * k] - cen[0], ey = pr[2 * k + 1] - cen[1];
-                    if (ex * ex + ey * ey > reach * reach) continue;
-                }
+                /* the position relative to the core's centre, from the displacement */
+                const double ex = (x0r[0] - cen[0]) + pr[2 * k], ey = (x0r[1] - cen[1]) + pr[2 * k + 1];
+                if (can_skip && (c->omode != 2 || *lam == 0.0) && ex * ex + ey * ey > reach * reach) continue;
+                static const double origin[2] = {0.0, 0.0};
                 double gD[2], HD[4];
-                const double D = core_distance(c, o, cen, pr[2 * k], pr[2 * k + 1], gD, HD);
+                const double D = core_distance(c, o, origin, ex, ey, gD, HD);
                 if (worst) {
                     const double gap = thr - D;
                     if (gap > *worst) *worst = gap;
@@ -264,10 +271,13 @@ static double evaluate(Ctx* c, const double* th, double* g, double* H) {
         const double wp = c->pw[p];
         if (wp == 0.0) continue;
         const int ri = c->pairs[2 * p], rj = c->pairs[2 * p + 1];
-        const double* pi = c->pos + (size_t)ri * (K + 1) * 2;
+        const double* pi = c->pos + (size_t)ri * (K + 1) * 2; /* displacements from x0 */
         const double* pj = c->pos + (size_t)rj * (K + 1) * 2;
+        const double* xi = c->x0 + (size_t)ri * c->d;
+        const double* xj = c->x0 + (size_t)rj * c->d;
+        const double gx = xi[0] - xj[0], gy = xi[1] - xj[1];
         for (int k = c->ks; k < c->ke; ++k) {
-            const double dx = pi[2 * k] - pj[2 * k], dy = pi[2 * k + 1] - pj[2 * k + 1];
+            const double dx = gx + (pi[2 * k] - pj[2 * k]), dy = gy + (pi[2 * k + 1] - pj[2 * k + 1]);
             double phi, d1, d2;
             penalty(c, dx * dx + dy * dy, &phi, &d1, &d2);
             F += wp * phi;
