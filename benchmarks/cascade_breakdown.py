@@ -1,0 +1,174 @@
+"""Where the quadrotor cascade's loop time goes (issue 29, "64 quadrotors"), and its real-time factor.
+
+    python benchmarks/cascade_breakdown.py                 # 8 and 64 vehicles, 30 s of quad-8 (about 1 minute)
+    python benchmarks/cascade_breakdown.py --counts 64 --repeats 5
+    python benchmarks/cascade_breakdown.py --docs          # also docs/_generated/cascade-breakdown.md
+
+The bench's quadrotor family (``curvetrack.studies.bench.bench_quadrotors``: quad-8's settings and
+disturbances, the vehicles at quad-8's density), the compiled engine. One warm-up run, then
+``--repeats`` runs; each part's time is the median over the runs, timed by wrapping the loop's own
+functions (nothing in the package is changed for it):
+
+- field: the guidance's field (3.5) at the 10 Hz updates without its modulation (the surfaces'
+  alphas and gradients, the terms, their combination and the saturation);
+- modulation: the priority rules (3.11) (``fields.modulation.modulate``);
+- references: the references, disturbance forces and estimates handed to the engine;
+- controller and plant: the compiled engine's calls (ten controller periods of every vehicle per
+  call), split by timing, on the same inputs, the same engine compiled for a vehicle_period
+  whose controller is replaced by a constant hover command (the plant alone);
+- contacts: the collision checks on every plant step (``sim.contacts``) and the obstacles';
+- the rest: the loop's own bookkeeping (the wall time less the parts).
+
+The loop's wall time is the run's ``wall_time_s`` (what ``curvetrack bench`` reports); assembling the
+trace after the loop (alpha and W at every sample) is timed apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _pages import machine, published  # noqa: E402
+
+PARTS = ("field", "modulation", "references", "controller", "plant", "contacts", "the rest")
+
+
+@contextmanager
+def wrapped(owner, name: str, totals: dict, label: str):
+    """``owner.name`` timed into ``totals[label]`` for the block's duration."""
+    original = getattr(owner, name)
+
+    def timed(*args, **kwargs):
+        began = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            totals[label] += time.perf_counter() - began
+
+    setattr(owner, name, timed)
+    try:
+        yield
+    finally:
+        setattr(owner, name, original)
+
+
+def plant_only(controller, plant, rates):
+    """vehicle_period with the controller replaced by a constant hover wrench: the plant alone."""
+    import casadi as ca
+
+    from curvetrack.sim.cascade import MEMORY_SIZE, REFERENCE_SIZE, STATE_SIZE
+
+    steps = rates.plant_steps
+    motion = plant.period_function(1.0 / rates.plant_rate, steps)
+    x, memory = ca.SX.sym("x", STATE_SIZE), ca.SX.sym("mem", MEMORY_SIZE)
+    ref, est, b = ca.SX.sym("ref", REFERENCE_SIZE), ca.SX.sym("est", 6), ca.SX.sym("b", 3 * (2 * steps + 1))
+    params = controller.params
+    hover = ca.vertcat(params.mass * params.gravity, 0, 0, 0, 0, 0)  # [T, T', T'', tau]
+    x_next, positions, saturated, applied, finite = motion(x, hover, b)
+    return ca.Function("vehicle_period", [x, memory, ref, est, b],
+                       [x_next, memory, positions, saturated, applied, ca.SX(0), finite])
+
+
+def measure(count: int, duration: float, repeats: int) -> dict:
+    import numpy as np
+
+    import curvetrack.fields.cascade as field_module
+    import curvetrack.sim.cascade as cascade_module
+    from curvetrack.experiments.cascade import build_cascade_config
+    from curvetrack.sim.contacts import ContactLog, ObstacleLog
+    from curvetrack.sim.engines import CompiledEngine, _CompiledKernel
+    from curvetrack.studies.bench import _quad_scenario
+
+    config = build_cascade_config(_quad_scenario("quad-8", count, duration))
+    engine = CompiledEngine()
+    cascade_module.simulate_cascade(config, engine)  # compiled, warm
+    runs, calls = [], []
+    for _ in range(repeats):
+        totals: dict = defaultdict(float)
+        recorded: list = []
+        original_run = _CompiledKernel.run
+
+        def engine_run(self, *args, _original=original_run, _totals=totals):
+            if len(recorded) < 20:
+                recorded.append((self, [np.array(a) for a in args]))
+            began = time.perf_counter()
+            try:
+                return _original(self, *args)
+            finally:
+                _totals["engine"] += time.perf_counter() - began
+
+        _CompiledKernel.run = engine_run
+        try:
+            with wrapped(field_module.ModulatedField, "command", totals, "field + modulation"), \
+                 wrapped(field_module, "modulate", totals, "modulation"), \
+                 wrapped(cascade_module._CascadeRun, "references", totals, "references"), \
+                 wrapped(cascade_module._CascadeRun, "estimates", totals, "references"), \
+                 wrapped(type(config.disturbance), "at", totals, "references"), \
+                 wrapped(ContactLog, "blocks", totals, "contacts"), \
+                 wrapped(ObstacleLog, "blocks", totals, "contacts"), \
+                 wrapped(cascade_module, "_trace", totals, "trace"):
+                trace = cascade_module.simulate_cascade(config, engine)
+        finally:
+            _CompiledKernel.run = original_run
+        totals["wall"] = trace.wall_time_s
+        runs.append(dict(totals))
+        calls = recorded
+    # the plant alone on the recorded engine inputs, against the whole vehicle period
+    kernel = calls[0][0]
+    alone = engine.kernel(plant_only(config.controller, config.plant, config.rates), config.rates.plant_steps)
+    whole_t, plant_t = [], []
+    for _ in range(5):
+        for target, times in ((kernel, whole_t), (alone, plant_t)):
+            began = time.perf_counter()
+            for _, args in calls:
+                target.run(*[a.copy() for a in args])
+            times.append(time.perf_counter() - began)
+    plant_share = min(plant_t) / min(whole_t)
+    median = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    parts = {
+        "field": median["field + modulation"] - median["modulation"],
+        "modulation": median["modulation"],
+        "references": median["references"],
+        "controller": median["engine"] * (1 - plant_share),
+        "plant": median["engine"] * plant_share,
+        "contacts": median["contacts"],
+    }
+    parts["the rest"] = median["wall"] - sum(parts.values())
+    return {"count": count, "duration": duration, "wall": median["wall"], "parts": parts, "trace": median["trace"],
+            "plant_share": plant_share}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--counts", type=int, nargs="+", default=[8, 64])
+    parser.add_argument("--duration", type=float, default=30.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--docs", action="store_true", help="also write docs/_generated/cascade-breakdown.md")
+    args = parser.parse_args()
+    results = [measure(count, args.duration, args.repeats) for count in args.counts]
+    with published("cascade-breakdown", args.docs):
+        print(f"quad-8's cascade ({args.duration:g} s, its disturbances; the vehicles at quad-8's density), compiled "
+              f"engine, median of {args.repeats} runs after a warm-up; {machine()}.\n")
+        print("| part | " + " | ".join(f"{r['count']} vehicles: ms per simulated s (share)" for r in results) + " |")
+        print("|---|" + "---|" * len(results))
+        for part in PARTS:
+            cells = [f"{1e3 * r['parts'][part] / r['duration']:.2f} ({100 * r['parts'][part] / r['wall']:.0f} %)"
+                     for r in results]
+            print(f"| {part} | " + " | ".join(cells) + " |")
+        print("| **the loop** | " + " | ".join(f"**{1e3 * r['wall'] / r['duration']:.2f}** (real time × "
+                                               f"{r['duration'] / r['wall']:.0f})" for r in results) + " |")
+        print("| after the loop: the trace (alpha, W) | " + " | ".join(
+            f"{1e3 * r['trace'] / r['duration']:.2f}" for r in results) + " |")
+        print("\nController and plant share one compiled call; the plant's share of it "
+              + ", ".join(f"{100 * r['plant_share']:.0f} % ({r['count']} vehicles)" for r in results)
+              + " is measured by the same engine compiled for the plant alone, on the same inputs.")
+
+
+if __name__ == "__main__":
+    main()
