@@ -21,6 +21,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -42,24 +43,47 @@ class Mapped:
     """A CasADi function of one robot, evaluated for N robots in one call (no compiler).
 
     Inputs are (N, k) arrays, one row per robot, or (k,) vectors shared by all robots;
-    outputs are (N, m) arrays. The mapped function is built once per N.
+    outputs are (N, m) arrays. The mapped function is built once per N, with buffers that CasADi
+    reads and writes in place (``Function.buffer``: a row-major (N, k) array is the column-major
+    (k, N) matrix the map takes), so a call copies its arguments in and its results out and
+    converts nothing (a tenth of the time of a call through CasADi's matrices for 64 robots).
     """
 
     def __init__(self, function: ca.Function):
         self.function = function
-        self._maps: dict[int, ca.Function] = {}
+        self._maps: dict[int, tuple] = {}
+        self._lock = threading.Lock()  # the buffers of a count are shared: one call at a time
+        self._dense = None  # the function with dense inputs and outputs (what the buffers hold)
+
+    def _entry(self, count: int) -> tuple:
+        entry = self._maps.get(count)
+        if entry is None:
+            if self._dense is None:
+                f = self.function
+                symbols = [(ca.SX if f.is_a("SXFunction") else ca.MX).sym(f.name_in(i), f.size_in(i))
+                           for i in range(f.n_in())]
+                outputs = f.call(symbols)
+                self._dense = ca.Function(f.name(), symbols, [ca.densify(o) for o in outputs])
+            mapped = self._dense.map(count)
+            inputs = [np.zeros((count, self._dense.numel_in(i))) for i in range(self._dense.n_in())]
+            outputs = [np.zeros((count, self._dense.numel_out(i))) for i in range(self._dense.n_out())]
+            buffer, trigger = mapped.buffer()
+            for i, array in enumerate(inputs):
+                buffer.set_arg(i, memoryview(array))
+            for i, array in enumerate(outputs):
+                buffer.set_res(i, memoryview(array))
+            entry = self._maps[count] = (mapped, buffer, trigger, inputs, outputs)
+        return entry
 
     def __call__(self, *inputs) -> tuple[np.ndarray, ...]:
         arrays = [np.asarray(value, dtype=float) for value in inputs]
         count = next((a.shape[0] for a in arrays if a.ndim == 2), 1)
-        if count not in self._maps:
-            self._maps[count] = self.function.map(count)
-        columns = [a.T if a.ndim == 2 else a.reshape(-1, 1) for a in arrays]
-        with np.errstate(all="ignore"):
-            outputs = self._maps[count](*columns)
-        if not isinstance(outputs, (list, tuple)):
-            outputs = (outputs,)
-        return tuple(np.asarray(out).T for out in outputs)
+        with self._lock:
+            _, _, trigger, buffers, outputs = self._entry(count)
+            for buffer, array in zip(buffers, arrays):
+                np.copyto(buffer, array.reshape(count, -1) if array.ndim == 2 else array.reshape(1, -1))
+            trigger()
+            return tuple(out.copy() for out in outputs)
 
 
 def joint_cse(outputs: list) -> list:

@@ -1,5 +1,6 @@
-"""Seeded starts: robots placed uniformly in a box, pairwise apart, and perturbed; and the check
-that given starts are not in contact. Linear in the robot count (a grid of the separation)."""
+"""Seeded starts: robots placed uniformly in a box, pairwise apart, and perturbed; the check
+that given starts are not in contact; and the pairs of points within a distance (for the
+starts, the modulation's neighbour sets). Linear in the robot count (a grid of the separation)."""
 
 from __future__ import annotations
 
@@ -7,18 +8,31 @@ import numpy as np
 
 from curvetrack.params import ScenarioError
 
-__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact"]
+__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "DENSE_PAIRS"]
+
+DENSE_PAIRS = 64  # up to this many points every pair is measured (cheaper than building a k-d tree)
+
+
+def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:
+    """The pairs (P, 2), i < j, of ``points`` (N, d) at most ``distance`` apart: every pair
+    measured up to ``DENSE_PAIRS`` points (in the order of i, then j), a k-d tree beyond."""
+    points = np.asarray(points, dtype=float)
+    if len(points) <= DENSE_PAIRS:
+        rows, cols = np.triu_indices(len(points), 1)
+        within = np.linalg.norm(points[rows] - points[cols], axis=1) <= distance
+        return np.column_stack([rows[within], cols[within]])
+    from scipy.spatial import cKDTree  # imported where it is needed: a third of a second of a small run's start
+
+    return cKDTree(points).query_pairs(distance, output_type="ndarray")
 
 
 def starts_in_contact(positions, radius: float) -> str | None:
     """Why the given start ``positions`` (N, d) cannot be used: two robots closer than 2 radius
     (they would start in collision), or None."""
-    from scipy.spatial import cKDTree
-
     points = np.asarray(positions, dtype=float)
     if len(points) < 2:
         return None
-    pairs = cKDTree(points).query_pairs(2 * radius, output_type="ndarray")
+    pairs = pairs_within(points, 2 * radius)
     if not len(pairs):
         return None
     i, j = sorted(int(k) for k in pairs[np.argmin(np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1))])

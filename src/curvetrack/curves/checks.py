@@ -12,7 +12,6 @@ from typing import Callable, Optional
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import minimize
 
 from curvetrack.params import ScenarioError
 
@@ -65,6 +64,8 @@ def zero_set_problem(alpha: Callable[[np.ndarray], np.ndarray], region, resoluti
         with np.errstate(all="ignore"):
             value = sign * float(np.asarray(alpha(point.reshape(1, 2))).ravel()[0])
         return value if np.isfinite(value) else np.inf
+
+    from scipy.optimize import minimize  # only here, where the grid found no sign change
 
     for start in grid[np.argsort(sign * values)[:5]]:
         found = minimize(objective, start, method="Nelder-Mead",

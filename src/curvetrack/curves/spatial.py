@@ -80,10 +80,10 @@ class SpaceCurve:
         ground = np.column_stack([xy, np.zeros(len(xy))])
         return -self.alphas(ground, t)[:, 1] / self.sigma
 
-    def alphas(self, points: np.ndarray, t: float, first_only: bool = False) -> np.ndarray:
-        """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2) (``first_only``: alpha1 alone, (N, 1)),
-        without the gradients :meth:`evaluate` computes: what drawing the curve needs (grids of
-        many points), a fraction of the work."""
+    def alphas(self, points: np.ndarray, t, first_only: bool = False) -> np.ndarray:
+        """(alpha1, alpha2) at ``points`` (N, 3) and time ``t`` (scalar, or (N,): one per point) ->
+        (N, 2) (``first_only``: alpha1 alone, (N, 1)), without the gradients :meth:`evaluate`
+        computes: what drawing the curve and W over a whole trace need, a fraction of the work."""
         function = self._level if first_only else self._alphas
         if function is None:
             values = self.alpha(points, t)
@@ -92,7 +92,8 @@ class SpaceCurve:
         key = "level" if first_only else "alphas"
         if key not in self._mapped:
             self._mapped[key] = Mapped(function)
-        (out,) = self._mapped[key](points, np.full((len(points), 1), float(t)))
+        times = np.broadcast_to(np.asarray(t, dtype=float), (len(points),)).reshape(-1, 1)
+        (out,) = self._mapped[key](points, times)
         return out
 
 

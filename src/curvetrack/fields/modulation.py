@@ -17,9 +17,9 @@ from typing import NamedTuple
 
 import numpy as np
 from pydantic import model_validator
-from scipy.spatial import cKDTree
 
 from curvetrack.params import Params, PositiveFloat
+from curvetrack.starts import pairs_within
 
 __all__ = ["ModulationSettings", "Modulation", "directed_pairs", "collision_distance", "emergency_stop", "modulate"]
 
@@ -54,7 +54,7 @@ class Modulation(NamedTuple):
 
 def directed_pairs(positions: np.ndarray, comm_range: float) -> tuple[np.ndarray, np.ndarray]:
     """All ordered pairs (i, j), i != j, with |xi_i - xi_j| <= R (the sets Theta_i)."""
-    pairs = cKDTree(positions).query_pairs(comm_range, output_type="ndarray")
+    pairs = pairs_within(positions, comm_range)
     if len(pairs) == 0:
         empty = np.empty(0, dtype=np.intp)
         return empty, empty

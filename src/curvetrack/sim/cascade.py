@@ -431,7 +431,9 @@ def _alpha_and_W(curve: Curve3D, position: np.ndarray, t: np.ndarray):
     """alpha (K, N, 2) and W (3.12) (K,) at the samples, in one evaluation."""
     count, n = position.shape[:2]
     try:
-        alpha = curve.evaluate(position.reshape(-1, 3), np.repeat(t, n)).alpha.reshape(count, n, 2)
+        points, times = position.reshape(-1, 3), np.repeat(t, n)
+        alphas = getattr(curve, "alphas", None)  # SpaceCurve: the alphas alone, without the gradients
+        alpha = (alphas(points, times) if alphas is not None else curve.evaluate(points, times).alpha).reshape(count, n, 2)
     except (TypeError, ValueError):  # a Curve3D that takes one scalar time only
         alpha = np.stack([curve.evaluate(p, tk).alpha for p, tk in zip(position, t)])
     squares = alpha**2

@@ -16,7 +16,6 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 __all__ = ["DENSE", "DIRECT", "ContactLog", "ObstacleLog", "block_closest"]
 
@@ -52,6 +51,8 @@ def _candidates(flat: np.ndarray, ends: np.ndarray, contact: float) -> tuple[np.
         lower = distance - reach[rows] - reach[cols]
         keep = (lower <= bound + _MARGIN) | (lower < contact + _MARGIN)
         return rows[keep], cols[keep]
+    from scipy.spatial import cKDTree  # imported where it is needed (beyond DENSE robots)
+
     tree = cKDTree(last)
     distance, neighbour = tree.query(last, k=2)
     best = int(np.argmin(distance[:, 1]))

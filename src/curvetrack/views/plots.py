@@ -44,11 +44,16 @@ def _g(value, spec: str = ".3g") -> str:
     return "-" if value is None else format(value, spec)
 
 
-def _save(fig, path: Path) -> Path:
-    """Write the figure atomically (a reader never sees half a PNG) and close it."""
+def _save(fig, path: Path, margins: dict | None = None) -> Path:
+    """Write the figure atomically (a reader never sees half a PNG) and close it. ``margins``
+    (``subplots_adjust``'s) in place of ``tight_layout``, which draws every text once more to
+    measure it: for the figures every cascade run draws (a third of their time)."""
     path = Path(path)
     try:
-        fig.tight_layout()
+        if margins is not None:
+            fig.subplots_adjust(**margins)
+        else:
+            fig.tight_layout()
         with atomic_path(path) as temporary:
             fig.savefig(temporary, dpi=110, format=path.suffix.lstrip(".") or "png")
     finally:
@@ -295,7 +300,7 @@ def _quad_trajectories(result: RunResult, path: Path, draw_target, title: str) -
     ax.set_title(title, fontsize=10)
     if ax.get_legend_handles_labels()[0]:  # the curve may lie outside a far-flung view
         ax.legend(loc="upper left", fontsize=8)
-    return _save(fig, path)
+    return _save(fig, path, {"left": 0.02, "right": 0.95, "bottom": 0.04, "top": 0.95})
 
 
 def _curve_at_both_ends(result: RunResult):
@@ -339,7 +344,7 @@ def _quad_W(result: RunResult, path: Path) -> Path:
     axes[1].set_ylabel("distance [m]")
     axes[1].set_xlabel("t [s]")
     axes[1].grid(alpha=0.3)
-    return _save(fig, path)
+    return _save(fig, path, {"left": 0.12, "right": 0.97, "bottom": 0.09, "top": 0.98, "hspace": 0.08})
 
 
 def _quad_states(result: RunResult, path: Path) -> Path:
@@ -389,7 +394,7 @@ def _quad_inputs(result: RunResult, path: Path) -> Path:
     for ax in axes:
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t [s]")
-    return _save(fig, path)
+    return _save(fig, path, {"left": 0.14, "right": 0.97, "bottom": 0.07, "top": 0.98, "hspace": 0.1})
 
 
 def plot_cascade_run(result: RunResult, directory: Path) -> list[Path]:
