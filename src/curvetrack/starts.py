@@ -4,13 +4,22 @@ starts, the modulation's neighbour sets). Linear in the robot count (a grid of t
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from curvetrack.params import ScenarioError
 
 __all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "DENSE_PAIRS"]
 
-DENSE_PAIRS = 64  # up to this many points every pair is measured (cheaper than building a k-d tree)
+# Up to this many points every pair is measured: as fast as a k-d tree for so few (both about
+# 10 us), and SciPy is not imported (a third of a second at the start of a small run).
+DENSE_PAIRS = 16
+
+
+@lru_cache(maxsize=32)
+def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n, 1)
 
 
 def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:
@@ -18,10 +27,11 @@ def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:
     measured up to ``DENSE_PAIRS`` points (in the order of i, then j), a k-d tree beyond."""
     points = np.asarray(points, dtype=float)
     if len(points) <= DENSE_PAIRS:
-        rows, cols = np.triu_indices(len(points), 1)
-        within = np.linalg.norm(points[rows] - points[cols], axis=1) <= distance
+        rows, cols = _all_pairs(len(points))
+        offset = points[rows] - points[cols]
+        within = np.einsum("pk,pk->p", offset, offset) <= distance * distance
         return np.column_stack([rows[within], cols[within]])
-    from scipy.spatial import cKDTree  # imported where it is needed: a third of a second of a small run's start
+    from scipy.spatial import cKDTree
 
     return cKDTree(points).query_pairs(distance, output_type="ndarray")
 
