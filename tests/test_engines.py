@@ -173,3 +173,40 @@ def test_a_missing_c_source_falls_back_to_the_mapped_engine(tmp_path, monkeypatc
         trace = simulate_cascade(config)
     assert trace.engine == "mapped"
     np.testing.assert_allclose(trace.position, simulate_cascade(config, MappedEngine()).position)
+
+
+def test_mapped_buffers_equal_casadi_calls():
+    """Mapped evaluates through CasADi's in-place buffers: the same values as CasADi's own call,
+    with per-robot rows and shared vectors, several and sparse outputs, repeated counts, and the
+    results not overwritten by the next call."""
+    import casadi as ca
+
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    sparse = ca.SX(3, 1)
+    sparse[1] = x[0] * p[1]
+    function = ca.Function("f", [x, p], [ca.vertcat(ca.sin(x[0]) * p[0], x[1] / x[2]), sparse, ca.sumsqr(x)])
+    mapped = Mapped(function)
+    rng = np.random.default_rng(0)
+    for count in (1, 7, 64, 7):
+        rows, shared = rng.normal(size=(count, 3)), rng.normal(size=2)
+        first = mapped(rows, shared)
+        again = mapped(rows + 1.0, np.tile(shared, (count, 1)))  # a second call must not change the first results
+        for values, result in ((rows, first), (rows + 1.0, again)):
+            expected = [[np.asarray(o, dtype=float).ravel() for o in function(r, shared)] for r in values]
+            for k in range(3):
+                np.testing.assert_array_equal(result[k], np.array([e[k] for e in expected]).reshape(count, -1))
+        assert [a.shape for a in first] == [(count, 2), (count, 3), (count, 1)]
+
+
+def test_pairs_within_every_pair_and_the_tree_agree():
+    from curvetrack.starts import DENSE_PAIRS, pairs_within
+
+    rng = np.random.default_rng(1)
+    for count in (0, 1, 2, DENSE_PAIRS, DENSE_PAIRS + 1, 200):
+        for _ in range(5):
+            points = rng.uniform(-3, 3, (count, 3))
+            distance = rng.uniform(0.2, 2.0)
+            found = {tuple(p) for p in pairs_within(points, distance).tolist()}
+            gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
+            expected = {(i, j) for i in range(count) for j in range(i + 1, count) if gaps[i, j] <= distance}
+            assert found == expected
