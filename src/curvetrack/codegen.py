@@ -49,6 +49,8 @@ class Mapped:
     converts nothing (a tenth of the time of a call through CasADi's matrices for 64 robots).
     """
 
+    KEEP = 16  # robot counts whose map and buffers are kept
+
     def __init__(self, function: ca.Function):
         self.function = function
         self._maps: dict[int, tuple] = {}
@@ -72,6 +74,8 @@ class Mapped:
                 buffer.set_arg(i, memoryview(array))
             for i, array in enumerate(outputs):
                 buffer.set_res(i, memoryview(array))
+            if len(self._maps) >= self.KEEP:  # the oldest count's map and buffers go
+                self._maps.pop(next(iter(self._maps)))
             entry = self._maps[count] = (mapped, buffer, trigger, inputs, outputs)
         return entry
 
