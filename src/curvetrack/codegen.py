@@ -50,6 +50,7 @@ class Mapped:
     """
 
     KEEP = 16  # robot counts whose map and buffers are kept
+    CHUNK = 4096  # more rows than this are evaluated in chunks of this many
 
     def __init__(self, function: ca.Function):
         self.function = function
@@ -82,6 +83,21 @@ class Mapped:
     def __call__(self, *inputs) -> tuple[np.ndarray, ...]:
         arrays = [np.asarray(value, dtype=float) for value in inputs]
         count = next((a.shape[0] for a in arrays if a.ndim == 2), 1)
+        if count <= self.CHUNK:
+            return self._evaluate(count, arrays)
+        # Many rows (a drawing grid, a whole trace): in chunks through one map of CHUNK rows, the
+        # last one padded with copies of its last row (building a map of 90,000 rows took longer
+        # than evaluating it).
+        parts = []
+        for start in range(0, count, self.CHUNK):
+            stop = min(start + self.CHUNK, count)
+            rows = [a[start:stop].reshape(stop - start, -1) if a.ndim == 2 else a for a in arrays]
+            if stop - start < self.CHUNK:
+                rows = [np.pad(r, ((0, self.CHUNK - len(r)), (0, 0)), mode="edge") if r.ndim == 2 else r for r in rows]
+            parts.append([out[: stop - start] for out in self._evaluate(self.CHUNK, rows)])
+        return tuple(np.concatenate(columns) for columns in zip(*parts))
+
+    def _evaluate(self, count: int, arrays: list) -> tuple[np.ndarray, ...]:
         with self._lock:
             _, _, trigger, buffers, outputs = self._entry(count)
             for buffer, array in zip(buffers, arrays):
