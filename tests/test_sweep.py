@@ -66,7 +66,11 @@ def test_small_sweep_writes_table_and_figures(tmp_path):
 
 
 def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
-    path = write_sweep(tmp_path, 3, 1.5)
+    # Enough trials that the Ctrl-C, sent when the first is stored, comes before the last: with
+    # 6 trials of a short run, the sweep could finish before the signal arrived.
+    trials = 20
+    total = 2 * trials
+    path = write_sweep(tmp_path, trials, 3.0)
     out = tmp_path / "out"
     command = [sys.executable, "-m", "curvetrack.cli", "sweep", str(path), "--out", str(out), "--workers", "1"]
     proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
@@ -90,12 +94,12 @@ def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
     assert err.decode().strip().splitlines() == [
         f"curvetrack: sweep interrupted; every finished trial is kept in {out}/ (run it again to resume)"]
     finished = sorted(out.glob("trials/*/*.json"))
-    assert 1 <= len(finished) < 6, "the interruption came too late to test resuming"
+    assert 1 <= len(finished) < total, "the interruption came too late to test resuming"
     stamps = {p: p.stat().st_mtime_ns for p in finished}
     again = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr
-    assert f"{len(finished)} already stored, {6 - len(finished)} to run" in again.stdout
-    assert len(list(out.glob("trials/*/*.json"))) == 6
+    assert f"{len(finished)} already stored, {total - len(finished)} to run" in again.stdout
+    assert len(list(out.glob("trials/*/*.json"))) == total
     assert all(p.stat().st_mtime_ns == stamp for p, stamp in stamps.items())
     assert not list(out.glob("trials/*/*.tmp"))
 
