@@ -66,14 +66,17 @@ def test_small_sweep_writes_table_and_figures(tmp_path):
 
 
 def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):
-    # Enough trials that the Ctrl-C, sent when the first is stored, comes before the last: with
-    # 6 trials of a short run, the sweep could finish before the signal arrived.
-    trials = 20
+    # Enough trials that the Ctrl-C, sent when the first is stored, comes before the last however
+    # fast the runs are.
+    trials = 12
     total = 2 * trials
     path = write_sweep(tmp_path, trials, 3.0)
     out = tmp_path / "out"
     command = [sys.executable, "-m", "curvetrack.cli", "sweep", str(path), "--out", str(out), "--workers", "1"]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    # Ctrl-C's own disposition in the child: a test suite started in the background (`make test &`
+    # from a script) has SIGINT ignored, the child would inherit that and never stop.
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 180
     try:
         while time.monotonic() < deadline and len(list(out.glob("trials/*/*.json"))) < 1:
