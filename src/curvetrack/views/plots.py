@@ -248,7 +248,7 @@ def plot_run(result: RunResult, directory: Path) -> list[Path]:
 # -- cascade and tracking runs (Sec. 5.1) --------------------------------------------------------
 
 
-def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float], resolution: int = 300):
+def curve_points_3d(curve: SpaceCurve, t: float, bounds: tuple[float, float, float, float], resolution: int = 200):
     """Points of Gamma(t) (3.3) as (M, 3) polylines, one per branch inside ``bounds``: the zero
     contour of alpha1 on an xy grid, lifted onto alpha2 = 0 (:func:`curvetrack.curves.spatial.curve_points`)."""
     from curvetrack.curves.spatial import curve_points
@@ -288,12 +288,12 @@ def _quad_trajectories(result: RunResult, path: Path, draw_target, title: str) -
     ax = fig.add_subplot(projection="3d")
     draw_target(ax)
     draw_obstacles_3d(ax, obstacles_of(result), float(result.t[-1]) if len(result.t) else 0.0)
-    colors = plt.cm.tab10(np.linspace(0, 1, 10))
+    colors = plt.cm.tab10(np.linspace(0, 1, 10))[np.arange(position.shape[1]) % 10]
     for i in range(position.shape[1]):
-        c = colors[i % 10]
-        ax.plot(position[:, i, 0], position[:, i, 1], position[:, i, 2], color=c, lw=0.9)
-        ax.scatter(*position[0, i], color=c, marker="o", s=16)
-        ax.scatter(*position[-1, i], color=c, marker="s", s=22)
+        ax.plot(position[:, i, 0], position[:, i, 1], position[:, i, 2], color=colors[i], lw=0.9)
+    if position.shape[1]:  # the starts and the ends, each one collection (a 3-D collection per point was slow)
+        ax.scatter(*position[0].T, color=colors, marker="o", s=16, depthshade=False)
+        ax.scatter(*position[-1].T, color=colors, marker="s", s=22, depthshade=False)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
