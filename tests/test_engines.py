@@ -196,12 +196,15 @@ def test_mapped_buffers_equal_casadi_calls():
             for k in range(3):
                 np.testing.assert_array_equal(result[k], np.array([e[k] for e in expected]).reshape(count, -1))
         assert [a.shape for a in first] == [(count, 2), (count, 3), (count, 1)]
+        # laid out as CasADi's matrices come (np.asarray(DM).T): reductions over them round the same
+        assert all(a.flags.f_contiguous for a in first)
     for count in (Mapped.CHUNK, Mapped.CHUNK + 1, 3 * Mapped.CHUNK - 5):  # in chunks, the last one padded
         rows, shared = rng.normal(size=(count, 3)), rng.normal(size=2)
         whole = mapped(rows, shared)
         np.testing.assert_array_equal(whole[0][:, 1], rows[:, 1] / rows[:, 2])
         np.testing.assert_array_equal(whole[1][:, 1], rows[:, 0] * shared[1])
         assert [a.shape for a in whole] == [(count, 2), (count, 3), (count, 1)]
+        assert all(a.flags.f_contiguous for a in whole)
     for count in range(1, 2 * Mapped.KEEP):  # many counts: the oldest maps go, the values stay right
         rows = rng.normal(size=(count, 3))
         np.testing.assert_allclose(mapped(rows, np.ones(2))[2][:, 0], np.sum(rows**2, axis=1), rtol=1e-14)

@@ -88,14 +88,18 @@ class Mapped:
         # Many rows (a drawing grid, a whole trace): in chunks through one map of CHUNK rows, the
         # last one padded with copies of its last row (building a map of 90,000 rows took longer
         # than evaluating it).
-        parts = []
+        results = None
         for start in range(0, count, self.CHUNK):
             stop = min(start + self.CHUNK, count)
             rows = [a[start:stop].reshape(stop - start, -1) if a.ndim == 2 else a for a in arrays]
             if stop - start < self.CHUNK:
                 rows = [np.pad(r, ((0, self.CHUNK - len(r)), (0, 0)), mode="edge") if r.ndim == 2 else r for r in rows]
-            parts.append([out[: stop - start] for out in self._evaluate(self.CHUNK, rows)])
-        return tuple(np.concatenate(columns) for columns in zip(*parts))
+            part = self._evaluate(self.CHUNK, rows)
+            if results is None:  # laid out as one call's results are (see _evaluate)
+                results = tuple(np.empty((count, out.shape[1]), order="F") for out in part)
+            for result, out in zip(results, part):
+                result[start:stop] = out[: stop - start]
+        return results
 
     def _evaluate(self, count: int, arrays: list) -> tuple[np.ndarray, ...]:
         with self._lock:
@@ -103,7 +107,10 @@ class Mapped:
             for buffer, array in zip(buffers, arrays):
                 np.copyto(buffer, array.reshape(count, -1) if array.ndim == 2 else array.reshape(1, -1))
             trigger()
-            return tuple(out.copy() for out in outputs)
+            # Copies laid out as CasADi's matrices were (column-major rows): the values are the same
+            # either way, but reductions over them round in the order of their layout, and a run's
+            # closed loop then differs by rounding from one evaluated through CasADi's own call.
+            return tuple(out.T.copy(order="C").T for out in outputs)
 
 
 def joint_cse(outputs: list) -> list:
