@@ -26,6 +26,7 @@ local optimum as Ipopt started from the same point (the benchmark records the la
 from __future__ import annotations
 
 import ctypes
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -331,6 +332,7 @@ class FastBackend:
     _libraries: dict = field(default_factory=dict, repr=False)
     _layouts: dict = field(default_factory=dict, repr=False)
     _agent_args: dict = field(default_factory=dict, repr=False)  # solve_agents: (problem, batch, threads) -> _AgentCall
+    _agent_lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)  # their buffers
 
     def _library(self, problem: ParametricProblem) -> ctypes.CDLL:
         dynamics = problem.dynamics
@@ -405,6 +407,12 @@ class FastBackend:
         # what does not change between calls of one problem and batch size (the constants, and the
         # buffers the arguments are copied into): built once, their pointers kept
         key = (id(problem), count, threads)
+        with self._agent_lock:  # one call at a time through a batch size's buffers
+            return self._solve_agents(start, library, problem, key, count, M, threads, x0, y, z, theta0, counts, fixed,
+                                      obstacles)
+
+    def _solve_agents(self, start, library, problem, key, count, M, threads, x0, y, z, theta0, counts, fixed,
+                      obstacles) -> BatchSolution:
         call = self._agent_args.get(key)
         if call is None or call.problem is not problem:
             call = self._agent_args[key] = _AgentCall.build(self, problem, count, M, threads)
