@@ -16,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
-from matplotlib.ticker import FixedLocator, NullLocator  # noqa: E402
+from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator  # noqa: E402
 
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
@@ -54,8 +54,11 @@ def _save(fig, path: Path, margins: dict | None = None) -> Path:
             fig.subplots_adjust(**margins)
         else:
             fig.tight_layout()
+        kind = path.suffix.lstrip(".") or "png"
+        # zlib level 4, not Pillow's 6: a tenth of a figure's time for 4 % more bytes
+        extra = {"pil_kwargs": {"compress_level": 4}} if kind == "png" else {}
         with atomic_path(path) as temporary:
-            fig.savefig(temporary, dpi=110, format=path.suffix.lstrip(".") or "png")
+            fig.savefig(temporary, dpi=110, format=kind, **extra)
     finally:
         plt.close(fig)
     return path
@@ -156,11 +159,26 @@ def plot_trajectories(result: RunResult, path: Path) -> Path:
 WIDE_LOG_SPAN = 40  # decades beyond which a log axis gets explicit ticks (matplotlib's overflow past 1e308)
 
 
+_SUPERSCRIPT = str.maketrans("-0123456789", "\u207b\u2070\u00b9\u00b2\u00b3\u2074\u2075\u2076\u2077\u2078\u2079")
+
+
+def _decade(value: float, _position=None) -> str:
+    """A log axis's major tick label, 10 with the exponent in superscript digits: what matplotlib
+    writes in mathtext, whose parsing took a third of a W figure's time."""
+    if not (np.isfinite(value) and value > 0):
+        return ""
+    exponent = np.log10(value)
+    if abs(exponent - round(exponent)) > 1e-9:
+        return f"{value:g}"
+    return "10" + str(int(round(exponent))).translate(_SUPERSCRIPT)
+
+
 def _log_axis(ax, values) -> None:
     """A log y axis for ``values`` (non-positive and non-finite ones left out). A run that diverges
     (W of 1e280 with the linear convergence function) spans hundreds of decades, where
     matplotlib's own log locator overflows: there the ticks are every k-th decade, at most nine."""
     ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(FuncFormatter(_decade))
     values = np.asarray(values, dtype=float).ravel()
     values = values[np.isfinite(values) & (values > 0)]
     if not len(values):
