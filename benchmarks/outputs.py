@@ -4,9 +4,11 @@ default outputs, and a 1000-robot DMPC run (the law alone, 40 s) for its report.
     python benchmarks/outputs.py [--repeats 3] [--robots 1000] [--docs]
 
 For quad-8: the whole ``curvetrack run quad-8`` process (wall, a subprocess), its loop (the run's
-``wall_time_s``), the figures (``RunResult.plot``) and report.html (``RunResult.report``) of the
-saved run, each the median of ``--repeats`` in this process after one warm-up, and the process's
-real-time factor (80 s over its wall time). For the 1000 robots: report.html's time and size.
+``wall_time_s``), the figures (``RunResult.plot``, and each figure alone) and report.html
+(``RunResult.report``) of the saved run, trajectory.npz written stored and compressed, each the
+median of ``--repeats`` in this process after one warm-up, and the process's real-time factor (80 s
+over its wall time); one evaluation of the curve's surfaces at 64 points through ``Mapped`` and
+through CasADi's own call. For the 1000 robots: report.html's time and size.
 """
 
 from __future__ import annotations
@@ -30,6 +32,55 @@ def timed(call, repeats: int) -> float:
         call()
         values.append(time.perf_counter() - began)
     return statistics.median(values)
+
+
+def per_figure(run, folder: Path, repeats: int) -> dict:
+    """Each of the cascade's three figures alone (views/plots.py draws them in plot_cascade_run)."""
+    from curvetrack.views import plots
+
+    return {"trajectories_3d.png": timed(lambda: plots._quad_trajectories(
+                run, folder / "t.png", plots._curve_at_both_ends(run), "t"), repeats),
+            "W.png": timed(lambda: plots._quad_W(run, folder / "w.png"), repeats),
+            "inputs.png": timed(lambda: plots._quad_inputs(run, folder / "i.png"), repeats)}
+
+
+def npz_costs(run, folder: Path, repeats: int) -> tuple[float, float, tuple[int, int]]:
+    """trajectory.npz written as the runs write it (stored) and compressed: seconds, and sizes."""
+    import numpy as np
+
+    from curvetrack.storage import write_npz_atomic
+
+    stored_path, compressed_path = folder / "stored.npz", folder / "compressed.npz"
+
+    def compressed_write():
+        with open(compressed_path, "wb") as handle:
+            np.savez_compressed(handle, **run.arrays)
+
+    stored = timed(lambda: write_npz_atomic(stored_path, **run.arrays), repeats)
+    compressed = timed(compressed_write, repeats)
+    return stored, compressed, (stored_path.stat().st_size, compressed_path.stat().st_size)
+
+
+def mapped_costs(run, calls: int = 2000) -> tuple[float, float]:
+    """One evaluation of the curve's surfaces at 64 points: ``Mapped`` (CasADi's in-place buffers)
+    against CasADi's own call of the same map with matrices converted both ways."""
+    import numpy as np
+
+    from curvetrack.codegen import Mapped
+    from curvetrack.curves.spatial import space_curve_from_expressions
+
+    curve = space_curve_from_expressions(run.scenario["curve"]["alpha1"], run.scenario["curve"]["alpha2"])
+    points, times = np.random.default_rng(0).uniform(-2, 2, (64, 3)), np.zeros((64, 1))
+    mapped, direct = Mapped(curve._function), curve._function.map(64)
+    results = {}
+    for name, call in (("buffered", lambda: mapped(points, times)),
+                       ("direct", lambda: np.asarray(direct(points.T, times.T)).T)):
+        call()
+        began = time.perf_counter()
+        for _ in range(calls):
+            call()
+        results[name] = (time.perf_counter() - began) / calls
+    return results["buffered"], results["direct"]
 
 
 def main() -> None:
@@ -58,7 +109,15 @@ def main() -> None:
         print(f"| whole process, default outputs | {whole:.2f} ({80.0 / whole:.1f}x real time) |")
         print(f"| its loop (wall_time_s) | {run.metrics.wall_time_s:.2f} |")
         print(f"| figures | {figures:.3f} |")
+        for name, seconds in per_figure(run, scratch / "figures", args.repeats).items():
+            print(f"| &nbsp;&nbsp;{name} | {seconds:.3f} |")
         print(f"| report.html | {report:.3f} |")
+        stored, compressed, sizes = npz_costs(run, scratch, args.repeats)
+        print(f"| trajectory.npz stored ({sizes[0] / 1e6:.1f} MB; compressed: {sizes[1] / 1e6:.1f} MB, "
+              f"{compressed:.3f} s) | {stored:.3f} |")
+        buffered, direct = mapped_costs(run)
+        print(f"\nThe curve's surfaces at 64 points, one call: {1e6 * buffered:.1f} µs through `Mapped`'s buffers, "
+              f"{1e6 * direct:.1f} µs through CasADi's own call.")
         big = scratch / "big"
         subprocess.run([sys.executable, "-m", "curvetrack.cli", "run", "dmpc-distributed-small", "--out", str(big), "-q",
                         "--no-plots", "--no-report", "--set", f"robots.count={args.robots}", "--set", 'mpc.mode="none"',

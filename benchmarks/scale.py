@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -34,8 +35,6 @@ COUNTS = (100, 300, 1000, 3000, 10_000, 30_000, 100_000)
 def _resident_mb() -> float:
     with open("/proc/self/statm") as handle:
         pages = int(handle.read().split()[1])
-    import os
-
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
@@ -58,7 +57,8 @@ def one(count: int, cycles: int) -> dict:
     return {"robots": count, "cycles": config.cycles, "s_per_cycle": trace.wall_time_s / config.cycles,
             "peak_mb": peak, "baseline_mb": baseline, "above_baseline_mb": peak - baseline,
             "mean_neighbours": float(trace.neighbour_counts.mean()), "threads": backend.threads,
-            "colliding_pairs": len(trace.collision_pairs)}
+            "colliding_pairs": len(trace.collision_pairs),
+            "max_iter_share": trace.solve_status.count("max_iter") / max(len(trace.solve_status), 1)}
 
 
 def slope(x, y) -> float:
@@ -111,11 +111,12 @@ def main() -> None:
               f"box scaled by √(N/12)), fast backend, up to {rows[0]['threads']} threads; {args.cycles} cycles per "
               f"count after one warm-up cycle, each count in a fresh process; {machine()}.\n")
         print("| robots | s per MPC cycle | µs per robot and cycle | peak memory [MB] | above the baseline [MB] "
-              "| mean neighbours |")
-        print("|---|---|---|---|---|---|")
+              "| mean neighbours | solves at max_iter |")
+        print("|---|---|---|---|---|---|---|")
         for r in rows:
             print(f"| {r['robots']:,} | {r['s_per_cycle']:.4f} | {1e6 * r['s_per_cycle'] / r['robots']:.1f} | "
-                  f"{r['peak_mb']:.0f} | {r['above_baseline_mb']:.0f} | {r['mean_neighbours']:.2f} |")
+                  f"{r['peak_mb']:.0f} | {r['above_baseline_mb']:.0f} | {r['mean_neighbours']:.2f} | "
+                  f"{100 * r.get('max_iter_share', 0.0):.2g} % |")
         big = [r for r in rows if r["robots"] >= 1000]
         if len(big) >= 2:
             n = [r["robots"] for r in big]

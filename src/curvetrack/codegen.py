@@ -46,7 +46,7 @@ class Mapped:
     outputs are (N, m) arrays. The mapped function is built once per N, with buffers that CasADi
     reads and writes in place (``Function.buffer``: a row-major (N, k) array is the column-major
     (k, N) matrix the map takes), so a call copies its arguments in and its results out and
-    converts nothing (a tenth of the time of a call through CasADi's matrices for 64 robots).
+    converts nothing (a fraction of a call through CasADi's matrices: ``benchmarks/outputs.py``).
     """
 
     KEEP = 16  # robot counts whose map and buffers are kept

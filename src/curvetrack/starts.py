@@ -10,15 +10,16 @@ import numpy as np
 
 from curvetrack.params import ScenarioError
 
-__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "DENSE_PAIRS"]
+__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "all_pairs", "DENSE_PAIRS"]
 
-# Up to this many points every pair is measured: as fast as a k-d tree for so few (both about
-# 10 us), and SciPy is not imported (a third of a second at the start of a small run).
+# Up to this many points every pair is measured: no slower than a k-d tree for so few, and SciPy
+# is not imported (`python -X importtime -c "import scipy.spatial"`: about a third of a second).
 DENSE_PAIRS = 16
 
 
-@lru_cache(maxsize=32)
-def _all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+@lru_cache(maxsize=64)
+def all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows and columns of the pairs i < j of n points (cached)."""
     return np.triu_indices(n, 1)
 
 
@@ -27,7 +28,7 @@ def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:
     measured up to ``DENSE_PAIRS`` points (in the order of i, then j), a k-d tree beyond."""
     points = np.asarray(points, dtype=float)
     if len(points) <= DENSE_PAIRS:
-        rows, cols = _all_pairs(len(points))
+        rows, cols = all_pairs(len(points))
         offset = points[rows] - points[cols]
         within = np.einsum("pk,pk->p", offset, offset) <= distance * distance
         return np.column_stack([rows[within], cols[within]])

@@ -80,8 +80,8 @@ def write_json_atomic(path: str | Path, data: Any) -> None:
 
 def write_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
     """An npz (``np.load`` reads it), atomically. Not compressed: a run's float trajectories
-    compress by about a fifth (quad-8, 80 s: 9.9 MB to 8.0 MB), and compressing them took 0.3 s,
-    half as long as that run's loop."""
+    compress by about a fifth (quad-8, 80 s: 9.9 MB to 8.0 MB), and compressing them takes more
+    than half as long as that run's loop (``benchmarks/outputs.py``)."""
     with atomic_path(path) as temporary:
         with open(temporary, "wb") as handle:
             np.savez(handle, **arrays)

@@ -408,32 +408,27 @@ class FastBackend:
         # buffers the arguments are copied into): built once, their pointers kept
         key = (id(problem), count, threads)
         with self._agent_lock:  # one call at a time through a batch size's buffers
-            return self._solve_agents(start, library, problem, key, count, M, threads, x0, y, z, theta0, counts, fixed,
-                                      obstacles)
-
-    def _solve_agents(self, start, library, problem, key, count, M, threads, x0, y, z, theta0, counts, fixed,
-                      obstacles) -> BatchSolution:
-        call = self._agent_args.get(key)
-        if call is None or call.problem is not problem:
-            call = self._agent_args[key] = _AgentCall.build(self, problem, count, M, threads)
-        np.add(counts, 1, out=call.mb, casting="unsafe")
-        if fixed is None:
-            call.held.fill(0)
-        else:
-            np.copyto(call.held, fixed, casting="unsafe")
-        for buffer, values in zip(call.inputs, (x0, y, z, theta0)):
-            np.copyto(buffer, values, casting="unsafe")
-        call.theta.fill(0.0)
-        tail = call.tail
-        if obstacles is not None:  # obstacles known to this call only: fresh arrays
-            layout = self._layout(problem)
-            O, K = layout.obstacle_count, layout.ints[0]
-            ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
-            ocen[:, :O] = obstacles[0]
-            ow[:, 0, :O] = obstacles[1]
-            tail = (*tail[:-2], ocen.ctypes.data, ow.ctypes.data)
-        library.ct_solve_local(count, *call.head, *call.middle, *tail)
-        theta, cost, status, iterations = (a.copy() for a in (call.theta, call.cost, call.status, call.iterations))
+            call = self._agent_args.get(key)
+            if call is None or call.problem is not problem:
+                call = self._agent_args[key] = _AgentCall.build(self, problem, count, M, threads)
+            np.add(counts, 1, out=call.mb, casting="unsafe")
+            if fixed is None:
+                call.held.fill(0)
+            else:
+                np.copyto(call.held, fixed, casting="unsafe")
+            for buffer, values in zip(call.inputs, (x0, y, z, theta0)):
+                np.copyto(buffer, values, casting="unsafe")
+            call.theta.fill(0.0)
+            tail = call.tail
+            if obstacles is not None:  # obstacles known to this call only: fresh arrays
+                layout = self._layout(problem)
+                O, K = layout.obstacle_count, layout.ints[0]
+                ocen, ow = np.zeros((count, max(O, 1), K + 1, 2)), np.zeros((count, M, max(O, 1)))
+                ocen[:, :O] = obstacles[0]
+                ow[:, 0, :O] = obstacles[1]
+                tail = (*tail[:-2], ocen.ctypes.data, ow.ctypes.data)
+            library.ct_solve_local(count, *call.head, *call.middle, *tail)
+            theta, cost, status, iterations = (a.copy() for a in (call.theta, call.cost, call.status, call.iterations))
         finite = np.isfinite(theta).all(axis=1) & np.isfinite(cost)
         success = (status == 0) & finite
         if success.all():

@@ -413,7 +413,7 @@ static int solve_one(Ctx* c, const double* th0, const double* lb, const double* 
          * without the last derivative evaluation. It is taken without the line search: the cost's
          * decrease over such a step (~|g| step_tol) can be below the cost's rounding (robots
          * hundreds of metres from the origin round their pair distances to ~1e-13 m), and a search
-         * that cannot see it halves the step again and again (1.6 % of the 100,000-robot bench's
+         * that cannot see it halves the step again and again (0.8 % of the 100,000-robot bench's
          * solves ran out of iterations so, benchmarks/scale.py). */
         if (!shifted && !clipped && step_norm <= step_tol) {
             for (int v = 0; v < n; ++v) th[v] += dir[v];

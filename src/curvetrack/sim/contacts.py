@@ -13,21 +13,15 @@ at once up to ``DENSE`` robots; beyond, a k-d tree finds the pairs within the bo
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
+
+from curvetrack.starts import all_pairs
 
 __all__ = ["DENSE", "DIRECT", "ContactLog", "ObstacleLog", "block_closest"]
 
 DENSE = 64  # up to this many robots all pairs are cheaper than building a k-d tree
 DIRECT = 20000  # up to this many pair-steps per call every pair is checked at every step directly
 _MARGIN = 1e-9  # m: bounds widened by this so that round-off never drops a pair that matters
-
-
-@lru_cache(maxsize=64)
-def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Rows and columns of the pairs i < j of n robots."""
-    return np.triu_indices(n, 1)
 
 
 def _distances(flat: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -43,7 +37,7 @@ def _candidates(flat: np.ndarray, ends: np.ndarray, contact: float) -> tuple[np.
     last = flat[-1]
     reach = np.sqrt(np.einsum("tnk,tnk->tn", flat - last, flat - last)).max(axis=0)  # (N,)
     if n <= DENSE:
-        rows, cols = _pairs(n)
+        rows, cols = all_pairs(n)
         distance = _distances(last[None], rows, cols)[0]
         best = int(np.argmin(distance))
         # Every block's closest is at most this pair's distance at that block's end.
@@ -71,7 +65,7 @@ def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np
         return np.full(blocks, np.inf), np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
     flat = positions.reshape(blocks * steps, n, -1)
     if n * (n - 1) // 2 * blocks * steps <= DIRECT:  # few pairs: every pair at every step, at once
-        rows, cols = _pairs(n)
+        rows, cols = all_pairs(n)
     else:
         rows, cols = _candidates(flat, np.arange(1, blocks + 1) * steps - 1, contact)
     distance = _distances(flat, rows, cols)  # (B S, C)
