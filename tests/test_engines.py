@@ -161,6 +161,26 @@ def test_one_compiled_call_runs_a_field_period_for_many_vehicles_and_threads_agr
     assert one.position.shape == (51, 64, 3)
 
 
+def test_the_build_for_this_processor_rounds_as_the_portable_build(tmp_path, monkeypatch):
+    """-march=native with no fused multiply-add: bit for bit the portable build's cascade; both
+    cached under their own keys; a compiler that refuses -march=native gives the portable build."""
+    import curvetrack.codegen as codegen
+
+    monkeypatch.setenv("CURVETRACK_CACHE", str(tmp_path / "cache"))
+    config = _config("scenarios/quad-4.toml", "model", duration=0.3)
+    host = simulate_cascade(config, CompiledEngine(threads=1))
+    monkeypatch.setenv("CURVETRACK_PORTABLE", "1")
+    portable = simulate_cascade(config, CompiledEngine(threads=1))
+    np.testing.assert_array_equal(host.position, portable.position)
+    np.testing.assert_array_equal(host.thrust, portable.thrust)
+    assert len(list((tmp_path / "cache").glob("cascade_*.so"))) == 2
+    monkeypatch.delenv("CURVETRACK_PORTABLE")
+    monkeypatch.setattr(codegen, "HOST_FLAGS", ("-fno-such-option-anywhere",))
+    refused = simulate_cascade(config, CompiledEngine(threads=1))
+    assert refused.engine == "compiled"
+    np.testing.assert_array_equal(refused.position, portable.position)
+
+
 def test_a_missing_c_source_falls_back_to_the_mapped_engine(tmp_path, monkeypatch):
     """An install without a C source (or an unreadable one) is a CompileError like a missing
     compiler: the cascade warns and runs mapped, with the same result."""

@@ -32,6 +32,11 @@ __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_th
            "threads_for", "FreeCores", "require_compiler", "joint_cse", "shared_reciprocals"]
 
 FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-shared", "-fPIC", "-std=c99", "-fopenmp")
+# For the processor the library is built on (its vector units: the cascade's engine 25-30 % faster,
+# benchmarks/cascade_breakdown.py), with no fused multiply-add, so every operation rounds as the
+# portable build's does. The cache key holds the processor (:func:`_processor`); a compiler that
+# does not know -march=native builds with FLAGS alone. $CURVETRACK_PORTABLE=1: FLAGS alone.
+HOST_FLAGS = ("-march=native", "-ffp-contract=off")
 KERNEL_HEADER = Path(__file__).with_name("kernel.h")  # what every driver includes (#include "kernel.h")
 
 
@@ -275,17 +280,39 @@ def compile_library(prefix: str, functions: list[ca.Function], sources: tuple[Pa
         generator.add(function)
     model = "".join(f"#define {name} {value}\n" for name, value in sorted((defines or {}).items())) + generator.dump()
     compiler = require_compiler()
-    digest = hashlib.sha256("\0".join([model, *texts, compiler, *FLAGS, "one unit"]).encode()).hexdigest()[:24]
+    host = () if os.environ.get("CURVETRACK_PORTABLE", "") not in ("", "0") else HOST_FLAGS
+    key = [model, *texts, compiler, *FLAGS, "one unit", *host, _processor() if host else ""]
+    digest = hashlib.sha256("\0".join(key).encode()).hexdigest()[:24]
     target = cache_dir() / f"{prefix}_{digest}.so"
     if target.exists():
         return target
     try:
-        return _build(target, model, sources, compiler, prefix)
+        return _build(target, model, sources, compiler, prefix, host)
     except OSError as error:  # an unwritable cache, a full disk
         raise CompileError(f"cannot build {prefix} in {target.parent}: {error} (set CURVETRACK_CACHE)") from None
 
 
-def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, prefix: str) -> Path:
+def _processor() -> str:
+    """What identifies this processor's instruction set (a library built with -march=native runs
+    on it): the model and the flags of /proc/cpuinfo's first processor, else the platform's."""
+    import platform
+
+    try:
+        lines = Path("/proc/cpuinfo").read_text(encoding="utf-8", errors="replace").splitlines()
+    except OSError:
+        lines = []
+    wanted = ("model name", "flags", "features", "cpu part", "cpu implementer", "isa")
+    found = {}
+    for line in lines:
+        name, _, value = line.partition(":")
+        name = name.strip().lower()
+        if name in wanted and name not in found:
+            found[name] = value.strip()
+    return f"{platform.machine()}|{platform.processor()}|" + "|".join(f"{k}={v}" for k, v in sorted(found.items()))
+
+
+def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, prefix: str,
+           host: tuple[str, ...] = ()) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as work:
         model_file = Path(work) / f"{prefix}_model.c"
@@ -296,7 +323,9 @@ def _build(target: Path, model: str, sources: tuple[Path, ...], compiler: str, p
         unit.write_text("".join(f'#include "{Path(s).resolve().as_posix()}"\n' for s in (model_file, *sources)))
         built = Path(work) / target.name
         command = [compiler, *FLAGS, f"-I{KERNEL_HEADER.parent}", str(unit), "-o", str(built), "-lm"]
-        done = subprocess.run(command, capture_output=True, text=True)
+        done = subprocess.run(command[:2] + list(host) + command[2:], capture_output=True, text=True)
+        if done.returncode != 0 and host:  # a compiler without -march=native: the portable build
+            done = subprocess.run(command, capture_output=True, text=True)
         if done.returncode != 0:
             first = (done.stderr.strip().splitlines() or ["(no output)"])[0]
             raise CompileError(f"compiling {prefix} failed: {first}")
