@@ -30,15 +30,24 @@ def _distances(flat: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarr
     return np.sqrt(np.einsum("tpk,tpk->tp", diff, diff))
 
 
+def _reach(flat: np.ndarray, last: np.ndarray) -> np.ndarray:
+    """An upper bound of each robot's distance from its ``last`` position over the steps of
+    ``flat`` (T, N, d): to the farthest corner of the box its positions span (N,)."""
+    far = np.maximum(flat.max(axis=0) - last, last - flat.min(axis=0))
+    return np.sqrt(np.einsum("nk,nk->n", far, far))
+
+
 def _candidates(flat: np.ndarray, ends: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray]:
     """The pairs (rows, cols) that may be some block's closest or in contact at some step, of
     positions ``flat`` (T, N, d) whose blocks end at the step indices ``ends``."""
     n = flat.shape[1]
     last = flat[-1]
-    reach = np.sqrt(np.einsum("tnk,tnk->tn", flat - last, flat - last)).max(axis=0)  # (N,)
+    reach = _reach(flat, last)
     if n <= DENSE:
+        from scipy.spatial.distance import pdist  # in the pairs' order (i < j, by i then j)
+
         rows, cols = all_pairs(n)
-        distance = _distances(last[None], rows, cols)[0]
+        distance = pdist(last)
         best = int(np.argmin(distance))
         # Every block's closest is at most this pair's distance at that block's end.
         bound = _distances(flat[ends], rows[best : best + 1], cols[best : best + 1]).max()
@@ -70,11 +79,14 @@ def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np
         rows, cols = _candidates(flat, np.arange(1, blocks + 1) * steps - 1, contact)
     distance = _distances(flat, rows, cols)  # (B S, C)
     touching = distance < contact
+    closest = distance.reshape(blocks, -1).min(axis=1)
+    if not touching.any():
+        return closest, np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
     hit = np.nonzero(touching.any(axis=0))[0]
     pairs = np.column_stack([rows[hit], cols[hit]]).astype(int)
     order = np.lexsort((pairs[:, 1], pairs[:, 0]))
     first = np.argmax(touching[:, hit], axis=0)
-    return distance.reshape(blocks, -1).min(axis=1), pairs[order], first[order]
+    return closest, pairs[order], first[order]
 
 
 class _FirstContacts:
