@@ -14,7 +14,8 @@ from typing import Annotated, Any
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 __all__ = ["Params", "ScenarioError", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
-           "Int", "whole_multiple", "MAX_MAGNITUDE", "MIN_POSITIVE", "Length"]
+           "Int", "whole_multiple", "MAX_MAGNITUDE", "MIN_POSITIVE", "Length", "MAX_TEXT", "Text", "Name",
+           "control_characters"]
 
 # strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
 # No quantity of these systems needs a magnitude beyond MAX_MAGNITUDE; larger ones (1e308)
@@ -52,8 +53,47 @@ PositiveVector3 = tuple[PositiveFloat, PositiveFloat, PositiveFloat]
 
 
 def Int(**rules: Any):  # noqa: N802 - reads as a type in annotations
-    """A strict integer with pydantic ``Field`` rules (``gt``, ``le``, ...)."""
+    """A strict integer with pydantic ``Field`` rules (``gt``, ``le``, ...); its magnitude at
+    most MAX_MAGNITUDE unless the rules bound it more tightly (seeds too: docs/reference/limits.md)."""
+    if not {"le", "lt"} & set(rules):
+        rules["le"] = int(MAX_MAGNITUDE)
+    if not {"ge", "gt"} & set(rules):
+        rules["ge"] = -int(MAX_MAGNITUDE)
     return Annotated[int, Field(strict=True, **rules)]
+
+
+# Text a user writes (expressions, names, descriptions): at most MAX_TEXT characters, and none
+# of the characters that drive a terminal or reorder what it shows (C0 and C1 controls, DEL, the
+# bidirectional overrides) — a name is printed, and "\x1b]0;...\x07" would retitle the window.
+MAX_TEXT = 10000
+_BIDI = {0x200E, 0x200F, 0x202A, 0x202B, 0x202C, 0x202D, 0x202E, 0x2066, 0x2067, 0x2068, 0x2069}
+
+
+def control_characters(text: str, allowed: str = "") -> list[str]:
+    """The control characters of ``text`` (but those in ``allowed``), as escapes: ["\\x1b"]."""
+    found = []
+    for char in text:
+        code = ord(char)
+        if char not in allowed and (code < 0x20 or 0x7F <= code <= 0x9F or code in _BIDI):
+            escape = char.encode("unicode_escape").decode("ascii") if code < 0x100 else f"\\u{code:04x}"
+            if escape not in found:
+                found.append(escape)
+    return found
+
+
+def _text(allowed: str):
+    def check(value: str) -> str:
+        bad = control_characters(value, allowed)
+        if bad:
+            raise ValueError(f"holds control characters ({', '.join(bad)}); "
+                             + ("only tabs and line breaks are allowed" if allowed else "a name is one line of text"))
+        return value
+
+    return AfterValidator(check)
+
+
+Text = Annotated[str, Field(strict=True, max_length=MAX_TEXT), _text("\t\n\r")]  # descriptions, expressions
+Name = Annotated[str, Field(strict=True, max_length=MAX_TEXT), _text("")]  # one line: names, labels
 
 
 def whole_multiple(value: float, unit: float, tolerance: float = 1e-9) -> bool:

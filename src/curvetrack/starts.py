@@ -44,10 +44,11 @@ def starts_in_contact(positions, radius: float) -> str | None:
     if len(points) < 2:
         return None
     pairs = pairs_within(points, 2 * radius)
-    if not len(pairs):
+    gaps = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1) if len(pairs) else np.zeros(0)
+    if not len(pairs) or gaps.min() >= 2 * radius:  # exactly 2 radius apart: touching, not in contact
         return None
-    i, j = sorted(int(k) for k in pairs[np.argmin(np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1))])
-    gap = float(np.linalg.norm(points[i] - points[j]))
+    i, j = sorted(int(k) for k in pairs[np.argmin(gaps)])
+    gap = float(gaps.min())
     return (f"positions: robots {i} and {j} start {gap:.3g} m apart, closer than 2 radius = {2 * radius:g} m "
             "(in collision)")
 

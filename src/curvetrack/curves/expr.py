@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 #: Longest expression accepted, in characters.
-MAX_LENGTH = 4000
+MAX_LENGTH = 10000  # as every text a user writes (params.MAX_TEXT, docs/reference/limits.md)
 #: Deepest nesting of the parse tree accepted (parentheses, unary signs, calls).
 MAX_DEPTH = 100
 #: Largest absolute value of a literal exponent (``x**400`` overflows doubles near |x| = 6).

@@ -19,7 +19,7 @@ from pydantic import Field, field_validator, model_validator
 
 from curvetrack.curves.expr import ExpressionError, parse
 from curvetrack.obstacles.geometry import Body, surface_distance
-from curvetrack.params import FiniteFloat, Params, PositiveFloat
+from curvetrack.params import FiniteFloat, Name, Params, PositiveFloat
 
 __all__ = ["blocked_share", "ObstacleTable", "ObstaclesSettings", "Obstacles", "build_obstacles", "MAX_OBSTACLES", "MAX_VERTICES"]
 
@@ -52,7 +52,7 @@ class ObstacleTable(Params):
     ``name`` for the figures and reports (default "obstacle k")."""
 
     shape: Shape
-    name: Optional[str] = Field(None, max_length=100)
+    name: Optional[Name] = Field(None, max_length=100)
     center: Optional[list[FiniteFloat]] = None
     radius: Optional[PositiveFloat] = None
     vertices: Optional[list[tuple[FiniteFloat, FiniteFloat]]] = Field(None, max_length=MAX_VERTICES)

@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Optional
+from typing import Optional
 
 import numpy as np
-from pydantic import Field
 
 from curvetrack.curves.expr import ExpressionError, parse
 from curvetrack.params import (
     FiniteFloat,
     Int,
+    Name,
     NonNegativeFloat,
     Params,
     PositiveFloat,
     ScenarioError,
     StrictBool,
+    Text,
 )
 from curvetrack.obstacles import MAX_OBSTACLES, PLANAR, SPATIAL, ObstaclesSettings, ObstacleTable, build_obstacles
 from curvetrack.safety.barrier import SafetySettings
@@ -25,16 +26,15 @@ __all__ = ["Table", "Header", "Text", "Starts", "expression", "sample_positions"
            "ScenarioError", "SafetyTable", "check_safety_margin", "ObstacleTable", "ObstaclesTable", "check_obstacles",
            "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Int"]
 
-Text = Annotated[str, Field(strict=True, max_length=10000)]
 Table = Params  # every table forbids unknown keys; every number has its rule
 
 
 class Header(Table):
     """The keys every scenario file has besides its tables."""
 
-    name: Optional[str] = None
-    description: Optional[str] = None
-    seed: Int(ge=0) = 0
+    name: Optional[Name] = None
+    description: Optional[Text] = None
+    seed: Int(ge=0) = 0  # at most 1e9, as every number
 
 
 def expression(text: str, variables: tuple[str, ...]) -> str:

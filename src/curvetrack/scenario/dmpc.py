@@ -328,7 +328,14 @@ class DmpcScenario(Header):
             raise ValueError(f"duration: {self.duration} s is not a whole number of dt = {self.mpc.dt} s cycles")
         if self.robots.positions is None and self.robots.start_box is None:
             raise ValueError("robots: give 'positions' or 'start_box'")
+        failed: dict[int, int] = {}
         for k, fault in enumerate(self.fault):
+            if fault.robot in failed:  # which would win is no rule anyone could guess: one fault per robot
+                first = self.fault[failed[fault.robot]]
+                raise ValueError(f'fault.robot: items {failed[fault.robot]} and {k} both fail robot {fault.robot} '
+                                 f'("{first.kind}" at {first.at:g} s, "{fault.kind}" at {fault.at:g} s): give each robot '
+                                 'one fault')
+            failed[fault.robot] = k
             if fault.robot >= self.robots.count:
                 raise ValueError(f"fault.robot: item {k}: robot {fault.robot} does not exist (robots 0.."
                                  f"{self.robots.count - 1})")

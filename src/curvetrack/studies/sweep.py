@@ -41,6 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from curvetrack.experiments.budget import BudgetError, check_budget
 from curvetrack.experiments.kind import Experiment, Row, experiment_for
+from curvetrack.params import Int, Name, Text
 from curvetrack.scenario.load import (
     ScenarioError,
     apply_overrides,
@@ -64,10 +65,10 @@ class _Series(BaseModel):
 
 class _SweepFile(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    name: Optional[str] = None
-    description: Optional[str] = None
-    base: str
-    seed: int = Field(default=0, ge=0, strict=True)
+    name: Optional[Name] = None
+    description: Optional[Text] = None
+    base: Text
+    seed: Int(ge=0) = 0
     grid: dict[str, list[Any]] = {}
     set: dict[str, Any] = {}
     series: list[_Series] = Field(min_length=1)
