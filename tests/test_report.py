@@ -115,9 +115,14 @@ def test_a_sweeps_report_lists_every_configuration(tmp_path, run_main):
 def test_reports_refuse_what_is_not_a_run_or_a_sweep(tmp_path, run_main):
     code, _, err = run_main(["report", str(tmp_path)])
     assert code == 2 and "neither a run" in err and not (tmp_path / "report.html").exists()
+    from curvetrack.scenario.load import load_scenario
+
     (tmp_path / "metrics.json").write_text("{}")
     (tmp_path / "scenario.json").write_text('{"kind": "dmpc"}')
     (tmp_path / "trajectory.npz").write_bytes(b"not an npz")
+    code, _, err = run_main(["report", str(tmp_path)])
+    assert code == 2 and "scenario.json: damaged (curve:" in err and len(err.strip().splitlines()) == 1
+    (tmp_path / "scenario.json").write_text(json.dumps(load_scenario(SMALL).model_dump(mode="json")))
     code, _, err = run_main(["report", str(tmp_path)])
     assert code == 2 and "trajectory.npz" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "report.html").exists()

@@ -17,7 +17,7 @@ from typing import Annotated, List, Optional
 import typer
 
 from curvetrack.codegen import CompileError
-from curvetrack.console import Interrupts, Progress
+from curvetrack.console import Interrupts, Progress, echo, printable
 from curvetrack.params import ScenarioError
 from curvetrack.scenario.load import load_scenario
 
@@ -63,12 +63,13 @@ RunName = Annotated[Optional[str], typer.Option("--run", help="Run name in the k
 
 
 def _fail(message: str) -> None:
-    typer.echo(f"curvetrack: error: {message}", err=True)
+    """One line (control characters and line breaks of a user's text escaped), exit 2."""
+    echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
     raise typer.Exit(code=2)
 
 
 def _warn(text: str) -> None:
-    typer.echo(f"curvetrack: warning: {text}", err=True)
+    echo(f"curvetrack: warning: {printable(text, lines=False)}", err=True)
 
 
 def _user_errors():
@@ -113,10 +114,10 @@ def _execute(scenario: str, sets: List[str], out: str, label: str, plots: bool =
                              warn=_warn, progress=interrupts.progress(progress), should_stop=interrupts,
                              saving=interrupts.saving, **simulation)
         except NothingFinished:
-            typer.echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
+            echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
             raise typer.Exit(code=130) from None
     if result.metrics.interrupted:
-        typer.echo(f"interrupted at t = {result.metrics.duration:g} s; the finished cycles are saved in {out}/", err=True)
+        echo(f"interrupted at t = {result.metrics.duration:g} s; the finished cycles are saved in {out}/", err=True)
         raise typer.Exit(code=130)
     if interrupts.requested:  # Ctrl-C while saving, after the last cycle: the run is complete and saved
         raise typer.Exit(code=130)
@@ -143,25 +144,25 @@ def run(
     except _user_errors() as error:
         _fail(str(error))
     if quiet:
-        typer.echo(str(out_dir))
+        echo(str(out_dir))
         return
-    typer.echo(result.summary())
-    typer.echo(_written(out_dir, plots, report))
+    echo(result.summary())
+    echo(_written(out_dir, plots, report))
 
 
 @app.command()
 def demo(out: Annotated[str, typer.Option("--out", "-o", help="Output directory.")] = "runs/demo") -> None:
     """The 12-robot distributed DMPC on the small quartic curve (Sec. 5.2), 40 s: the shipped
     dmpc-distributed-small scenario."""
-    typer.echo("curvetrack demo: 12 robots, distributed MPC (ADMM, 5 iterations), small quartic curve, 40 s")
+    echo("curvetrack demo: 12 robots, distributed MPC (ADMM, 5 iterations), small quartic curve, 40 s")
     try:
         result, _ = _execute("dmpc-distributed-small", ['name="demo"'], out, "demo")
     except _user_errors() as error:
         _fail(str(error))
-    typer.echo(result.summary())
-    typer.echo(f"wrote {out}/: metrics.json, trajectory.npz, trajectories.png, W.png, solve_time.png, theta.png, "
+    echo(result.summary())
+    echo(f"wrote {out}/: metrics.json, trajectory.npz, trajectories.png, W.png, solve_time.png, theta.png, "
                "report.html")
-    typer.echo(f"open {Path(out).resolve() / 'report.html'} in a browser to watch the run")
+    echo(f"open {Path(out).resolve() / 'report.html'} in a browser to watch the run")
 
 
 @app.command("list")
@@ -170,9 +171,9 @@ def list_command() -> None:
     from curvetrack.scenario.library import data_directory, shipped
 
     for what in ("scenario", "sweep"):
-        typer.echo(f"{what}s ({data_directory(what)}):")
+        echo(f"{what}s ({data_directory(what)}):")
         for name in shipped(what):
-            typer.echo(f"  {name}")
+            echo(f"  {name}")
 
 
 @app.command()
@@ -215,15 +216,15 @@ def sweep(
             check_scheduler(scheduler)
         out_dir = prepare_output(Path("runs") / path.stem if out is None else out, create=False)
         with Progress(f"sweep {path.stem}") as progress:
-            summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=typer.echo,
+            summary = run_sweep(spec, out_dir, scheduler=scheduler, workers=workers, progress=progress, echo=echo,
                                 failures=failures)
     except _user_errors() as error:
         _fail(str(error))
     except KeyboardInterrupt:
-        typer.echo(f"curvetrack: sweep interrupted; every finished trial is kept in {out_dir}/ (run it again to resume)",
+        echo(f"curvetrack: sweep interrupted; every finished trial is kept in {out_dir}/ (run it again to resume)",
                    err=True)
         raise typer.Exit(code=130) from None
-    typer.echo(summary)
+    echo(summary, lines=True)
     if failures:
         raise typer.Exit(code=1)
 
@@ -266,23 +267,23 @@ def tune(
         out_dir = prepare_output(Path("runs") / f"tune-{Path(spec.source).stem}" if out is None else out, create=False)
         study_path = Path(study) if study is not None else out_dir / "study.db"
         with Progress(f"tune {spec.name}") as progress:
-            outcome = run_tune(spec, out_dir, study_path, workers=workers, echo=typer.echo, progress=progress)
+            outcome = run_tune(spec, out_dir, study_path, workers=workers, echo=echo, progress=progress)
     except _user_errors() as error:
         _fail(str(error))
     except KeyboardInterrupt:
-        typer.echo(f"curvetrack: tune interrupted; every finished trial is kept in {out_dir}/ (run the same command "
+        echo(f"curvetrack: tune interrupted; every finished trial is kept in {out_dir}/ (run the same command "
                    "again to resume)", err=True)
         raise typer.Exit(code=130) from None
     if outcome.chosen is None:
-        typer.echo("no feasible trial: every setting tried collided; nothing chosen")
+        echo("no feasible trial: every setting tried collided; nothing chosen")
         raise typer.Exit(code=1)
-    typer.echo(f"chosen: trial {outcome.chosen}: " + ", ".join(f"{k} = {v}" for k, v in outcome.params.items()))
+    echo(f"chosen: trial {outcome.chosen}: " + ", ".join(f"{k} = {v}" for k, v in outcome.params.items()))
     for label, score in (("tuning seeds", outcome.tuning), ("held-out seeds", outcome.held_out),
                          ("base, held-out seeds", outcome.base_held_out)):
         if score is not None:
-            typer.echo(f"  {label}: " + ", ".join(f"{k} {v:.4g}" for k, v in score.values.items())
+            echo(f"  {label}: " + ", ".join(f"{k} {v:.4g}" for k, v in score.values.items())
                        + f", collisions {score.collisions} in {score.runs} runs")
-    typer.echo(f"wrote {out_dir}/ (study.db, tune.json, chosen.toml, pareto.png, report.html)")
+    echo(f"wrote {out_dir}/ (study.db, tune.json, chosen.toml, pareto.png, report.html)")
     if outcome.held_out is not None and outcome.held_out.collisions:
         _warn(f"the chosen settings collided on the held-out seeds (collisions {outcome.held_out.collisions} in "
               f"{outcome.held_out.runs} runs): score on more --seeds, or add safety.filter = \"cbf\"")
@@ -321,20 +322,20 @@ def swarm(
 
 
 def _say(text: str) -> None:
-    typer.echo(text, err=True)
+    echo(text, err=True)
 
 
 def _world_summary(result, network: dict, out_dir: str, plots: bool, report: bool, quiet: bool) -> None:
     if quiet:
-        typer.echo(out_dir)
+        echo(out_dir)
         return
-    typer.echo(result.summary())
+    echo(result.summary())
     latency = network["cycle_latency_ms"]
     if latency["median"] is not None:
-        typer.echo(f"cycle latency (states out -> every theta in) median {latency['median']:.1f} ms, p95 "
+        echo(f"cycle latency (states out -> every theta in) median {latency['median']:.1f} ms, p95 "
                    f"{latency['p95']:.1f} ms, max {latency['max']:.1f} ms; missed thetas {network['missed_thetas']}; "
                    f"{network['messages_per_cycle']:.0f} messages and {network['bytes_per_cycle']:.0f} bytes per cycle")
-    typer.echo(_written(out_dir, plots, report, extra=", network.json"))
+    echo(_written(out_dir, plots, report, extra=", network.json"))
 
 
 @app.command()
@@ -396,7 +397,7 @@ def agent(
     except _user_errors() as error:
         _fail(str(error))
     if not quiet:
-        typer.echo(f"agent {robot}: {report['cycles']} cycles, {report['sent']} messages sent, {report['lost']} lost")
+        echo(f"agent {robot}: {report['cycles']} cycles, {report['sent']} messages sent, {report['lost']} lost")
 
 
 @app.command("report")
@@ -418,11 +419,11 @@ def report_command(
     try:
         results = [(directory, curvetrack.load(directory)) for directory in directories]
         if markdown:
-            typer.echo(curvetrack.markdown(results))
+            echo(curvetrack.markdown(results), lines=True)
             return
         for directory, result in results:
             path = result.report(Path(out) if out is not None else directory / "report.html")
-            typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+            echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     except _user_errors() as error:
         _fail(str(error))
     except OSError as error:
@@ -454,7 +455,7 @@ def animate_command(
         result = RunResult.load(run_dir)
         with Progress("animate") as progress:
             path = animate(result, target, fps=fps, speed=speed, colour=colour, links=links, progress=progress)
-    typer.echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
+    echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 
 @contextlib.contextmanager
@@ -483,8 +484,8 @@ def plot(
     with _saved_run(run_dir, f"{run_dir}: cannot write the figures"):
         result = RunResult.load(run_dir)
         paths = result.plot(run_dir)
-    typer.echo(result.summary())
-    typer.echo("redrew " + ", ".join(str(p) for p in paths))
+    echo(result.summary())
+    echo("redrew " + ", ".join(str(p) for p in paths))
 
 
 @app.command()
@@ -512,11 +513,11 @@ def bench(
             _fail(f"--out {out}: cannot create its directory ({error.strerror or error})")
         if out.is_dir():
             _fail(f"--out {out}: is a directory (give a file name)")
-    echo = (lambda _: None) if as_json else (lambda line: typer.echo(line, err=True))
+    echo = (lambda _: None) if as_json else (lambda line: echo(line, err=True))
     report, text = bench_report(quick=quick, contention=contention, echo=echo)
     if out is not None:
         write_json_atomic(out, report)
-    typer.echo(json.dumps(report, indent=2) if as_json else text)
+    echo(json.dumps(report, indent=2) if as_json else text, lines=True)
 
 
 @example_app.command("admm")
@@ -540,11 +541,11 @@ def example_admm(
     plot_admm_example(result, figure)
     info = result.to_json()
     if as_json:
-        typer.echo(json.dumps({**info, "figure": str(figure)}, indent=2))
+        echo(json.dumps({**info, "figure": str(figure)}, indent=2), lines=True)
         return
-    typer.echo(f"rho = {rho:g}, {iterations} iterations: z = ({info['z'][0]:.5f}, {info['z'][1]:.5f}), "
+    echo(f"rho = {rho:g}, {iterations} iterations: z = ({info['z'][0]:.5f}, {info['z'][1]:.5f}), "
                f"true optimum (3.4, 3.2), |z - x*| = {info['error_z']:.2e}")
-    typer.echo(f"figure: {figure}")
+    echo(f"figure: {figure}")
 
 
 def one_line_usage_error(error: BaseException) -> Optional[str]:
@@ -553,7 +554,7 @@ def one_line_usage_error(error: BaseException) -> Optional[str]:
     from typer._click import exceptions as click_errors
 
     if isinstance(error, click_errors.NoArgsIsHelpError):
-        typer.echo(error.ctx.get_help() if error.ctx is not None else "curvetrack --help")
+        echo(error.ctx.get_help() if error.ctx is not None else "curvetrack --help", lines=True)
         sys.exit(0)
     if isinstance(error, click_errors.ClickException):
         message = " ".join(error.format_message().split())
@@ -571,20 +572,20 @@ def main(argv: Optional[List[str]] = None) -> None:
     try:
         code = app(args=argv, standalone_mode=False)
     except KeyboardInterrupt:
-        typer.echo("curvetrack: interrupted", err=True)
+        echo("curvetrack: interrupted", err=True)
         sys.exit(130)
     except Exception as error:  # noqa: BLE001 - the last resort: never a traceback for a user
         message = one_line_usage_error(error)
         if message is not None:
-            typer.echo(f"curvetrack: error: {message}", err=True)
+            echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
             sys.exit(2)
         if os.environ.get("CURVETRACK_DEBUG"):
             raise
         if isinstance(error, _user_errors()):
-            typer.echo(f"curvetrack: error: {error}", err=True)
+            echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
             sys.exit(2)
         first = (str(error).strip().splitlines() or [""])[0]
-        typer.echo(f"curvetrack: internal error: {type(error).__name__}: {first} "
+        echo(f"curvetrack: internal error: {type(error).__name__}: {printable(first, lines=False)} "
                    "(please report it; CURVETRACK_DEBUG=1 shows the traceback)", err=True)
         sys.exit(1)
     sys.exit(code if isinstance(code, int) else 0)

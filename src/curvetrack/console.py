@@ -1,5 +1,5 @@
-"""The terminal side of the command line: a progress bar for long runs, and what Ctrl-C does in
-each phase of a run (:class:`Interrupts`)."""
+"""The terminal side of the command line: what reaches the terminal (:func:`printable`), a
+progress bar for long runs, and what Ctrl-C does in each phase of a run (:class:`Interrupts`)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,28 @@ import sys
 
 import typer
 
-__all__ = ["Progress", "Interrupts"]
+from curvetrack.params import control_characters
+
+__all__ = ["Progress", "Interrupts", "printable", "echo"]
+
+
+def printable(text: str, lines: bool = True) -> str:
+    """``text`` with every control character (C0 and C1, DEL, the bidirectional overrides) shown
+    as its escape, so that a name, a label, a key or a path from a user or a shared run directory
+    cannot drive the terminal (retitle it, colour it, move the cursor) nor, with ``lines`` False,
+    print a line of its own; ``lines``: line breaks kept (text of several lines of ours)."""
+    text = str(text)
+    bad = control_characters(text, "\n" if lines else "")
+    for escape in bad:
+        char = escape.encode("ascii").decode("unicode_escape")
+        text = text.replace(char, escape)
+    return text
+
+
+def echo(text: str = "", err: bool = False, lines: bool = False) -> None:
+    """typer.echo of :func:`printable` text: one line (a path or a name with a line break in it
+    shows it as "\\n"), or ``lines`` for text of several lines of ours (tables, JSON, help)."""
+    typer.echo(printable(text, lines=lines), err=err)
 
 
 class Progress:
@@ -31,7 +52,7 @@ class Progress:
             )
 
             self._bar = Progress(
-                TextColumn("{task.description}"),
+                TextColumn("{task.description}", markup=False),  # a label is text, not rich markup
                 BarColumn(),
                 TextColumn("{task.completed}/{task.total}"),
                 TimeElapsedColumn(),
@@ -45,7 +66,7 @@ class Progress:
         if self._bar is None:
             return
         if self._task is None:
-            self._task = self._bar.add_task(self.label, total=total)
+            self._task = self._bar.add_task(printable(self.label, lines=False), total=total)
         self._bar.update(self._task, completed=done)
 
     def __exit__(self, *exc):

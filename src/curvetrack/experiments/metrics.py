@@ -11,10 +11,13 @@ value, for scripts written against the dictionary.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Optional
+import json
+from typing import Annotated, Any, ClassVar, Optional
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
+
+from curvetrack.params import Name
 
 __all__ = ["Metrics", "DmpcMetrics", "QuadMetrics", "CascadeMetrics", "TrackingMetrics", "Spread", "Percentiles",
            "dmpc_metrics", "quad_metrics", "lost_times", "percentiles_ms", "metrics_type", "OFF_CURVE"]
@@ -22,6 +25,11 @@ __all__ = ["Metrics", "DmpcMetrics", "QuadMetrics", "CascadeMetrics", "TrackingM
 # A robot is "off the curve" at t_f when its term of W(t_f) is alpha^2 >= OFF_CURVE (|alpha| >= 0.1),
 # so that W(t_f) < OFF_CURVE means every robot is on it.
 OFF_CURVE = 0.01
+
+
+# "i-j": a pair of robots (or a robot and an obstacle), the keys of first_contact_s
+PairKey = Annotated[str, Field(pattern=r"^[0-9]{1,9}-[0-9]{1,9}$")]
+Pair = tuple[Annotated[int, Field(ge=0)], Annotated[int, Field(ge=0)]]
 
 
 class _Record(BaseModel):
@@ -66,8 +74,8 @@ class Metrics(_Record):
 
     kind: ClassVar[str] = ""
     collisions: int  # pairs ever closer than r_i + r_j, at any integration step
-    collision_pairs: list[tuple[int, int]] = []  # those pairs (i < j), sorted
-    first_contact_s: dict[str, float] = {}  # "i-j" -> the time of its first contact
+    collision_pairs: list[Pair] = []  # those pairs (i < j), sorted
+    first_contact_s: dict[PairKey, float] = {}  # "i-j" -> the time of its first contact
     min_pair_distance: Optional[float] = None  # the closest two robots came [m]; None below two robots
     min_margin: Optional[float] = None  # that, minus the contact distance r_i + r_j [m]: negative, they touched
     duration: float  # simulated [s] (less than requested when interrupted)
@@ -88,8 +96,8 @@ class Metrics(_Record):
     # obstacle, and the share of the curve a robot on it could not occupy (mean over the samples, and
     # the largest)
     obstacle_collisions: int = 0
-    obstacle_collision_pairs: list[tuple[int, int]] = []
-    obstacle_first_contact_s: dict[str, float] = {}
+    obstacle_collision_pairs: list[Pair] = []
+    obstacle_first_contact_s: dict[PairKey, float] = {}
     min_obstacle_distance: Optional[float] = None
     min_obstacle_distance_per_obstacle: list[Optional[float]] = []
     curve_blocked: Optional[float] = None
@@ -101,8 +109,10 @@ class Metrics(_Record):
 
     @classmethod
     def from_json(cls, data: dict) -> "Metrics":
-        """A metrics.json read back (pydantic's ValidationError for a value of the wrong type)."""
-        return cls.model_validate(data)
+        """A metrics.json read back, strictly: a value of the wrong type (a string where a count
+        or a pair's index belongs, "1" for 1), a pair key that is not "i-j", text with control
+        characters: pydantic's ValidationError (a run directory is untrusted input)."""
+        return cls.model_validate_json(json.dumps(data), strict=True)
 
 
 class DmpcMetrics(Metrics):
@@ -118,9 +128,9 @@ class DmpcMetrics(Metrics):
     max_curve_distance_final: Optional[float] = None
     time_to_W_below_1: Optional[float] = None  # the first sample with W < 1 [s]; None: never
     cycles: int = 0
-    mode: str = "distributed"
-    solver: str = "ipopt"
-    solver_requested: str = "auto"
+    mode: Name = "distributed"
+    solver: Name = "ipopt"
+    solver_requested: Name = "auto"
     solves: int = 0
     solver_failures: int = 0
     fallbacks: int = 0  # robots x cycles that kept their last theta (no solve succeeded)
@@ -152,8 +162,8 @@ class QuadMetrics(Metrics):
     """What the two quadrotor kinds share."""
 
     robust: bool = True
-    acceleration: str = "model"
-    engine: str = ""
+    acceleration: Name = "model"
+    engine: Name = ""
     rotor_saturated_steps: list[int] = []  # per vehicle: plant steps with a rotor at a limit
     reference_fallbacks: int = 0
     controller_fallbacks: int = 0

@@ -144,6 +144,7 @@ class RunResult:
             experiment = experiment_for(scenario.get("kind", "dmpc"))
         except ValueError as error:
             raise RunDirectoryError(f"{directory / 'scenario.json'}: {error}") from None
+        _check_scenario(scenario, directory / "scenario.json")
         arrays = _read_npz(directory / "trajectory.npz")
         solves = _read_npz(directory / "solves.npz") if (directory / "solves.npz").exists() else {}
         problem = experiment.check_saved(arrays)
@@ -172,6 +173,78 @@ class RunResult:
     def table_row(self, name: str) -> dict[str, str]:
         """The run as a row of its kind's table of runs (``curvetrack report --markdown``)."""
         return {column.header: str(column.value(name, self)) for column in self.experiment.run_columns}
+
+
+def _check_scenario(scenario: dict, path: Path) -> None:
+    """scenario.json is what the run was given: every setting valid, as a scenario file's would
+    have to be (so that its names, expressions and numbers are what a run accepts), and its
+    ``resolved`` values plain JSON: text without control characters, finite numbers, lists."""
+    from curvetrack.params import ScenarioError
+    from curvetrack.scenario.load import validate
+
+    try:
+        validate({key: value for key, value in scenario.items() if key != "resolved"})
+    except ScenarioError as error:
+        raise RunDirectoryError(f"{path}: damaged ({error})") from None
+    resolved = scenario.get("resolved", {})
+    problem = "resolved: not a JSON object" if not isinstance(resolved, dict) else _plain(resolved, "resolved", 0)
+    if problem:
+        raise RunDirectoryError(f"{path}: damaged ({problem})")
+    try:
+        _Resolved.model_validate_json(json.dumps(resolved), strict=True)
+    except ValidationError as error:
+        first = error.errors()[0]
+        where = ".".join(str(part) for part in first["loc"])
+        raise RunDirectoryError(f"{path}: damaged (resolved.{where}: {first['msg'].lower()})") from None
+
+
+def _resolved_model():
+    from typing import Annotated
+
+    from pydantic import BaseModel, ConfigDict, Field
+
+    from curvetrack.params import FiniteFloat, NonNegativeFloat, PositiveFloat, Text
+
+    class Resolved(BaseModel):
+        """What the kinds resolve from the settings (``Experiment.resolved``), by their keys."""
+
+        model_config = ConfigDict(extra="ignore")
+        curve_expr: Text | None = None
+        initial_positions: list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=3)]] | None = None
+        eps_e: PositiveFloat | None = None
+        noise_sigma_m: NonNegativeFloat | None = None
+        sigma: FiniteFloat | None = None
+
+    return Resolved
+
+
+_Resolved = _resolved_model()
+
+
+def _plain(value, where: str, depth: int) -> str | None:
+    """Why ``value`` is not plain data (None if it is): nested at most 8 deep, text of at most
+    MAX_TEXT characters without control characters, finite numbers, null, booleans."""
+    import math
+
+    from curvetrack.params import MAX_TEXT, control_characters
+
+    if depth > 8:
+        return f"{where}: nested too deep"
+    if isinstance(value, dict):
+        for key, item in value.items():
+            problem = _plain(key, f"{where} key", depth + 1) or _plain(item, f"{where}.{key}", depth + 1)
+            if problem:
+                return problem
+        return None
+    if isinstance(value, list):
+        return next((p for k, item in enumerate(value) if (p := _plain(item, f"{where}[{k}]", depth + 1))), None)
+    if isinstance(value, str):
+        if len(value) > MAX_TEXT or control_characters(value, "\t\n\r"):
+            return f"{where}: not plain text"
+        return None
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{where}: not a finite number"
+    return None if value is None or isinstance(value, (bool, int, float)) else f"{where}: not JSON data"
 
 
 def _read_json(path: Path) -> dict:

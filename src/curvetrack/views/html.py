@@ -171,9 +171,15 @@ def _asset(name: str) -> str:
     return resources.files("curvetrack.views").joinpath(name).read_text(encoding="utf-8")
 
 
+_SCRIPT_SAFE = {ord("<"): "\\u003c", ord(">"): "\\u003e", ord("&"): "\\u0026", 0x2028: "\\u2028",
+                0x2029: "\\u2029"}
+
+
 def _script_json(data) -> str:
-    """JSON safe inside a <script> element: no "</" can close it."""
-    return json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
+    """JSON safe inside a <script> element: <, > and & as JSON escapes (the same string to the
+    script), so that no "</script>" closes the element and no "<!--" changes how it is parsed;
+    U+2028 and U+2029 escaped as well (line ends to older JavaScript)."""
+    return json.dumps(data, separators=(",", ":")).translate(_SCRIPT_SAFE)
 
 
 def _table(rows: list[dict], columns: Optional[list[str]] = None) -> str:
