@@ -164,3 +164,15 @@ def test_escaping_keeps_plain_text_and_shows_every_control_character():
     shown = printable("".join(chr(c) for c in [*range(0, 32), 127, *range(0x80, 0xA0), 0x202E]), lines=False)
     assert all(ord(c) >= 0x20 and not 0x7F <= ord(c) <= 0x9F for c in shown) and "\u202e" not in shown
     assert np.all([f"\\x{c:02x}" in shown for c in (0x1b, 0x07, 0x9b)])
+
+
+def test_a_crafted_sweep_json_is_refused(tmp_path, run_main):
+    sweep = tmp_path / "sweep"
+    sweep.mkdir()
+    (sweep / "results.csv").write_text("configuration,trial\n")
+    (sweep / "collisions.csv").write_text("configuration\n")
+    for meta in ({"name": ESCAPES}, {"name": "ok", "grid": [1]}, {"name": ["a"]}):
+        (sweep / "sweep.json").write_text(json.dumps(meta))
+        code, _, err = run_main(["report", str(sweep)])
+        assert code == 2 and "damaged sweep" in err and len(err.strip().splitlines()) == 1 and "\x1b" not in err
+        assert not (sweep / "report.html").exists()

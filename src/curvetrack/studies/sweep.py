@@ -426,6 +426,15 @@ def _draw_boxes(spec: SweepSpec, out: Path, summaries: dict, typed: dict, arrays
                             colour_title=first.split(".")[-1])
 
 
+class _SweepMeta(BaseModel):
+    """sweep.json read back (a sweep directory is untrusted input): its name, kind and grid keys."""
+
+    model_config = ConfigDict(extra="ignore")
+    name: Optional[Name] = None
+    kind: Optional[Name] = None
+    grid: list[Name] = []
+
+
 @dataclass(frozen=True)
 class SweepResult:
     """A finished (or partly finished) sweep read back from its directory: ``name``, ``kind``,
@@ -450,6 +459,8 @@ class SweepResult:
         try:
             meta = json.loads((directory / "sweep.json").read_text(encoding="utf-8")) \
                 if (directory / "sweep.json").exists() else {}
+            meta = _SweepMeta.model_validate_json(json.dumps(meta), strict=True).model_dump(exclude_none=True) \
+                if isinstance(meta, dict) else _SweepMeta.model_validate(meta)
             experiment = experiment_for(meta.get("kind", "dmpc"))
             trials = tuple(_read_csv(directory / "results.csv"))
             rows = tuple(experiment.configuration_row.from_csv(row) for row in _read_csv(directory / "collisions.csv"))
