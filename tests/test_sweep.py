@@ -63,6 +63,25 @@ def test_small_sweep_writes_table_and_figures(tmp_path):
     # paired trials: trial k has the same seed (initial positions) in every configuration
     seeds = {(r["trial"], r["seed"]) for r in rows}
     assert seeds == {("0", "5"), ("1", "6")}
+    # a summary that cannot be completed leaves the previous one as it was (issue 30): one line, the trials kept
+    import errno
+
+    import curvetrack.studies.sweep as sweep_module
+    from curvetrack.storage import SaveError
+
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+
+    def full(path, rows):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    original, sweep_module.write_csv_atomic = sweep_module.write_csv_atomic, full
+    try:
+        with pytest.raises(SaveError, match="No space left on device.*as they were"):
+            sweep_module.summarize(spec, out)
+    finally:
+        sweep_module.write_csv_atomic = original
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    assert not [p for p in out.iterdir() if p.name.startswith(".curvetrack-")]
 
 
 def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):

@@ -46,6 +46,9 @@ Report = Annotated[bool, typer.Option("--report/--no-report",
 MaxMemory = Annotated[Optional[str], typer.Option(
     "--max-memory", help="Refuse a run estimated to need more memory, e.g. 8G.",
     show_default="3/4 of the memory available")]
+Force = Annotated[bool, typer.Option("--force", help=(
+    "Replace --out even if it holds files that are not a run's (they are deleted). A run always replaces a "
+    "previous run there whole, once the new one is complete."))]
 MaxTime = Annotated[Optional[float], typer.Option(
     "--max-time", help="Refuse a run estimated (roughly) to take longer, in seconds.", show_default="no limit")]
 class FilterSite(str, enum.Enum):
@@ -66,6 +69,12 @@ def _fail(message: str) -> None:
     """One line (control characters and line breaks of a user's text escaped), exit 2."""
     echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
     raise typer.Exit(code=2)
+
+
+def _unwritten(message: str) -> None:
+    """A save that could not complete (the input was fine): one line, exit 1."""
+    echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
+    raise typer.Exit(code=1)
 
 
 def _warn(text: str) -> None:
@@ -99,11 +108,12 @@ def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optio
 
 
 def _execute(scenario: str, sets: List[str], out: str, label: str, plots: bool = True, report: bool = True,
-             quiet: bool = False, memory=None, seconds=None, world=None):
+             quiet: bool = False, memory=None, seconds=None, world=None, force: bool = False):
     """A whole run (:func:`curvetrack.experiments.runner.execute`) of the scenario (a file or a
     shipped name) with its overrides, a progress bar and Ctrl-C handling; exit 130 if interrupted
     (what was finished is saved). ``world(settings)``: a swarm's world that simulates the run."""
     from curvetrack.experiments.runner import NothingFinished, execute
+    from curvetrack.storage import SaveError
 
     settings = load_scenario(scenario, sets)
     place = world(settings) if world is not None else None
@@ -112,7 +122,9 @@ def _execute(scenario: str, sets: List[str], out: str, label: str, plots: bool =
         try:
             result = execute(settings, out, plots=plots, report=report, max_memory=memory, max_time=seconds,
                              warn=_warn, progress=interrupts.progress(progress), should_stop=interrupts,
-                             saving=interrupts.saving, **simulation)
+                             saving=interrupts.saving, force=force, **simulation)
+        except SaveError as error:
+            result = _unsaved(error, plots, report, simulation)
         except NothingFinished:
             echo("curvetrack: interrupted before the first step finished; nothing written", err=True)
             raise typer.Exit(code=130) from None
@@ -124,6 +136,33 @@ def _execute(scenario: str, sets: List[str], out: str, label: str, plots: bool =
     return result, place
 
 
+def _unsaved(error, plots: bool, report: bool, simulation: dict):
+    """A save that could not complete: one line, exit 1. When the data fits nowhere and a person
+    is at the terminal, the run is kept in memory while they free space or name another place."""
+    from curvetrack.storage import OutputError, SaveError
+
+    while error.kept is None and error.payload is not None and sys.stdin.isatty() and sys.stderr.isatty():
+        echo(f"curvetrack: {printable(str(error), lines=False)}", err=True)
+        try:
+            answer = input("free some space and press Enter to try again, or type another directory "
+                           "(Ctrl-C gives the run up): ").strip()
+        except (EOFError, KeyboardInterrupt):
+            break
+        target = Path(answer) if answer else Path(str(error).split(" (", 1)[0].removeprefix("cannot save the run in "))
+        extra = simulation.get("extra")
+        try:
+            error.payload.save(target, plots=plots, report=report, extra=extra() if extra is not None else {},
+                               warn=_warn)
+            echo(f"saved in {target}/", err=True)
+            return error.payload
+        except SaveError as again:
+            error = again
+        except OutputError as refused:
+            echo(f"curvetrack: error: {printable(str(refused), lines=False)}", err=True)
+    echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
+    raise typer.Exit(code=1)
+
+
 def _written(out, plots: bool, report: bool, extra: str = "") -> str:
     return (f"wrote {out}/ (metrics.json, trajectory.npz{extra}{', plots' if plots else ''}"
             f"{', report.html' if report else ''})")
@@ -133,14 +172,16 @@ def _written(out, plots: bool, report: bool, extra: str = "") -> str:
 def run(
     scenario: Annotated[str, typer.Argument(help=SCENARIO_HELP)],
     out: Out = None, set_: Sets = [], plots: Plots = True, quiet: Quiet = False, max_memory: MaxMemory = None,
-    max_time: MaxTime = None, report: Report = True,
+    max_time: MaxTime = None, report: Report = True, force: Force = False,
 ) -> None:
-    """Run one scenario; write metrics.json, trajectory.npz, the plots and report.html into --out."""
+    """Run one scenario; write metrics.json, trajectory.npz, the plots and report.html into --out.
+
+    The files are written beside --out and moved into it at once when all are complete, replacing a previous run there; a save that cannot complete (a full disk) leaves --out as it was, says where the data went instead, and exits with 1."""  # noqa: E501
     memory, seconds = _limits(max_memory, max_time)
     stem = Path(scenario).stem
     out_dir = str(Path("runs") / stem) if out is None else out
     try:
-        result, _ = _execute(scenario, set_, out_dir, stem, plots, report, quiet, memory, seconds)
+        result, _ = _execute(scenario, set_, out_dir, stem, plots, report, quiet, memory, seconds, force=force)
     except _user_errors() as error:
         _fail(str(error))
     if quiet:
@@ -202,7 +243,7 @@ def sweep(
     """  # noqa: E501 - one line per paragraph, as the help prints it
     from curvetrack.experiments.budget import default_max_memory
     from curvetrack.scenario.library import resolve
-    from curvetrack.storage import prepare_output
+    from curvetrack.storage import SaveError, prepare_output
     from curvetrack.studies.sweep import check_scheduler, load_sweep, run_sweep
 
     memory, seconds = _limits(max_memory, max_time)
@@ -220,6 +261,9 @@ def sweep(
                                 failures=failures)
     except _user_errors() as error:
         _fail(str(error))
+    except SaveError as error:
+        echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
+        raise typer.Exit(code=1) from None
     except KeyboardInterrupt:
         echo(f"curvetrack: sweep interrupted; every finished trial is kept in {out_dir}/ (run it again to resume)",
                    err=True)
@@ -301,7 +345,7 @@ def swarm(
     report: Report = True, max_memory: MaxMemory = None,
     max_agents: Annotated[Optional[int], typer.Option("--max-agents", min=1, help=(
         "Refuse a swarm of more agent processes than this."), show_default="32 per core")] = None,
-    filter_in: FilterIn = FilterSite.agents,
+    filter_in: FilterIn = FilterSite.agents, force: Force = False,
 ) -> None:
     """One process per robot over Zenoh: this process is the world, and an agent process per robot is started on this host (loopback only).
 
@@ -311,11 +355,12 @@ def swarm(
     memory, _ = _limits(max_memory, None)
     stem = Path(scenario).stem
     out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
-    echo = (lambda _: None) if quiet else _say
+    say = (lambda _: None) if quiet else _say
     try:
         result, place = _execute(scenario, set_, out_dir, f"{stem} (swarm)", plots, report, quiet, memory,
-                                 world=lambda settings: Swarm(settings, stem, pace, wait, echo=echo, max_memory=memory,
-                                                              max_agents=max_agents, filter_in=filter_in.value))
+                                 world=lambda settings: Swarm(settings, stem, pace, wait, echo=say, max_memory=memory,
+                                                              max_agents=max_agents, filter_in=filter_in.value),
+                                 force=force)
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
@@ -347,6 +392,7 @@ def world(
     set_: Sets = [], pace: Pace = 0.0,
     wait: Annotated[float, typer.Option("--wait", min=0.1, help=Wait)] = 60.0,
     plots: Plots = True, quiet: Quiet = False, report: Report = True, filter_in: FilterIn = FilterSite.agents,
+    force: Force = False,
 ) -> None:
     """The world of a swarm run alone: the robots' bodies, their measured states out, their thetas in, the record.
 
@@ -354,15 +400,15 @@ def world(
     from curvetrack.swarm.bus import check_endpoint
     from curvetrack.swarm.world import World, run_name
 
-    echo = (lambda _: None) if quiet else _say
+    say = (lambda _: None) if quiet else _say
     stem = Path(scenario).stem
     out_dir = str(Path("runs") / f"{stem}-swarm") if out is None else out
     try:
         check_endpoint(listen, "--listen")
         name = run or run_name(stem, unique=False)
         result, place = _execute(scenario, set_, out_dir, f"{stem} (world)", plots, report, quiet,
-                                 world=lambda settings: World(settings, listen, name, pace, wait, echo=echo,
-                                                              filter_in=filter_in.value))
+                                 world=lambda settings: World(settings, listen, name, pace, wait, echo=say,
+                                                              filter_in=filter_in.value), force=force)
     except _user_errors() as error:
         _fail(str(error))
     _world_summary(result, place.network, out_dir, plots, report, quiet)
@@ -426,8 +472,8 @@ def report_command(
             echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     except _user_errors() as error:
         _fail(str(error))
-    except OSError as error:
-        _fail(f"cannot write the report ({error.strerror or error})")
+    except OSError as error:  # a save that cannot complete: the page is written whole or not at all
+        _unwritten(f"cannot write the report ({error.strerror or error}); a previous report.html is as it was")
 
 
 @app.command("animate")
@@ -469,8 +515,8 @@ def _saved_run(directory: Path, cannot_write: str):
         _fail(str(error))
     except (KeyError, IndexError, TypeError, ValueError) as error:  # consistent shapes, inconsistent content
         _fail(f"{directory}: damaged run ({type(error).__name__}: {error})")
-    except OSError as error:
-        _fail(f"{cannot_write} ({error.strerror or error})")
+    except OSError as error:  # each file is written whole or not at all: the previous one stays
+        _unwritten(f"{cannot_write} ({error.strerror or error})")
 
 
 @app.command()
@@ -513,8 +559,8 @@ def bench(
             _fail(f"--out {out}: cannot create its directory ({error.strerror or error})")
         if out.is_dir():
             _fail(f"--out {out}: is a directory (give a file name)")
-    echo = (lambda _: None) if as_json else (lambda line: echo(line, err=True))
-    report, text = bench_report(quick=quick, contention=contention, echo=echo)
+    say = (lambda _: None) if as_json else (lambda line: echo(line, err=True))
+    report, text = bench_report(quick=quick, contention=contention, echo=say)
     if out is not None:
         write_json_atomic(out, report)
     echo(json.dumps(report, indent=2) if as_json else text, lines=True)

@@ -28,7 +28,8 @@ from typing import Any, Iterator
 import numpy as np
 
 __all__ = ["TEMP_PREFIX", "atomic_path", "write_json_atomic", "write_npz_atomic", "write_csv_atomic",
-           "remove_stale_temporaries", "prepare_output", "OutputError", "strict_json"]
+           "remove_stale_temporaries", "prepare_output", "OutputError", "SaveError", "strict_json", "Stage",
+           "foreign_entries", "unsaved_place"]
 
 TEMP_PREFIX = ".curvetrack-"
 STALE_AFTER_S = 10.0  # an older temporary file of ours belongs to a writer that died
@@ -42,6 +43,16 @@ def _file_mode() -> int:
 
 class OutputError(ValueError):
     """An output path that cannot be used; ``str(error)`` is one line naming it."""
+
+
+class SaveError(RuntimeError):
+    """A save that could not complete: ``str(error)`` is one line saying what was left as it was
+    and where the finished data is (``kept``: that place, or None when it fits nowhere; then
+    ``payload`` still holds it, for a caller that can ask the user what to do)."""
+
+    def __init__(self, message: str, kept: Path | None = None, payload: Any = None):
+        super().__init__(message)
+        self.kept, self.payload = kept, payload
 
 
 def strict_json(value: Any) -> Any:
@@ -97,15 +108,25 @@ def write_csv_atomic(path: str | Path, rows: list[dict]) -> None:
             writer.writerows(rows)
 
 
+STALE_STAGE_AFTER_S = 3600.0  # a stage directory untouched this long belongs to a writer that died
+
+
 def remove_stale_temporaries(directory: str | Path, older_than_s: float = STALE_AFTER_S) -> list[Path]:
     """Remove our temporary files in ``directory`` left by a writer that was killed (those older
-    than ``older_than_s``, so that a concurrent writer's file is left alone)."""
+    than ``older_than_s``, so that a concurrent writer's file is left alone), and our stage
+    directories (:class:`Stage`) untouched for an hour."""
+    import shutil
+
     removed = []
     now = time.time()
     with contextlib.suppress(OSError):
         for entry in Path(directory).glob(f"{TEMP_PREFIX}*.tmp"):
             with contextlib.suppress(OSError):
-                if now - entry.stat().st_mtime > older_than_s:
+                if entry.is_dir() and not entry.is_symlink():
+                    if now - entry.stat().st_mtime > STALE_STAGE_AFTER_S:
+                        shutil.rmtree(entry)
+                        removed.append(entry)
+                elif now - entry.stat().st_mtime > older_than_s:
                     entry.unlink()
                     removed.append(entry)
     return removed
@@ -145,3 +166,115 @@ def prepare_output(text: str | Path, key: str = "--out", create: bool = True) ->
             raise OutputError(f"{key} {path}: cannot create the directory ({error.strerror or error})") from None
     return path
 
+
+
+def _directory_mode() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o777 & ~mask
+
+
+def foreign_entries(directory: Path, known: tuple[str, ...]) -> list[str]:
+    """The entries of an existing ``directory`` that are not among the ``known`` names (nor our
+    temporary files): what replacing it whole would throw away."""
+    try:
+        names = sorted(entry.name for entry in Path(directory).iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    return [name for name in names if name not in known and not name.startswith(TEMP_PREFIX)]
+
+
+def _exchange(first: Path, second: Path) -> bool:
+    """Swap two directories in one step (Linux renameat2 RENAME_EXCHANGE); False where the
+    system cannot (then nothing happened)."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_cwd, exchange = -100, 2
+    return renameat2(at_cwd, os.fsencode(first), at_cwd, os.fsencode(second), exchange) == 0
+
+
+class Stage:
+    """A directory's new contents, written into ``.curvetrack-<name>.<random>.tmp`` beside it
+    and moved into place whole once complete (:meth:`commit`): until then the directory (a
+    previous run, or nothing) is exactly as it was, whatever fails — a full disk, a figure, a
+    Ctrl-C, a kill.
+
+    The commit: a new directory is the stage renamed; an existing one is exchanged with the
+    stage in one step (Linux's renameat2), and the previous contents removed. Where that
+    cannot be done (another system; the working directory or a mount point, which are not
+    moved) each file is renamed into place, and the ``known`` files the new contents do not
+    have are removed: a reader could see a mixture only during those renames."""
+
+    def __init__(self, target: str | Path, known: tuple[str, ...] = ()):
+        self.target = Path(os.path.abspath(target))  # "." has no name, and its parent is itself
+        self.known = known
+        self.path = self.target.parent / f"{TEMP_PREFIX}{self.target.name}.{secrets.token_hex(4)}.tmp"
+        self.committed = False
+
+    def __enter__(self) -> "Stage":
+        self.target.parent.mkdir(parents=True, exist_ok=True)
+        self.path.mkdir()
+        mode = self.target.stat().st_mode & 0o7777 if self.target.is_dir() else _directory_mode()
+        os.chmod(self.path, mode)
+        return self
+
+    def commit(self) -> None:
+        import shutil
+
+        target = self.target
+        if not target.exists():
+            os.rename(self.path, target)
+        elif self._movable() and _exchange(self.path, target):
+            shutil.rmtree(self.path, ignore_errors=True)  # the previous contents, now at the stage's name
+        else:
+            names = {entry.name for entry in self.path.iterdir()}
+            for name in sorted(names):
+                os.replace(self.path / name, target / name)
+            for name in self.known:
+                if name not in names and (target / name).is_file():
+                    (target / name).unlink()
+            shutil.rmtree(self.path, ignore_errors=True)
+        self.committed = True
+
+    def _movable(self) -> bool:
+        target = self.target.resolve()
+        return target != Path.cwd().resolve() and not os.path.ismount(target)
+
+    def keep(self, name: str) -> Path:
+        """The stage renamed to ``name`` beside the target (what a save that could not complete
+        keeps in sight, e.g. ``run.unsaved-20261218-013000``)."""
+        kept = self.target.parent / name
+        os.rename(self.path, kept)
+        self.committed = True  # nothing left to remove
+        return kept
+
+    def discard(self) -> None:
+        import shutil
+
+        shutil.rmtree(self.path, ignore_errors=True)
+
+    def __exit__(self, *exc) -> bool:
+        if not self.committed:
+            self.discard()
+        return False
+
+
+def unsaved_place(name: str) -> list[Path]:
+    """Where a save that did not fit beside its target may go instead, in turn: the temporary
+    directory, then the user's cache (``$CURVETRACK_UNSAVED`` first, if set)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    places = [os.environ.get("CURVETRACK_UNSAVED"), tempfile.gettempdir(),
+              os.path.join(os.path.expanduser("~"), ".cache", "curvetrack")]
+    seen, out = set(), []
+    for place in places:
+        if place and place not in seen:
+            seen.add(place)
+            out.append(Path(place) / "curvetrack-unsaved" / f"{name}-{stamp}-{secrets.token_hex(2)}")
+    return out

@@ -4,6 +4,7 @@ reports itself, and hands its trajectory to pandas."""
 from __future__ import annotations
 
 import json
+import time
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,15 +15,37 @@ from pydantic import ValidationError
 
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.metrics import Metrics
-from curvetrack.storage import remove_stale_temporaries, write_json_atomic, write_npz_atomic
+from curvetrack.storage import (
+    OutputError,
+    SaveError,
+    Stage,
+    foreign_entries,
+    remove_stale_temporaries,
+    unsaved_place,
+    write_json_atomic,
+    write_npz_atomic,
+)
 
-__all__ = ["RunResult", "RunDirectoryError", "DATA_FILES", "FIGURE_FILES"]
+__all__ = ["RunResult", "RunDirectoryError", "DATA_FILES", "FIGURE_FILES", "RUN_FILES", "check_replaceable"]
 
 DATA_FILES = ("metrics.json", "trajectory.npz", "solves.npz", "scenario.json")
 # Every figure any kind draws: a save removes those it did not draw (a directory reused across
 # kinds, or with --no-plots, keeps no figure of an earlier run).
 FIGURE_FILES = ("trajectories.png", "W.png", "solve_time.png", "theta.png", "trajectories_3d.png", "inputs.png",
                 "states.png", "tracking_error.png")
+# Every file a run directory holds (a swarm's network.json, an animation of the run included):
+# a run saved over a directory replaces these, and refuses (unless forced) one holding anything else.
+RUN_FILES = (*DATA_FILES, *FIGURE_FILES, "report.html", "network.json", "animation.mp4", "animation.gif")
+
+
+def check_replaceable(directory: str | Path, force: bool = False, key: str = "") -> None:
+    """:class:`~curvetrack.storage.OutputError` (one line) for an existing directory that holds
+    anything but a run's files, unless ``force``: saving a run there replaces it whole."""
+    foreign = [] if force else foreign_entries(Path(directory), RUN_FILES)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise OutputError(f"{key + ' ' if key else ''}{directory}: holds files that are not a run's ({shown}); a run replaces its directory "
+                          "whole: give a new or empty directory, or --force to replace it")
 # per-robot arrays' component names in the tidy frame (the rest are numbered: theta_1, theta_2)
 _AXES = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"), "reference_position": ("x_ref", "y_ref", "z_ref"),
          "euler": ("roll", "pitch", "yaw"), "torque": ("torque_x", "torque_y", "torque_z"),
@@ -105,30 +128,88 @@ class RunResult:
         return pd.DataFrame(columns)
 
     # -- persistence -------------------------------------------------------------------------
-    def save(self, directory: str | Path, plots: bool = True, extra: Optional[dict] = None) -> list[Path]:
+    def save(self, directory: str | Path, plots: bool = True, extra: Optional[dict] = None, report: bool = False,
+             force: bool = False, warn=None) -> list[Path]:
         """Write metrics.json, trajectory.npz, solves.npz, scenario.json, the ``extra`` JSON files
-        ({name: data}, e.g. a swarm's network.json) and (``plots``) the figures.
+        ({name: data}, e.g. a swarm's network.json), (``plots``) the figures and (``report``)
+        report.html into ``directory``, transactionally (:class:`~curvetrack.storage.Stage`):
+        everything is written beside it first and moved into place whole, replacing a previous
+        run; until then the directory is exactly as it was.
 
-        Data first, figures last: a plotting problem never costs the numbers.
-        """
+        A directory holding anything but a run's files is refused (OutputError) unless ``force``.
+        A figure or the report that fails for another reason than the disk costs a ``warn``-ing,
+        never the numbers. A save that cannot complete (a full disk, an unwritable place) raises
+        :class:`~curvetrack.storage.SaveError` in one line, the directory untouched and the data
+        kept where it fits: complete beside it (``<name>.unsaved-<time>``), else in the
+        temporary directory or the user's cache (its ``kept``), else in the error's ``payload``."""
         directory = Path(directory)
-        directory.mkdir(parents=True, exist_ok=True)
-        remove_stale_temporaries(directory)
+        extra = extra or {}
+        if directory.exists() and not directory.is_dir():
+            raise OutputError(f"{directory}: exists and is not a directory")
+        check_replaceable(directory, force)
+        remove_stale_temporaries(directory.parent)
+        stage = Stage(directory, RUN_FILES + tuple(extra))
+        try:
+            stage.__enter__()
+            names = self._write(stage.path, plots, extra, report, warn or (lambda _: None))
+            stage.commit()
+        except OSError as error:
+            raise self._unsaved(directory, stage, extra, error) from None
+        finally:
+            stage.__exit__(None, None, None)
+        return [directory / name for name in names]
+
+    def _write(self, directory: Path, plots: bool, extra: dict, report: bool, warn) -> list[str]:
+        """Every file into ``directory`` (the stage), the data first; the names written."""
         write_npz_atomic(directory / "trajectory.npz", **self.arrays)
         if self.solves:
             write_npz_atomic(directory / "solves.npz", **self.solves)
         write_json_atomic(directory / "scenario.json", self.scenario)
         write_json_atomic(directory / "metrics.json", self.metrics.to_json())
-        for name, data in (extra or {}).items():
+        for name, data in extra.items():
             write_json_atomic(directory / name, data)
-        written = [directory / name for name in DATA_FILES if name != "solves.npz" or self.solves]
-        if plots:
-            written += self.plot(directory)
-        for name in (*FIGURE_FILES, "solves.npz"):  # what an earlier run left and this one did not write
-            stale = directory / name
-            if stale not in written and stale.exists():
-                stale.unlink()
-        return written
+        names = [name for name in DATA_FILES if name != "solves.npz" or self.solves] + list(extra)
+        for wanted, what, draw in ((plots, "the figures", lambda: [p.name for p in self.plot(directory)]),
+                                   (report, "report.html", lambda: [self.report(directory / "report.html").name])):
+            if not wanted:
+                continue
+            try:
+                names += draw()
+            except OSError:
+                raise
+            except Exception as error:  # noqa: BLE001 - the numbers are saved; figures and page are views of them
+                warn(f"{what} not written ({type(error).__name__}: {error})")
+        return names
+
+    def _unsaved(self, directory: Path, stage: Stage, extra: dict, error: OSError) -> SaveError:
+        """Keep the finished data where it fits (see :meth:`save`); the one line that says where."""
+        import shutil
+
+        reason = error.strerror or str(error)
+        before = "is as it was" if directory.exists() else "was not created"
+        data = [name for name in DATA_FILES if name != "solves.npz" or self.solves] + list(extra)
+        kept = None
+        if stage.path.is_dir() and all((stage.path / name).is_file() for name in data):
+            try:  # complete beside it, but for figures or the page: renaming needs no space
+                kept = stage.keep(f"{directory.name}.unsaved-{time.strftime('%Y%m%d-%H%M%S')}-{stage.path.suffixes[-2][1:]}")
+            except OSError:
+                kept = None
+        if kept is None:
+            stage.discard()
+            for place in unsaved_place(directory.name):
+                try:
+                    place.mkdir(parents=True)
+                    self._write(place, False, extra, False, lambda _: None)
+                    kept = place
+                    break
+                except OSError:
+                    shutil.rmtree(place, ignore_errors=True)
+        if kept is not None:
+            return SaveError(f"cannot save the run in {directory} ({reason}): {directory} {before}; the run's data is "
+                             f"saved in {kept} (move it where it belongs, or run 'curvetrack plot' on it)", kept)
+        return SaveError(f"cannot save the run in {directory} ({reason}): {directory} {before}; the run's data fits "
+                         f"nowhere (also tried {', '.join(str(p.parent) for p in unsaved_place(directory.name))})",
+                         None, payload=self)
 
     @classmethod
     def load(cls, directory: str | Path) -> "RunResult":

@@ -10,7 +10,7 @@ from pydantic import ValidationError
 
 from curvetrack.experiments.budget import check_budget
 from curvetrack.experiments.kind import experiment_for
-from curvetrack.experiments.result import RunResult
+from curvetrack.experiments.result import RunResult, check_replaceable
 from curvetrack.params import ScenarioError
 from curvetrack.storage import prepare_output
 
@@ -83,26 +83,24 @@ def _result(experiment, settings, config, trace) -> RunResult:
 def execute(settings, out: str | Path, plots: bool = True, report: bool = True, max_memory: Optional[float] = None,
             max_time: Optional[float] = None, warn: Callable[[str], None] = lambda _: None, progress: Progress = None,
             should_stop: Stop = None, saving: Callable[[], None] = lambda: None, simulate=None,
-            extra: Optional[Callable[[], dict]] = None) -> RunResult:
+            extra: Optional[Callable[[], dict]] = None, force: bool = False) -> RunResult:
     """A whole run into the directory ``out``: refuse what cannot run before anything is written
-    (``out`` checked, :func:`prepare_scenario`), run, then save what was finished — the data,
-    ``extra()`` (more JSON files, by name), the figures (``plots``) and ``report.html``
-    (``report``; a report that fails costs a ``warn``-ing, never the saved results; not wanted,
-    an earlier run's is removed). ``saving()`` is called when the run ends and saving begins (a
-    Ctrl-C is then only remembered). :class:`NothingFinished` when it stopped before its first
+    (``out`` checked — a place that cannot be written, a directory holding anything but a run's
+    files unless ``force`` — then :func:`prepare_scenario`), run, then save what was finished,
+    transactionally (:meth:`RunResult.save`): the data, ``extra()`` (more JSON files, by name),
+    the figures (``plots``) and ``report.html`` (``report``; a figure or page that fails costs a
+    ``warn``-ing, never the results), all moved into ``out`` at once, replacing a previous run.
+    A save that cannot complete raises :class:`~curvetrack.storage.SaveError` with ``out`` as it
+    was and the data kept elsewhere. ``saving()`` is called when the run ends and saving begins
+    (a Ctrl-C is then only remembered). :class:`NothingFinished` when it stopped before its first
     step finished (nothing is written)."""
     directory = Path(prepare_output(out, create=False))  # checked now; save() creates it
+    check_replaceable(directory, force, key="--out")
     experiment, config = _prepare(settings, max_memory, max_time, warn)
     result = _run(experiment, settings, config, progress, should_stop, simulate)
     saving()
     if result.metrics.interrupted and not result.metrics.duration:
         raise NothingFinished
-    result.save(directory, plots=plots, extra=extra() if extra is not None else {})
-    if report:
-        try:
-            result.report(directory / "report.html")
-        except Exception as error:  # noqa: BLE001 - the numbers are saved; the page is a view of them
-            warn(f"report.html not written ({type(error).__name__}: {error})")
-    else:
-        (directory / "report.html").unlink(missing_ok=True)
+    result.save(directory, plots=plots, extra=extra() if extra is not None else {}, report=report, force=force,
+                warn=warn)
     return result

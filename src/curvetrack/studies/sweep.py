@@ -31,7 +31,9 @@ import csv
 import hashlib
 import itertools
 import json
+import os
 import re
+import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -50,7 +52,7 @@ from curvetrack.scenario.load import (
     set_values,
     validate,
 )
-from curvetrack.storage import write_csv_atomic, write_json_atomic, write_npz_atomic
+from curvetrack.storage import TEMP_PREFIX, SaveError, write_csv_atomic, write_json_atomic, write_npz_atomic
 
 __all__ = ["SweepSpec", "Trial", "SweepResult", "SweepDirectoryError", "load_sweep", "run_sweep", "run_trial", "run_trials", "stored_metrics",
            "check_scheduler"]
@@ -376,26 +378,50 @@ def _collect(spec: SweepSpec, out: Path) -> tuple[dict, dict, dict]:
 
 def summarize(spec: SweepSpec, out: Path) -> str:
     """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
-    plots; returns the configuration table as text. The columns are the kind's."""
+    plots; returns the configuration table as text. The columns are the kind's.
+
+    Written together: into a stage inside ``out`` first, then each renamed into place, so that a
+    summary that cannot be completed (a full disk) leaves the previous one as it was
+    (:class:`~curvetrack.storage.SaveError`, one line; the trials are stored already)."""
+    import shutil
+
+    out = Path(out)
+    stage = out / f"{TEMP_PREFIX}summary.{secrets.token_hex(4)}.tmp"
+    try:
+        stage.mkdir()
+        table = _summary_files(spec, out, stage)
+        for path in sorted(stage.iterdir()):
+            os.replace(path, out / path.name)
+    except OSError as error:
+        raise SaveError(f"cannot write the sweep's summary in {out} ({error.strerror or error}): its tables and "
+                        f"figures are as they were; every finished trial is stored in {out}/trials (run the sweep "
+                        "again to write them)") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return table + f"\nwrote {out}/results.csv, collisions.csv, box_*.png"
+
+
+def _summary_files(spec: SweepSpec, out: Path, stage: Path) -> str:
+    """:func:`summarize`'s files, from the trials stored in ``out``, into ``stage``."""
     from curvetrack.views.tables import text_table
 
     experiment = spec.experiment
     rows, typed, arrays = _collect(spec, out)
     every = [row for mine in rows.values() for row in mine]
     if every:
-        write_csv_atomic(out / "results.csv", every)
+        write_csv_atomic(stage / "results.csv", every)
     configurations = list(dict.fromkeys(trial.configuration for trial in spec.trials))
     expected = {c: sum(1 for t in spec.trials if t.configuration == c) for c in configurations}
     table = [experiment.configuration_row(configuration=c, trials_done=len(typed.get(c, [])), trials=expected[c],
                                           **experiment.summarise(typed.get(c, []), arrays.get(c, [])))
              for c in configurations]
-    write_csv_atomic(out / "collisions.csv", [row.model_dump() for row in table])
-    write_json_atomic(out / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
-                                           "configurations": configurations})
-    _draw_boxes(spec, out, {row.configuration: row for row in table}, typed, arrays)
+    write_csv_atomic(stage / "collisions.csv", [row.model_dump() for row in table])
+    write_json_atomic(stage / "sweep.json", {"name": spec.name, "kind": spec.kind, "grid": list(spec.grid_keys),
+                                             "configurations": configurations})
+    _draw_boxes(spec, stage, {row.configuration: row for row in table}, typed, arrays)
     headers = [column.header for column in experiment.configuration_columns]
     cells = [[str(column.value(row)) for column in experiment.configuration_columns] for row in table]
-    return text_table(headers, cells) + f"\nwrote {out}/results.csv, collisions.csv, box_*.png"
+    return text_table(headers, cells)
 
 
 def _draw_boxes(spec: SweepSpec, out: Path, summaries: dict, typed: dict, arrays: dict) -> None:
