@@ -88,9 +88,10 @@ def _user_errors():
     from curvetrack.studies.sweep import SweepDirectoryError
     from curvetrack.swarm import SwarmError
     from curvetrack.views.animate import AnimationError
+    from curvetrack.views.html import ReportTooLarge
 
     return (ScenarioError, CompileError, BudgetError, RunDirectoryError, SweepDirectoryError, OutputError, SwarmError,
-            AnimationError)
+            AnimationError, ReportTooLarge)
 
 
 def _limits(max_memory: Optional[str], max_time: Optional[float]) -> tuple[Optional[float], Optional[float]]:
@@ -454,6 +455,9 @@ def report_command(
                                                show_default="DIRECTORY/report.html")] = None,
     markdown: Annotated[bool, typer.Option("--markdown", help="Print the directories' tables as Markdown (runs: one "
                                            "row each, grouped by kind; sweeps: their configurations) instead.")] = False,
+    max_size: Annotated[str, typer.Option("--max-size", help=(
+        "A run's page at most this large, e.g. 20M: its player's frames are decimated to fit (refused if two "
+        "frames do not)."))] = "20M",
 ) -> None:
     """A self-contained HTML page of each run (a player to watch it, its figures, metrics and scenario) or sweep (box plots, configurations, trials); it opens offline. With --markdown, their tables."""
     import curvetrack
@@ -462,13 +466,20 @@ def report_command(
         _fail("--out: give a file name")
     if out is not None and len(directories) > 1:
         _fail("--out: give one directory with --out")
+    from curvetrack.experiments.budget import parse_size
+
+    try:
+        limit = parse_size(max_size)
+    except ValueError as error:
+        _fail(f"--max-size: {error}")
     try:
         results = [(directory, curvetrack.load(directory)) for directory in directories]
         if markdown:
             echo(curvetrack.markdown(results), lines=True)
             return
         for directory, result in results:
-            path = result.report(Path(out) if out is not None else directory / "report.html")
+            target = Path(out) if out is not None else directory / "report.html"
+            path = result.report(target, max_bytes=limit) if hasattr(result, "arrays") else result.report(target)
             echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     except _user_errors() as error:
         _fail(str(error))
@@ -486,8 +497,11 @@ def animate_command(
     colour: Annotated[str, typer.Option("--colour", help="Colour robots by 'distance' (to the curve) or 'theta' "
                                         "(theta_2).")] = "distance",
     links: Annotated[bool, typer.Option("--links/--no-links", help="Draw neighbour links within range.")] = True,
+    max_frames: Annotated[int, typer.Option("--max-frames", min=1, help=(
+        "Refuse an animation of more frames (the run's duration x fps / speed), estimated before drawing."))] = 20000,
 ) -> None:
     """An MP4 (or GIF) of a saved run: the curve, the robots with trails, links, the time and W(t), collisions marked; a 3-D view for quadrotors."""
+    from curvetrack.experiments.budget import default_max_memory
     from curvetrack.experiments.result import RunResult
     from curvetrack.views.animate import animate, check_options
 
@@ -500,7 +514,8 @@ def animate_command(
         check_options(target, fps, speed)
         result = RunResult.load(run_dir)
         with Progress("animate") as progress:
-            path = animate(result, target, fps=fps, speed=speed, colour=colour, links=links, progress=progress)
+            path = animate(result, target, fps=fps, speed=speed, colour=colour, links=links, progress=progress,
+                           max_frames=max_frames, max_memory=default_max_memory())
     echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
 
 

@@ -243,13 +243,15 @@ class RunResult:
         """Draw the run's figures (its kind's) into ``directory``; returns their paths."""
         return self.experiment.plot(self, Path(directory))
 
-    def report(self, out: str | Path, figures: Optional[str | Path] = None) -> Path:
+    def report(self, out: str | Path, figures: Optional[str | Path] = None, max_bytes: Optional[int] = None) -> Path:
         """Write the run's self-contained HTML page (:mod:`curvetrack.views.html`) to ``out``,
-        with the figures found in ``figures`` (default: ``out``'s directory)."""
-        from curvetrack.views.html import run_page
+        with the figures found in ``figures`` (default: ``out``'s directory), in at most
+        ``max_bytes`` (default ``views.html.MAX_BYTES``, 20 MB: the player's frames decimated to fit)."""
+        from curvetrack.views.html import MAX_BYTES, run_page
 
         out = Path(out)
-        return run_page(self, out, Path(figures) if figures is not None else out.parent)
+        return run_page(self, out, Path(figures) if figures is not None else out.parent,
+                        MAX_BYTES if max_bytes is None else int(max_bytes))
 
     def table_row(self, name: str) -> dict[str, str]:
         """The run as a row of its kind's table of runs (``curvetrack report --markdown``)."""

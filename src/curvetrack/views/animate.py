@@ -23,7 +23,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 
 from curvetrack.storage import atomic_path  # noqa: E402
 
-__all__ = ["animate", "check_options", "AnimationError", "frame_times"]
+__all__ = ["animate", "check_options", "AnimationError", "frame_times", "MAX_FRAMES"]
 
 SIZE = (8.0, 6.0)  # inches, at DPI: 800 x 600 pixels (whole multiples of 8, as the encoder wants)
 DPI = 100
@@ -40,25 +40,44 @@ def frame_times(duration: float, fps: float, speed: float) -> np.ndarray:
     return np.minimum(np.arange(count) * speed / fps, duration)
 
 
-def check_options(target: Path, fps: float, speed: float) -> None:
-    """:class:`AnimationError` (one line) for a frame rate or speed that is not positive, or a file
-    that is not .mp4 or .gif."""
+MAX_FRAMES = 20000  # by default (--max-frames): 1000 s of video at 20 fps, some ten minutes to draw
+GIF_FRAME_BYTES = 800 * 600 + 4096  # a GIF's frames are all held until it is written: one byte a pixel each
+
+
+def check_options(target: Path, fps: float, speed: float, duration: Optional[float] = None,
+                  max_frames: int = MAX_FRAMES, max_memory: Optional[float] = None) -> None:
+    """:class:`AnimationError` (one line) for a frame rate or speed that is not positive, a file
+    that is not .mp4 or .gif, and — given the run's ``duration`` — more frames than ``max_frames``
+    or a GIF whose frames would need more than ``max_memory`` bytes: estimated before anything
+    is drawn."""
     if not (np.isfinite(fps) and fps > 0):
         raise AnimationError(f"--fps: must be positive (got {fps:g})")
     if not (np.isfinite(speed) and speed > 0):
         raise AnimationError(f"--speed: must be positive (got {speed:g})")
     if Path(target).suffix.lower() not in (".mp4", ".gif"):
         raise AnimationError(f"--out: {Path(target).name}: give a .mp4 or .gif file")
+    if duration is None:
+        return
+    frames = duration * fps / speed
+    if not frames <= max_frames:  # also inf and nan
+        raise AnimationError(f"--fps, --speed: {frames:.3g} frames ({duration:g} s of the run at {fps:g} fps and speed "
+                             f"{speed:g}), over the limit of {max_frames} (--max-frames raises it)")
+    need = frames * GIF_FRAME_BYTES
+    if Path(target).suffix.lower() == ".gif" and max_memory is not None and need > max_memory:
+        raise AnimationError(f"--out: a GIF of {frames:.0f} frames holds about {need / 2**30:.3g} GB in memory, over "
+                             f"the limit of {max_memory / 2**30:.3g} GB (write .mp4, or lower --fps)")
 
 
 def animate(result, target: Path, fps: float = 20.0, speed: float = 1.0,
             colour: Literal["distance", "theta"] = "distance", links: bool = True,
-            progress: Optional[Callable[[int, int], None]] = None) -> Path:
+            progress: Optional[Callable[[int, int], None]] = None, max_frames: int = MAX_FRAMES,
+            max_memory: Optional[float] = None) -> Path:
     """Write the animation of a loaded run (:class:`~curvetrack.experiments.result.RunResult`)
-    to ``target`` (.mp4 or .gif)."""
+    to ``target`` (.mp4 or .gif), refused before any frame is drawn beyond ``max_frames`` (or a
+    GIF beyond ``max_memory``: :func:`check_options`)."""
     target = Path(target)
-    check_options(target, fps, speed)
     t = np.asarray(result.t, dtype=float)
+    check_options(target, fps, speed, float(t[-1] - t[0]) if len(t) else 0.0, max_frames, max_memory)
     times = frame_times(float(t[-1] - t[0]), fps, speed) + t[0]
     samples = np.clip(np.searchsorted(t, times + 1e-9, side="right") - 1, 0, len(t) - 1)
     scene = (_Planar if result.position.shape[2] == 2 else _Spatial)(result, colour, links)

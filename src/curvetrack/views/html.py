@@ -9,7 +9,9 @@
 - A sweep: its box plots, the table per configuration and every trial's W(t_f) and collisions.
 
 Decimation: at most ``MAX_FRAMES`` frames (every k-th sample, the last one always kept),
-positions rounded to 1 mm. The page puts the frame shown, and the positions it drew, in
+positions rounded to 1 mm, and no more frames than fit the page into ``max_bytes`` (default
+``MAX_BYTES``, 20 MB: a 5000-robot run of 60 s was 101 MB, 37 s to write and 38 s for a browser
+to open); a run too large for even two frames is refused (:class:`ReportTooLarge`). The page puts the frame shown, and the positions it drew, in
 ``<pre id="ct-state">`` (JSON) and any script error in ``<pre id="ct-errors">``; ``#frame=K``
 in the address opens frame K (the tests read both back in headless Chromium).
 """
@@ -28,9 +30,15 @@ import numpy as np
 
 from curvetrack.storage import atomic_path
 
-__all__ = ["run_page", "sweep_page", "tune_page", "readable", "MAX_FRAMES"]
+__all__ = ["run_page", "sweep_page", "tune_page", "readable", "MAX_FRAMES", "MAX_BYTES", "ReportTooLarge"]
 
 MAX_FRAMES = 1200
+MAX_BYTES = 20 * 2**20  # a report's size at most, by default (--max-size 20M)
+_BYTES_PER_NUMBER = 9  # a rounded number in the player's JSON, with its separator (at most; measured 6-8)
+
+
+class ReportTooLarge(ValueError):
+    """A run whose report cannot fit its size limit even with two frames (one line)."""
 CURVE_SAMPLES = 24  # times at which a moving (cascade) curve is drawn; the player shows the nearest
 
 
@@ -51,8 +59,12 @@ def _rounded(array: np.ndarray, digits: int = 3) -> list:
     return shown.tolist()
 
 
-def _frames(count: int) -> np.ndarray:
-    stride = max(1, math.ceil(count / MAX_FRAMES))
+def _stride(count: int, limit: int = MAX_FRAMES) -> int:
+    return max(1, math.ceil(count / max(1, limit)))
+
+
+def _frames(count: int, limit: int = MAX_FRAMES) -> np.ndarray:
+    stride = _stride(count, limit)
     frames = np.arange(0, count, stride)
     return frames if frames[-1] == count - 1 else np.append(frames, count - 1)
 
@@ -63,10 +75,21 @@ def _planar_curve(expr: str, lo: np.ndarray, hi: np.ndarray) -> list:
     return [_rounded(line) for line in contour_lines(expr, (lo[0], hi[0], lo[1], hi[1]))]
 
 
-def _player_data(result) -> dict:
-    """What the player draws, from a loaded :class:`~curvetrack.experiments.result.RunResult`."""
+def _numbers_per_frame(result) -> int:
+    """How many numbers each frame adds to the player's data (positions, theta, distance, heading,
+    obstacle centres, t and W)."""
+    position = np.asarray(result.position)
+    robots, dim = position.shape[1], position.shape[2]
+    per_robot = dim + 1 + (2 if "theta" in result.arrays else 0) + (1 if "heading" in result.arrays else 0)
+    obstacles = len(result.scenario.get("obstacle", []) or [])
+    return robots * per_robot + obstacles * dim + 2
+
+
+def _player_data(result, limit: int = MAX_FRAMES) -> dict:
+    """What the player draws, from a loaded :class:`~curvetrack.experiments.result.RunResult`
+    (at most ``limit`` frames)."""
     t, position = np.asarray(result.t, dtype=float), np.asarray(result.position, dtype=float)
-    frames = _frames(len(t))
+    frames = _frames(len(t), limit)
     scenario, metrics = result.scenario, result.metrics
     robots = scenario.get("robots", {})
     dim = position.shape[2]
@@ -146,9 +169,11 @@ def _obstacle_data(result, times: np.ndarray, dim: int) -> dict:
             "obstacle_centres": _rounded(centres), "obstacle_contacts": result.metrics.obstacle_first_contact_s}
 
 
-def _decimation(shown: int, samples: int) -> str:
-    stride = max(1, math.ceil(samples / MAX_FRAMES))
-    return f"All {samples} samples." if stride == 1 else f"{shown} frames: every {stride}th of {samples} samples, and the last."
+def _decimation(shown: int, samples: int, stride: int, fitted: Optional[int] = None) -> str:
+    if stride == 1:
+        return f"All {samples} samples."
+    why = f" (to keep the page within {fitted / 2**20:.3g} MB)" if fitted is not None else ""
+    return f"{shown} frames: every {stride}th of {samples} samples, and the last{why}."
 
 
 def _page(title: str, body: str, script: str = "") -> str:
@@ -216,12 +241,36 @@ def _cell(text: str) -> str:
     return text if text.lstrip("-").isdigit() else format(number, ".4g")
 
 
-def run_page(result, target: Path, figures: Path) -> Path:
+def run_page(result, target: Path, figures: Path, max_bytes: int = MAX_BYTES) -> Path:
     """Write the report of a run (a loaded :class:`~curvetrack.experiments.result.RunResult`) to
-    ``target``, with the figures (PNG) found in ``figures``."""
-    data = _player_data(result)
+    ``target``, with the figures (PNG) found in ``figures``, in at most ``max_bytes``: the frames
+    decimated to fit (estimated from the run's size before anything is built, checked after);
+    :class:`ReportTooLarge` if even two frames do not fit."""
     pictures = "".join(_image(p) for p in sorted(Path(figures).glob("*.png")))
+    scenario_text = html.escape(json.dumps(result.scenario, indent=2))
+    # the page but the frames: figures, scenario, script, style, and some 50 kB (curves, metrics)
+    fixed = len(pictures) + len(scenario_text) + len(_asset("player.js")) + len(_asset("report.css")) + 50_000
+    per_frame = _numbers_per_frame(result) * _BYTES_PER_NUMBER
+    samples = len(result.t)
+    limit = int(min(MAX_FRAMES, max(samples, 1), max(2, (max_bytes - fixed) // per_frame)))
+    while True:  # at most a few passes: each drops the frames the excess holds, down to two
+        page = _run_page_text(result, pictures, scenario_text, limit, max_bytes, Path(target).parent.name)
+        size = len(page.encode("utf-8"))
+        if size <= max_bytes:
+            return _write(Path(target), page)
+        if limit <= 2:
+            raise ReportTooLarge(
+                f"--max-size: the report of {result.position.shape[1]} robots needs {size / 2**20:.3g} MB with "
+                f"{len(_frames(samples, limit))} frames, over the limit of {max_bytes / 2**20:.3g} MB (raise --max-size)")
+        shown = len(_frames(samples, limit))  # the estimate was low: as many frames fewer as the excess holds
+        limit = max(2, min(limit - 1, shown - math.ceil((size - max_bytes) / per_frame) - 1))
+
+
+def _run_page_text(result, pictures: str, scenario_text: str, limit: int, max_bytes: int, fallback: str) -> str:
+    data = _player_data(result, limit)
     metric_rows = [{"metric": key, "value": readable(value)} for key, value in result.metrics.to_json().items()]
+    stride = _stride(data["frames_of"], limit)
+    fitted = max_bytes if stride > _stride(data["frames_of"]) else None
     body = f"""<p class="summary">{html.escape(result.summary())}</p>
 <div id="ct-player"><canvas id="ct-canvas" width="760" height="620"></canvas><div id="ct-tip" hidden></div>
 <div class="controls"><button id="ct-play">Play</button>
@@ -233,13 +282,13 @@ def run_page(result, target: Path, figures: Path) -> Path:
 <label>colour <select id="ct-colour"><option value="distance">distance to the curve</option>
 <option value="theta">theta_2 (circulation)</option><option value="id">robot</option></select></label></div>
 <p class="hint">{'Drag to rotate. ' if data['dim'] == 3 else ''}Hover a robot for its id, theta, neighbours and distance.
-{_decimation(len(data['t']), data['frames_of'])}</p></div>
+{_decimation(len(data['t']), data['frames_of'], stride, fitted)}</p></div>
 <h2>Figures</h2><div class="figures">{pictures or '<p>No figures were drawn (--no-plots).</p>'}</div>
 <h2>Metrics</h2>{_table(metric_rows)}
-<h2>Scenario</h2><pre class="scenario">{html.escape(json.dumps(result.scenario, indent=2))}</pre>"""
+<h2>Scenario</h2><pre class="scenario">{scenario_text}</pre>"""
     script = "<script>var CT_DATA = " + _script_json(data) + ";\n" + _asset("player.js") + "</script>"
-    name = result.scenario.get("name") or Path(target).parent.name
-    return _write(Path(target), _page(f"curvetrack: {name}", body, script))
+    name = result.scenario.get("name") or fallback
+    return _page(f"curvetrack: {name}", body, script)
 
 
 def sweep_page(sweep, target: Path) -> Path:
