@@ -88,6 +88,12 @@ CASES = [
     ("no substep", _run(SMALL, "simulation.substeps=0")),
     ("negative scale", _run(SMALL, "scale.length=-1")),
     ("negative seed", _run(SMALL, "seed=-1")),
+    ("seed past 1e9", _run(SMALL, "seed=99999999999999999999")),
+    ("network seed past 1e9", _run(SMALL, "network.seed=1000000001")),
+    ("name with terminal escapes", _run(SMALL, 'name="\\u001b]0;pwned\\u0007\\u001b[31mred\\nall 0 collisions"')),
+    ("name of 10 001 characters", _run(SMALL, 'name="' + "n" * 10001 + '"')),
+    ("two faults on one robot", _run(SMALL, 'fault=[{robot = 3, at = 1.0, kind = "crash"}, '
+                                             '{robot = 3, at = 0.5, kind = "stuck"}]')),
     ("set without a value", ["run", SMALL, "--set", "duration", "--out", "out"]),
     ("set with bad TOML", ["run", SMALL, "--set", "robots.start_box=[1", "--out", "out"]),
     ("set into a value", _run(SMALL, "duration.x=1")),

@@ -121,7 +121,9 @@ def _format(error: ValidationError) -> str:
         message = message[0].lower() + message[1:]
         given = first.get("input")
         if isinstance(given, (int, float, str, bool)) and first["type"] not in ("value_error", "assertion_error"):
-            message += f" (got {given!r})"
+            shown = repr(given) if not isinstance(given, str) or len(given) <= 60 else \
+                f"{given[:40]!r}... ({len(given)} characters)"
+            message += f" (got {shown})"
     key = ".".join(loc) or "scenario"
     where = f" (item {indices[0]})" if indices and first["type"] != "extra_forbidden" else ""
     return f"{key}{where}: {message}"
