@@ -178,3 +178,12 @@ def test_a_real_full_disk(tmp_path, free_kb):
         _no_stage_left(disk)
     finally:
         subprocess.run(["umount", str(disk)], capture_output=True)
+
+
+def test_a_symbolic_link_to_a_run_directory_stays_a_link(tmp_path, run_main):
+    real, link = tmp_path / "real", tmp_path / "link"
+    assert run_main(_run(real, 1.0))[0] == 0
+    link.symlink_to(real, target_is_directory=True)
+    assert run_main(_run(link, 2.0, "--no-plots"))[0] == 0
+    assert link.is_symlink() and _duration(real) == 2.0 and "W.png" not in os.listdir(real)
+    _no_stage_left(tmp_path)

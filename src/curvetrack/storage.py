@@ -208,8 +208,8 @@ class Stage:
 
     The commit: a new directory is the stage renamed; an existing one is exchanged with the
     stage in one step (Linux's renameat2), and the previous contents removed. Where that
-    cannot be done (another system; the working directory or a mount point, which are not
-    moved) each file is renamed into place, and the ``known`` files the new contents do not
+    cannot be done (another system; the working directory, a mount point or a symbolic link,
+    which are not moved) each file is renamed into place, and the ``known`` files the new contents do not
     have are removed: a reader could see a mixture only during those renames."""
 
     def __init__(self, target: str | Path, known: tuple[str, ...] = ()):
@@ -244,6 +244,11 @@ class Stage:
         self.committed = True
 
     def _movable(self) -> bool:
+        """Can the target directory itself be swapped? Not the working directory (the shell
+        would be left in the removed one), a mount point, or a symbolic link (the link would
+        be replaced, not the directory it names)."""
+        if self.target.is_symlink():
+            return False
         target = self.target.resolve()
         return target != Path.cwd().resolve() and not os.path.ismount(target)
 
