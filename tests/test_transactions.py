@@ -133,7 +133,9 @@ def test_a_directory_holding_other_files_is_refused_unless_forced(tmp_path, run_
     assert code == 2 and len(err.strip().splitlines()) == 1 and "notes.txt" in err and "--force" in err
     assert os.listdir(out) == ["notes.txt"]
     assert run_main(_run(out, 1.0, "--force"))[0] == 0
-    assert "notes.txt" not in os.listdir(out) and _duration(out) == 1.0
+    assert (out / "notes.txt").read_text() == "my notes" and _duration(out) == 1.0  # kept beside the run
+    assert run_main(_run(out, 2.0, "--force", "--no-plots"))[0] == 0
+    assert (out / "notes.txt").read_text() == "my notes" and "W.png" not in os.listdir(out) and _duration(out) == 2.0
 
 
 def test_the_working_directory_is_updated_in_place(tmp_path, run_main, monkeypatch):

@@ -47,8 +47,8 @@ MaxMemory = Annotated[Optional[str], typer.Option(
     "--max-memory", help="Refuse a run estimated to need more memory, e.g. 8G.",
     show_default="3/4 of the memory available")]
 Force = Annotated[bool, typer.Option("--force", help=(
-    "Replace --out even if it holds files that are not a run's (they are deleted). A run always replaces a "
-    "previous run there whole, once the new one is complete."))]
+    "Write into --out even if it holds files that are not a run's (they are kept; the run's own files are "
+    "replaced one by one). Without it a run replaces a previous run there whole, once the new one is complete."))]
 MaxTime = Annotated[Optional[float], typer.Option(
     "--max-time", help="Refuse a run estimated (roughly) to take longer, in seconds.", show_default="no limit")]
 class FilterSite(str, enum.Enum):

@@ -209,8 +209,9 @@ class Stage:
     The commit: a new directory is the stage renamed; an existing one is exchanged with the
     stage in one step (Linux's renameat2), and the previous contents removed. Where that
     cannot be done (another system; the working directory, a mount point or a symbolic link,
-    which are not moved) each file is renamed into place, and the ``known`` files the new contents do not
-    have are removed: a reader could see a mixture only during those renames."""
+    which are not moved; or one holding files that are not ``known``, which are kept) each file
+    is renamed into place, and the ``known`` files the new contents do not have are removed: a
+    reader could see a mixture only during those renames."""
 
     def __init__(self, target: str | Path, known: tuple[str, ...] = ()):
         self.target = Path(os.path.abspath(target))  # "." has no name, and its parent is itself
@@ -231,7 +232,7 @@ class Stage:
         target = self.target
         if not target.exists():
             os.rename(self.path, target)
-        elif self._movable() and _exchange(self.path, target):
+        elif self._movable() and not foreign_entries(target, self.known) and _exchange(self.path, target):
             shutil.rmtree(self.path, ignore_errors=True)  # the previous contents, now at the stage's name
         else:
             names = {entry.name for entry in self.path.iterdir()}

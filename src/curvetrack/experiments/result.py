@@ -45,7 +45,7 @@ def check_replaceable(directory: str | Path, force: bool = False, key: str = "")
     if foreign:
         shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
         raise OutputError(f"{key + ' ' if key else ''}{directory}: holds files that are not a run's ({shown}); a run replaces its directory "
-                          "whole: give a new or empty directory, or --force to replace it")
+                          "whole: give a new or empty directory, or --force to write the run's files among them")
 # per-robot arrays' component names in the tidy frame (the rest are numbered: theta_1, theta_2)
 _AXES = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"), "reference_position": ("x_ref", "y_ref", "z_ref"),
          "euler": ("roll", "pitch", "yaw"), "torque": ("torque_x", "torque_y", "torque_z"),
@@ -136,7 +136,8 @@ class RunResult:
         everything is written beside it first and moved into place whole, replacing a previous
         run; until then the directory is exactly as it was.
 
-        A directory holding anything but a run's files is refused (OutputError) unless ``force``.
+        A directory holding anything but a run's files is refused (OutputError) unless ``force``
+        (then those files are kept, and the run's own replaced one by one).
         A figure or the report that fails for another reason than the disk costs a ``warn``-ing,
         never the numbers. A save that cannot complete (a full disk, an unwritable place) raises
         :class:`~curvetrack.storage.SaveError` in one line, the directory untouched and the data
