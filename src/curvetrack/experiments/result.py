@@ -44,8 +44,11 @@ def check_replaceable(directory: str | Path, force: bool = False, key: str = "")
     foreign = [] if force else foreign_entries(Path(directory), RUN_FILES)
     if foreign:
         shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
-        raise OutputError(f"{key + ' ' if key else ''}{directory}: holds files that are not a run's ({shown}); a run replaces its directory "
-                          "whole: give a new or empty directory, or --force to write the run's files among them")
+        where = f"{key} {directory}" if key else str(directory)
+        raise OutputError(f"{where}: holds files that are not a run's ({shown}); a run replaces its directory whole: "
+                          "give a new or empty directory, or --force to write the run's files among them")
+
+
 # per-robot arrays' component names in the tidy frame (the rest are numbered: theta_1, theta_2)
 _AXES = {"position": ("x", "y", "z"), "velocity": ("vx", "vy", "vz"), "reference_position": ("x_ref", "y_ref", "z_ref"),
          "euler": ("roll", "pitch", "yaw"), "torque": ("torque_x", "torque_y", "torque_z"),
@@ -192,7 +195,8 @@ class RunResult:
         kept = None
         if stage.path.is_dir() and all((stage.path / name).is_file() for name in data):
             try:  # complete beside it, but for figures or the page: renaming needs no space
-                kept = stage.keep(f"{directory.name}.unsaved-{time.strftime('%Y%m%d-%H%M%S')}-{stage.path.suffixes[-2][1:]}")
+                token = stage.path.suffixes[-2][1:]  # the stage's random part: two failures in a second differ
+                kept = stage.keep(f"{directory.name}.unsaved-{time.strftime('%Y%m%d-%H%M%S')}-{token}")
             except OSError:
                 kept = None
         if kept is None:

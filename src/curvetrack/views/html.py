@@ -261,7 +261,8 @@ def run_page(result, target: Path, figures: Path, max_bytes: int = MAX_BYTES) ->
         if limit <= 2:
             raise ReportTooLarge(
                 f"--max-size: the report of {result.position.shape[1]} robots needs {size / 2**20:.3g} MB with "
-                f"{len(_frames(samples, limit))} frames, over the limit of {max_bytes / 2**20:.3g} MB (raise --max-size)")
+                f"{len(_frames(samples, limit))} frames, over the limit of {max_bytes / 2**20:.3g} MB "
+                "(raise --max-size)")
         shown = len(_frames(samples, limit))  # the estimate was low: as many frames fewer as the excess holds
         limit = max(2, min(limit - 1, shown - math.ceil((size - max_bytes) / per_frame) - 1))
 
