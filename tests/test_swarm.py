@@ -357,10 +357,16 @@ def test_an_agent_that_dies_before_the_start_is_given_up_and_its_robot_held(tmp_
                               env=ENV)
     agents = []
     session = open_session(listen=["tcp/127.0.0.1:0"], connect=[endpoint])
+    welcomed = threading.Event()  # agent 2 greets the others (again and again) once the world has welcomed it
+    subscriber = session.declare_subscriber(Keys(run).hello(2, 0), lambda sample: welcomed.set())
     try:
         deadline = time.monotonic() + 60
         while not list(session.liveliness().get(Keys(run).alive_agent(2), timeout=0.5)):
             assert time.monotonic() < deadline, "agent 2 never appeared"
+        # The world must have seen agent 2 before it dies (an agent it never saw it waits for, as for
+        # one not started yet): it welcomed agent 2's join, declared after its token, before agent 2 greets.
+        assert welcomed.wait(60), "the world never welcomed agent 2"
+        time.sleep(0.3)
         os.kill(doomed.pid, signal.SIGKILL)  # it waits for the hellos of agents 0 and 1, not started yet
         doomed.wait()
         agents = [subprocess.Popen(cli("agent", SMALL, "--robot", str(i), "--connect", endpoint, "--run", run, "-q",
@@ -369,6 +375,7 @@ def test_an_agent_that_dies_before_the_start_is_given_up_and_its_robot_held(tmp_
         assert world.wait(90) == 0
         assert time.monotonic() - began < 60
     finally:
+        subscriber.undeclare()
         session.close()
         for process in [world, *agents]:
             if process.poll() is None:
