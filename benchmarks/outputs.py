@@ -1,7 +1,8 @@
 """What a run's outputs cost beside the run itself (issue 29, "Outputs"): quad-8 for 80 s with the
 default outputs, and a 1000-robot DMPC run (the law alone, 40 s) for its report.
 
-    python benchmarks/outputs.py [--repeats 3] [--robots 1000] [--docs]
+    python benchmarks/outputs.py [--repeats 3] [--robots 1000] [--duration 40] [--docs]
+    python benchmarks/outputs.py --robots 5000 --duration 60     # a report decimated to fit 20 MB
 
 For quad-8: the whole ``curvetrack run quad-8`` process (wall, a subprocess), its loop (the run's
 ``wall_time_s``), the figures (``RunResult.plot``, and each figure alone) and report.html
@@ -14,6 +15,8 @@ through CasADi's own call. For the 1000 robots: report.html's time and size.
 from __future__ import annotations
 
 import argparse
+import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -86,7 +89,8 @@ def mapped_costs(run, calls: int = 2000) -> tuple[float, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--robots", type=int, default=1000)
+    parser.add_argument("--robots", type=int, default=1000, help="robots of the large run whose report is timed")
+    parser.add_argument("--duration", type=float, default=40.0, help="its duration [s]")
     parser.add_argument("--docs", action="store_true", help="also write what this prints to docs/_generated/")
     args = parser.parse_args()
     import curvetrack as ct
@@ -119,14 +123,21 @@ def main() -> None:
         print(f"\nThe curve's surfaces at 64 points, one call: {1e6 * buffered:.1f} µs through `Mapped`'s buffers, "
               f"{1e6 * direct:.1f} µs through CasADi's own call.")
         big = scratch / "big"
+        half = 40.0 * (args.robots / 1000) ** 0.5  # the start box at the density of 1000 robots in 80 m x 80 m
         subprocess.run([sys.executable, "-m", "curvetrack.cli", "run", "dmpc-distributed-small", "--out", str(big), "-q",
                         "--no-plots", "--no-report", "--set", f"robots.count={args.robots}", "--set", 'mpc.mode="none"',
-                        "--set", "duration=40.0", "--set", "robots.start_box=[-40.0, 40.0, -40.0, 40.0]"],
+                        "--set", f"duration={args.duration}", "--set", f"robots.start_box=[{-half}, {half}, {-half}, {half}]"],
                        check=True, stdout=subprocess.DEVNULL)
         large = ct.load(big)
         page = big / "report.html"
         seconds = timed(lambda: large.report(page), max(1, args.repeats - 1))
-        print(f"\n{args.robots} robots, 40 s (the law alone): report.html {seconds:.2f} s, {page.stat().st_size / 1e6:.1f} MB")
+        hint = re.search(r"(All \d+ samples|\d+ frames: every \d+th of \d+ samples)", " ".join(page.read_text().split()))
+        child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        subprocess.run([sys.executable, "-m", "curvetrack.cli", "report", str(big)], check=True, stdout=subprocess.DEVNULL)
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss  # kB: the largest child so far
+        peak_text = f", peak memory of `curvetrack report` {peak / 1e6:.2f} GB" if peak > child else ""
+        print(f"\n{args.robots} robots, {args.duration:g} s (the law alone): report.html {seconds:.2f} s, "
+              f"{page.stat().st_size / 1e6:.1f} MB ({hint.group(1) if hint else '?'}{peak_text})")
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ from typing import Annotated, List, Optional
 import typer
 
 from curvetrack.codegen import CompileError
-from curvetrack.console import Interrupts, Progress, echo, printable
+from curvetrack.console import Interrupts, Progress, echo
 from curvetrack.params import ScenarioError
 from curvetrack.scenario.load import load_scenario
 
@@ -66,19 +66,19 @@ RunName = Annotated[Optional[str], typer.Option("--run", help="Run name in the k
 
 
 def _fail(message: str) -> None:
-    """One line (control characters and line breaks of a user's text escaped), exit 2."""
-    echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
+    """One line (echo escapes the control characters and line breaks of a user's text), exit 2."""
+    echo(f"curvetrack: error: {message}", err=True)
     raise typer.Exit(code=2)
 
 
 def _unwritten(message: str) -> None:
     """A save that could not complete (the input was fine): one line, exit 1."""
-    echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
+    echo(f"curvetrack: error: {message}", err=True)
     raise typer.Exit(code=1)
 
 
 def _warn(text: str) -> None:
-    echo(f"curvetrack: warning: {printable(text, lines=False)}", err=True)
+    echo(f"curvetrack: warning: {text}", err=True)
 
 
 def _user_errors():
@@ -143,13 +143,13 @@ def _unsaved(error, plots: bool, report: bool, simulation: dict):
     from curvetrack.storage import OutputError, SaveError
 
     while error.kept is None and error.payload is not None and sys.stdin.isatty() and sys.stderr.isatty():
-        echo(f"curvetrack: {printable(str(error), lines=False)}", err=True)
+        echo(f"curvetrack: {error}", err=True)
         try:
             answer = input("free some space and press Enter to try again, or type another directory "
                            "(Ctrl-C gives the run up): ").strip()
         except (EOFError, KeyboardInterrupt):
             break
-        target = Path(answer) if answer else Path(str(error).split(" (", 1)[0].removeprefix("cannot save the run in "))
+        target = Path(answer) if answer else error.target
         extra = simulation.get("extra")
         try:
             error.payload.save(target, plots=plots, report=report, extra=extra() if extra is not None else {},
@@ -159,9 +159,8 @@ def _unsaved(error, plots: bool, report: bool, simulation: dict):
         except SaveError as again:
             error = again
         except OutputError as refused:
-            echo(f"curvetrack: error: {printable(str(refused), lines=False)}", err=True)
-    echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
-    raise typer.Exit(code=1)
+            echo(f"curvetrack: error: {refused}", err=True)
+    _unwritten(str(error))
 
 
 def _written(out, plots: bool, report: bool, extra: str = "") -> str:
@@ -263,8 +262,7 @@ def sweep(
     except _user_errors() as error:
         _fail(str(error))
     except SaveError as error:
-        echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
-        raise typer.Exit(code=1) from None
+        _unwritten(str(error))
     except KeyboardInterrupt:
         echo(f"curvetrack: sweep interrupted; every finished trial is kept in {out_dir}/ (run it again to resume)",
                    err=True)
@@ -467,6 +465,7 @@ def report_command(
     if out is not None and len(directories) > 1:
         _fail("--out: give one directory with --out")
     from curvetrack.experiments.budget import parse_size
+    from curvetrack.experiments.result import RunResult
 
     try:
         limit = parse_size(max_size)
@@ -479,7 +478,7 @@ def report_command(
             return
         for directory, result in results:
             target = Path(out) if out is not None else directory / "report.html"
-            path = result.report(target, max_bytes=limit) if hasattr(result, "arrays") else result.report(target)
+            path = result.report(target, max_bytes=limit) if isinstance(result, RunResult) else result.report(target)
             echo(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB)")
     except _user_errors() as error:
         _fail(str(error))
@@ -638,15 +637,15 @@ def main(argv: Optional[List[str]] = None) -> None:
     except Exception as error:  # noqa: BLE001 - the last resort: never a traceback for a user
         message = one_line_usage_error(error)
         if message is not None:
-            echo(f"curvetrack: error: {printable(message, lines=False)}", err=True)
+            echo(f"curvetrack: error: {message}", err=True)
             sys.exit(2)
         if os.environ.get("CURVETRACK_DEBUG"):
             raise
         if isinstance(error, _user_errors()):
-            echo(f"curvetrack: error: {printable(str(error), lines=False)}", err=True)
+            echo(f"curvetrack: error: {error}", err=True)
             sys.exit(2)
         first = (str(error).strip().splitlines() or [""])[0]
-        echo(f"curvetrack: internal error: {type(error).__name__}: {printable(first, lines=False)} "
+        echo(f"curvetrack: internal error: {type(error).__name__}: {first} "
                    "(please report it; CURVETRACK_DEBUG=1 shows the traceback)", err=True)
         sys.exit(1)
     sys.exit(code if isinstance(code, int) else 0)

@@ -32,10 +32,11 @@ __all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_th
            "threads_for", "FreeCores", "require_compiler", "joint_cse", "shared_reciprocals"]
 
 FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-shared", "-fPIC", "-std=c99", "-fopenmp")
-# For the processor the library is built on (its vector units: the cascade's engine 25-30 % faster,
-# benchmarks/cascade_breakdown.py), with no fused multiply-add, so every operation rounds as the
-# portable build's does. The cache key holds the processor (:func:`_processor`); a compiler that
-# does not know -march=native builds with FLAGS alone. $CURVETRACK_PORTABLE=1: FLAGS alone.
+# For the processor the library is built on (its vector units: the cascade's controller and plant
+# 30 % faster: CURVETRACK_THREADS=1 benchmarks/cascade_breakdown.py with and without
+# CURVETRACK_PORTABLE=1), with no fused multiply-add, so every operation rounds as the portable
+# build's does. The cache key holds the processor (:func:`_processor`); a compiler that does not
+# know -march=native builds with FLAGS alone. $CURVETRACK_PORTABLE=1: FLAGS alone.
 HOST_FLAGS = ("-march=native", "-ffp-contract=off")
 KERNEL_HEADER = Path(__file__).with_name("kernel.h")  # what every driver includes (#include "kernel.h")
 

@@ -7,7 +7,7 @@ import sys
 
 import typer
 
-from curvetrack.params import control_characters
+from curvetrack.params import escaped, is_control
 
 __all__ = ["Progress", "Interrupts", "printable", "echo"]
 
@@ -17,12 +17,8 @@ def printable(text: str, lines: bool = True) -> str:
     as its escape, so that a name, a label, a key or a path from a user or a shared run directory
     cannot drive the terminal (retitle it, colour it, move the cursor) nor, with ``lines`` False,
     print a line of its own; ``lines``: line breaks kept (text of several lines of ours)."""
-    text = str(text)
-    bad = control_characters(text, "\n" if lines else "")
-    for escape in bad:
-        char = escape.encode("ascii").decode("unicode_escape")
-        text = text.replace(char, escape)
-    return text
+    keep = "\n" if lines else ""
+    return "".join(escaped(char) if is_control(char) and char not in keep else char for char in str(text))
 
 
 def echo(text: str = "", err: bool = False, lines: bool = False) -> None:

@@ -15,7 +15,7 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 __all__ = ["Params", "ScenarioError", "PositiveFloat", "NonNegativeFloat", "FiniteFloat", "StrictBool", "Vector3", "PositiveVector3",
            "Int", "whole_multiple", "MAX_MAGNITUDE", "MIN_POSITIVE", "Length", "MAX_TEXT", "Text", "Name",
-           "control_characters"]
+           "control_characters", "is_control", "escaped"]
 
 # strict=True: a TOML string "12" is refused where a number is expected (ints pass as floats).
 # No quantity of these systems needs a magnitude beyond MAX_MAGNITUDE; larger ones (1e308)
@@ -69,16 +69,20 @@ MAX_TEXT = 10000
 _BIDI = {0x200E, 0x200F, 0x202A, 0x202B, 0x202C, 0x202D, 0x202E, 0x2066, 0x2067, 0x2068, 0x2069}
 
 
+def is_control(char: str) -> bool:
+    """A C0 or C1 control, DEL or a bidirectional override: what must not reach a terminal raw."""
+    code = ord(char)
+    return code < 0x20 or 0x7F <= code <= 0x9F or code in _BIDI
+
+
+def escaped(char: str) -> str:
+    """A character as its escape: "\\x1b", "\\n", "\\u202e"."""
+    return char.encode("unicode_escape").decode("ascii") if ord(char) < 0x100 else f"\\u{ord(char):04x}"
+
+
 def control_characters(text: str, allowed: str = "") -> list[str]:
     """The control characters of ``text`` (but those in ``allowed``), as escapes: ["\\x1b"]."""
-    found = []
-    for char in text:
-        code = ord(char)
-        if char not in allowed and (code < 0x20 or 0x7F <= code <= 0x9F or code in _BIDI):
-            escape = char.encode("unicode_escape").decode("ascii") if code < 0x100 else f"\\u{code:04x}"
-            if escape not in found:
-                found.append(escape)
-    return found
+    return list(dict.fromkeys(escaped(char) for char in text if is_control(char) and char not in allowed))
 
 
 def _text(allowed: str):

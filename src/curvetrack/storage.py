@@ -48,11 +48,12 @@ class OutputError(ValueError):
 class SaveError(RuntimeError):
     """A save that could not complete: ``str(error)`` is one line saying what was left as it was
     and where the finished data is (``kept``: that place, or None when it fits nowhere; then
-    ``payload`` still holds it, for a caller that can ask the user what to do)."""
+    ``payload`` still holds it, for a caller that can ask the user what to do; ``target``: where
+    it was to go)."""
 
-    def __init__(self, message: str, kept: Path | None = None, payload: Any = None):
+    def __init__(self, message: str, kept: Path | None = None, payload: Any = None, target: Path | None = None):
         super().__init__(message)
-        self.kept, self.payload = kept, payload
+        self.kept, self.payload, self.target = kept, payload, target
 
 
 def strict_json(value: Any) -> Any:
@@ -220,6 +221,10 @@ class Stage:
         self.committed = False
 
     def __enter__(self) -> "Stage":
+        return self.open()
+
+    def open(self) -> "Stage":
+        """Create the stage directory (the target's mode, or the usual one for a new directory)."""
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.path.mkdir()
         mode = self.target.stat().st_mode & 0o7777 if self.target.is_dir() else _directory_mode()
@@ -266,9 +271,13 @@ class Stage:
 
         shutil.rmtree(self.path, ignore_errors=True)
 
-    def __exit__(self, *exc) -> bool:
+    def close(self) -> None:
+        """Remove the stage unless it was committed or kept."""
         if not self.committed:
             self.discard()
+
+    def __exit__(self, *exc) -> bool:
+        self.close()
         return False
 
 

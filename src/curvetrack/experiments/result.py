@@ -8,13 +8,14 @@ import time
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
+from typing import Annotated, Optional
 
 import numpy as np
-from pydantic import ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from curvetrack.experiments.kind import experiment_for
 from curvetrack.experiments.metrics import Metrics
+from curvetrack.params import FiniteFloat, NonNegativeFloat, PositiveFloat, Text
 from curvetrack.storage import (
     OutputError,
     SaveError,
@@ -153,15 +154,19 @@ class RunResult:
         check_replaceable(directory, force)
         remove_stale_temporaries(directory.parent)
         stage = Stage(directory, RUN_FILES + tuple(extra))
-        try:
-            stage.__enter__()
+        try:  # not `with stage`: a failed save keeps what the stage holds (:meth:`_unsaved`)
+            stage.open()
             names = self._write(stage.path, plots, extra, report, warn or (lambda _: None))
             stage.commit()
         except OSError as error:
             raise self._unsaved(directory, stage, extra, error) from None
         finally:
-            stage.__exit__(None, None, None)
+            stage.close()
         return [directory / name for name in names]
+
+    def _data_names(self, extra: dict) -> list[str]:
+        """The files that hold the run's data (without them nothing is saved)."""
+        return [name for name in DATA_FILES if name != "solves.npz" or self.solves] + list(extra)
 
     def _write(self, directory: Path, plots: bool, extra: dict, report: bool, warn) -> list[str]:
         """Every file into ``directory`` (the stage), the data first; the names written."""
@@ -172,7 +177,7 @@ class RunResult:
         write_json_atomic(directory / "metrics.json", self.metrics.to_json())
         for name, data in extra.items():
             write_json_atomic(directory / name, data)
-        names = [name for name in DATA_FILES if name != "solves.npz" or self.solves] + list(extra)
+        names = self._data_names(extra)
         for wanted, what, draw in ((plots, "the figures", lambda: [p.name for p in self.plot(directory)]),
                                    (report, "report.html", lambda: [self.report(directory / "report.html").name])):
             if not wanted:
@@ -191,9 +196,8 @@ class RunResult:
 
         reason = error.strerror or str(error)
         before = "is as it was" if directory.exists() else "was not created"
-        data = [name for name in DATA_FILES if name != "solves.npz" or self.solves] + list(extra)
         kept = None
-        if stage.path.is_dir() and all((stage.path / name).is_file() for name in data):
+        if stage.path.is_dir() and all((stage.path / name).is_file() for name in self._data_names(extra)):
             try:  # complete beside it, but for figures or the page: renaming needs no space
                 token = stage.path.suffixes[-2][1:]  # the stage's random part: two failures in a second differ
                 kept = stage.keep(f"{directory.name}.unsaved-{time.strftime('%Y%m%d-%H%M%S')}-{token}")
@@ -211,10 +215,11 @@ class RunResult:
                     shutil.rmtree(place, ignore_errors=True)
         if kept is not None:
             return SaveError(f"cannot save the run in {directory} ({reason}): {directory} {before}; the run's data is "
-                             f"saved in {kept} (move it where it belongs, or run 'curvetrack plot' on it)", kept)
+                             f"saved in {kept} (move it where it belongs, or run 'curvetrack plot' on it)", kept,
+                             target=directory)
         return SaveError(f"cannot save the run in {directory} ({reason}): {directory} {before}; the run's data fits "
                          f"nowhere (also tried {', '.join(str(p.parent) for p in unsaved_place(directory.name))})",
-                         None, payload=self)
+                         None, payload=self, target=directory)
 
     @classmethod
     def load(cls, directory: str | Path) -> "RunResult":
@@ -266,73 +271,31 @@ class RunResult:
 def _check_scenario(scenario: dict, path: Path) -> None:
     """scenario.json is what the run was given: every setting valid, as a scenario file's would
     have to be (so that its names, expressions and numbers are what a run accepts), and its
-    ``resolved`` values plain JSON: text without control characters, finite numbers, lists."""
+    ``resolved`` values of their types."""
     from curvetrack.params import ScenarioError
     from curvetrack.scenario.load import validate
 
     try:
         validate({key: value for key, value in scenario.items() if key != "resolved"})
+        _Resolved.model_validate_json(json.dumps(scenario.get("resolved", {})), strict=True)
     except ScenarioError as error:
         raise RunDirectoryError(f"{path}: damaged ({error})") from None
-    resolved = scenario.get("resolved", {})
-    problem = "resolved: not a JSON object" if not isinstance(resolved, dict) else _plain(resolved, "resolved", 0)
-    if problem:
-        raise RunDirectoryError(f"{path}: damaged ({problem})")
-    try:
-        _Resolved.model_validate_json(json.dumps(resolved), strict=True)
     except ValidationError as error:
         first = error.errors()[0]
-        where = ".".join(str(part) for part in first["loc"])
-        raise RunDirectoryError(f"{path}: damaged (resolved.{where}: {first['msg'].lower()})") from None
+        where = ".".join(("resolved", *(str(part) for part in first["loc"])))
+        raise RunDirectoryError(f"{path}: damaged ({where}: {first['msg'].lower()})") from None
 
 
-def _resolved_model():
-    from typing import Annotated
+class _Resolved(BaseModel):
+    """What the kinds resolve from the settings (``Experiment.resolved``), by their keys (a key of
+    another version is not read, so not checked)."""
 
-    from pydantic import BaseModel, ConfigDict, Field
-
-    from curvetrack.params import FiniteFloat, NonNegativeFloat, PositiveFloat, Text
-
-    class Resolved(BaseModel):
-        """What the kinds resolve from the settings (``Experiment.resolved``), by their keys."""
-
-        model_config = ConfigDict(extra="ignore")
-        curve_expr: Text | None = None
-        initial_positions: list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=3)]] | None = None
-        eps_e: PositiveFloat | None = None
-        noise_sigma_m: NonNegativeFloat | None = None
-        sigma: FiniteFloat | None = None
-
-    return Resolved
-
-
-_Resolved = _resolved_model()
-
-
-def _plain(value, where: str, depth: int) -> str | None:
-    """Why ``value`` is not plain data (None if it is): nested at most 8 deep, text of at most
-    MAX_TEXT characters without control characters, finite numbers, null, booleans."""
-    import math
-
-    from curvetrack.params import MAX_TEXT, control_characters
-
-    if depth > 8:
-        return f"{where}: nested too deep"
-    if isinstance(value, dict):
-        for key, item in value.items():
-            problem = _plain(key, f"{where} key", depth + 1) or _plain(item, f"{where}.{key}", depth + 1)
-            if problem:
-                return problem
-        return None
-    if isinstance(value, list):
-        return next((p for k, item in enumerate(value) if (p := _plain(item, f"{where}[{k}]", depth + 1))), None)
-    if isinstance(value, str):
-        if len(value) > MAX_TEXT or control_characters(value, "\t\n\r"):
-            return f"{where}: not plain text"
-        return None
-    if isinstance(value, float) and not math.isfinite(value):
-        return f"{where}: not a finite number"
-    return None if value is None or isinstance(value, (bool, int, float)) else f"{where}: not JSON data"
+    model_config = ConfigDict(extra="ignore")
+    curve_expr: Optional[Text] = None
+    initial_positions: Optional[list[Annotated[list[FiniteFloat], Field(min_length=2, max_length=3)]]] = None
+    eps_e: Optional[PositiveFloat] = None
+    noise_sigma_m: Optional[NonNegativeFloat] = None
+    sigma: Optional[FiniteFloat] = None
 
 
 def _read_json(path: Path) -> dict:

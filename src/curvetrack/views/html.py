@@ -10,9 +10,10 @@
 
 Decimation: at most ``MAX_FRAMES`` frames (every k-th sample, the last one always kept),
 positions rounded to 1 mm, and no more frames than fit the page into ``max_bytes`` (default
-``MAX_BYTES``, 20 MB: a 5000-robot run of 60 s was 101 MB, 37 s to write and 38 s for a browser
-to open); a run too large for even two frames is refused (:class:`ReportTooLarge`). The page puts the frame shown, and the positions it drew, in
-``<pre id="ct-state">`` (JSON) and any script error in ``<pre id="ct-errors">``; ``#frame=K``
+``MAX_BYTES``, 20 MB: issue 30 found a 5000-robot run of 60 s giving 101 MB, 37 s to write and
+38 s for a browser to open; ``benchmarks/outputs.py --robots 5000 --duration 60``); a run too
+large for even two frames is refused (:class:`ReportTooLarge`). The page puts the frame shown,
+and the positions it drew, in ``<pre id="ct-state">`` (JSON) and any script error in ``<pre id="ct-errors">``; ``#frame=K``
 in the address opens frame K (the tests read both back in headless Chromium).
 """
 
