@@ -81,7 +81,7 @@ def test_small_sweep_writes_table_and_figures(tmp_path):
     finally:
         sweep_module.write_csv_atomic = original
     assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
-    assert not [p for p in out.iterdir() if p.name.startswith(".curvetrack-")]
+    assert not [p for p in (*out.iterdir(), *out.parent.iterdir()) if p.name.startswith(".curvetrack-")]
 
 
 def test_interrupted_sweep_resumes_without_redoing_finished_trials(tmp_path):

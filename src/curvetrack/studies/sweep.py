@@ -31,9 +31,7 @@ import csv
 import hashlib
 import itertools
 import json
-import os
 import re
-import secrets
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -52,7 +50,7 @@ from curvetrack.scenario.load import (
     set_values,
     validate,
 )
-from curvetrack.storage import TEMP_PREFIX, SaveError, write_csv_atomic, write_json_atomic, write_npz_atomic
+from curvetrack.storage import SaveError, Stage, write_csv_atomic, write_json_atomic, write_npz_atomic
 
 __all__ = ["SweepSpec", "Trial", "SweepResult", "SweepDirectoryError", "load_sweep", "run_sweep", "run_trial", "run_trials", "stored_metrics",
            "check_scheduler"]
@@ -380,24 +378,22 @@ def summarize(spec: SweepSpec, out: Path) -> str:
     """results.csv (a row per trial), collisions.csv (a row per configuration), sweep.json, the box
     plots; returns the configuration table as text. The columns are the kind's.
 
-    Written together: into a stage inside ``out`` first, then each renamed into place, so that a
-    summary that cannot be completed (a full disk) leaves the previous one as it was
-    (:class:`~curvetrack.storage.SaveError`, one line; the trials are stored already)."""
-    import shutil
-
+    Written together (:class:`~curvetrack.storage.Stage`: beside ``out`` first, then renamed into
+    it, the trials left where they are), so that a summary that cannot be completed (a full disk)
+    leaves the previous one as it was (:class:`~curvetrack.storage.SaveError`, one line; the
+    trials are stored already)."""
     out = Path(out)
-    stage = out / f"{TEMP_PREFIX}summary.{secrets.token_hex(4)}.tmp"
+    stage = Stage(out, ("results.csv", "collisions.csv", "sweep.json"))
     try:
-        stage.mkdir()
-        table = _summary_files(spec, out, stage)
-        for path in sorted(stage.iterdir()):
-            os.replace(path, out / path.name)
+        stage.open()
+        table = _summary_files(spec, out, stage.path)
+        stage.commit()
     except OSError as error:
         raise SaveError(f"cannot write the sweep's summary in {out} ({error.strerror or error}): its tables and "
                         f"figures are as they were; every finished trial is stored in {out}/trials (run the sweep "
-                        "again to write them)") from None
+                        "again to write them)", target=out) from None
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        stage.close()
     return table + f"\nwrote {out}/results.csv, collisions.csv, box_*.png"
 
 
