@@ -11,7 +11,9 @@ functions (nothing in the package is changed for it):
 
 - field: the guidance's field (3.5) at the 10 Hz updates without its modulation (the surfaces'
   alphas and gradients, the terms, their combination and the saturation);
-- modulation: the priority rules (3.11) (``fields.modulation.modulate``);
+- modulation: the priority rules (3.11): finding the neighbour pairs, and the pairs' share of the
+  compiled field's call (the same calls replayed with their pairs and without); on arrays (no
+  compiler), ``fields.modulation.modulate``;
 - references: the references, disturbance forces and estimates handed to the engine;
 - controller and plant: the compiled engine's calls (ten controller periods of every vehicle per
   call), split by timing, on the same inputs, the same engine compiled for a vehicle_period
@@ -81,6 +83,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     import curvetrack.fields.cascade as field_module
     import curvetrack.sim.cascade as cascade_module
     from curvetrack.experiments.cascade import build_cascade_config
+    from curvetrack.fields.compiled import CompiledField
     from curvetrack.sim.contacts import ContactLog, ObstacleLog
     from curvetrack.sim.engines import CompiledEngine, _CompiledKernel
     from curvetrack.studies.bench import _quad_scenario
@@ -88,7 +91,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     config = build_cascade_config(_quad_scenario("quad-8", count, duration))
     engine = CompiledEngine()
     cascade_module.simulate_cascade(config, engine)  # compiled, warm
-    runs, calls = [], []
+    runs, calls, field_calls = [], [], []
     for _ in range(repeats):
         totals: dict = defaultdict(float)
         recorded: list = []
@@ -103,10 +106,23 @@ def measure(count: int, duration: float, repeats: int) -> dict:
             finally:
                 _totals["engine"] += time.perf_counter() - began
 
+        original_field = CompiledField.__call__
+
+        def field_call(self, *args, _original=original_field, _totals=totals):
+            if len(field_calls) < 20:
+                field_calls.append((self, [a.copy() if isinstance(a, np.ndarray) else a for a in args]))
+            began = time.perf_counter()
+            try:
+                return _original(self, *args)
+            finally:
+                _totals["field kernel"] += time.perf_counter() - began
+
         _CompiledKernel.run = engine_run
+        CompiledField.__call__ = field_call
         try:
             with wrapped(field_module.ModulatedField, "command", totals, "field + modulation"), \
                  wrapped(field_module, "modulate", totals, "modulation"), \
+                 wrapped(field_module, "directed_pairs", totals, "modulation"), \
                  wrapped(cascade_module._CascadeRun, "references", totals, "references"), \
                  wrapped(cascade_module._CascadeRun, "estimates", totals, "references"), \
                  wrapped(type(config.disturbance), "at", totals, "references"), \
@@ -116,6 +132,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
                 trace = cascade_module.simulate_cascade(config, engine)
         finally:
             _CompiledKernel.run = original_run
+            CompiledField.__call__ = original_field
         totals["wall"] = trace.wall_time_s
         runs.append(dict(totals))
         calls = recorded
@@ -130,10 +147,23 @@ def measure(count: int, duration: float, repeats: int) -> dict:
                 target.run(*[a.copy() for a in args])
             times.append(time.perf_counter() - began)
     plant_share = min(plant_t) / min(whole_t)
-    median = {key: statistics.median(r[key] for r in runs) for key in runs[0]}
+    # the compiled field's modulation: the same calls with their pairs and with none
+    pairs_share = 0.0
+    if field_calls:
+        with_t, without_t = [], []
+        none = np.empty(0, dtype=np.int64)
+        for _ in range(5):
+            for times, keep in ((with_t, True), (without_t, False)):
+                began = time.perf_counter()
+                for law, (positions, t, i, j, settings) in field_calls:
+                    law(positions, t, i if keep else none, j if keep else none, settings)
+                times.append(time.perf_counter() - began)
+        pairs_share = max(0.0, 1 - min(without_t) / min(with_t))
+    median = {key: statistics.median(r.get(key, 0.0) for r in runs) for key in runs[0]}
+    modulation = median.get("modulation", 0.0) + median.get("field kernel", 0.0) * pairs_share
     parts = {
-        "field": median["field + modulation"] - median["modulation"],
-        "modulation": median["modulation"],
+        "field": median["field + modulation"] - modulation,
+        "modulation": modulation,
         "references": median["references"],
         "controller": median["engine"] * (1 - plant_share),
         "plant": median["engine"] * plant_share,
@@ -141,7 +171,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     }
     parts["the rest"] = median["wall"] - sum(parts.values())
     return {"count": count, "duration": duration, "wall": median["wall"], "parts": parts, "trace": median["trace"],
-            "plant_share": plant_share}
+            "plant_share": plant_share, "pairs_share": pairs_share, "compiled_field": bool(field_calls)}
 
 
 def main() -> None:
@@ -168,6 +198,11 @@ def main() -> None:
         print("\nController and plant share one compiled call; the plant's share of it "
               + ", ".join(f"{100 * r['plant_share']:.0f} % ({r['count']} vehicles)" for r in results)
               + " is measured by the same engine compiled for the plant alone, on the same inputs.")
+        if all(r["compiled_field"] for r in results):
+            print("The field and its modulation are one compiled call too (fields/compiled.py); the modulation's "
+                  "share is finding the neighbour pairs plus the call's share spent on them, "
+                  + ", ".join(f"{100 * r['pairs_share']:.0f} % ({r['count']} vehicles)" for r in results)
+                  + ", measured by the same calls on the same inputs with the pairs and without.")
 
 
 if __name__ == "__main__":

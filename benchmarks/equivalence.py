@@ -9,7 +9,8 @@ its trajectory.npz and of solves.npz but the solve times (dtype, shape and bytes
 metrics.json without the wall-clock figures is compared key by key (keys added since are not). The runs: every ``scenarios/dmpc-*.toml`` at its full
 length with the fast backend, quad-4 and quad-8, a lossy network with a crash, the barrier
 filter on double integrators, the law alone (``mpc.mode = "none"``), and a 12-agent swarm at
-``--pace 0`` (10 s). About 3 minutes on two cores.
+``--pace 0`` (10 s); the cascade's quad-4, quad-8 (also without avoidance and with the safety filter),
+quad-figure-eight and quad-obstacles (both obstacle rules). About 5 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -32,6 +33,11 @@ CASES = {
     **{path.stem: ["run", f"scenarios/{path.name}", *FAST] for path in sorted((ROOT / "scenarios").glob("dmpc-*.toml"))},
     "quad-4": ["run", "scenarios/quad-4.toml"],
     "quad-8": ["run", "scenarios/quad-8.toml"],
+    "quad-figure-eight": ["run", "scenarios/quad-figure-eight.toml"],
+    "quad-obstacles": ["run", "scenarios/quad-obstacles.toml"],
+    "quad-obstacles, repulsion": ["run", "scenarios/quad-obstacles.toml", "--set", 'obstacles.cascade="repulsion"'],
+    "quad-8, no avoidance": ["run", "scenarios/quad-8.toml", "--set", "robots.avoidance=false", "--set", "duration=20.0"],
+    "quad-8, safety filter": ["run", "scenarios/quad-8.toml", "--set", 'safety.filter="cbf"', "--set", "duration=20.0"],
     "lossy network": ["run", SMALL, *FAST, "--set", "network.loss=0.2", "--set", "network.delay=0.004",
                       "--set", "network.jitter=0.004", "--set", 'fault=[{robot = 4, at = 10.0, kind = "crash"}]'],
     "safety filter, double": ["run", SMALL, *FAST, "--set", 'safety.filter="cbf"', "--set", 'robots.dynamics="double"'],

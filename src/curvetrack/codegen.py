@@ -89,6 +89,9 @@ class Mapped:
     def __call__(self, *inputs) -> tuple[np.ndarray, ...]:
         arrays = [np.asarray(value, dtype=float) for value in inputs]
         count = next((a.shape[0] for a in arrays if a.ndim == 2), 1)
+        if count == 0:  # no robots: no rows (a map of none cannot be built)
+            f = self.function
+            return tuple(np.zeros((0, f.numel_out(i))) for i in range(f.n_out()))
         if count <= self.CHUNK:
             return self._evaluate(count, arrays)
         # Many rows (a drawing grid, a whole trace): in chunks through one map of CHUNK rows, the

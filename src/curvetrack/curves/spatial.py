@@ -66,6 +66,12 @@ class SpaceCurve:
         (out,) = self._mapped["function"](points, times)  # (N, 10): alpha (2), gradient rows (6), dalpha_dt (2)
         return SurfaceValues(out[:, 0:2], out[:, 2:8].reshape(n, 2, 3), out[:, 8:10])
 
+    @property
+    def surfaces_function(self) -> ca.Function:
+        """The surface values of one point as a CasADi function: surfaces(p (3), t) -> alpha (2),
+        grad alpha1, grad alpha2 (3 + 3), d alpha / dt (2) (what :meth:`evaluate` maps)."""
+        return self._function
+
     def alpha(self, points: np.ndarray, t: float) -> np.ndarray:
         """(alpha1, alpha2) at ``points`` (N, 3) -> (N, 2)."""
         return self.evaluate(points, t).alpha

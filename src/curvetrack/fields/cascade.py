@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, NamedTuple, Optional
 
 import numpy as np
 
 from curvetrack.curves.spatial import Curve3D
-from curvetrack.fields.modulation import Modulation, ModulationSettings, collision_distance, emergency_stop, modulate
+from curvetrack.codegen import CompileError
+from curvetrack.fields.compiled import CompiledField
+from curvetrack.fields.modulation import (Modulation, ModulationSettings, collision_distance, directed_pairs,
+                                          emergency_stop, modulate)
 from curvetrack.fields.spatial import combine, field_terms, saturate
 from curvetrack.params import Params, PositiveFloat
 
@@ -45,29 +48,64 @@ class FieldCommand(NamedTuple):
 
 @dataclass(frozen=True)
 class ModulatedField:
-    """u_i (3.5) for N robots with collision-avoidance modulation and the saturation (3.15)."""
+    """u_i (3.5) for N robots with collision-avoidance modulation and the saturation (3.15).
+
+    ``compiled``: evaluated as generated C (:mod:`curvetrack.fields.compiled`) when the curve is
+    a CasADi function and there is a C compiler, else on arrays; both give the same bits."""
 
     curve: Curve3D
     settings: FieldSettings = FieldSettings()
     obstacles: object = None  # curvetrack.obstacles.Obstacles (3-D): participants that never yield
     obstacle_rule: ObstacleRule = ObstacleRule()
+    compiled: bool = True
+    _kernels: dict = field(default_factory=dict, repr=False, compare=False)  # "field": CompiledField or None
 
     def command(self, positions: np.ndarray, t: float) -> FieldCommand:
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
-        terms = field_terms(self.curve, positions, t)
-        if self.settings.avoidance:
-            modulation = modulate(positions, terms.surfaces.alpha, terms.circulation, self.settings)
+        kernel = self._kernel()
+        if kernel is not None:
+            velocity, raw, alpha, modulation = self._compiled_command(kernel, positions, t)
         else:
-            ones = np.ones(len(positions))
-            modulation = Modulation(ones, ones, ones, ones, np.zeros(len(positions), dtype=int))
-        raw = combine(terms, modulation.mu, modulation.lam, modulation.varrho, modulation.iota)
+            terms = field_terms(self.curve, positions, t)
+            alpha = terms.surfaces.alpha
+            if self.settings.avoidance:
+                modulation = modulate(positions, alpha, terms.circulation, self.settings)
+            else:
+                ones = np.ones(len(positions))
+                modulation = Modulation(ones, ones, ones, ones, np.zeros(len(positions), dtype=int))
+            raw = combine(terms, modulation.mu, modulation.lam, modulation.varrho, modulation.iota)
+            velocity = None
         if self.obstacles is not None and len(self.obstacles):
             if self.obstacle_rule.cascade == "repulsion":
                 raw = raw + self._repulsion(positions, t)
             else:
                 raw = _without_approach(self._obstacle_factors(positions, t), raw)
-        velocity = saturate(raw, self.settings.v_max)
-        return FieldCommand(velocity, raw, terms.surfaces.alpha, modulation)
+            velocity = None
+        if velocity is None:
+            velocity = saturate(raw, self.settings.v_max)
+        return FieldCommand(velocity, raw, alpha, modulation)
+
+    def _kernel(self) -> Optional[CompiledField]:
+        if not self.compiled:
+            return None
+        if "field" not in self._kernels:
+            surfaces = getattr(self.curve, "surfaces_function", None)
+            try:
+                self._kernels["field"] = CompiledField(surfaces) if surfaces is not None else None
+            except CompileError:  # no C compiler: the same formulas on arrays
+                self._kernels["field"] = None
+        return self._kernels["field"]
+
+    def _compiled_command(self, kernel: CompiledField, positions: np.ndarray, t: float):
+        n = len(positions)
+        if self.settings.avoidance:
+            i, j = directed_pairs(positions, self.settings.range)
+        else:
+            i = j = np.empty(0, dtype=np.intp)
+        surfaces, raw, velocity, mods = kernel(positions, t, i, j, self.settings)
+        modulation = Modulation(mods[:, 0], mods[:, 1], mods[:, 2], mods[:, 3],
+                                np.bincount(i, minlength=n) if self.settings.avoidance else np.zeros(n, dtype=int))
+        return velocity, raw, surfaces[:, 0:2], modulation
 
     def _obstacle_factors(self, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Each obstacle as a participant of the modulation that never yields (Sec. 6.2's

@@ -7,8 +7,10 @@ circulation (varrho) to the neighbour ahead along grad a1 x grad a2; the emergen
 as docs/explanation/readings.md corrects it: robot i yields to j (j is in Xi^i) when |alpha_k(xi_i)| > |alpha_k(xi_j)|,
 resp. Lambda_ij < Lambda_ji, ties going to the smaller index (j < i).
 
-All work is over the (P,) arrays of directed neighbour pairs from a k-d tree; products over
-each robot's pairs use ``np.multiply.at``; no Python loop over robots.
+What a pair contributes is written once, on components (:mod:`curvetrack.fields.ops`): over the
+(P,) arrays of directed neighbour pairs from a k-d tree, with products over each robot's pairs
+by ``np.multiply.at`` (no Python loop over robots), or compiled for the cascade's loop
+(:mod:`curvetrack.fields.compiled`).
 """
 
 from __future__ import annotations
@@ -18,10 +20,12 @@ from typing import NamedTuple
 import numpy as np
 from pydantic import model_validator
 
+from curvetrack.fields.ops import NUMERIC, ROWS, Ops, columns, dot, norm
 from curvetrack.params import Params, PositiveFloat
 from curvetrack.starts import pairs_within
 
-__all__ = ["ModulationSettings", "Modulation", "directed_pairs", "collision_distance", "emergency_stop", "modulate"]
+__all__ = ["ModulationSettings", "Modulation", "directed_pairs", "collision_distance", "emergency_stop", "modulate",
+           "pair_factors", "modulated"]
 
 
 class ModulationSettings(Params):
@@ -61,26 +65,48 @@ def directed_pairs(positions: np.ndarray, comm_range: float) -> tuple[np.ndarray
     return np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1], pairs[:, 0]])
 
 
-def collision_distance(distance: np.ndarray, settings: ModulationSettings) -> np.ndarray:
-    """delta_ij (3.8)."""
+def collision_distance(distance, settings: ModulationSettings, ops: Ops = NUMERIC):
+    """delta_ij (3.8) (``settings``: a ModulationSettings, or anything with its three values)."""
     threshold = 2 * settings.augmented_radius + settings.epsilon
-    value = (distance**2 - threshold**2) / (settings.range**2 - threshold**2)
-    return np.where(distance >= threshold, value, 0.0)
+    value = (distance * distance - threshold * threshold) / (settings.range * settings.range - threshold * threshold)
+    return ops.where(distance >= threshold, value, 0.0)
 
 
-def emergency_stop(distance: np.ndarray, settings: ModulationSettings) -> np.ndarray:
+def emergency_stop(distance, settings: ModulationSettings, ops: Ops = NUMERIC):
     """delta*_ij (3.9)."""
     contact = 2 * settings.augmented_radius
     threshold = contact + settings.epsilon
-    ramp = (distance**2 - contact**2) / (threshold**2 - contact**2)
-    return np.where(distance > threshold, 1.0, np.where(distance - contact >= 0, ramp, 0.0))
+    ramp = (distance * distance - contact * contact) / (threshold * threshold - contact * contact)
+    return ops.where(distance > threshold, 1.0, ops.where(distance - contact >= 0, ramp, 0.0))
 
 
-def _yields(measure_i: np.ndarray, measure_j: np.ndarray, i: np.ndarray, j: np.ndarray, greater: bool) -> np.ndarray:
+def _yields(measure_i, measure_j, j_first, greater: bool, ops: Ops):
     """Does i yield to j?  ``greater``: when measure_i > measure_j; else when measure_i < measure_j.
-    Ties: the smaller index has priority."""
+    Ties: the smaller index has priority (``j_first``: j < i)."""
     strict = measure_i > measure_j if greater else measure_i < measure_j
-    return np.where(measure_i != measure_j, strict, j < i)
+    return ops.where(measure_i != measure_j, strict, j_first)
+
+
+def pair_factors(p_i, p_j, alpha_i, alpha_j, tangent_i, tangent_j, j_first, settings, ops: Ops = NUMERIC) -> tuple:
+    """What the pair (i, j), j in Theta_i, contributes to robot i's products (3.11), on components
+    (:mod:`curvetrack.fields.ops`): the factors of xi_mu, xi_lambda, xi_varrho (delta_ij where i
+    yields to j by Def. 3.7, else 1) and of beta (delta*_ij). ``p`` positions, ``alpha``
+    (alpha1, alpha2), ``tangent`` grad a1 x grad a2 at each, ``j_first``: j < i."""
+    offset = tuple(a - b for a, b in zip(p_i, p_j))
+    distance = norm(offset, ops)
+    delta = ops.fabs(collision_distance(distance, settings, ops))
+    stop = ops.fabs(emergency_stop(distance, settings, ops))
+    lambda_ij = dot(offset, tangent_i, ROWS)  # (3.10), Lambda_ij
+    lambda_ji = dot(tuple(-o for o in offset), tangent_j, ROWS)
+    rules = ((ops.fabs(alpha_i[0]), ops.fabs(alpha_j[0]), True), (ops.fabs(alpha_i[1]), ops.fabs(alpha_j[1]), True),
+             (lambda_ij, lambda_ji, False))
+    return tuple(ops.where(_yields(mi, mj, j_first, greater, ops), delta, 1.0) for mi, mj, greater in rules) + (stop,)
+
+
+def modulated(xi) -> tuple:
+    """mu, lambda, varrho, iota (3.11) from the products xi_mu, xi_lambda, xi_varrho, beta."""
+    xi_mu, xi_lambda, xi_rho, beta = xi
+    return xi_mu * beta, xi_lambda * beta, xi_rho, beta
 
 
 def modulate(positions: np.ndarray, alpha: np.ndarray, tangent: np.ndarray, settings: ModulationSettings) -> Modulation:
@@ -91,27 +117,9 @@ def modulate(positions: np.ndarray, alpha: np.ndarray, tangent: np.ndarray, sett
     """
     n = len(positions)
     i, j = directed_pairs(positions, settings.range)
-    offset = positions[i] - positions[j]
-    distance = np.linalg.norm(offset, axis=1)
-    delta = np.abs(collision_distance(distance, settings))
-    stop = np.abs(emergency_stop(distance, settings))
-    lambda_ij = np.einsum("ij,ij->i", offset, tangent[i])  # (3.10), Lambda_ij
-    lambda_ji = np.einsum("ij,ij->i", -offset, tangent[j])
-
-    def product(mask: np.ndarray, values: np.ndarray) -> np.ndarray:
-        out = np.ones(n)
-        np.multiply.at(out, i[mask], values[mask])
-        return out
-
-    every = np.ones(len(i), dtype=bool)
-    xi_mu = product(_yields(np.abs(alpha[i, 0]), np.abs(alpha[j, 0]), i, j, greater=True), delta)
-    xi_lambda = product(_yields(np.abs(alpha[i, 1]), np.abs(alpha[j, 1]), i, j, greater=True), delta)
-    xi_rho = product(_yields(lambda_ij, lambda_ji, i, j, greater=False), delta)
-    beta = product(every, stop)
-    return Modulation(
-        mu=xi_mu * beta,
-        lam=xi_lambda * beta,
-        varrho=xi_rho,
-        iota=beta,
-        neighbours=np.bincount(i, minlength=n),
-    )
+    factors = pair_factors(columns(positions[i]), columns(positions[j]), (alpha[i, 0], alpha[i, 1]),
+                           (alpha[j, 0], alpha[j, 1]), columns(tangent[i]), columns(tangent[j]), j < i, settings)
+    products = np.ones((n, 4))
+    np.multiply.at(products, i, np.column_stack(factors))  # each robot's pairs in their order
+    mu, lam, varrho, iota = modulated(products.T)
+    return Modulation(mu=mu, lam=lam, varrho=varrho, iota=iota, neighbours=np.bincount(i, minlength=n))
