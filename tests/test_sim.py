@@ -64,16 +64,54 @@ def _brute_force(positions, contact):
     return closest, first
 
 
-@pytest.mark.parametrize("n, dim", [(2, 2), (7, 3), (40, 2), (90, 3)])  # 90 > DENSE: the k-d tree path
+# 90 > DENSE: the k-d tree path on arrays; 300 > COMPILED: arrays alone
+@pytest.mark.parametrize("n, dim", [(2, 2), (7, 3), (40, 2), (64, 3), (90, 3), (300, 2)])
 def test_block_closest_equals_brute_force(n, dim):
+    """The compiled check and the arrays' against every pair at every step, and against each other
+    to the bit (the cascade's min_pair_distance must not depend on whether a compiler was there)."""
     rng = np.random.default_rng(n)
-    for _ in range(5):
+    for k in range(5):
         start = rng.uniform(0, 1.5 * np.sqrt(n), (n, dim))
-        walk = np.cumsum(rng.normal(0, 0.03, (6, 10, n, dim)), axis=1) + start  # 6 blocks of 10 steps
-        closest, pairs, first = block_closest(walk, 0.6)
+        walk = np.cumsum(rng.normal(0, 0.03 * (1 + k), (6, 10, n, dim)), axis=1) + start  # 6 blocks of 10 steps
         expected, contacts = _brute_force(walk, 0.6)
-        np.testing.assert_allclose(closest, expected, rtol=1e-12)
-        assert {tuple(p): f for p, f in zip(pairs.tolist(), first.tolist())} == contacts
+        by_robot = np.ascontiguousarray(walk.transpose(0, 2, 1, 3)).transpose(0, 2, 1, 3)  # as the engine records
+        results = [block_closest(walk, 0.6, compiled=compiled) for compiled in (True, False)]
+        results.append(block_closest(by_robot, 0.6))
+        for closest, pairs, first in results:
+            np.testing.assert_allclose(closest, expected, rtol=1e-12)
+            assert {tuple(p): f for p, f in zip(pairs.tolist(), first.tolist())} == contacts
+        (_, pairs_arrays, first_arrays) = results[1]
+        for closest, pairs, first in results:
+            assert closest.tobytes() == results[1][0].tobytes()
+            np.testing.assert_array_equal(pairs, pairs_arrays)
+            np.testing.assert_array_equal(first, first_arrays)
+
+
+def test_block_closest_with_a_non_finite_position_is_the_arrays_answer():
+    rng = np.random.default_rng(0)
+    walk = np.cumsum(rng.normal(0, 0.03, (3, 10, 12, 3)), axis=1) + rng.uniform(0, 5, (12, 3))
+    walk[2, 4:, 5] = np.nan
+    compiled, arrays = block_closest(walk, 0.6), block_closest(walk, 0.6, compiled=False)
+    np.testing.assert_array_equal(compiled[0], arrays[0])
+    np.testing.assert_array_equal(compiled[1], arrays[1])
+
+
+def test_block_closest_without_a_compiler_is_the_arrays(monkeypatch):
+    from curvetrack.codegen import CompileError
+    from curvetrack.sim import contacts
+
+    def refuse(*args, **kwargs):
+        raise CompileError("no compiler here")
+
+    rng = np.random.default_rng(2)
+    walk = np.cumsum(rng.normal(0, 0.05, (4, 10, 20, 3)), axis=1) + rng.uniform(0, 4, (20, 3))
+    expected = block_closest(walk, 0.6, compiled=False)
+    monkeypatch.setattr(contacts, "_LIBRARY", {})
+    monkeypatch.setattr(contacts, "compile_library", refuse)
+    got = block_closest(walk, 0.6)
+    assert contacts._LIBRARY == {"library": None}
+    assert got[0].tobytes() == expected[0].tobytes()
+    np.testing.assert_array_equal(got[1], expected[1])
 
 
 def test_contact_log_keeps_first_contact_times():

@@ -8,16 +8,24 @@ and in time linear in N at fixed density: every robot's distance from its last p
 the steps (its reach) bounds how much closer any pair can have come, and one pair's distance at
 each block's end bounds every block's closest, so only the pairs whose lower bound can beat that
 (or reach contact) are checked at every step. The last positions' pair distances are computed
-at once up to ``DENSE`` robots; beyond, a k-d tree finds the pairs within the bound.
+at once up to ``DENSE`` robots; beyond, a k-d tree finds the pairs within the bound. Up to
+``COMPILED`` robots in 2 or 3 dimensions the same check runs as compiled C
+(``contacts_driver.c``, the same bits: tests/test_contacts.py), where there is a C compiler.
 """
 
 from __future__ import annotations
 
+import ctypes
+from pathlib import Path
+
 import numpy as np
 
+from curvetrack.codegen import CompileError, compile_library
 from curvetrack.starts import all_pairs
 
-__all__ = ["DENSE", "DIRECT", "ContactLog", "ObstacleLog", "block_closest"]
+__all__ = ["COMPILED", "DENSE", "DIRECT", "ContactLog", "ObstacleLog", "block_closest"]
+
+COMPILED = 256  # up to this many robots the compiled check (every pair's bound measured at once)
 
 DENSE = 64  # up to this many robots all pairs are cheaper than building a k-d tree
 DIRECT = 20000  # up to this many pair-steps per call every pair is checked at every step directly
@@ -65,13 +73,61 @@ def _candidates(flat: np.ndarray, ends: np.ndarray, contact: float) -> tuple[np.
     return found[:, 0], found[:, 1]
 
 
-def block_closest(positions: np.ndarray, contact: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+_DRIVER = Path(__file__).with_name("contacts_driver.c")
+_LIBRARY: dict = {}  # "library": the compiled check, or None where it cannot be built
+
+
+def _library():
+    if "library" not in _LIBRARY:
+        try:
+            library = ctypes.CDLL(str(compile_library("contacts", [], (_DRIVER,))))
+        except CompileError:  # no C compiler: the arrays
+            library = None
+        else:
+            library.ct_block_closest.restype = ctypes.c_longlong
+            library.ct_block_closest.argtypes = ([ctypes.c_int] * 5 + [ctypes.c_void_p, ctypes.c_double, ctypes.c_double]
+                                                 + [ctypes.c_void_p] * 3 + [ctypes.c_longlong])
+        _LIBRARY["library"] = library
+    return _LIBRARY["library"]
+
+
+def _compiled_closest(positions: np.ndarray, contact: float, compiled: bool):
+    """:func:`block_closest` by the compiled check, or None (not built, or a position not finite)."""
+    blocks, steps, n, dim = positions.shape
+    library = _library() if compiled and dim in (2, 3) and n <= COMPILED else None
+    if library is None:
+        return None
+    by_robot = positions.transpose(0, 2, 1, 3)  # (B, N, S, 3): as the cascade's engine records them
+    if dim == 3 and positions.dtype == float and by_robot.flags.c_contiguous:
+        flat, layout = by_robot, 1
+    else:
+        flat, layout = np.ascontiguousarray(positions, dtype=float), 0
+    closest = np.empty(blocks)
+    cap = 16
+    while True:
+        pairs, first = np.empty((cap, 2), dtype=np.int64), np.empty(cap, dtype=np.int64)
+        found = library.ct_block_closest(blocks, steps, n, dim, layout, flat.ctypes.data, float(contact), _MARGIN,
+                                         closest.ctypes.data, pairs.ctypes.data, first.ctypes.data, cap)
+        if found == -1:
+            raise MemoryError("ct_block_closest: out of memory")
+        if found < 0:
+            return None
+        if found <= cap:
+            return closest, pairs[:found].astype(int, copy=False), first[:found].astype(int, copy=False)
+        cap = int(found)
+
+
+def block_closest(positions: np.ndarray, contact: float, compiled: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Over blocks of steps, positions (B, S, N, d): (closest centre distance per block (B,)
     (inf below two robots), the pairs (P, 2) i < j closer than ``contact`` at some step, and for
-    each the flat index b S + s of the first step at which it was)."""
+    each the flat index b S + s of the first step at which it was). ``compiled``: by the
+    compiled check where it can run (the same result), else on arrays."""
     blocks, steps, n = positions.shape[:3]
     if n < 2 or blocks == 0:
         return np.full(blocks, np.inf), np.empty((0, 2), dtype=int), np.empty(0, dtype=int)
+    done = _compiled_closest(positions, contact, compiled)
+    if done is not None:
+        return done
     flat = positions.reshape(blocks * steps, n, -1)
     if n * (n - 1) // 2 * blocks * steps <= DIRECT:  # few pairs: every pair at every step, at once
         rows, cols = all_pairs(n)
