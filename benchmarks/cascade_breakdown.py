@@ -42,16 +42,23 @@ PARTS = ("field", "modulation", "references", "controller", "plant", "contacts",
 
 
 @contextmanager
+_ACTIVE: set = set()  # the labels being timed: a call inside another of its label is not counted twice
+
+
 def wrapped(owner, name: str, totals: dict, label: str):
     """``owner.name`` timed into ``totals[label]`` for the block's duration."""
     original = getattr(owner, name)
 
     def timed(*args, **kwargs):
+        if label in _ACTIVE:
+            return original(*args, **kwargs)
+        _ACTIVE.add(label)
         began = time.perf_counter()
         try:
             return original(*args, **kwargs)
         finally:
             totals[label] += time.perf_counter() - began
+            _ACTIVE.discard(label)
 
     setattr(owner, name, timed)
     try:
@@ -125,6 +132,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
                  wrapped(field_module, "directed_pairs", totals, "modulation"), \
                  wrapped(cascade_module._CascadeRun, "references", totals, "references"), \
                  wrapped(cascade_module._CascadeRun, "estimates", totals, "references"), \
+                 wrapped(cascade_module._CascadeRun, "disturbances", totals, "references"), \
                  wrapped(type(config.disturbance), "at", totals, "references"), \
                  wrapped(ContactLog, "blocks", totals, "contacts"), \
                  wrapped(ObstacleLog, "blocks", totals, "contacts"), \

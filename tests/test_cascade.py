@@ -377,3 +377,34 @@ def test_the_drawing_paths_give_the_curves_own_alphas():
         assert len(lines) == 1
         on = curve.evaluate(lines[0], t).alpha
         assert np.abs(on[:, 1]).max() < 1e-12 and np.abs(on[:, 0]).max() < 0.01
+
+
+def test_disturbances_evaluated_in_windows_are_those_of_each_period():
+    """The loop evaluates b(t) and the estimates for many periods at once (_CascadeRun.disturbances):
+    the same bits as one evaluation per field period, also with pulses overlapping on one axis."""
+    from dataclasses import replace as replaced
+
+    from curvetrack.experiments.cascade import build_cascade_config
+    from curvetrack.scenario.load import load_scenario
+    from curvetrack.sim.cascade import _CascadeRun
+
+    rng = np.random.default_rng(7)
+    pulses = [ForcePulse(axis=str(rng.choice(["x", "y", "z"])), shape=str(rng.choice(["sin", "constant"])),
+                         amplitude=float(rng.normal()), frequency=float(rng.uniform(0, 3)),
+                         start=float(start), end=float(start + rng.uniform(0.5, 4)))
+              for start in rng.uniform(0, 8, 12)]
+    config = build_cascade_config(load_scenario("scenarios/quad-4.toml", ["duration=10.0"]))
+    config = replaced(config, disturbance=ForceDisturbance(pulses))
+    run = _CascadeRun(config, None)
+    run.WINDOW = 37  # windows that end inside a field period's span, and at the end of the run
+    chunk, active = config.rates.field_periods, 0
+    assert config.controller.gains.acceleration == "measured"  # the estimates hold b and its rate
+    for k in range(0, config.periods, chunk):
+        count = min(chunk, config.periods - k)
+        forces, estimates = run.disturbances(k, count)
+        times = (k + np.arange(count)) * run.dt_control
+        direct = config.disturbance.at((times[:, None] + run.offsets[None, :]).ravel()).reshape(count, -1)
+        assert forces.tobytes() == direct.tobytes()
+        assert estimates.tobytes() == run.estimates(times).tobytes()
+        active += bool(np.any(estimates[:, 3:] != 0))
+    assert active > 10

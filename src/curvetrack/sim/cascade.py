@@ -300,6 +300,8 @@ def simulate_cascade(
 class _CascadeRun:
     """The state of one cascade run between field periods (see :func:`simulate_cascade`)."""
 
+    WINDOW = 500  # controller periods whose disturbance forces and estimates are evaluated at once
+
     def __init__(self, config: CascadeConfig, engine: Optional[CascadeEngine]):
         rates = config.rates
         self.config, self.controller, self.guidance = config, config.controller, config.guidance
@@ -323,6 +325,7 @@ class _CascadeRun:
         self.applied = np.concatenate([np.full((self.n, 1), params.mass * params.gravity), np.zeros((self.n, 3))],
                                       axis=1)
         self.offsets = np.arange(2 * self.steps + 1) * (self.dt_plant / 2)
+        self._window = None  # (first period, forces, estimates) of the disturbances' window
         self.plant_steps = (np.arange(self.steps) + 1) * self.dt_plant
 
     def references(self, times: np.ndarray) -> np.ndarray:
@@ -346,6 +349,20 @@ class _CascadeRun:
         disturbance = self.config.disturbance
         return np.column_stack([disturbance.at(times), disturbance.rate_at(times)]) / self.controller.params.mass
 
+    def disturbances(self, k: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+        """The external forces (count, 3 (2 steps + 1)) at the half plant steps of controller
+        periods k, k + 1, ... and the estimates (count, 6) (:meth:`estimates`), evaluated for
+        ``WINDOW`` periods at a time: every time's value is computed on its own, so they are the
+        values of one evaluation per period (tested), at a fraction of the calls."""
+        window = self._window
+        if window is None or not window[0] <= k <= k + count <= window[0] + len(window[1]):
+            span = max(count, min(self.WINDOW, self.config.periods - k))
+            times = (k + np.arange(span)) * self.dt_control
+            forces = self.config.disturbance.at((times[:, None] + self.offsets[None, :]).ravel()).reshape(span, -1)
+            window = self._window = (k, forces, self.estimates(times))
+        first = k - window[0]
+        return window[1][first:first + count], window[2][first:first + count]
+
     def field_period(self, k: int, count: int) -> bool:
         """The guidance refreshed at period k, then ``count`` controller periods on the engine;
         False when a state became non-finite."""
@@ -353,8 +370,8 @@ class _CascadeRun:
             self.guidance.update(k * self.dt_control, QuadState.unpack(self.x))
         times = (k + np.arange(count)) * self.dt_control
         rows = self.references(times)
-        forces = self.config.disturbance.at((times[:, None] + self.offsets[None, :]).ravel()).reshape(count, -1)
-        batch = self.kernel.run(self.x, self.memory, rows, self.estimates(times), forces)
+        forces, estimates = self.disturbances(k, count)
+        batch = self.kernel.run(self.x, self.memory, rows, estimates, forces)
         done = batch.periods
         self.saturated += batch.saturated
         self.controller_fallbacks += batch.fallbacks
