@@ -41,10 +41,10 @@ from _pages import machine, published  # noqa: E402
 PARTS = ("field", "modulation", "references", "controller", "plant", "contacts", "the rest")
 
 
-@contextmanager
 _ACTIVE: set = set()  # the labels being timed: a call inside another of its label is not counted twice
 
 
+@contextmanager
 def wrapped(owner, name: str, totals: dict, label: str):
     """``owner.name`` timed into ``totals[label]`` for the block's duration."""
     original = getattr(owner, name)
