@@ -7,7 +7,7 @@ Each run goes through the command line (``curvetrack run``, ``curvetrack swarm``
 does not depend on the package's internals. A run's digest is the SHA-256 of every array of
 its trajectory.npz and of solves.npz but the solve times (dtype, shape and bytes); its
 metrics.json without the wall-clock figures is compared key by key (keys added since are not). The runs: every ``scenarios/dmpc-*.toml`` at its full
-length with the fast backend, quad-4 and quad-8, a lossy network with a crash, the barrier
+length with the fast backend, a lossy network with a crash, the barrier
 filter on double integrators, the law alone (``mpc.mode = "none"``), and a 12-agent swarm at
 ``--pace 0`` (10 s); the cascade's quad-4, quad-8 (also without avoidance and with the safety filter),
 quad-figure-eight and quad-obstacles (both obstacle rules). About 5 minutes on two cores.

@@ -85,6 +85,11 @@ class ModulatedField:
             velocity = saturate(raw, self.settings.v_max)
         return FieldCommand(velocity, raw, alpha, modulation)
 
+    def prepare(self) -> None:
+        """Build (or load) the compiled field now, not at the first command (a loop's timing
+        leaves its set-up out)."""
+        self._kernel()
+
     def _kernel(self) -> Optional[CompiledField]:
         if not self.compiled:
             return None

@@ -82,6 +82,10 @@ class FieldGuidance:
         self.fallbacks = 0  # vehicle-updates whose command was not finite (it hovered instead)
         self._zeros3, self._zeros = np.zeros((count, 3)), np.zeros(count)
 
+    def prepare(self) -> None:
+        """What the guidance builds before the loop (the compiled field)."""
+        self.field.prepare()
+
     def update(self, t: float, state: QuadState) -> None:
         command = self.field.command(state.position, t)
         velocity = command.velocity
@@ -308,6 +312,9 @@ class _CascadeRun:
         self.steps = rates.plant_steps
         self.dt_plant, self.dt_control = 1.0 / rates.plant_rate, 1.0 / rates.controller_rate
         self.kernel, self.engine_name = _kernel(engine, vehicle_period(self.controller, config.plant, rates), self.steps)
+        prepare = getattr(self.guidance, "prepare", None)
+        if prepare is not None:  # the guidance's own kernels, built before the loop as the engine's is
+            prepare()
         state = hover_state(config.initial_positions, config.initial_yaw)
         self.n = state.count
         self.x, self.memory = state.pack(), self.controller.initial_state(self.n).pack()

@@ -175,6 +175,7 @@ class ContactLog(_FirstContacts):
     def __init__(self, contact: float):
         super().__init__()
         self.contact = contact
+        _library()  # the compiled check built (or loaded) now, before a loop's first step
 
     def blocks(self, positions: np.ndarray, times: np.ndarray) -> np.ndarray:
         """Log the steps of B sample intervals, positions (B, S, N, d) at ``times`` (B, S) [s];
