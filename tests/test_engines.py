@@ -243,3 +243,28 @@ def test_pairs_within_every_pair_and_the_tree_agree():
             gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
             expected = {(i, j) for i in range(count) for j in range(i + 1, count) if gaps[i, j] <= distance}
             assert found == expected
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")
+def test_a_vehicle_lost_inside_a_field_period_stops_every_vehicle_there():
+    """Each vehicle runs its ten periods on its own in the compiled engine; when one's state
+    overflows in period 4, the batch is the mapped engine's (which stops every vehicle there): the
+    periods done, the lost vehicle, the counts and every record up to that period."""
+    from curvetrack.sim.cascade import _CascadeRun
+
+    config = _config("scenarios/quad-4.toml", "measured")
+    runs = {name: _CascadeRun(config, engine) for name, engine in
+            (("compiled", CompiledEngine()), ("one thread", CompiledEngine(threads=1)), ("mapped", MappedEngine()))}
+    for run in runs.values():
+        run.x[2, 0], run.x[2, 3] = 1.79e308, 2e307  # x overflows in the 39th plant step
+        assert not run.field_period(0, 10)
+    reference = runs["mapped"]
+    assert reference.diverged == (2,) and 0.02 < reference.diverged_at < 0.09
+    for name, run in runs.items():
+        assert (run.diverged, run.diverged_at) == (reference.diverged, reference.diverged_at), name
+        np.testing.assert_array_equal(run.saturated, reference.saturated)
+        assert run.controller_fallbacks == reference.controller_fallbacks > 0
+        for key in ("t", "x", "applied"):
+            np.testing.assert_allclose(run.chunks[0][key], reference.chunks[0][key], rtol=1e-12, atol=1e-9,
+                                       err_msg=f"{name}: {key}")
+    assert runs["compiled"].chunks[0]["x"].tobytes() == runs["one thread"].chunks[0]["x"].tobytes()

@@ -13,7 +13,7 @@
  * counts, counters[0] += fallbacks; finite_out (N): 0 for a vehicle whose state became non-finite.
  * Returns the periods done: it stops after the period in which a state became non-finite, or -1
  * if memory ran out. Vehicles are shared among OpenMP threads when there are at least two per
- * thread. */
+ * thread, each running all of its K periods. */
 #include "kernel.h"
 CT_GENERATED(vehicle_period)
 
@@ -29,41 +29,59 @@ int ct_run_periods(int N, int K, const int* sizes, double* x, double* mem, const
     double* w = malloc(sizeof(double) * sw * threads);
     casadi_int* iw = malloc(sizeof(casadi_int) * siw * threads);
     double* scratch = malloc(sizeof(double) * (size_t)(nx + nm + 3 + na) * N);
-    if (!w || !iw || !scratch) { free(w); free(iw); free(scratch); return -1; }
-    for (int i = 0; i < N; ++i) finite_out[i] = 1.0;
-    int k;
-    for (k = 0; k < K; ++k) {
-        memcpy(rec_x + (size_t)k * N * nx, x, sizeof(double) * (size_t)N * nx);
-        int lost = 0;
-        long long fallbacks = 0;
+    /* per vehicle and period: plant steps at a rotor limit, whether the control fell back; per
+     * vehicle: the period in which its state became non-finite (K: none) */
+    long long* at_limit = malloc(sizeof(long long) * (size_t)K * N + 1);
+    char* fell_back = malloc((size_t)K * N + 1);
+    int* lost_at = malloc(sizeof(int) * (size_t)N + 1);
+    if (!w || !iw || !scratch || !at_limit || !fell_back || !lost_at) {
+        free(w); free(iw); free(scratch); free(at_limit); free(fell_back); free(lost_at);
+        return -1;
+    }
+    /* Each vehicle runs its K periods on its own (its references are given for all of them): one
+     * parallel region per call, not one per period; the periods after a vehicle's state became
+     * non-finite anywhere are dropped below, as if every vehicle had stopped there. */
 #ifdef _OPENMP
-#pragma omp parallel for num_threads(threads) if (threads > 1 && N >= 2 * threads) reduction(| : lost) reduction(+ : fallbacks) schedule(static)
+#pragma omp parallel for num_threads(threads) if (threads > 1 && N >= 2 * threads) schedule(static)
 #endif
-        for (int i = 0; i < N; ++i) {
+    for (int i = 0; i < N; ++i) {
 #ifdef _OPENMP
-            const int tid = omp_get_thread_num();
+        const int tid = omp_get_thread_num();
 #else
-            const int tid = 0;
+        const int tid = 0;
 #endif
-            double* own = scratch + (size_t)i * (nx + nm + 3 + na);
-            double *x_next = own, *mem_next = own + nx, *flags = own + nx + nm, *applied = own + nx + nm + 3;
-            double* positions = rec_pos + ((size_t)k * N + i) * steps * 3;
-            const double* arg[5] = {x + (size_t)i * nx, mem + (size_t)i * nm, ref + ((size_t)k * N + i) * nr,
-                                    est + (size_t)k * ne, b + (size_t)k * nb};
-            double* res[7] = {x_next, mem_next, positions, flags, applied, flags + 1, flags + 2};
+        double* own = scratch + (size_t)i * (nx + nm + 3 + na);
+        double *x_next = own, *mem_next = own + nx, *flags = own + nx + nm, *applied = own + nx + nm + 3;
+        lost_at[i] = K;
+        for (int k = 0; k < K; ++k) {
+            const size_t at = (size_t)k * N + i;
+            memcpy(rec_x + at * nx, x + (size_t)i * nx, sizeof(double) * nx);
+            const double* arg[5] = {x + (size_t)i * nx, mem + (size_t)i * nm, ref + at * nr, est + (size_t)k * ne,
+                                    b + (size_t)k * nb};
+            double* res[7] = {x_next, mem_next, rec_pos + at * steps * 3, flags, applied, flags + 1, flags + 2};
             vehicle_period(arg, res, iw + (size_t)tid * siw, w + (size_t)tid * sw, 0);
             memcpy(x + (size_t)i * nx, x_next, sizeof(double) * nx);
             memcpy(mem + (size_t)i * nm, mem_next, sizeof(double) * nm);
-            memcpy(rec_applied + ((size_t)k * N + i) * na, applied, sizeof(double) * na);
-            saturated[i] += (long long)(flags[0] + 0.5);
-            fallbacks += flags[1] > 0.5;
-            if (flags[2] < 0.5) { finite_out[i] = 0.0; lost = 1; }
+            memcpy(rec_applied + at * na, applied, sizeof(double) * na);
+            at_limit[at] = (long long)(flags[0] + 0.5);
+            fell_back[at] = flags[1] > 0.5;
+            if (flags[2] < 0.5) { lost_at[i] = k; break; }
         }
-        counters[0] += fallbacks;
-        if (lost) { ++k; break; }
     }
+    int done = K;
+    for (int i = 0; i < N; ++i)
+        if (lost_at[i] + 1 < done) done = lost_at[i] + 1;
+    for (int i = 0; i < N; ++i) finite_out[i] = lost_at[i] == done - 1 ? 0.0 : 1.0;
+    for (int k = 0; k < done; ++k)
+        for (int i = 0; i < N; ++i) {
+            saturated[i] += at_limit[(size_t)k * N + i];
+            counters[0] += fell_back[(size_t)k * N + i];
+        }
     free(w);
     free(iw);
     free(scratch);
-    return k;
+    free(at_limit);
+    free(fell_back);
+    free(lost_at);
+    return done;
 }
