@@ -22,7 +22,7 @@ test: venv
 
 # The documentation site into site/, offline; --strict: a broken link or a missing page fails it.
 docs: venv
-	NO_MKDOCS_2_WARNING=1 MPLBACKEND=Agg $(BIN)/mkdocs build --strict --quiet
+	NO_MKDOCS_2_WARNING=1 MPLBACKEND=Agg $(BIN)/mkdocs build --strict
 
 # The dissertation's runs at full length into runs/reference/, and the results pages' tables
 # (Sec. 5.1 in under a minute; Sec. 5.2 with Ipopt, about 15 min).

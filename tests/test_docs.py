@@ -39,9 +39,10 @@ def test_every_included_table_was_written_by_a_script():
 @pytest.mark.timeout(600)
 def test_the_site_builds_with_strict(tmp_path):
     pytest.importorskip("mkdocs")
-    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet", "-d", str(tmp_path / "site")],
+    # not --quiet: it drops the warnings before --strict counts them
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-d", str(tmp_path / "site")],
                           cwd=ROOT, capture_output=True, text=True, env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
-    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.returncode == 0 and "WARNING" not in done.stderr, done.stderr[-3000:]
     for page in _nav_pages():
         stem = page[: -len("index.md")] if page.endswith("index.md") else page[:-3] + "/"
         built = tmp_path / "site" / stem / "index.html"
