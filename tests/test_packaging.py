@@ -60,7 +60,9 @@ def test_a_wheel_installed_in_a_fresh_venv_runs_the_compiled_kernels(tmp_path):
           "--no-plots", "--out", str(tmp_path / "dmpc")], cwd=tmp_path, env=env)
     metrics = json.loads((tmp_path / "dmpc" / "metrics.json").read_text())
     assert metrics["solver"] == "fast" and metrics["solves"] > 0 and metrics["solver_failures"] == 0
-    assert len(list((tmp_path / "cache").glob("*.so"))) >= 2  # both kernels built from the installed sources
+    # every kernel built from the installed sources: the engine, the field, the contact check, the solver
+    built = {path.name.split("_")[0] for path in (tmp_path / "cache").glob("*.so")}
+    assert {"cascade", "field", "contacts", "ct"} <= built, built
     listed = _run([curvetrack, "list"], cwd=tmp_path, env=env).stdout
     assert "fig5-12" in listed and str(venv) in listed  # the sweeps too, from the installed package
 
