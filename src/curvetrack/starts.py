@@ -10,7 +10,8 @@ import numpy as np
 
 from curvetrack.params import ScenarioError
 
-__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "all_pairs", "DENSE_PAIRS"]
+__all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "prepare_pairs",
+           "all_pairs", "DENSE_PAIRS"]
 
 # Up to this many points every pair is measured: no slower than a k-d tree for so few, and SciPy
 # is not imported (`python -X importtime -c "import scipy.spatial"`: about a third of a second).
@@ -21,6 +22,14 @@ DENSE_PAIRS = 16
 def all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows and columns of the pairs i < j of n points (cached)."""
     return np.triu_indices(n, 1)
+
+
+def prepare_pairs(count: int) -> None:
+    """Load now what :func:`pairs_within` will need for ``count`` points (SciPy's k-d tree beyond
+    ``DENSE_PAIRS``), so that a loop's first step does not import it: a 64-quadrotor run's first
+    field period took 0.3-0.4 s of its 0.8 s loop importing it."""
+    if count > DENSE_PAIRS:
+        import scipy.spatial  # noqa: F401
 
 
 def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:

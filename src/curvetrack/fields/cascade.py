@@ -14,6 +14,7 @@ from curvetrack.fields.modulation import (Modulation, ModulationSettings, collis
                                           emergency_stop, modulate)
 from curvetrack.fields.spatial import combine, field_terms, saturate
 from curvetrack.params import Params, PositiveFloat
+from curvetrack.starts import prepare_pairs
 
 __all__ = ["FieldCommand", "FieldSettings", "ModulatedField", "ObstacleRule"]
 
@@ -85,10 +86,12 @@ class ModulatedField:
             velocity = saturate(raw, self.settings.v_max)
         return FieldCommand(velocity, raw, alpha, modulation)
 
-    def prepare(self) -> None:
-        """Build (or load) the compiled field now, not at the first command (a loop's timing
-        leaves its set-up out)."""
+    def prepare(self, count: int = 0) -> None:
+        """Build (or load) the compiled field, and load the neighbour search of ``count`` robots,
+        now rather than at the first command (a loop's timing leaves its set-up out)."""
         self._kernel()
+        if self.settings.avoidance:
+            prepare_pairs(count)
 
     def _kernel(self) -> Optional[CompiledField]:
         if not self.compiled:

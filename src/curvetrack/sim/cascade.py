@@ -83,8 +83,9 @@ class FieldGuidance:
         self._zeros3, self._zeros = np.zeros((count, 3)), np.zeros(count)
 
     def prepare(self) -> None:
-        """What the guidance builds before the loop (the compiled field)."""
-        self.field.prepare()
+        """What the guidance builds and loads before the loop (the compiled field, the neighbour
+        search)."""
+        self.field.prepare(len(self._origin))
 
     def update(self, t: float, state: QuadState) -> None:
         command = self.field.command(state.position, t)
