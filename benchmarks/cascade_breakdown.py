@@ -21,6 +21,9 @@ functions (nothing in the package is changed for it):
 - contacts: the collision checks on every plant step (``sim.contacts``) and the obstacles';
 - the rest: the loop's own bookkeeping (the wall time less the parts).
 
+Then the field (with its modulation) and the contact check alone, on 20 calls recorded from the
+loop, compiled and on arrays (the same formulas, what runs without a compiler).
+
 The loop's wall time is the run's ``wall_time_s`` (what ``curvetrack bench`` reports); assembling the
 trace after the loop (alpha and W at every sample) is timed apart.
 """
@@ -91,6 +94,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     import curvetrack.sim.cascade as cascade_module
     from curvetrack.experiments.cascade import build_cascade_config
     from curvetrack.fields.compiled import CompiledField
+    import curvetrack.sim.contacts as contacts_module
     from curvetrack.sim.contacts import ContactLog, ObstacleLog
     from curvetrack.sim.engines import CompiledEngine, _CompiledKernel
     from curvetrack.studies.bench import _quad_scenario
@@ -98,7 +102,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     config = build_cascade_config(_quad_scenario("quad-8", count, duration))
     engine = CompiledEngine()
     cascade_module.simulate_cascade(config, engine)  # compiled, warm
-    runs, calls, field_calls = [], [], []
+    runs, calls, field_calls, contact_calls, command_calls = [], [], [], [], []
     for _ in range(repeats):
         totals: dict = defaultdict(float)
         recorded: list = []
@@ -124,8 +128,21 @@ def measure(count: int, duration: float, repeats: int) -> dict:
             finally:
                 _totals["field kernel"] += time.perf_counter() - began
 
+        original_closest, original_command = contacts_module.block_closest, field_module.ModulatedField.command
+
+        def closest_call(positions, contact, *rest, _original=original_closest):
+            if len(contact_calls) < 20:
+                contact_calls.append((np.copy(positions, order="K"), contact))  # in the engine's layout
+            return _original(positions, contact, *rest)
+
+        def command_call(self, positions, t, _original=original_command):
+            if len(command_calls) < 20:
+                command_calls.append((self, np.array(positions), t))
+            return _original(self, positions, t)
+
         _CompiledKernel.run = engine_run
         CompiledField.__call__ = field_call
+        contacts_module.block_closest, field_module.ModulatedField.command = closest_call, command_call
         try:
             with wrapped(field_module.ModulatedField, "command", totals, "field + modulation"), \
                  wrapped(field_module, "modulate", totals, "modulation"), \
@@ -141,6 +158,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
         finally:
             _CompiledKernel.run = original_run
             CompiledField.__call__ = original_field
+            contacts_module.block_closest, field_module.ModulatedField.command = original_closest, original_command
         totals["wall"] = trace.wall_time_s
         runs.append(dict(totals))
         calls = recorded
@@ -167,6 +185,7 @@ def measure(count: int, duration: float, repeats: int) -> dict:
                     law(positions, t, i if keep else none, j if keep else none, settings)
                 times.append(time.perf_counter() - began)
         pairs_share = max(0.0, 1 - min(without_t) / min(with_t))
+    solo = _alone(contact_calls, command_calls)
     median = {key: statistics.median(r.get(key, 0.0) for r in runs) for key in runs[0]}
     modulation = median.get("modulation", 0.0) + median.get("field kernel", 0.0) * pairs_share
     parts = {
@@ -179,7 +198,31 @@ def measure(count: int, duration: float, repeats: int) -> dict:
     }
     parts["the rest"] = median["wall"] - sum(parts.values())
     return {"count": count, "duration": duration, "wall": median["wall"], "parts": parts, "trace": median["trace"],
-            "plant_share": plant_share, "pairs_share": pairs_share, "compiled_field": bool(field_calls)}
+            "plant_share": plant_share, "pairs_share": pairs_share, "compiled_field": bool(field_calls), "alone": solo}
+
+
+def _alone(contact_calls: list, command_calls: list) -> dict:
+    """The field (with its modulation) and the contact check alone, on calls recorded from the
+    loop, compiled and on arrays: microseconds per call, the best of five rounds."""
+    from dataclasses import replace
+
+    from curvetrack.sim.contacts import block_closest
+
+    def best(call, items) -> float:
+        rounds = []
+        for _ in range(5):
+            began = time.perf_counter()
+            for item in items:
+                call(*item)
+            rounds.append(time.perf_counter() - began)
+        return 1e6 * min(rounds) / max(len(items), 1)
+
+    law = command_calls[0][0]
+    arrays = replace(law, compiled=False, _kernels={})
+    commands = [(positions, t) for _, positions, t in command_calls]
+    return {"field compiled": best(law.command, commands), "field on arrays": best(arrays.command, commands),
+            "contacts compiled": best(lambda p, c: block_closest(p, c), contact_calls),
+            "contacts on arrays": best(lambda p, c: block_closest(p, c, compiled=False), contact_calls)}
 
 
 def main() -> None:
@@ -211,6 +254,11 @@ def main() -> None:
                   "share is finding the neighbour pairs plus the call's share spent on them, "
                   + ", ".join(f"{100 * r['pairs_share']:.0f} % ({r['count']} vehicles)" for r in results)
                   + ", measured by the same calls on the same inputs with the pairs and without.")
+        print("\nAlone, on 20 calls recorded from the loop (µs per call, compiled against the same formulas on "
+              "arrays): " + "; ".join(
+                  f"{r['count']} vehicles: the field and its modulation {r['alone']['field compiled']:.0f} against "
+                  f"{r['alone']['field on arrays']:.0f} per update, the contact check {r['alone']['contacts compiled']:.0f}"
+                  f" against {r['alone']['contacts on arrays']:.0f} per field period" for r in results) + ".")
 
 
 if __name__ == "__main__":

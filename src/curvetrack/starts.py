@@ -26,8 +26,8 @@ def all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def prepare_pairs(count: int) -> None:
     """Load now what :func:`pairs_within` will need for ``count`` points (SciPy's k-d tree beyond
-    ``DENSE_PAIRS``), so that a loop's first step does not import it: a 64-quadrotor run's first
-    field period took 0.3-0.4 s of its 0.8 s loop importing it."""
+    ``DENSE_PAIRS``), so that a loop's first step does not import it (about a third of a second,
+    see ``DENSE_PAIRS``; it had fallen into a 64-quadrotor run's first field period)."""
     if count > DENSE_PAIRS:
         import scipy.spatial  # noqa: F401
 

@@ -64,24 +64,23 @@ class ModulatedField:
     def command(self, positions: np.ndarray, t: float) -> FieldCommand:
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
         kernel = self._kernel()
-        if kernel is not None:
+        if kernel is not None:  # the compiled kernel saturates too
             velocity, raw, alpha, modulation = self._compiled_command(kernel, positions, t)
         else:
             terms = field_terms(self.curve, positions, t)
-            alpha = terms.surfaces.alpha
+            alpha, velocity = terms.surfaces.alpha, None
             if self.settings.avoidance:
                 modulation = modulate(positions, alpha, terms.circulation, self.settings)
             else:
                 ones = np.ones(len(positions))
                 modulation = Modulation(ones, ones, ones, ones, np.zeros(len(positions), dtype=int))
             raw = combine(terms, modulation.mu, modulation.lam, modulation.varrho, modulation.iota)
-            velocity = None
         if self.obstacles is not None and len(self.obstacles):
             if self.obstacle_rule.cascade == "repulsion":
                 raw = raw + self._repulsion(positions, t)
             else:
                 raw = _without_approach(self._obstacle_factors(positions, t), raw)
-            velocity = None
+            velocity = None  # the changed raw velocity saturated below
         if velocity is None:
             velocity = saturate(raw, self.settings.v_max)
         return FieldCommand(velocity, raw, alpha, modulation)
@@ -105,14 +104,12 @@ class ModulatedField:
         return self._kernels["field"]
 
     def _compiled_command(self, kernel: CompiledField, positions: np.ndarray, t: float):
-        n = len(positions)
         if self.settings.avoidance:
             i, j = directed_pairs(positions, self.settings.range)
-        else:
+        else:  # no pairs: every product 1
             i = j = np.empty(0, dtype=np.intp)
         surfaces, raw, velocity, mods = kernel(positions, t, i, j, self.settings)
-        modulation = Modulation(mods[:, 0], mods[:, 1], mods[:, 2], mods[:, 3],
-                                np.bincount(i, minlength=n) if self.settings.avoidance else np.zeros(n, dtype=int))
+        modulation = Modulation(*mods.T, neighbours=np.bincount(i, minlength=len(positions)))
         return velocity, raw, surfaces[:, 0:2], modulation
 
     def _obstacle_factors(self, positions: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:

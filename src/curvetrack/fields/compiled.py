@@ -29,11 +29,16 @@ _DRIVER = Path(__file__).with_name("field_driver.c")
 
 
 def _split(vector, sizes):
+    """A symbolic vector as consecutive tuples of its components, of ``sizes``."""
     out, start = [], 0
     for size in sizes:
         out.append(tuple(vector[start + k] for k in range(size)))
         start += size
     return out
+
+
+def _components(vector) -> tuple:
+    return _split(vector, (vector.numel(),))[0]
 
 
 def field_functions() -> list[ca.Function]:
@@ -48,12 +53,11 @@ def field_functions() -> list[ca.Function]:
     t_i, t_j = ca.SX.sym("tangent_i", 3), ca.SX.sym("tangent_j", 3)
     j_first, settings = ca.SX.sym("j_first"), ca.SX.sym("settings", 3)
     constants = SimpleNamespace(augmented_radius=settings[0], range=settings[1], epsilon=settings[2])
-    factors = pair_factors(*(_split(v, (v.numel(),))[0] for v in (p_i, p_j, a_i, a_j, t_i, t_j)), j_first, constants,
-                           SYMBOLIC)
+    factors = pair_factors(*map(_components, (p_i, p_j, a_i, a_j, t_i, t_j)), j_first, constants, SYMBOLIC)
     field_pair = ca.Function("field_pair", [p_i, p_j, a_i, a_j, t_i, t_j, j_first, settings], [ca.vertcat(*factors)])
 
     packed, xi, v_max = ca.SX.sym("terms", 12), ca.SX.sym("xi", 4), ca.SX.sym("v_max")
-    mods = modulated(tuple(xi[k] for k in range(4)))
+    mods = modulated(_components(xi))
     raw = combined(_split(packed, (3, 3, 3, 3)), *mods)
     velocity = saturated(raw, v_max, SYMBOLIC)
     field_finish = ca.Function("field_finish", [packed, xi, v_max], [ca.vertcat(*raw), ca.vertcat(*velocity),

@@ -10,7 +10,7 @@ each block's end bounds every block's closest, so only the pairs whose lower bou
 (or reach contact) are checked at every step. The last positions' pair distances are computed
 at once up to ``DENSE`` robots; beyond, a k-d tree finds the pairs within the bound. Up to
 ``COMPILED`` robots in 2 or 3 dimensions the same check runs as compiled C
-(``contacts_driver.c``, the same bits: tests/test_contacts.py), where there is a C compiler.
+(``contacts_driver.c``, the same bits: tests/test_sim.py), where there is a C compiler.
 """
 
 from __future__ import annotations
