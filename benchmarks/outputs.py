@@ -5,7 +5,9 @@ default outputs, and a 1000-robot DMPC run (the law alone, 40 s) for its report.
     python benchmarks/outputs.py --robots 5000 --duration 60     # a report decimated to fit 20 MB
 
 For quad-8: the whole ``curvetrack run quad-8`` process (wall, a subprocess), its loop (the run's
-``wall_time_s``), the figures (``RunResult.plot``, and each figure alone) and report.html
+``wall_time_s``), the figures (``RunResult.plot``: by default in as many processes as this one may
+use CPUs, and in this process alone, taking turns, also while another process keeps a core busy;
+and each figure alone) and report.html
 (``RunResult.report``) of the saved run, trajectory.npz written stored and compressed, each the
 median of ``--repeats`` in this process after one warm-up, and the process's real-time factor (80 s
 over its wall time); one evaluation of the curve's surfaces at 64 points through ``Mapped`` and
@@ -15,6 +17,7 @@ through CasADi's own call. For the 1000 robots: report.html's time and size.
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import resource
 import statistics
@@ -35,6 +38,32 @@ def timed(call, repeats: int) -> float:
         call()
         values.append(time.perf_counter() - began)
     return statistics.median(values)
+
+
+def alternated(calls, repeats: int) -> list[float]:
+    """Each call's median over ``repeats``, the calls taking turns (one warm-up each): a slow
+    phase of a shared machine then slows them alike."""
+    for call in calls:
+        call()
+    values = [[] for _ in calls]
+    for _ in range(repeats):
+        for call, seconds in zip(calls, values):
+            began = time.perf_counter()
+            call()
+            seconds.append(time.perf_counter() - began)
+    return [statistics.median(seconds) for seconds in values]
+
+
+def with_a_core_busy(call):
+    """``call()`` while a process of ours spins on one core (ended by its PID; it stops by itself
+    after two minutes)."""
+    spinner = subprocess.Popen([sys.executable, "-c", "import time\nend = time.time() + 120\nwhile time.time() < end: pass"])
+    try:
+        time.sleep(0.3)  # it runs before the figures do
+        return call()
+    finally:
+        spinner.kill()
+        spinner.wait()
 
 
 def per_figure(run, folder: Path, repeats: int) -> dict:
@@ -97,22 +126,36 @@ def main() -> None:
 
     with tempfile.TemporaryDirectory() as scratch, published("outputs", args.docs):
         scratch = Path(scratch)
-        process = []
-        for k in range(args.repeats):
-            began = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "curvetrack.cli", "run", "quad-8", "--out", str(scratch / f"q{k}"), "-q"],
-                           check=True, stdout=subprocess.DEVNULL)
-            process.append(time.perf_counter() - began)
+        process, process_here = [], []
+        for k in range(args.repeats):  # taking turns: the default, and the figures in the process alone
+            for seconds, processes in ((process, ""), (process_here, "1")):
+                began = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "curvetrack.cli", "run", "quad-8", "--out",
+                                str(scratch / f"q{k}{processes}"), "-q"], check=True, stdout=subprocess.DEVNULL,
+                               env={**os.environ, "CURVETRACK_FIGURE_PROCESSES": processes})
+                seconds.append(time.perf_counter() - began)
         run = ct.load(scratch / "q0")
         (scratch / "figures").mkdir()
-        figures = timed(lambda: run.plot(scratch / "figures"), args.repeats)
+        from curvetrack.views.parallel import figure_processes
+
+        processes = figure_processes(3)
+        figures, figures_here = alternated([lambda: run.plot(scratch / "figures"),
+                                            lambda: run.plot(scratch / "figures", processes=1)], args.repeats)
         report = timed(lambda: run.report(scratch / "figures" / "report.html"), args.repeats)
         whole = statistics.median(process)
         print("| quad-8, 80 s | median [s] |")
         print("|---|---|")
         print(f"| whole process, default outputs | {whole:.2f} ({80.0 / whole:.1f}x real time) |")
+        here = statistics.median(process_here)
+        print(f"| whole process, its figures drawn in it alone (`CURVETRACK_FIGURE_PROCESSES=1`) | {here:.2f} "
+              f"({80.0 / here:.1f}x) |")
         print(f"| its loop (wall_time_s) | {run.metrics.wall_time_s:.2f} |")
-        print(f"| figures | {figures:.3f} |")
+        print(f"| figures ({processes} processes at once, the default here) | {figures:.3f} |")
+        print(f"| figures in this process alone (`processes=1`) | {figures_here:.3f} |")
+        busy, busy_here = with_a_core_busy(lambda: alternated([lambda: run.plot(scratch / "figures"),
+                                                               lambda: run.plot(scratch / "figures", processes=1)],
+                                                              args.repeats))
+        print(f"| figures, another process keeping a core busy: default, alone | {busy:.3f}, {busy_here:.3f} |")
         for name, seconds in per_figure(run, scratch / "figures", args.repeats).items():
             print(f"| &nbsp;&nbsp;{name} | {seconds:.3f} |")
         print(f"| report.html | {report:.3f} |")

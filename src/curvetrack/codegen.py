@@ -28,7 +28,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "threads_fixed",
+__all__ = ["CompileError", "Mapped", "cache_dir", "compile_library", "default_threads", "threads_fixed", "usable_cores",
            "threads_for", "FreeCores", "require_compiler", "joint_cse", "shared_reciprocals"]
 
 FLAGS = ("-O3", "-fno-math-errno", "-fno-semantic-interposition", "-shared", "-fPIC", "-std=c99", "-fopenmp")
@@ -189,7 +189,7 @@ def default_threads() -> int:
     cores); a call uses no more than the cores other processes leave free (:func:`threads_for`)."""
     if threads_fixed():
         return int(os.environ["CURVETRACK_THREADS"])
-    return max(1, min(2, _usable_cores()))
+    return max(1, min(2, usable_cores()))
 
 
 class FreeCores:
@@ -206,7 +206,7 @@ class FreeCores:
 
     def __init__(self, interval: float = 0.1, first: float = 0.03):
         self.interval = interval
-        self.cores = _usable_cores()
+        self.cores = usable_cores()
         self._last = self._sample()
         self._wait = first  # the first reading comes sooner (3 ticks of 10 ms per core)
         self._free = 1.0  # until then: one thread, the safe choice
@@ -244,7 +244,8 @@ _TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 _FREE: FreeCores | None = None
 
 
-def _usable_cores() -> int:
+def usable_cores() -> int:
+    """The CPUs this process may run on (its affinity), else the machine's."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):

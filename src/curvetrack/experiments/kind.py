@@ -168,11 +168,12 @@ class Experiment:
                 return f"trajectory.npz: damaged ({key} has {samples} samples, t {len(t)})"
         return None
 
-    def plot(self, result, directory: Path) -> list[Path]:
-        """Draw the run's figures into ``directory``; returns their paths."""
+    def plot(self, result, directory: Path, processes: Optional[int] = None) -> list[Path]:
+        """Draw the run's figures into ``directory`` (by ``processes`` at once: default, the CPUs
+        this process may use; :mod:`curvetrack.views.parallel`); returns their paths."""
         from curvetrack.views import plots
 
-        return getattr(plots, self.figures)(result, Path(directory))
+        return getattr(plots, self.figures)(result, Path(directory), processes)
 
     # -- sweeps -----------------------------------------------------------------------------------
     def trial_arrays(self, result) -> dict[str, np.ndarray]:

@@ -249,9 +249,11 @@ class RunResult:
             raise RunDirectoryError(f"{directory}: metrics.json: damaged ({where}: {first['msg'].lower()})") from None
         return cls(scenario=scenario, metrics=typed, arrays=arrays, solves=solves)
 
-    def plot(self, directory: str | Path) -> list[Path]:
-        """Draw the run's figures (its kind's) into ``directory``; returns their paths."""
-        return self.experiment.plot(self, Path(directory))
+    def plot(self, directory: str | Path, processes: Optional[int] = None) -> list[Path]:
+        """Draw the run's figures (its kind's) into ``directory``; returns their paths. ``processes``
+        draw at once (default: ``CURVETRACK_FIGURE_PROCESSES``, else the CPUs this process may use;
+        1: here, in order); the files are the same either way (:mod:`curvetrack.views.parallel`)."""
+        return self.experiment.plot(self, Path(directory), processes)
 
     def report(self, out: str | Path, figures: Optional[str | Path] = None, max_bytes: Optional[int] = None) -> Path:
         """Write the run's self-contained HTML page (:mod:`curvetrack.views.html`) to ``out``,

@@ -21,6 +21,7 @@ from matplotlib.ticker import FixedLocator, FuncFormatter, NullLocator  # noqa: 
 from curvetrack.curves.planar import curve_from_expression  # noqa: E402
 from curvetrack.curves.spatial import SpaceCurve, space_curve_from_expressions  # noqa: E402
 from curvetrack.storage import atomic_path  # noqa: E402
+from curvetrack.views.parallel import draw_figures  # noqa: E402
 
 __all__ = ["plot_run", "plot_trajectories", "plot_W", "plot_solve_times", "plot_theta", "boxplot_groups",
            "boxplot_grouped",
@@ -254,13 +255,13 @@ def plot_theta(result: RunResult, path: Path) -> Path:
     return _save(fig, path)
 
 
-def plot_run(result: RunResult, directory: Path) -> list[Path]:
-    return [
-        plot_trajectories(result, directory / "trajectories.png"),
-        plot_W(result, directory / "W.png"),
-        plot_solve_times(result, directory / "solve_time.png"),
-        plot_theta(result, directory / "theta.png"),
-    ]
+def plot_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
+    """Figures of a DMPC run: trajectories.png, W.png, solve_time.png, theta.png
+    (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the costs: dmpc-distributed-small's)."""
+    return draw_figures([(directory / "trajectories.png", lambda p: plot_trajectories(result, p), 1.0),
+                         (directory / "W.png", lambda p: plot_W(result, p), 1.0),
+                         (directory / "solve_time.png", lambda p: plot_solve_times(result, p), 1.0),
+                         (directory / "theta.png", lambda p: plot_theta(result, p), 1.3)], processes)
 
 
 # -- cascade and tracking runs (Sec. 5.1) --------------------------------------------------------
@@ -415,22 +416,27 @@ def _quad_inputs(result: RunResult, path: Path) -> Path:
     return _save(fig, path, {"left": 0.14, "right": 0.97, "bottom": 0.07, "top": 0.98, "hspace": 0.1})
 
 
-def plot_cascade_run(result: RunResult, directory: Path) -> list[Path]:
-    """Figures of a cascade run: trajectories_3d.png (the curve at t = 0 and t_f), W.png, inputs.png."""
+def plot_cascade_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
+    """Figures of a cascade run: trajectories_3d.png (the curve at t = 0 and t_f), W.png, inputs.png
+    (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the costs: quad-8's)."""
     m = result.metrics
     title = f"{m.robots} quadrotors: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}"
-    return [_quad_trajectories(result, directory / "trajectories_3d.png", _curve_at_both_ends(result), title),
-            _quad_W(result, directory / "W.png"), _quad_inputs(result, directory / "inputs.png")]
+    return draw_figures([(directory / "trajectories_3d.png",
+                          lambda p: _quad_trajectories(result, p, _curve_at_both_ends(result), title), 1.0),
+                         (directory / "W.png", lambda p: _quad_W(result, p), 1.0),
+                         (directory / "inputs.png", lambda p: _quad_inputs(result, p), 2.0)], processes)
 
 
-def plot_tracking_run(result: RunResult, directory: Path) -> list[Path]:
+def plot_tracking_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
     """Figures of a tracking run: trajectories_3d.png (with the reference), states.png,
-    tracking_error.png, inputs.png."""
+    tracking_error.png, inputs.png (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the
+    costs: quad-figure-eight's)."""
     m = result.metrics
     title = f"tracking ({'robust' if m.robust else 'nominal'}): RMS error {_g(m.rms_position_error_m, '.3f')} m"
-    return [_quad_trajectories(result, directory / "trajectories_3d.png", _reference(result), title),
-            _quad_states(result, directory / "states.png"), _quad_errors(result, directory / "tracking_error.png"),
-            _quad_inputs(result, directory / "inputs.png")]
+    return draw_figures([(directory / "trajectories_3d.png", lambda p: _quad_trajectories(result, p, _reference(result), title), 1.0),
+                         (directory / "states.png", lambda p: _quad_states(result, p), 2.0),
+                         (directory / "tracking_error.png", lambda p: _quad_errors(result, p), 1.1),
+                         (directory / "inputs.png", lambda p: _quad_inputs(result, p), 1.4)], processes)
 
 
 def boxplot_groups(groups: Sequence[tuple[str, np.ndarray]], ylabel: str, path: Path, log: bool = False, title: str = "") -> Path:
