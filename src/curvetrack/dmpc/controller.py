@@ -25,6 +25,7 @@ from curvetrack.dmpc.blocks import DmpcBlocks, compose
 from curvetrack.dmpc.strategy import SolveLog, ThetaStrategy, strategy_for
 from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.solution import SolverBackend
+from curvetrack.safety.barrier import prepare_neighbour_pairs
 from curvetrack.safety.filter import FilterCounts
 
 __all__ = ["DmpcController", "ControllerDiagnostics"]
@@ -89,6 +90,7 @@ class DmpcController:
         self.steps_per_cycle = 1
         self.chosen: dict = {}
         self._host_calls = 0
+        prepare_neighbour_pairs()  # every cycle pairs the robots (neighbour counts, links, filter)
 
     @classmethod
     def from_blocks(cls, blocks: DmpcBlocks, backend: Optional[SolverBackend] = None,

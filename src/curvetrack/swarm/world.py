@@ -117,6 +117,9 @@ class World:
 
     def simulate(self, settings, config, progress=None, should_stop=None):
         """Run every cycle with the agents (until ``should_stop()``); returns the trace."""
+        from curvetrack.safety.barrier import prepare_neighbour_pairs
+
+        prepare_neighbour_pairs()  # each cycle pairs the robots (_reach): not in the first cycle
         try:
             session = open_session(listen=[self.listen])
         except Exception as error:  # zenoh.ZError: the endpoint cannot be bound
