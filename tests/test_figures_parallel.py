@@ -179,3 +179,34 @@ def test_a_fork_refused_by_the_system_leaves_the_figures_to_this_process(tmp_pat
     figures = [(tmp_path / f"f{k}.png", lambda p: p.write_text(str(os.getpid())), 1.0) for k in range(3)]
     assert draw_figures(figures, processes=3) == [path for path, _, _ in figures]
     assert all(path.read_text() == str(os.getpid()) for path, _, _ in figures)
+
+
+def test_a_child_writes_to_the_streams_themselves_not_to_a_locked_proxy(tmp_path, monkeypatch):
+    """A progress bar's proxy of stderr takes a lock its refresh thread may hold at the fork; the
+    thread is not in the child, so the lock would never be released there."""
+    import threading
+
+    held, release = threading.Lock(), threading.Event()
+
+    class Proxy:  # as rich's FileProxy: every write under the console's lock
+        def write(self, text):
+            with held:
+                return sys.__stderr__.write(text)
+
+        def flush(self):
+            pass
+
+    holder = threading.Thread(target=lambda: (held.acquire(), release.wait(WAIT_S), held.release()))
+    holder.start()
+    monkeypatch.setattr(sys, "stderr", Proxy())
+    try:
+        _until(held.locked)
+        began = time.monotonic()
+        paths = draw_figures(_figures(tmp_path, 3, lambda name: print(f"warning from {name}", file=sys.stderr)),
+                             processes=2, patience_s=WAIT_S)
+    finally:
+        release.set()
+        holder.join()
+    assert time.monotonic() - began < WAIT_S
+    assert any(int(p.read_text()) != os.getpid() for p in paths)  # what the child took, it drew
+    _reaped(tmp_path)

@@ -28,7 +28,7 @@ from curvetrack.codegen import usable_cores
 __all__ = ["Figure", "draw_figures", "figure_processes", "PROCESSES_VARIABLE"]
 
 PROCESSES_VARIABLE = "CURVETRACK_FIGURE_PROCESSES"
-PATIENCE_S = 60.0  # at least this long for the children once this process has drawn its share
+PATIENCE_S = 30.0  # at least this long for the children once this process has drawn its share
 PATIENCE_FACTOR = 10.0  # ... or this many times its own drawing time, whichever is longer
 
 Figure = tuple[Path, Callable[[Path], Path], float]  # where, what writes it there, its relative cost
@@ -60,7 +60,7 @@ def draw_figures(figures: Sequence[Figure], processes: Optional[int] = None,
     """Write every figure (``draw(path)``) and return their paths in the order given; with
     ``processes`` (default :func:`figure_processes`) of them drawing at once, this one included.
     ``patience_s``: how long to wait for the children once this process has no figure left to
-    take (default the longer of 60 s and ten times what this process spent drawing)."""
+    take (default the longer of 30 s and ten times what this process spent drawing)."""
     figures = list(figures)
     paths = [Path(path) for path, _, _ in figures]
     if processes is None:
@@ -130,6 +130,10 @@ def _child(figures: list, paths: list, queue: int, done_read: int, done_write: i
     """A forked child: draws from the queue until it is empty, reporting each figure written; never returns."""
     code = 1
     try:
+        # the streams themselves: a progress bar's proxies (rich's) take a lock that its refresh
+        # thread, which the fork did not copy, may have held at the fork
+        sys.stdout = sys.__stdout__ if sys.__stdout__ is not None else sys.stdout
+        sys.stderr = sys.__stderr__ if sys.__stderr__ is not None else sys.stderr
         os.close(done_read)
         while (k := _take(queue)) is not None:
             figures[k][1](paths[k])
