@@ -256,8 +256,9 @@ def plot_theta(result: RunResult, path: Path) -> Path:
 
 
 def plot_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
-    """Figures of a DMPC run: trajectories.png, W.png, solve_time.png, theta.png
-    (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the costs: dmpc-distributed-small's)."""
+    """Figures of a DMPC run: trajectories.png, W.png, solve_time.png, theta.png (``processes``:
+    :func:`curvetrack.views.parallel.draw_figures`'s; the costs: the figures' relative drawing
+    times for dmpc-distributed-small)."""
     return draw_figures([(directory / "trajectories.png", lambda p: plot_trajectories(result, p), 1.0),
                          (directory / "W.png", lambda p: plot_W(result, p), 1.0),
                          (directory / "solve_time.png", lambda p: plot_solve_times(result, p), 1.0),
@@ -418,7 +419,8 @@ def _quad_inputs(result: RunResult, path: Path) -> Path:
 
 def plot_cascade_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
     """Figures of a cascade run: trajectories_3d.png (the curve at t = 0 and t_f), W.png, inputs.png
-    (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the costs: quad-8's)."""
+    (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the costs: the figures'
+    relative drawing times for quad-8)."""
     m = result.metrics
     title = f"{m.robots} quadrotors: collisions {m.collisions}, W(t_f) = {_g(m.W_final)}"
     return draw_figures([(directory / "trajectories_3d.png",
@@ -430,7 +432,7 @@ def plot_cascade_run(result: RunResult, directory: Path, processes: int | None =
 def plot_tracking_run(result: RunResult, directory: Path, processes: int | None = None) -> list[Path]:
     """Figures of a tracking run: trajectories_3d.png (with the reference), states.png,
     tracking_error.png, inputs.png (``processes``: :func:`curvetrack.views.parallel.draw_figures`'s; the
-    costs: quad-figure-eight's)."""
+    costs: the figures' relative drawing times for quad-figure-eight)."""
     m = result.metrics
     title = f"tracking ({'robust' if m.robust else 'nominal'}): RMS error {_g(m.rms_position_error_m, '.3f')} m"
     return draw_figures([(directory / "trajectories_3d.png", lambda p: _quad_trajectories(result, p, _reference(result), title), 1.0),
