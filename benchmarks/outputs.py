@@ -30,16 +30,6 @@ from pathlib import Path
 from _pages import published  # noqa: E402 - benchmarks/ is on the path of its scripts
 
 
-def timed(call, repeats: int) -> float:
-    call()  # warm-up: maps built, modules imported
-    values = []
-    for _ in range(repeats):
-        began = time.perf_counter()
-        call()
-        values.append(time.perf_counter() - began)
-    return statistics.median(values)
-
-
 def alternated(calls, repeats: int) -> list[float]:
     """Each call's median over ``repeats``, the calls taking turns (one warm-up each): a slow
     phase of a shared machine then slows them alike."""
@@ -52,6 +42,11 @@ def alternated(calls, repeats: int) -> list[float]:
             call()
             seconds.append(time.perf_counter() - began)
     return [statistics.median(seconds) for seconds in values]
+
+
+def timed(call, repeats: int) -> float:
+    """One call's median over ``repeats`` after a warm-up (maps built, modules imported)."""
+    return alternated([call], repeats)[0]
 
 
 def with_a_core_busy(call):
@@ -128,19 +123,19 @@ def main() -> None:
         scratch = Path(scratch)
         process, process_here = [], []
         for k in range(args.repeats):  # taking turns: the default, and the figures in the process alone
-            for seconds, processes in ((process, ""), (process_here, "1")):
+            for seconds, setting in ((process, ""), (process_here, "1")):
                 began = time.perf_counter()
                 subprocess.run([sys.executable, "-m", "curvetrack.cli", "run", "quad-8", "--out",
-                                str(scratch / f"q{k}{processes}"), "-q"], check=True, stdout=subprocess.DEVNULL,
-                               env={**os.environ, "CURVETRACK_FIGURE_PROCESSES": processes})
+                                str(scratch / f"q{k}{setting}"), "-q"], check=True, stdout=subprocess.DEVNULL,
+                               env={**os.environ, "CURVETRACK_FIGURE_PROCESSES": setting})
                 seconds.append(time.perf_counter() - began)
         run = ct.load(scratch / "q0")
         (scratch / "figures").mkdir()
         from curvetrack.views.parallel import figure_processes
 
         processes = figure_processes(3)
-        figures, figures_here = alternated([lambda: run.plot(scratch / "figures"),
-                                            lambda: run.plot(scratch / "figures", processes=1)], args.repeats)
+        both = [lambda: run.plot(scratch / "figures"), lambda: run.plot(scratch / "figures", processes=1)]
+        figures, figures_here = alternated(both, args.repeats)
         report = timed(lambda: run.report(scratch / "figures" / "report.html"), args.repeats)
         whole = statistics.median(process)
         print("| quad-8, 80 s | median [s] |")
@@ -152,9 +147,7 @@ def main() -> None:
         print(f"| its loop (wall_time_s) | {run.metrics.wall_time_s:.2f} |")
         print(f"| figures ({processes} processes at once, the default here) | {figures:.3f} |")
         print(f"| figures in this process alone (`processes=1`) | {figures_here:.3f} |")
-        busy, busy_here = with_a_core_busy(lambda: alternated([lambda: run.plot(scratch / "figures"),
-                                                               lambda: run.plot(scratch / "figures", processes=1)],
-                                                              args.repeats))
+        busy, busy_here = with_a_core_busy(lambda: alternated(both, args.repeats))
         print(f"| figures, another process keeping a core busy: default, alone | {busy:.3f}, {busy_here:.3f} |")
         for name, seconds in per_figure(run, scratch / "figures", args.repeats).items():
             print(f"| &nbsp;&nbsp;{name} | {seconds:.3f} |")

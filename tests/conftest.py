@@ -42,3 +42,21 @@ def refused_in_one_line(run_main):
         assert not out.exists()
 
     return check
+
+
+@pytest.fixture
+def loaded_by():
+    """``loaded_by(setup, call, module) -> (before, after)``: whether ``module`` is imported in a
+    fresh interpreter (at the repository's root) after the statements ``setup`` and after ``call``
+    too: what a set-up loads before a loop's first step."""
+    import subprocess
+    import sys
+
+    def check(setup: str, call: str, module: str) -> tuple[bool, bool]:
+        script = f"import sys\n{setup}\nbefore = {module!r} in sys.modules\n{call}\nprint(before, {module!r} in sys.modules)\n"
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=ROOT)
+        assert done.returncode == 0, done.stderr[-2000:]
+        before, after = done.stdout.split()
+        return before == "True", after == "True"
+
+    return check

@@ -410,23 +410,13 @@ def test_disturbances_evaluated_in_windows_are_those_of_each_period():
     assert active > 10
 
 
-def test_the_neighbour_search_is_loaded_before_the_loop():
+def test_the_neighbour_search_is_loaded_before_the_loop(loaded_by):
     """More than DENSE_PAIRS vehicles need SciPy's k-d tree: imported when the run is set up, not
     in its first field period (whose time is the loop's: a third of a second)."""
-    import subprocess
-    import sys
-
-    script = (
-        "import sys\n"
-        "from curvetrack.experiments.cascade import build_cascade_config\n"
-        "from curvetrack.scenario.load import load_scenario\n"
-        "from curvetrack.sim.cascade import _CascadeRun\n"
-        "s = load_scenario('scenarios/quad-8.toml', ['robots.positions=[]', 'robots.count=20', 'duration=0.1',\n"
-        "                  'robots.start_box=[-4.0,4.0,-4.0,4.0,0.5,1.5]'])\n"
-        "config = build_cascade_config(s)\n"
-        "before = 'scipy.spatial' in sys.modules\n"
-        "_CascadeRun(config, None)\n"
-        "print(before, 'scipy.spatial' in sys.modules)\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["False", "True"], done.stdout
+    setup = ("from curvetrack.experiments.cascade import build_cascade_config\n"
+             "from curvetrack.scenario.load import load_scenario\n"
+             "from curvetrack.sim.cascade import _CascadeRun\n"
+             "s = load_scenario('scenarios/quad-8.toml', ['robots.positions=[]', 'robots.count=20', 'duration=0.1',\n"
+             "                  'robots.start_box=[-4.0,4.0,-4.0,4.0,0.5,1.5]'])\n"
+             "config = build_cascade_config(s)")
+    assert loaded_by(setup, "_CascadeRun(config, None)", "scipy.spatial") == (False, True)

@@ -84,21 +84,11 @@ def test_mode_none_applies_the_baseline_theta_from_the_start():
     np.testing.assert_array_equal(controller.theta, np.tile([0.2, 0.3], (12, 1)))
 
 
-def test_the_neighbour_search_is_loaded_when_the_controller_is_built():
+def test_the_neighbour_search_is_loaded_when_the_controller_is_built(loaded_by):
     """Every cycle pairs the robots with SciPy's k-d tree: imported when the controller is built
     (its build time), not in the first cycle (whose time is the cycle's and the run's: a third of
     a second had been the first cycle of a 20-robot run)."""
-    import subprocess
-    import sys
-
-    script = (
-        "import sys\n"
-        "from curvetrack.dmpc import DmpcController\n"
-        "from curvetrack.scenario import load_scenario\n"
-        f"scenario = load_scenario({str(SMALL)!r}, ['duration=0.2'])\n"
-        "before = 'scipy.spatial' in sys.modules\n"
-        "DmpcController.from_scenario(scenario)\n"
-        "print(before, 'scipy.spatial' in sys.modules)\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.split() == ["False", "True"], done.stdout
+    setup = ("from curvetrack.dmpc import DmpcController\n"
+             "from curvetrack.scenario import load_scenario\n"
+             f"scenario = load_scenario({SMALL!r}, ['duration=0.2'])")
+    assert loaded_by(setup, "DmpcController.from_scenario(scenario)", "scipy.spatial") == (False, True)

@@ -11,7 +11,7 @@ import numpy as np
 from curvetrack.params import ScenarioError
 
 __all__ = ["sample_positions", "packing_bound", "perturb", "starts_in_contact", "pairs_within", "prepare_pairs",
-           "all_pairs", "DENSE_PAIRS"]
+           "load_kd_tree", "all_pairs", "DENSE_PAIRS"]
 
 # Up to this many points every pair is measured: no slower than a k-d tree for so few, and SciPy
 # is not imported (`python -X importtime -c "import scipy.spatial"`: about a third of a second).
@@ -24,12 +24,18 @@ def all_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     return np.triu_indices(n, 1)
 
 
+def load_kd_tree() -> None:
+    """Load SciPy's k-d tree now (about a third of a second, see ``DENSE_PAIRS``), so that a loop's
+    first step does not: what sets up a loop that pairs points with it calls this (the import had
+    fallen into a 64-quadrotor run's first field period, and into every DMPC run's first cycle)."""
+    import scipy.spatial  # noqa: F401
+
+
 def prepare_pairs(count: int) -> None:
-    """Load now what :func:`pairs_within` will need for ``count`` points (SciPy's k-d tree beyond
-    ``DENSE_PAIRS``), so that a loop's first step does not import it (about a third of a second,
-    see ``DENSE_PAIRS``; it had fallen into a 64-quadrotor run's first field period)."""
+    """Load now what :func:`pairs_within` will need for ``count`` points (the k-d tree beyond
+    ``DENSE_PAIRS``: :func:`load_kd_tree`)."""
     if count > DENSE_PAIRS:
-        import scipy.spatial  # noqa: F401
+        load_kd_tree()
 
 
 def pairs_within(points: np.ndarray, distance: float) -> np.ndarray:

@@ -25,8 +25,8 @@ from curvetrack.dmpc.blocks import DmpcBlocks, compose
 from curvetrack.dmpc.strategy import SolveLog, ThetaStrategy, strategy_for
 from curvetrack.mpc.backends import backend_for
 from curvetrack.mpc.solution import SolverBackend
-from curvetrack.safety.barrier import prepare_neighbour_pairs
 from curvetrack.safety.filter import FilterCounts
+from curvetrack.starts import load_kd_tree
 
 __all__ = ["DmpcController", "ControllerDiagnostics"]
 
@@ -90,7 +90,7 @@ class DmpcController:
         self.steps_per_cycle = 1
         self.chosen: dict = {}
         self._host_calls = 0
-        prepare_neighbour_pairs()  # every cycle pairs the robots (neighbour counts, links, filter)
+        load_kd_tree()  # every cycle pairs the robots with it (neighbour counts, links, filter)
 
     @classmethod
     def from_blocks(cls, blocks: DmpcBlocks, backend: Optional[SolverBackend] = None,

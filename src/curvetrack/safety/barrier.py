@@ -65,7 +65,7 @@ import casadi as ca
 
 from curvetrack.params import Int, NonNegativeFloat, Params, PositiveFloat
 
-__all__ = ["SafetySettings", "Barrier", "barrier_row", "barrier_step", "neighbour_pairs", "prepare_neighbour_pairs", "obstacle_rows", "obstacle_step", "step_limit",
+__all__ = ["SafetySettings", "Barrier", "barrier_row", "barrier_step", "neighbour_pairs", "obstacle_rows", "obstacle_step", "step_limit",
            "stopping_brake", "stopping_distance", "sampling_room"]
 
 Barrier = Literal["braking", "second-order", "stopping"]
@@ -298,14 +298,6 @@ def obstacle_step(signed, normal, relative, obstacle_acceleration, velocity, com
     brake = stopping_brake(velocity, a_max, tau)[:, None, :]
     return _sampled_limit(h, normal, relative, brake - obstacle_acceleration[None], command[:, None, :] - brake,
                           gamma * tau * np.maximum(h, 0.0), a_max, tau)
-
-
-def prepare_neighbour_pairs() -> None:
-    """Load now the k-d tree :func:`neighbour_pairs` builds (SciPy's: about a third of a second
-    to import, ``python -X importtime -c "import scipy.spatial"``), so that a loop's first cycle does
-    not: what builds a controller or a world that pairs robots every cycle calls it (a DMPC run's
-    first cycle had imported it, counted in its cycle time and the run's wall time)."""
-    import scipy.spatial  # noqa: F401
 
 
 def neighbour_pairs(positions, comm_range: float):

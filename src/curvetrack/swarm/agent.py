@@ -352,9 +352,9 @@ def serve(spec: dict) -> None:
     import curvetrack.dmpc  # noqa: F401 - what every agent needs, imported before the fork
     import curvetrack.swarm.links  # noqa: F401
     import zenoh  # noqa: F401 - imported only: its runtime starts with a session, after the fork
-    from curvetrack.safety.barrier import prepare_neighbour_pairs
+    from curvetrack.starts import load_kd_tree
 
-    prepare_neighbour_pairs()  # the k-d tree every agent's controller loads: once, before the fork
+    load_kd_tree()  # what every agent's controller loads: once, before the fork
 
     if not hasattr(os, "fork"):  # pragma: no cover - no fork here (Windows): one interpreter per agent
         import subprocess

@@ -117,9 +117,9 @@ class World:
 
     def simulate(self, settings, config, progress=None, should_stop=None):
         """Run every cycle with the agents (until ``should_stop()``); returns the trace."""
-        from curvetrack.safety.barrier import prepare_neighbour_pairs
+        from curvetrack.starts import load_kd_tree
 
-        prepare_neighbour_pairs()  # each cycle pairs the robots (_reach): not in the first cycle
+        load_kd_tree()  # each cycle pairs the robots with it (_reach): not in the first cycle
         try:
             session = open_session(listen=[self.listen])
         except Exception as error:  # zenoh.ZError: the endpoint cannot be bound
